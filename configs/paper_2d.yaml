@@ -31,7 +31,7 @@ formation:
   # the leader, UUV 1 at (-0.6, -0.6). With it the paper's qualitative results hold: without the
   # APF (variant smdo) pairs come within 2 r_c between about 4.0 s and 5.8 s, like Fig. 8's
   # 4-6 s; with it no pair comes closer than 0.76 m > 2 r_c = 0.6 m (Fig. 7). Found by a search
-  # over squares (sides 1.2-2 m, rotations, vehicle-to-corner assignments); see README.
+  # over squares (sides 1.2-2 m, rotations, vehicle-to-corner assignments); docs/PAPER.md §1.
   offsets:
     - [-0.6, -0.6]
     - [0.6, -0.6]

@@ -8,7 +8,7 @@ Numbers measured with the paper config (offsets: the square of side 1.2 m; dt = 
   0.5 s either side).
 - smdo_apf: fleet-mean formation error inside the 1.0 m band from t = 9.63 s on, final value
   (mean of the last 3 s) 0.485 m — the neighbourhood left by the leader acceleration, which
-  the paper's law does not feed forward (PAPER_NOTES gap 4). Asserted: settles by 15 s, final
+  the paper's law does not feed forward (docs/PAPER.md §4). Asserted: settles by 15 s, final
   <= 0.6 m.
 - apf (no observer): final formation error 2.77 m, never inside the band; ratio apf / smdo_apf
   = 5.72. Asserted: ratio >= 3.

@@ -108,7 +108,7 @@ def test_paper_potential_bounded_and_saturated_at_collision() -> None:
     np.testing.assert_allclose(
         potential(inside, BETA_BAR, R_C, R_S), bound + z_edge * (inside - 2 * R_C)
     )
-    # The paper's zeta jumps at r_s (PAPER_NOTES gap 3): just inside it is -beta_bar / r_s^2.
+    # The paper's zeta jumps at r_s (docs/PAPER.md §3): just inside it is -beta_bar / r_s^2.
     assert zeta(R_S - 1e-12, BETA_BAR, R_C, R_S) == pytest.approx(-BETA_BAR / R_S**2)
 
 
