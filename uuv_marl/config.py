@@ -17,9 +17,11 @@ The ``controller`` section is carried as a plain mapping: the environment never 
 from __future__ import annotations
 
 import collections.abc
-import copy
 import dataclasses
 import importlib.resources
+import math
+import os
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -27,9 +29,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Union
 
+import numpy as np
 import yaml
 
-from uuv_marl.errors import ConfigError, require
+from uuv_marl.errors import ConfigError, abbreviate, require
 from uuv_marl.nonlinear import VehicleParams
 
 Matrix = tuple[tuple[float, ...], ...]
@@ -311,6 +314,19 @@ class Config:
 # --------------------------------------------------------------------------------------------
 _TAGGED = {LeaderConfig: LEADER_KINDS, DisturbanceTerm: DISTURBANCE_KINDS}
 
+#: deepest nesting of lists/mappings accepted in a YAML file or a ``controller`` mapping
+#: (the configs need 4; the bound keeps parsers and copies far from Python's recursion limit)
+MAX_DEPTH = 32
+#: most extra nodes that YAML aliases may add when expanded (a config needs a handful; an
+#: "alias bomb" of a few hundred bytes expands to billions)
+MAX_ALIAS_NODES = 10_000
+#: largest YAML file read (bytes): an explicit 1000 x 1000 adjacency is about 6 MB
+MAX_YAML_BYTES = 64 * 2**20
+#: most entries of a plain ``controller`` mapping (nested values included)
+MAX_MAPPING_ITEMS = 100_000
+#: largest seed: numpy's generators take any non-negative integer; 2**64 - 1 is one word
+MAX_SEED = 2**64 - 1
+
 
 def _type_name(tp: Any) -> str:
     if tp is type(None):
@@ -320,10 +336,21 @@ def _type_name(tp: Any) -> str:
     return str(tp).replace("typing.", "")
 
 
+def _is_int(value: Any) -> bool:
+    """An integer (Python or numpy), not a bool: users compute overrides with numpy."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_number(value: Any) -> bool:
+    return _is_int(value) or isinstance(value, (float, np.floating))
+
+
 def _coerce(value: Any, tp: Any, path: str) -> Any:
     """Convert a YAML value to annotation ``tp`` or raise ConfigError naming ``path``."""
     if tp in _TAGGED:
         return _tagged(value, _TAGGED[tp], path)
+    if isinstance(value, np.ndarray):  # an array where a list is expected: same rules
+        value = value.tolist()
     origin = typing.get_origin(tp)
     if origin in (Union, types.UnionType):
         errors = []
@@ -350,21 +377,57 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
         return tuple(_coerce(v, a, f"{path}[{i}]") for i, (v, a) in pairs)
     if origin in (collections.abc.Mapping, dict) or tp is dict:
         require(isinstance(value, Mapping), path, value, "a mapping")
-        return copy.deepcopy(dict(value))
+        return _plain_copy(value, path, [0], 0)
     if tp is bool:
-        require(isinstance(value, bool), path, value, "true or false")
-        return value
+        require(isinstance(value, (bool, np.bool_)), path, value, "true or false")
+        return bool(value)
     if tp is int:
-        require(isinstance(value, int) and not isinstance(value, bool), path, value, "an integer")
+        require(_is_int(value), path, value, "an integer")
         return int(value)
     if tp is float:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-        require(ok, path, value, "a number")
-        return float(value)
+        require(_is_number(value), path, value, "a number")
+        if isinstance(value, np.floating) and value.dtype.itemsize < 8:
+            # np.float32(0.01) is 0.009999999776 as a double; the user meant the decimal
+            # that numpy prints (the shortest that round-trips in float32)
+            return float(str(value))
+        try:
+            return float(value)
+        except OverflowError:  # an int beyond float range (10**400): not a physical value
+            rng = range_text(path)
+            raise ConfigError(path, value, "a finite number" + (f" in {rng}" if rng else "")
+                              ) from None
     if tp is str:
         require(isinstance(value, str), path, value, "a string")
-        return value
+        return str(value)
     raise TypeError(f"unsupported annotation {tp!r} at {path}")  # a bug in this module
+
+
+def _plain_copy(value: Any, path: str, count: list[int], depth: int) -> Any:
+    """A deep copy of free-form data (the ``controller`` mapping) as plain Python values.
+
+    numpy scalars/arrays become numbers/lists; non-finite floats, nesting deeper than
+    MAX_DEPTH and more than MAX_MAPPING_ITEMS entries are errors (``copy.deepcopy`` would hit
+    the recursion limit or copy a shared-reference bomb entry by entry).
+    """
+    require(depth <= MAX_DEPTH, path, value, f"at most {MAX_DEPTH} levels of nesting")
+    count[0] += 1
+    require(count[0] <= MAX_MAPPING_ITEMS, path, value,
+            f"at most {MAX_MAPPING_ITEMS} entries in all")
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, Mapping):
+        return {k: _plain_copy(v, f"{path}.{k}", count, depth + 1) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        out = [_plain_copy(v, f"{path}[{i}]", count, depth + 1) for i, v in enumerate(value)]
+        return out if isinstance(value, list) else tuple(out)
+    if isinstance(value, float):
+        require(math.isfinite(value), path, value, "a finite number")
+    elif not isinstance(value, (str, int, type(None))):
+        raise ConfigError(path, value, "plain data: numbers, strings, booleans, null, lists "
+                          "and mappings")
+    return value
 
 
 def _tagged(value: Any, kinds: dict[str, type], path: str) -> Any:
@@ -372,7 +435,8 @@ def _tagged(value: Any, kinds: dict[str, type], path: str) -> Any:
         return value
     require(isinstance(value, Mapping), path, value, f"a mapping with kind in {sorted(kinds)}")
     kind = value.get("kind")
-    require(kind in kinds, f"{path}.kind", kind, f"one of {sorted(kinds)}")
+    require(isinstance(kind, str) and kind in kinds, f"{path}.kind", kind,
+            f"one of {sorted(kinds)}")
     return from_mapping(kinds[kind], value, path)
 
 
@@ -389,7 +453,8 @@ def from_mapping(cls: type, data: Any, path: str = "") -> Any:
     names = [f.name for f in dataclasses.fields(cls) if f.init]
     prefix = f"{path}." if path else ""
     for key in data:
-        require(key in names, prefix + str(key), data[key], f"a known key: one of {names}")
+        require(isinstance(key, str) and key in names, prefix + str(key), data[key],
+                f"a known key: one of {names}")
     kwargs = {key: _coerce(data[key], hints[key], prefix + str(key)) for key in data}
     return cls(**kwargs)
 
@@ -419,21 +484,152 @@ def to_dict(cfg: Any) -> Any:
 def config_path(name: str) -> Path:
     """Resolve a config name (``paper_3d``) or path to a YAML file."""
     path = Path(name)
-    if path.suffix in (".yaml", ".yml") and path.exists():
+    if path.suffix in (".yaml", ".yml") and path.is_file():
         return path
-    bundled = importlib.resources.files("configs") / f"{name}.yaml"
-    if bundled.is_file():
-        return Path(str(bundled))
+    if "/" not in name and "\\" not in name and name not in ("", ".", ".."):
+        bundled = importlib.resources.files("configs") / f"{name}.yaml"
+        if bundled.is_file():
+            return Path(str(bundled))
     available = sorted(p.name[:-5] for p in importlib.resources.files("configs").iterdir()
                        if p.name.endswith(".yaml"))
     raise ConfigError("config", name, f"an existing .yaml path or a bundled name: {available}")
 
 
+# --------------------------------------------------------------------------------------------
+# YAML: strict, bounded
+# --------------------------------------------------------------------------------------------
+# YAML 1.1 (PyYAML) reads ``1e-2`` and ``1e5`` as strings: its float needs a dot and a signed
+# exponent. People write them as numbers, so floats resolve as in YAML 1.2: a dot or an
+# exponent (sign optional). Plain integers keep resolving as ints (the int resolver follows).
+_FLOAT = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*(?:[eE][-+]?[0-9]+)?|[eE][-+]?[0-9]+)
+    |[-+]?\.[0-9][0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X)
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader plus: duplicate keys are errors, YAML 1.2 floats, bounded nesting depth.
+
+    Alias expansion is bounded separately (:func:`_check_aliases`) on the composed graph,
+    before anything is constructed.
+    """
+
+    yaml_implicit_resolvers = {
+        first: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:float"]
+        for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
+
+    def __init__(self, stream: str, name: str) -> None:
+        super().__init__(stream)
+        self.name = name
+        self.depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        # the composer recurses once per nesting level: 20,000 levels overflow the stack
+        self.depth += 1
+        try:
+            if self.depth > MAX_DEPTH:
+                mark = self.peek_event().start_mark
+                raise ConfigError(f"{self.name}: line {mark.line + 1}", "<nested too deep>",
+                                  f"at most {MAX_DEPTH} levels of nested lists/mappings")
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue  # "<<" merges: later keys override merged ones (YAML spec)
+                key = self.construct_object(key_node, deep=True)
+                line = key_node.start_mark.line + 1
+                try:
+                    first = seen.get(key)
+                except TypeError:  # an unhashable key: SafeLoader reports it below
+                    continue
+                if first is not None:
+                    raise ConfigError(f"{self.name}: line {line}", key,
+                                      f"unique keys in a mapping; {abbreviate(key)} is "
+                                      f"already set on line {first}")
+                seen[key] = line
+        return super().construct_mapping(node, deep=deep)
+
+
+for _first in "-+0123456789.":
+    _StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, [_first])
+# the float resolver must come before the int one for each first character (as in PyYAML),
+# otherwise "1.5" would be tried as int first; int's regex rejects a dot, so order only
+# matters for clarity, but keep float first as SafeLoader does
+for _first, _resolvers in _StrictLoader.yaml_implicit_resolvers.items():
+    _resolvers.sort(key=lambda r: r[0] != "tag:yaml.org,2002:float")
+
+
+def _check_aliases(node: Any, name: str) -> None:
+    """Refuse a composed YAML graph whose aliases expand to more than MAX_ALIAS_NODES extra
+    nodes (or that is recursive), in time linear in the file's size."""
+    sizes: dict[int, float] = {}
+
+    def size(n: Any) -> float:
+        key = id(n)
+        if key in sizes:
+            return sizes[key]
+        sizes[key] = math.inf  # seen again while being counted: a recursive alias
+        if isinstance(n, yaml.SequenceNode):
+            total = 1 + sum(size(c) for c in n.value)
+        elif isinstance(n, yaml.MappingNode):
+            total = 1 + sum(size(k) + size(v) for k, v in n.value)
+        else:
+            total = 1
+        sizes[key] = total
+        return total
+
+    expanded = size(node)
+    extra = expanded - len(sizes)
+    if extra > MAX_ALIAS_NODES:
+        much = "infinitely many (recursive)" if math.isinf(extra) else f"{extra:.3g}"
+        raise ConfigError(name, "<YAML anchors and aliases>",
+                          f"aliases that expand to at most {MAX_ALIAS_NODES} extra values; "
+                          f"these expand to {much}")
+
+
+def parse_yaml(text: str, name: str = "<string>") -> Any:
+    """Parse YAML text strictly (see :class:`_StrictLoader`); errors name ``name`` and line."""
+    loader = _StrictLoader(text, name)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_aliases(node, name)
+        return loader.construct_document(node)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None) or getattr(err, "context_mark", None)
+        where = f"{name}: line {mark.line + 1}" if mark is not None else name
+        problem = getattr(err, "problem", None) or str(err)
+        raise ConfigError(where, "<invalid YAML>", f"valid YAML ({problem})") from None
+    finally:
+        loader.dispose()
+
+
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping (empty file -> {})."""
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh) or {}
-    require(isinstance(data, Mapping), str(path), type(data).__name__, "a YAML mapping")
+    """Read a YAML mapping (empty file -> {}): UTF-8, strict (see :func:`parse_yaml`)."""
+    name = str(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_YAML_BYTES + 1)
+    except OSError as err:
+        raise ConfigError(name, "<unreadable>", f"a readable YAML file ({err.strerror})") from None
+    require(len(raw) <= MAX_YAML_BYTES, name, f"<more than {MAX_YAML_BYTES} bytes>",
+            f"a YAML file of at most {MAX_YAML_BYTES} bytes")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = raw[: err.start].count(b"\n") + 1
+        raise ConfigError(f"{name}: line {line}", raw[err.start: err.start + 8],
+                          f"UTF-8 text (byte {err.start} is not)") from None
+    data = parse_yaml(text, name) or {}
+    require(isinstance(data, Mapping), name, type(data).__name__, "a YAML mapping")
     return dict(data)
 
 
@@ -448,8 +644,10 @@ def load_config(config: str | Path | Mapping[str, Any] | Config = "paper_3d",
         data = to_dict(config)
     elif isinstance(config, Mapping):
         data = dict(config)
-    else:
+    elif isinstance(config, (str, Path)):
         data = read_yaml(config_path(str(config)))
+    else:
+        raise ConfigError("config", config, "a bundled name, a YAML path, a mapping or a Config")
     data = _merge(data, overrides)
     if isinstance(data.get("disturbance"), Mapping):  # one term may be written without a list
         data["disturbance"] = [data["disturbance"]]
@@ -461,59 +659,259 @@ def load_config(config: str | Path | Mapping[str, Any] | Config = "paper_3d",
 # --------------------------------------------------------------------------------------------
 # Validation (the paper's Assumptions 1-3 and the numeric constraints)
 # --------------------------------------------------------------------------------------------
-def _check_vector(value: Vector, n: int, field_name: str, positive: bool) -> None:
-    if isinstance(value, tuple):
-        require(len(value) == n, field_name, value, f"a number or a list of {n} numbers")
-        values = value
-    else:
-        values = (value,)
-    bad = [v for v in values if not (v > 0 if positive else v == v and abs(v) < float("inf"))]
-    require(not bad, field_name, value, "positive numbers" if positive else "finite numbers")
+# Physical ranges. Every float of a config is finite and inside its range, so that no
+# accepted config can overflow to inf/NaN in an episode: positions stay below ~1e6 m, speeds
+# and accelerations below ~1e4, and products with reward weights far below float64's 1e308
+# (the float32 observation Box is bounded by position_bound <= 1e7). The ranges are wide: they
+# exclude no vehicle, ocean or simulation anyone runs. docs/GUIDE.md lists them.
+# Each entry: (low, high, unit, low end open). Keys are dotted fields with list indices
+# dropped ("disturbance.sigma" covers disturbance[2].sigma); "*" covers every field below.
+POSITION = 1e6  # m: positions, centres, starts, offsets
+SPEED = 1e4  # m/s: initial velocities
+ACCEL = 1e4  # m/s^2: tau_max, disturbance magnitudes
+LEADER_SPEED = 100.0  # m/s, leader climb/speed/velocity; rad/s for its rate
+TIME = 1e6  # s: periods, correlation times
+WEIGHT = 1e6  # reward weights
+MAX_CYCLES = 10**9
+MAX_VEHICLES = 10**6  # a hard cap before the memory estimate (which is then the real bound)
+
+RANGES: dict[str, tuple[float, float, str, bool]] = {
+    "dt": (0.0, 1.0, "s", True),
+    "collision_radius": (0.0, 1e3, "m", True),
+    "safety_radius": (0.0, 1e4, "m (and r_s > 2 r_c)", True),
+    "tau_max": (0.0, ACCEL, "m/s^2", True),
+    "initial.positions": (-POSITION, POSITION, "m", False),
+    "initial.velocities": (-SPEED, SPEED, "m/s", False),
+    "initial.spread": (0.0, 1e5, "m", False),
+    "initial.noise": (0.0, 1e4, "m", False),
+    "initial.min_separation": (0.0, 1e4, "m", False),
+    "graph.adjacency": (0.0, 1.0, "(0/1 flags)", False),
+    "graph.radius": (0.0, 10.0, "(unit-square distance)", True),
+    "formation.offsets": (-POSITION, POSITION, "m", False),
+    "formation.scale": (0.0, 1e5, "", True),
+    "reward.*": (0.0, WEIGHT, "(a weight)", False),
+    "observation.position_bound": (0.0, 1e7, "m", True),
+    "observation.velocity_bound": (0.0, 1e5, "m/s", True),
+    "plant.model_error": (0.0, 0.999999, "(relative)", False),
+    "plant.current": (-10.0, 10.0, "m/s", False),
+    "plant.max_pitch": (0.0, 1.5, "rad", True),
+    "plant.vehicle.*": (-1e6, 1e6, "(SI units)", False),
+    "leader.radius": (0.0, 1e5, "m", True),
+    "leader.rate": (-LEADER_SPEED, LEADER_SPEED, "rad/s", False),
+    "leader.climb": (-LEADER_SPEED, LEADER_SPEED, "m/s", False),
+    "leader.center": (-POSITION, POSITION, "m", False),
+    "leader.start": (-POSITION, POSITION, "m", False),
+    "leader.velocity": (-LEADER_SPEED, LEADER_SPEED, "m/s", False),
+    "leader.speed": (-LEADER_SPEED, LEADER_SPEED, "m/s", False),
+    "leader.amplitude": (-1e5, 1e5, "m", False),
+    "leader.period": (0.0, TIME, "s", True),
+    "disturbance.scale": (-ACCEL, ACCEL, "", False),
+    "disturbance.mean": (-ACCEL, ACCEL, "m/s^2", False),
+    "disturbance.sigma": (0.0, ACCEL, "m/s^2", False),
+    "disturbance.tau_c": (0.0, TIME, "s", True),
+    "disturbance.amplitude": (-ACCEL, ACCEL, "m/s^2", False),
+    "disturbance.periods": (0.0, TIME, "s", True),
+    "disturbance.value": (-ACCEL, ACCEL, "m/s^2", False),
+}
+
+
+def _range_key(field_name: str) -> str | None:
+    key = re.sub(r"\[\d+\]", "", field_name)
+    if key in RANGES:
+        return key
+    head = key.rsplit(".", 1)[0] + ".*"
+    return head if head in RANGES else None
+
+
+def range_text(field_name: str) -> str:
+    """The documented range of a field, e.g. ``"(0, 1] s"`` ("" when it has none)."""
+    key = _range_key(field_name)
+    if key is None:
+        return ""
+    lo, hi, unit, lo_open = RANGES[key]
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}]" + (f" {unit}" if unit else "")
+
+
+def _in_range(value: Any, field_name: str) -> None:
+    """``value`` (a number or nested tuples of numbers) finite and inside the field's range."""
+    key = _range_key(field_name)
+    assert key is not None, field_name  # a field without a range is a bug in this module
+    lo, hi, _, lo_open = RANGES[key]
+    for entry, x in _flat(value):
+        ok = math.isfinite(x) and (x > lo if lo_open else x >= lo) and x <= hi
+        if not ok:
+            where = f" (entry {entry} is {x!r})" if entry else ""
+            what = "finite numbers" if entry else "a finite number"
+            raise ConfigError(field_name, value, f"{what} in {range_text(field_name)}{where}")
+
+
+def _flat(value: Any) -> list[tuple[str, float]]:
+    """(entry, number) of a number or nested tuples of numbers (entry "" for a scalar)."""
+    if not isinstance(value, tuple):
+        return [("", value)]
+    out: list[tuple[str, float]] = []
+    stack: list[tuple[str, Any]] = [(f"[{i}]", v) for i, v in reversed(list(enumerate(value)))]
+    while stack:
+        entry, v = stack.pop()
+        if isinstance(v, tuple):
+            stack.extend((f"{entry}[{j}]", w) for j, w in reversed(list(enumerate(v))))
+        else:
+            out.append((entry, v))
+    return out
+
+
+def _numbers(obj: Any, path: str) -> collections.abc.Iterator[tuple[str, Any, str, float]]:
+    """(dotted field, field value, entry, number) for every float in a config tree.
+
+    Numbers inside (nested) lists are reported against the list's field, with the entry
+    (``"[2][1]"``) spelled out; the ``controller`` mapping is included.
+    """
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            yield from _numbers(getattr(obj, f.name), f"{path}.{f.name}" if path else f.name)
+    elif isinstance(obj, Mapping):
+        for k, v in obj.items():
+            yield from _numbers(v, f"{path}.{k}")
+    elif isinstance(obj, (list, tuple)):
+        stack: list[tuple[str, Any]] = [(f"[{i}]", v) for i, v in enumerate(obj)]
+        while stack:  # iterative: depth is bounded on load, but stay off the C stack anyway
+            entry, v = stack.pop()
+            if isinstance(v, (list, tuple)):
+                stack.extend((f"{entry}[{j}]", w) for j, w in enumerate(v))
+            elif dataclasses.is_dataclass(v) or isinstance(v, Mapping):
+                yield from _numbers(v, path + entry)
+            elif isinstance(v, float):
+                yield path, obj, entry, v
+    elif isinstance(obj, float):
+        yield path, obj, "", obj
+
+
+def _check_finite(cfg: Config) -> None:
+    """No NaN/inf anywhere (controller and unused sections included), naming the field and
+    its documented range. Runs first, so that no later comparison ever sees a NaN."""
+    for path, value, entry, x in _numbers(cfg, ""):
+        if not math.isfinite(x):
+            rng = range_text(path)
+            what = ("finite numbers" if entry else "a finite number") + (f" in {rng}" if rng
+                                                                          else "")
+            raise ConfigError(path, value, what + (f" (entry {entry} is {x!r})" if entry else ""))
+
+
+def _rows(rows: Any, field_name: str, n_rows: int, widths: tuple[int, ...]) -> None:
+    """An explicit matrix: exactly ``n_rows`` rows, all of one width in ``widths``.
+
+    Checked here so that numpy never sees a ragged list ("inhomogeneous shape").
+    """
+    text = " or ".join(map(str, widths))
+    allowed = f"a list of {n_rows} rows (one per vehicle) of {text} numbers each"
+    require(len(rows) == n_rows, field_name, rows, allowed + f"; got {len(rows)} rows")
+    lengths = sorted({len(r) for r in rows})
+    require(len(lengths) <= 1, field_name, rows, allowed + f"; rows have lengths {lengths}")
+    require(not lengths or lengths[0] in widths, field_name, rows,
+            allowed + f"; rows have {lengths[0] if lengths else 0} numbers")
+
+
+def _seed(value: int, field_name: str) -> None:
+    require(0 <= value <= MAX_SEED, field_name, value, "an integer seed in [0, 2**64 - 1]")
 
 
 def validate(cfg: Config) -> None:
-    """Check every constraint; raise ConfigError naming the first violated field."""
+    """Check every constraint; raise ConfigError naming the first violated field.
+
+    Order matters: non-finite numbers first, then sizes and the memory estimate, then shapes
+    (so numpy never sees a ragged list), then the formation (which allocates N x N arrays).
+    """
     # imported here: formation imports config for the dataclasses
     from uuv_marl import formation
 
+    _check_finite(cfg)
     require(cfg.dim in (2, 3), "dim", cfg.dim, "2 or 3")
-    require(cfg.n_vehicles >= 1, "n_vehicles", cfg.n_vehicles, "an integer >= 1")
-    require(cfg.dt > 0 and cfg.dt < float("inf"), "dt", cfg.dt, "a finite number > 0 (s)")
-    require(cfg.max_cycles >= 1, "max_cycles", cfg.max_cycles, "an integer >= 1")
+    require(1 <= cfg.n_vehicles <= MAX_VEHICLES, "n_vehicles", cfg.n_vehicles,
+            f"an integer in [1, {MAX_VEHICLES}] (and a fleet that fits in memory)")
+    _in_range(cfg.dt, "dt")
+    require(1 <= cfg.max_cycles <= MAX_CYCLES, "max_cycles", cfg.max_cycles,
+            f"an integer in [1, {MAX_CYCLES}]")
     require(cfg.collision_radius > 0, "collision_radius", cfg.collision_radius, "r_c > 0 (m)")
+    _in_range(cfg.collision_radius, "collision_radius")
     require(cfg.safety_radius > 2 * cfg.collision_radius, "safety_radius", cfg.safety_radius,
             f"r_s > 2 r_c = {2 * cfg.collision_radius} (m)")
+    _in_range(cfg.safety_radius, "safety_radius")
     _check_vector(cfg.tau_max, cfg.n_dof, "tau_max", positive=True)
+    _in_range(cfg.tau_max, "tau_max")
+    obs = cfg.observation
+    if obs.max_neighbors is not None:
+        if cfg.n_vehicles == 1:
+            raise ConfigError("observation.max_neighbors", obs.max_neighbors,
+                              "null: a single vehicle (n_vehicles = 1) has no neighbours")
+        require(1 <= obs.max_neighbors <= cfg.n_vehicles - 1, "observation.max_neighbors",
+                obs.max_neighbors, f"null or an integer in [1, n_vehicles - 1 = "
+                f"{cfg.n_vehicles - 1}]")
+    _in_range(obs.position_bound, "observation.position_bound")
+    _in_range(obs.velocity_bound, "observation.velocity_bound")
+    check_memory(cfg)  # before anything of size N x N is allocated
     ini = cfg.initial
-    require(ini.spread >= 0, "initial.spread", ini.spread, ">= 0 (m)")
-    require(ini.noise >= 0, "initial.noise", ini.noise, ">= 0 (m)")
-    require(ini.min_separation >= 0, "initial.min_separation", ini.min_separation, ">= 0 (m)")
+    for name in ("spread", "noise", "min_separation"):
+        _in_range(getattr(ini, name), f"initial.{name}")
     if isinstance(ini.positions, str):
         require(ini.positions == "random", "initial.positions", ini.positions,
                 "'random' or an explicit list of n_vehicles rows")
     for name in ("positions", "velocities"):
         rows = getattr(ini, name)
         if isinstance(rows, tuple):  # explicit: one row of D finite numbers per vehicle
-            ok = len(rows) == cfg.n_vehicles and all(len(r) == cfg.n_dof for r in rows)
-            require(ok, f"initial.{name}", rows, f"a list of n_vehicles = {cfg.n_vehicles} "
-                    f"rows of D = {cfg.n_dof} numbers (one per vehicle)")
-            require(all(abs(x) < float("inf") for r in rows for x in r), f"initial.{name}",
-                    rows, "finite numbers")
-    formation.build(cfg)  # graph, leader access and offsets: shapes and Assumptions 1 and 3
+            _rows(rows, f"initial.{name}", cfg.n_vehicles, (cfg.n_dof,))
+            _in_range(rows, f"initial.{name}")
+    g, f = cfg.graph, cfg.formation
+    if isinstance(g.adjacency, tuple):
+        _rows(g.adjacency, "graph.adjacency", cfg.n_vehicles, (cfg.n_vehicles,))
+    _in_range(g.radius, "graph.radius")
+    _seed(g.seed, "graph.seed")
+    if isinstance(f.offsets, tuple):
+        _rows(f.offsets, "formation.offsets", cfg.n_vehicles,
+              tuple(sorted({2, cfg.n_spatial, cfg.n_dof})))
+        _in_range(f.offsets, "formation.offsets")
+    require(f.scale > 0, "formation.scale", f.scale, "> 0")
+    _in_range(f.scale, "formation.scale")
+    built = formation.build(cfg)  # graph, leader access and offsets: Assumptions 1 and 3
+    _validate_separation(cfg, built.offsets)
     _validate_leader(cfg)
     for k, term in enumerate(cfg.disturbance):
         _validate_disturbance(term, cfg.n_dof, f"disturbance[{k}]")
     for name in ("formation", "velocity", "effort", "collision", "proximity"):
         weight = getattr(cfg.reward, name)
         require(weight >= 0, f"reward.{name}", weight, "a weight >= 0")
+        _in_range(weight, f"reward.{name}")
     _validate_plant(cfg)
-    obs = cfg.observation
-    if obs.max_neighbors is not None:
-        require(1 <= obs.max_neighbors <= max(cfg.n_vehicles - 1, 1), "observation.max_neighbors",
-                obs.max_neighbors, f"null or an integer in [1, n_vehicles - 1 = "
-                f"{cfg.n_vehicles - 1}]")
-    require(obs.position_bound > 0, "observation.position_bound", obs.position_bound, "> 0 (m)")
-    require(obs.velocity_bound > 0, "observation.velocity_bound", obs.velocity_bound, "> 0 (m/s)")
+
+
+def _validate_separation(cfg: Config, offsets: Any) -> None:
+    """Refuse a ``min_separation`` that random initial positions can never satisfy.
+
+    Exact when nothing is random (formation slots with spread = noise = 0): their own
+    smallest distance. Otherwise a packing bound: N disjoint balls of diameter d must fit in
+    the box the draws can reach, enlarged by d (a necessary condition; without this check the
+    fleet fails at reset after 1000 draws).
+    """
+    ini, n, s = cfg.initial, cfg.n_vehicles, cfg.n_spatial
+    d = ini.min_separation
+    random_slots = isinstance(ini.positions, str)
+    if d == 0 or n == 1 or not (random_slots or ini.noise > 0):
+        return
+    base = np.asarray(offsets if random_slots else ini.positions, dtype=np.float64)[:, :s]
+    if random_slots and ini.spread == 0 and ini.noise == 0:
+        if n <= 2000:  # N x N x S doubles: 96 MB at the cap, skipped beyond
+            diff = base[:, None, :] - base[None, :, :]
+            dist = np.sqrt((diff ** 2).sum(-1)) + np.eye(n) * np.inf
+            require(float(dist.min()) >= d, "initial.min_separation", d,
+                    f"at most the smallest distance between formation slots, "
+                    f"{float(dist.min()):.6g} m, when initial.spread and initial.noise are 0")
+        return
+    reach = (ini.spread if random_slots else 0.0) + 4.0 * ini.noise  # noise: 4 sigma
+    side = base.max(axis=0) - base.min(axis=0) + 2 * reach + d
+    ball = math.pi ** (s / 2) / math.gamma(s / 2 + 1) * (d / 2) ** s
+    require(n * ball <= float(np.prod(side)), "initial.min_separation", d,
+            f"a separation that {n} vehicles can have within the reachable start region "
+            f"(spread {ini.spread} m, noise {ini.noise} m): {n} balls of diameter {d} m do "
+            "not fit in it")
 
 
 PLANT_KINDS = ("double_integrator", "nonlinear_5dof")
@@ -522,17 +920,24 @@ PLANT_KINDS = ("double_integrator", "nonlinear_5dof")
 def _validate_plant(cfg: Config) -> None:
     plant = cfg.plant
     require(plant.kind in PLANT_KINDS, "plant.kind", plant.kind, f"one of {PLANT_KINDS}")
-    if plant.kind == "double_integrator":
-        return
-    require(cfg.dim == 3, "plant.kind", plant.kind, "nonlinear_5dof only with dim: 3")
-    plant.vehicle.validate(prefix="plant.vehicle.")
+    # checked for both kinds: a field the double integrator ignores must still be sane, so a
+    # config does not turn invalid when only plant.kind changes
+    _seed(plant.model_error_seed, "plant.model_error_seed")
+    require(1 <= plant.substeps <= 1000, "plant.substeps", plant.substeps,
+            "an integer in [1, 1000]")
     require(0 <= plant.model_error < 1, "plant.model_error", plant.model_error,
             "a relative error in [0, 1)")
     require(len(plant.current) == 3, "plant.current", plant.current,
             "3 numbers: an earth-frame current (m/s)")
-    require(plant.substeps >= 1, "plant.substeps", plant.substeps, "an integer >= 1")
+    _in_range(plant.current, "plant.current")
     require(0 < plant.max_pitch < 1.5, "plant.max_pitch", plant.max_pitch,
             "a pitch envelope in (0, 1.5) rad (J(η) is singular at ±π/2)")
+    if plant.kind == "double_integrator":
+        return
+    require(cfg.dim == 3, "plant.kind", plant.kind, "nonlinear_5dof only with dim: 3")
+    plant.vehicle.validate(prefix="plant.vehicle.")
+    for fld in dataclasses.fields(plant.vehicle):  # magnitudes: keep the forces far from inf
+        _in_range(getattr(plant.vehicle, fld.name), f"plant.vehicle.{fld.name}")
 
 
 def _validate_leader(cfg: Config) -> None:
@@ -544,6 +949,19 @@ def _validate_leader(cfg: Config) -> None:
     for name in ("radius", "period"):
         if hasattr(leader, name):
             require(getattr(leader, name) > 0, f"leader.{name}", getattr(leader, name), "> 0")
+    for fld in dataclasses.fields(leader):
+        if fld.name != "kind":
+            _in_range(getattr(leader, fld.name), f"leader.{fld.name}")
+
+
+def _check_vector(value: Vector, n: int, field_name: str, positive: bool) -> None:
+    if isinstance(value, tuple):
+        require(len(value) == n, field_name, value, f"a number or a list of {n} numbers")
+        values = value
+    else:
+        values = (value,)
+    bad = [v for v in values if not (v > 0 if positive else v == v and abs(v) < float("inf"))]
+    require(not bad, field_name, value, "positive numbers" if positive else "finite numbers")
 
 
 def _validate_disturbance(term: DisturbanceTerm, n_dof: int, path: str) -> None:
@@ -562,6 +980,64 @@ def _validate_disturbance(term: DisturbanceTerm, n_dof: int, path: str) -> None:
                     f"a number or one per period ({len(term.periods)})")
     elif isinstance(term, ConstantDisturbance):
         _check_vector(term.value, n_dof, f"{path}.value", positive=False)
-    elif isinstance(term, PaperDisturbance):
-        require(term.scale == term.scale and abs(term.scale) < float("inf"), f"{path}.scale",
-                term.scale, "a finite number")
+    for fld in dataclasses.fields(term):  # every float of every kind inside its range
+        value = getattr(term, fld.name)
+        if fld.name != "kind" and not isinstance(value, bool):
+            _in_range(value, f"{path}.{fld.name}")
+
+
+# --------------------------------------------------------------------------------------------
+# Memory: refuse a fleet that cannot fit before allocating it
+# --------------------------------------------------------------------------------------------
+# Peak bytes of FormationVectorEnv(cfg, B): reset + steps, measured with tracemalloc
+# (N = 200..1600, K = 4 and N - 1, B = 1, 2) and rounded up: a per-copy term in N·K (the
+# neighbour slots of the observation and of the simulator's gathers), a per-copy term in N²
+# (distances, contacts), a per-vehicle term, and a shared N² term (adjacency, Laplacian).
+BYTES_PER_SLOT = 700
+BYTES_PER_PAIR = 100
+BYTES_PER_VEHICLE = 20_000
+BYTES_PER_SHARED_PAIR = 60
+MEMORY_ENV = "UUV_MARL_MEMORY_LIMIT_GB"
+
+
+def memory_estimate(cfg: Config, copies: int = 1) -> float:
+    """Estimated peak bytes of ``copies`` batched copies of ``cfg``'s fleet (sim + obs)."""
+    n = float(cfg.n_vehicles)  # float: no integer overflow in the products, ever
+    k = n - 1 if cfg.observation.max_neighbors is None else float(cfg.observation.max_neighbors)
+    per_copy = BYTES_PER_SLOT * n * max(k, 1.0) + BYTES_PER_PAIR * n * n + BYTES_PER_VEHICLE * n
+    return copies * per_copy + BYTES_PER_SHARED_PAIR * n * n
+
+
+def memory_limit() -> float:
+    """Bytes a config may need: ``$UUV_MARL_MEMORY_LIMIT_GB`` GiB, else 80 % of the RAM."""
+    env = os.environ.get(MEMORY_ENV)
+    if env:
+        try:
+            gb = float(env)
+        except ValueError:
+            gb = math.nan
+        require(math.isfinite(gb) and gb > 0, MEMORY_ENV, env, "a number of GiB > 0")
+        return gb * 2**30
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not POSIX: assume a 16 GiB machine
+        total = 16 * 2**30
+    return 0.8 * total
+
+
+def check_memory(cfg: Config, copies: int = 1) -> None:
+    """Raise ConfigError (field ``n_vehicles``) when the estimate exceeds :func:`memory_limit`.
+
+    ``load_config`` checks one copy; batched users (vector env, training, evaluation) call it
+    with their number of copies.
+    """
+    need, limit = memory_estimate(cfg, copies), memory_limit()
+    if need > limit:
+        slots = cfg.observation.max_neighbors
+        raise ConfigError(
+            "n_vehicles", cfg.n_vehicles,
+            f"a fleet that fits in memory: {copies} cop{'y' if copies == 1 else 'ies'} of "
+            f"{cfg.n_vehicles} vehicles with {'N - 1' if slots is None else slots} neighbour "
+            f"slots need about {need / 2**30:.3g} GiB; the limit is {limit / 2**30:.3g} GiB "
+            f"(lower n_vehicles or copies, set observation.max_neighbors, or raise "
+            f"${MEMORY_ENV})")

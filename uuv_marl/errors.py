@@ -1,22 +1,66 @@
 """Exceptions raised by uuv_marl.
 
 Every error names the field (or agent), the value it got and what is allowed, so a user
-can fix the input without reading the source.
+can fix the input without reading the source. Messages are bounded in length: the value is
+abbreviated (:func:`abbreviate`) without ever building its full ``repr``, because a hostile
+input (a YAML alias bomb, a million-row matrix) would otherwise make a message of megabytes.
 """
 
 from __future__ import annotations
 
+import reprlib
 from typing import Any
+
+#: longest value / field / allowed text in a message (characters); the message is then at
+#: most about MAX_FIELD + MAX_VALUE + MAX_ALLOWED + 20 characters long
+MAX_VALUE = 200
+MAX_FIELD = 200
+MAX_ALLOWED = 600
+
+_REPR = reprlib.Repr()
+# reprlib stops descending and listing early, so its cost is bounded by these limits, not by
+# the size of the value (the point: a shared-reference DAG of 2**40 leaves is cheap to show)
+_REPR.maxlevel = 3
+_REPR.maxtuple = _REPR.maxlist = _REPR.maxdict = _REPR.maxset = 8
+_REPR.maxstring = _REPR.maxother = 80
+_REPR.maxlong = 40
+
+
+def _cut(text: str, limit: int) -> str:
+    """``text`` itself, or its head and tail around an ellipsis, at most ``limit`` characters."""
+    if len(text) <= limit:
+        return text
+    keep = limit - 5
+    return f"{text[: keep - keep // 3]} ... {text[-(keep // 3):]}"
+
+
+def abbreviate(value: Any, limit: int = MAX_VALUE) -> str:
+    """A ``repr`` of ``value`` at most ``limit`` characters long, cheap for any size of value."""
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # a hostile __repr__ must not hide the real error
+        text = f"<{type(value).__name__}>"
+    return _cut(text, limit)
 
 
 class ConfigError(ValueError):
-    """A configuration value is invalid: names the field, the value and what is allowed."""
+    """A configuration value is invalid: names the field, the value and what is allowed.
+
+    ``field``, ``value`` and ``allowed`` are kept as given (tests and callers inspect them);
+    only the message abbreviates them.
+    """
 
     def __init__(self, field: str, value: Any, allowed: str) -> None:
         self.field = field
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{field}: got {value!r}; allowed: {allowed}")
+        super().__init__(f"{_cut(str(field), MAX_FIELD)}: got {abbreviate(value)}; "
+                         f"allowed: {_cut(str(allowed), MAX_ALLOWED)}")
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Exceptions pickle as cls(*self.args) by default, which would pass the message as the
+        # field; keep the three parts so errors cross process boundaries (Ray, multiprocessing)
+        return (type(self), (self.field, self.value, self.allowed))
 
 
 def require(condition: bool, field: str, value: Any, allowed: str) -> None:

@@ -1,17 +1,54 @@
-"""Atomic file writes: results and checkpoints are never left half-written.
+"""Safe artifacts: atomic writes with ordinary permissions, strict JSON, early path checks.
 
-The data goes to a temporary file in the destination folder, is flushed and fsynced, and then
-replaces the destination with ``os.replace`` (atomic on POSIX and Windows).
+Atomic writes: the data goes to a temporary file in the destination folder, is flushed and
+fsynced, and then replaces the destination with ``os.replace`` (atomic on POSIX and Windows).
+The temporary file is created by ``tempfile.mkstemp``, which makes it mode 0600; before the
+replace it gets the mode an ordinary ``open()`` would give (``0666 & ~umask``, 0644 under the
+usual umask 022) or, when the destination already exists, the destination's own mode, so
+results, figures and checkpoints can be shared exactly as if they had been written directly.
+
+Strict JSON: :func:`strict_json` never writes ``NaN`` / ``Infinity`` (not JSON; many parsers
+reject them); a non-finite number becomes ``null`` and its dotted path is listed with its
+meaning (``"inf"``, ``"-inf"``, ``"nan"``) under the top-level key ``"non_finite"``.
+
+Path checks: :func:`check_output_file` / :func:`check_output_dir` let a script refuse an
+unwritable ``--out`` / ``--json`` before it spends minutes on the work, naming the user's path.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
+import math
 import os
+import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
+
+from uuv_marl.errors import ConfigError
+
+
+def _umask() -> int:
+    """The process umask, read without changing it where the OS allows (Linux /proc)."""
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    # elsewhere the only portable way is to set and restore it (a short, harmless window)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _target_mode(path: Path) -> int:
+    """The permission bits ``path`` should get: its current ones, else 0666 & ~umask."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~_umask()
 
 
 @contextlib.contextmanager
@@ -19,18 +56,26 @@ def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = "utf-8
                 ) -> Iterator[IO]:
     """Open a temporary file that atomically replaces ``path`` when the block exits cleanly.
 
-    On an exception the temporary file is removed and ``path`` is left untouched.
+    On an exception the temporary file is removed and ``path`` is left untouched. An OSError
+    names ``path`` (the user's path), not the temporary file.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as err:
+        raise OSError(err.errno, f"cannot write {path}: {err.strerror}") from err
     binary = "b" in mode
     try:
         with os.fdopen(fd, mode, encoding=None if binary else encoding) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        os.chmod(tmp, _target_mode(path))
+        try:
+            os.replace(tmp, path)
+        except OSError as err:  # e.g. path is a directory: say so with the user's path
+            raise OSError(err.errno, f"cannot write {path}: {err.strerror}") from err
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -47,3 +92,95 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically."""
     with atomic_open(path, "wb") as fh:
         fh.write(data)
+
+
+# ------------------------------------------------------------------------------- strict JSON
+def nonfinite_token(x: float) -> str:
+    """``"inf"``, ``"-inf"`` or ``"nan"``: how CSV files and the ``non_finite`` map spell it."""
+    return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+
+
+def finite_or_none(obj: Any, path: str = "", flags: dict[str, str] | None = None) -> Any:
+    """A copy of ``obj`` (mappings, lists, numbers) with non-finite floats replaced by None.
+
+    Each replaced value is recorded in ``flags`` as ``{dotted.path[i]: "inf" | "-inf" |
+    "nan"}``. numpy scalars and arrays become plain Python numbers and lists.
+    """
+    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):  # numpy scalar / array
+        obj = obj.tolist()
+    if isinstance(obj, float):
+        if math.isfinite(obj):
+            return obj
+        if flags is not None:
+            flags[path or "."] = nonfinite_token(obj)
+        return None
+    if isinstance(obj, Mapping):
+        return {str(k): finite_or_none(v, f"{path}.{k}" if path else str(k), flags)
+                for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_or_none(v, f"{path}[{i}]", flags) for i, v in enumerate(obj)]
+    return obj
+
+
+def strict_json(obj: Mapping[str, Any], indent: int | None = 1) -> str:
+    """Strict JSON text of a mapping: non-finite numbers are null, listed in ``non_finite``.
+
+    ``json.loads`` with ``parse_constant`` left alone, JavaScript's ``JSON.parse`` and every
+    other standard parser read the result; ``allow_nan=False`` guarantees it.
+    """
+    flags: dict[str, str] = {}
+    clean = finite_or_none(obj, "", flags)
+    if flags:
+        clean["non_finite"] = flags
+    return json.dumps(clean, indent=indent, allow_nan=False)
+
+
+def csv_value(x: Any) -> Any:
+    """A CSV cell: a non-finite float spelled ``inf`` / ``-inf`` / ``nan`` (the tokens that
+    ``float()``, numpy and pandas read back), anything else unchanged."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return nonfinite_token(x)
+    return x
+
+
+# ------------------------------------------------------------------------------- path checks
+def _nearest_existing(path: Path) -> Path:
+    for parent in (path, *path.parents):
+        if parent.exists():
+            return parent
+    return Path(".")
+
+
+def _writable_dir(folder: Path) -> bool:
+    return folder.is_dir() and os.access(folder, os.W_OK | os.X_OK)
+
+
+def check_output_file(path: str | Path, option: str) -> Path:
+    """Refuse, before any work, an output file that cannot be written (ConfigError naming
+    ``option`` and the user's path): a directory, a read-only file, or a folder that cannot be
+    created or written. An existing regular file is fine (it is replaced)."""
+    path = Path(path)
+    require_msg = "a file path whose folder exists (or can be created) and is writable"
+    if path.is_dir():
+        raise ConfigError(option, str(path), f"{require_msg}; this is a directory")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ConfigError(option, str(path), f"{require_msg}; this file is not writable")
+    base = _nearest_existing(path.parent)
+    if not _writable_dir(base):
+        what = "is not a directory" if not base.is_dir() else "is not writable"
+        raise ConfigError(option, str(path), f"{require_msg}; {base} {what}")
+    return path
+
+
+def check_output_dir(path: str | Path, option: str) -> Path:
+    """Refuse, before any work, an output folder that cannot be written (ConfigError naming
+    ``option`` and the user's path): an existing file, or a non-writable place."""
+    path = Path(path)
+    require_msg = "a folder that exists (or can be created) and is writable"
+    if path.exists() and not path.is_dir():
+        raise ConfigError(option, str(path), f"{require_msg}; this is an existing file")
+    base = _nearest_existing(path)
+    if not _writable_dir(base):
+        what = "is not a directory" if not base.is_dir() else "is not writable"
+        raise ConfigError(option, str(path), f"{require_msg}; {base} {what}")
+    return path
