@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uuv_marl import disturbances, load_config
+from uuv_marl import load_config
+from uuv_marl.core import disturbances
 from uuv_marl.fleet import Fleet
 
 # --------------------------------------------------------------------------------------------
@@ -101,9 +102,9 @@ def test_step_is_exact_for_any_dt() -> None:
 def test_paper_formula_equals_section_4_1() -> None:
     t = np.linspace(0.0, 200.0, 4001)
     ref = paper_omega_reference(t)
-    np.testing.assert_allclose(disturbances.paper_formula(t, 3), ref, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(disturbances.paper_formula(np, t, 3).T, ref, rtol=0, atol=1e-15)
     # 2-D takes channels x, y, psi = paper channels 1, 2 and 5
-    np.testing.assert_allclose(disturbances.paper_formula(t, 2), ref[:, [0, 1, 4]], rtol=0,
+    np.testing.assert_allclose(disturbances.paper_formula(np, t, 2).T, ref[:, [0, 1, 4]], rtol=0,
                                atol=1e-15)
     # the cosine expansion used for the closed-form integrals below is the same function
     expansion = np.stack([sum(c * np.cos(k * t + phi) for c, k, phi in terms)
@@ -296,8 +297,8 @@ def test_per_vehicle_versus_fleet_wide_shapes(kind: str) -> None:
     for per_vehicle, n_terms in ((False, 1), (True, 6)):
         fleet = _fleet("formation_3d", batch=3, n_vehicles=6, dt=0.05,
                        disturbance=[{"kind": kind, "per_vehicle": per_vehicle}])
-        nodes = fleet.disturbance.step_nodes(fleet.t, fleet.dt, fleet.steps)
-        assert nodes.shape == (3, 3, n_terms, 5)  # Gauss nodes, copies, vehicles or 1, DOF
+        nodes = _term_nodes(fleet)
+        assert nodes.shape == (3, n_terms, 5, 3)  # Gauss nodes, vehicles or 1, DOF, copies
         omega = fleet.omega()
         assert omega.shape == (3, 6, 5)
         same = np.all(omega == omega[:, :1], axis=(0, 2))
@@ -306,7 +307,15 @@ def test_per_vehicle_versus_fleet_wide_shapes(kind: str) -> None:
         assert not np.array_equal(omega[0], omega[1])
     # deterministic terms are fleet-wide
     fleet = _fleet("formation_3d", batch=2, dt=0.05, disturbance=[{"kind": "paper"}])
-    assert fleet.disturbance.step_nodes(fleet.t, fleet.dt, fleet.steps).shape == (3, 2, 1, 5)
+    assert _term_nodes(fleet).shape == (3, 1, 5, 2)
+
+
+def _term_nodes(fleet: Fleet) -> np.ndarray:
+    """ω of the fleet's single disturbance term at the Gauss nodes of its next step."""
+    sim, st = fleet.sim, fleet.sim_state
+    (term,) = sim.terms
+    vals, _ = term.nodes(sim.xp, st.dist[0], st.t, sim.dt, st.ekey, st.steps, 0)
+    return np.stack(vals)
 
 
 # --------------------------------------------------------------------------------------------

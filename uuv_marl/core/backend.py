@@ -1,0 +1,107 @@
+"""Array backends: the namespace a core function computes with, and the few things the array
+API standard does not cover (loops that must compile, 64-bit integers on JAX, host copies).
+
+The core (:mod:`uuv_marl.core`) is written once against the Python array API standard through
+``array_api_compat``; a backend is just the namespace the arrays belong to:
+
+    =========  ======================================  =======================================
+    name       namespace                               notes
+    =========  ======================================  =======================================
+    numpy      array_api_compat.numpy                  the default; no extra dependency
+    jax        jax.numpy                               extra ``jax``; jit/vmap/scan-able;
+                                                       64-bit integers (the counter-based noise)
+                                                       need ``jax.enable_x64`` (see :func:`x64`)
+    torch      array_api_compat.torch                  extra ``rl``; CPU or CUDA tensors
+    =========  ======================================  =======================================
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import array_api_compat
+import numpy as np
+
+BACKENDS = ("numpy", "jax", "torch")
+
+
+def namespace(name: str) -> Any:
+    """The array namespace of backend ``name`` (one of ``BACKENDS``)."""
+    if name == "numpy":
+        import array_api_compat.numpy as xnp
+        return xnp
+    if name == "jax":
+        try:
+            import jax.numpy as jnp
+        except ImportError as err:  # pragma: no cover - depends on the install
+            raise ImportError("backend 'jax' needs JAX: pip install 'uuv-marl[jax]'") from err
+        return jnp
+    if name == "torch":
+        try:
+            import array_api_compat.torch as xtorch
+        except ImportError as err:  # pragma: no cover - depends on the install
+            raise ImportError("backend 'torch' needs torch: pip install 'uuv-marl[rl]'") from err
+        return xtorch
+    raise ValueError(f"backend: got {name!r}; allowed: one of {BACKENDS}")
+
+
+def name_of(xp: Any) -> str:
+    """The backend name of namespace ``xp``."""
+    if array_api_compat.is_jax_namespace(xp):
+        return "jax"
+    if array_api_compat.is_torch_namespace(xp):
+        return "torch"
+    if array_api_compat.is_numpy_namespace(xp):
+        return "numpy"
+    raise ValueError(f"namespace {xp!r} is not one of the supported backends {BACKENDS}")
+
+
+def is_jax(xp: Any) -> bool:
+    return array_api_compat.is_jax_namespace(xp)
+
+
+@contextlib.contextmanager
+def x64(xp: Any) -> Iterator[None]:
+    """Enable 64-bit types while tracing/running JAX code (no-op for numpy and torch).
+
+    The simulator's state holds int64 counters and, by default, float64 values; JAX makes them
+    32-bit unless x64 is on. Scoped, so a user's own JAX code keeps its defaults.
+    """
+    if is_jax(xp):
+        import jax
+        with jax.enable_x64(True):
+            yield
+    else:
+        yield
+
+
+def while_loop(xp: Any, cond: Callable[[Any], Any], body: Callable[[Any], Any], init: Any) -> Any:
+    """``while cond(val): val = body(val)``, compiled by ``jax.lax.while_loop`` on JAX.
+
+    ``cond`` returns a 0-d boolean array. On numpy/torch it is an ordinary Python loop.
+    """
+    if is_jax(xp):
+        import jax
+        return jax.lax.while_loop(cond, body, init)
+    val = init
+    while bool(cond(val)):
+        val = body(val)
+    return val
+
+
+def asarray(xp: Any, x: Any, dtype: Any = None, device: Any = None) -> Any:
+    """``xp.asarray`` with an optional device (ignored by numpy)."""
+    if device is None:
+        return xp.asarray(x, dtype=dtype)
+    return xp.asarray(x, dtype=dtype, device=device)
+
+
+def to_numpy(x: Any) -> np.ndarray:
+    """A host numpy array of any backend's array (a view where the backend allows)."""
+    if isinstance(x, np.ndarray):
+        return x
+    if hasattr(x, "detach"):  # torch
+        return x.detach().cpu().numpy()
+    return np.asarray(x)

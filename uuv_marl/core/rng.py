@@ -1,0 +1,64 @@
+"""Counter-based random numbers: pure functions of (key, counter, element index), any backend.
+
+SplitMix64 (Steele, Lea & Flood 2014) written on int64 arrays: multiplication, addition and
+xor wrap identically on int64 and uint64 (two's complement), and each logical right shift is an
+arithmetic shift followed by a mask, so the bits equal the uint64 algorithm on every backend,
+including torch, which has no uint64 arithmetic. Normals by Box-Muller from two 53-bit
+uniforms. Batch-last: a draw of trailing ``shape`` for keys (B,) is ``(*shape, B)``.
+
+Because a number depends only on (key, counter, index), copy i of a batch draws exactly what a
+single run with copy i's key draws (batch == singles bit for bit), and a compiled step needs no
+generator state besides the counters.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+# SplitMix64 constants as signed int64 (the same 64 bits as the usual unsigned literals)
+_GOLDEN = 0x9E3779B97F4A7C15 - (1 << 64)
+_M2 = 0xBF58476D1CE4E5B9 - (1 << 64)
+_M3 = 0x94D049BB133111EB - (1 << 64)
+_MASK = {k: (1 << (64 - k)) - 1 for k in (11, 27, 30, 31)}
+
+
+def _srl(x: Any, k: int) -> Any:
+    """Logical right shift of int64 bits by k (1 <= k < 64)."""
+    return (x >> k) & _MASK[k]
+
+
+def splitmix64(xp: Any, x: Any) -> Any:
+    """The SplitMix64 finalizer of int64 array x (bits as uint64), int64 out."""
+    x = x + xp.asarray(_GOLDEN, dtype=xp.int64)
+    x = (x ^ _srl(x, 30)) * xp.asarray(_M2, dtype=xp.int64)
+    x = (x ^ _srl(x, 27)) * xp.asarray(_M3, dtype=xp.int64)
+    return x ^ _srl(x, 31)
+
+
+def _bits(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], stream: int) -> Any:
+    size = math.prod(shape)
+    base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,)
+    idx = xp.arange(size, dtype=xp.int64)[:, None] * 2 + stream  # (size, 1)
+    return splitmix64(xp, base[None, :] + idx)  # (size, B)
+
+
+def _unit(xp: Any, bits: Any, dtype: Any) -> Any:
+    """53-bit uniforms in [0, 1) from int64 bits."""
+    return xp.astype(_srl(bits, 11), dtype) * (2.0 ** -53)
+
+
+def uniform(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
+    """Uniforms in [0, 1), ``(*shape, B)``, for int64 keys (B,) and counters (B,) or scalar."""
+    dtype = xp.float64 if dtype is None else dtype
+    u = _unit(xp, _bits(xp, key, counter, shape, 0), dtype)
+    return xp.reshape(u, tuple(shape) + (key.shape[0],))
+
+
+def normal(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
+    """Standard normals, ``(*shape, B)``, for int64 keys (B,) and counters (B,) or scalar."""
+    dtype = xp.float64 if dtype is None else dtype
+    u1 = 1.0 - _unit(xp, _bits(xp, key, counter, shape, 0), xp.float64)  # (0, 1]
+    u2 = _unit(xp, _bits(xp, key, counter, shape, 1), xp.float64)
+    z = xp.sqrt(-2.0 * xp.log(u1)) * xp.cos((2.0 * math.pi) * u2)
+    return xp.reshape(xp.astype(z, dtype), tuple(shape) + (key.shape[0],))

@@ -1,0 +1,543 @@
+"""The simulator as pure functions over explicit state, written once for numpy, JAX and torch.
+
+``Sim(cfg, xp)`` binds a validated Config to an array namespace (:mod:`uuv_marl.core.backend`):
+it precomputes the constant arrays (offsets, graph, slot indices, bounds) and exposes pure
+functions of explicit state, with no hidden state of their own:
+
+    init(keys)                     -> State      new episodes for B copies (int64 keys (B,))
+    reset(state, mask)             -> State      partial reset where mask (B,) is True
+    step(state, tau)               -> State      advance dt under physical controls (N, D, B)
+    derive(state)                  -> Derived    leader, errors, pair geometry, contacts
+    observe(state, der)            -> (N, F, B)  per-vehicle observations (uuv_marl.obs layout)
+    reward_terms(state, der)       -> dict of (N, B) per-vehicle metrics and reward terms
+    env_step(state, action)        -> StepOut    the whole RL step with same-step autoreset
+
+Layout: every array is batch-last, copies on the last axis — (N, D, B) for vehicle
+quantities, (N, N, B) for pairs, (B,) per copy — because the hot loops then run over
+contiguous copies (measured faster on CPU) and a partial reset is a plain ``xp.where(mask,
+new, old)`` broadcast on the last axis. The public views (:mod:`uuv_marl.fleet`, the envs)
+transpose to (B, N, ·); an on-device learner can consume (N, F, B) directly.
+
+Randomness: each copy has an int64 key (from its seed); episode e of a copy draws from
+``ekey = splitmix(key ^ splitmix(e))`` with counter-based draws (:mod:`uuv_marl.core.rng`), so
+every random number is a pure function of (seed, episode, step, index): a batch equals single
+runs bit for bit, and a compiled step needs no generator object.
+
+Units: positions m (angles rad), velocities m/s, τ and ω m/s^2, t s.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import array_api_compat
+import numpy as np
+
+from uuv_marl.config import Config
+from uuv_marl.core import backend, rng
+from uuv_marl.core.disturbances import build_terms, quadrature, streams
+from uuv_marl.core.leaders import leader_state
+from uuv_marl.formation import build
+from uuv_marl.obs import ObsLayout
+
+INFO_KEYS = (
+    "formation_error", "velocity_error", "collisions", "collision_events", "min_distance",
+    "reward_formation", "reward_velocity", "reward_effort", "reward_collision",
+    "reward_proximity", "out_of_envelope",
+)
+"""Per-vehicle numeric info keys, the same at reset and at every step."""
+
+MAX_START_DRAWS = 1000  # redraws of a random start until every pair is min_separation apart
+
+
+class State(NamedTuple):
+    """The explicit state of B copies (batch-last). A pytree for JAX.
+
+    p, v, tau, v_prev: (N, D, B) positions, velocities, last applied control, velocity before
+    the last step. t (B,) s; steps, key, episode, ekey (B,) int64; dist: one entry per
+    disturbance term (its random state or None); contact (N, N, B) bool; new_events (B,)
+    int64 (pairs entering contact in the last step); nu (N, 5, B) body velocities and
+    out_of_envelope (N, B) bool of the nonlinear plant (zeros for the double integrator).
+    """
+
+    p: Any
+    v: Any
+    tau: Any
+    v_prev: Any
+    t: Any
+    steps: Any
+    key: Any
+    episode: Any
+    ekey: Any
+    dist: tuple[Any, ...]
+    contact: Any
+    new_events: Any
+    nu: Any
+    out_of_envelope: Any
+
+
+class Derived(NamedTuple):
+    """Quantities derived from a State: leader p/v/a (D, B); e_p, e_v (N, D, B); rel (N, N, S,
+    B) spatial d_ij = p_i - p_j; dist (N, N, B); contact (N, N, B) bool."""
+
+    leader_p: Any
+    leader_v: Any
+    leader_a: Any
+    e_p: Any
+    e_v: Any
+    rel: Any
+    dist: Any
+    contact: Any
+
+
+class StepOut(NamedTuple):
+    """One RL step: state after autoreset; obs (N, F, B) of the new state; reward (N, B);
+    terminated, truncated, done (B,) bool; infos (N, B) per INFO_KEYS; final_obs (N, F, B)
+    the observation before autoreset (equal to obs where not done)."""
+
+    state: State
+    obs: Any
+    reward: Any
+    terminated: Any
+    truncated: Any
+    done: Any
+    infos: dict[str, Any]
+    final_obs: Any
+
+
+def _clip(xp: Any, x: Any, bound: Any) -> Any:
+    return xp.minimum(xp.maximum(x, -bound), bound)
+
+
+class Sim:
+    """Pure simulator functions of ``cfg`` on namespace ``xp`` (see the module docstring).
+
+    Args:
+        cfg: a validated Config.
+        xp: an array namespace (:func:`uuv_marl.core.backend.namespace`); default numpy.
+        dtype: the floating dtype of the state and outputs (default float64).
+        device: the device of the arrays (torch/JAX), default the backend's.
+    """
+
+    def __init__(self, cfg: Config, xp: Any = None, dtype: Any = None,
+                 device: Any = None) -> None:
+        self.xp = xp = backend.namespace("numpy") if xp is None else xp
+        self.cfg = cfg
+        self.dtype = xp.float64 if dtype is None else dtype
+        self.device = device
+        self.n, self.d, self.s, self.dim = cfg.n_vehicles, cfg.n_dof, cfg.n_spatial, cfg.dim
+        self.dt = float(cfg.dt)
+        self.formation = build(cfg)
+        self.terms = build_terms(cfg)
+        self.streams = streams(cfg)
+        self.nonlinear = cfg.plant.kind != "double_integrator"
+        if self.nonlinear and backend.name_of(xp) != "numpy":
+            raise ValueError(f"plant.kind: got {cfg.plant.kind!r} on backend "
+                             f"{backend.name_of(xp)!r}; allowed: the nonlinear plant runs on "
+                             "the numpy backend only")
+        n, d = self.n, self.d
+        k = cfg.observation.max_neighbors
+        self.layout = ObsLayout(d, self.s, max(n - 1, 0) if k is None else k)
+        self.tau_max_np = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64), (d,)).copy()
+        others = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.int64)
+        self.others_np = others.reshape(n, max(n - 1, 0))
+        self.capped = self.layout.n_slots < n - 1
+        adj = self.formation.adjacency
+        pair = np.arange(n)[:, None] * n + self.others_np  # flat (i, j) of each slot
+        link = adj.reshape(-1)[pair]
+        self.obs_low, self.obs_high = self.layout.bounds(
+            cfg.observation.velocity_bound, cfg.observation.position_bound, self.tau_max_np,
+            cfg.safety_radius, cfg.observation.velocity_bound)
+        c = self._const
+        self.offsets = c(self.formation.offsets[:, :, None])  # (N, D, 1)
+        self.theta = c(self.formation.leader_access[:, None, None])  # (N, 1, 1)
+        self.tau_max = c(self.tau_max_np[:, None])  # (D, 1)
+        self.adj_flat = c(adj.reshape(-1))
+        self.slot_pair = backend.asarray(xp, pair.reshape(-1), xp.int64, device)
+        self.slot_others = backend.asarray(xp, self.others_np.reshape(-1), xp.int64, device)
+        self.slot_link = c(link[:, :, None, None])  # (N, K, 1, 1) uncapped
+        self.linked_others = c(link[:, :, None])  # (N, N-1, 1) for the capped ordering
+        self.others_idx = backend.asarray(xp, self.others_np[:, :, None], xp.int64, device)
+        self.off_diag = backend.asarray(xp, ~np.eye(n, dtype=bool)[:, :, None], device=device)
+        self.upper = backend.asarray(xp, np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None],
+                                     device=device)
+        self.self_inf = c(np.where(np.eye(n, dtype=bool), np.inf, 0.0)[:, :, None])
+        ini = cfg.initial
+        if isinstance(ini.positions, str):  # the formation slots around the leader's start
+            xnp = backend.namespace("numpy")
+            lp = leader_state(cfg.leader, xnp.zeros(1), self.dim, xnp)[0][:, 0]
+            base = lp + self.formation.offsets
+        else:
+            base = np.broadcast_to(np.asarray(ini.positions, dtype=np.float64), (n, d))
+        self.start_base = c(np.ascontiguousarray(base)[:, :, None])  # (N, D, 1)
+        self._init_plant()
+
+    def __getstate__(self) -> dict[str, Any]:  # namespaces are modules: pickle their name
+        state = dict(self.__dict__)
+        state["xp"] = backend.name_of(self.xp)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state["xp"] = backend.namespace(state["xp"])
+        self.__dict__.update(state)
+
+    def _const(self, x: np.ndarray) -> Any:
+        return backend.asarray(self.xp, x, self.dtype, self.device)
+
+    def _init_plant(self) -> None:
+        if not self.nonlinear:
+            return
+        from uuv_marl import nonlinear
+        plant = self.cfg.plant
+        self.vehicle = plant.vehicle
+        gen = np.random.default_rng(plant.model_error_seed)
+        self.nominal = (nonlinear.model_error(plant.vehicle, plant.model_error, gen)
+                        if plant.model_error > 0 else plant.vehicle)
+        self.mass_diag = np.diag(nonlinear.mass_matrix(plant.vehicle))
+        self.current = np.asarray(plant.current, dtype=np.float64)
+
+    # ------------------------------------------------------------------ helpers
+    def zeros(self, shape: tuple[int, ...], dtype: Any = None) -> Any:
+        return self.xp.zeros(shape, dtype=self.dtype if dtype is None else dtype,
+                             device=self.device)
+
+    def _dev(self, x: Any) -> Any:
+        return array_api_compat.device(x)
+
+    # ------------------------------------------------------------------ reset
+    def init(self, keys: Any) -> State:
+        """A state of B = len(keys) copies, each at the start of its first episode.
+
+        keys: (B,) int64 copy keys (:func:`uuv_marl.fleet.seed_keys` makes them from seeds).
+        """
+        xp = self.xp
+        keys = backend.asarray(xp, keys, xp.int64, self.device)
+        b = keys.shape[0]
+        zero = self.zeros((self.n, self.d, b))
+        blank = State(
+            p=zero, v=zero, tau=zero, v_prev=zero, t=self.zeros((b,)),
+            steps=self.zeros((b,), xp.int64), key=keys, episode=self.zeros((b,), xp.int64) - 1,
+            ekey=keys, dist=tuple(None if not term.random else zero for term in self.terms),
+            contact=self.zeros((self.n, self.n, b), xp.bool),
+            new_events=self.zeros((b,), xp.int64), nu=zero,
+            out_of_envelope=self.zeros((self.n, b), xp.bool))
+        return self._start(blank)
+
+    def _start(self, state: State) -> State:
+        """Every copy of ``state`` at the start of its next episode."""
+        xp = self.xp
+        b = state.key.shape[0]
+        episode = state.episode + 1
+        ekey = rng.splitmix64(xp, state.key ^ rng.splitmix64(xp, episode))
+        p0 = self._initial_positions(ekey)
+        ini = self.cfg.initial
+        if ini.velocities is None:
+            v0 = self.zeros((self.n, self.d, b))
+        else:
+            vel = np.broadcast_to(np.asarray(ini.velocities, dtype=np.float64), (self.n, self.d))
+            v0 = xp.broadcast_to(self._const(vel[:, :, None]), (self.n, self.d, b))
+        dist = tuple(term.reset(xp, ekey, j, self.dtype)
+                     for j, term in zip(self.streams, self.terms, strict=True))
+        zero = self.zeros((self.n, self.d, b))
+        nu, oob = zero, self.zeros((self.n, b), xp.bool)
+        if self.nonlinear:
+            nu, oob = self._nonlinear_start(p0, v0)
+        new = state._replace(p=p0, v=v0, tau=zero, v_prev=v0, t=self.zeros((b,)),
+                             steps=self.zeros((b,), xp.int64), episode=episode, ekey=ekey,
+                             dist=dist, nu=nu, out_of_envelope=oob,
+                             new_events=self.zeros((b,), xp.int64))
+        return new._replace(contact=self.derive(new).contact)
+
+    def reset(self, state: State, mask: Any) -> State:
+        """Start the next episode of the copies where ``mask`` (B,) is True; others unchanged."""
+        xp = self.xp
+        mask = backend.asarray(xp, mask, xp.bool, self.device)
+        fresh = self._start(state)
+
+        def pick(new: Any, old: Any) -> Any:
+            if new is None:
+                return None
+            return xp.where(mask, new, old)
+
+        return State(*(tuple(pick(a, b) for a, b in zip(new_f, old_f, strict=True))
+                       if isinstance(new_f, tuple) else pick(new_f, old_f)
+                       for new_f, old_f in zip(fresh, state, strict=True)))
+
+    def _initial_positions(self, ekey: Any) -> Any:
+        """(N, D, B) start positions: explicit, or formation slots + uniform spread, redrawn
+        until every pair is at least ``initial.min_separation`` apart."""
+        xp, ini, n, d, s = self.xp, self.cfg.initial, self.n, self.d, self.s
+        b = ekey.shape[0]
+        base = xp.broadcast_to(self.start_base, (n, d, b))
+        random_start = isinstance(ini.positions, str) and ini.spread > 0
+        if not (random_start or ini.noise > 0):
+            return base
+
+        def trial(i: Any) -> Any:
+            counter = 2 * i - 2 * MAX_START_DRAWS  # negative: a range the steps never use
+            jitter = self.zeros((n, s, b))
+            if random_start:
+                u = rng.uniform(xp, ekey, counter, (n, s), self.dtype)
+                jitter = ini.spread * (2.0 * u - 1.0)
+            if ini.noise > 0:
+                jitter = jitter + ini.noise * rng.normal(xp, ekey, counter + 1, (n, s),
+                                                         self.dtype)
+            if s < d:
+                jitter = xp.concat([jitter, self.zeros((n, d - s, b))], axis=1)
+            return base + jitter
+
+        def ok(p: Any) -> Any:
+            if n < 2:
+                return xp.ones((b,), dtype=xp.bool, device=self.device)
+            rel = p[:, None, :s] - p[None, :, :s]
+            dist = xp.sqrt(xp.sum(rel * rel, axis=2)) + self.self_inf
+            return xp.min(xp.min(dist, axis=0), axis=0) >= ini.min_separation
+
+        first = trial(0)
+        init = (backend.asarray(xp, 1, xp.int64, self.device), first, ok(first))
+
+        def cond(val: Any) -> Any:
+            i, _, good = val
+            return xp.logical_and(i < MAX_START_DRAWS, xp.logical_not(xp.all(good)))
+
+        def body(val: Any) -> Any:
+            i, p, good = val
+            cand = trial(i)
+            p = xp.where(good, p, cand)
+            return i + 1, p, xp.logical_or(good, ok(cand))
+
+        _, p, good = backend.while_loop(xp, cond, body, init)
+        if not backend.is_jax(xp) and not bool(xp.all(good)):
+            raise ValueError(
+                f"initial.min_separation: got {ini.min_separation}; allowed: a value that "
+                f"{n} vehicles drawn with spread {ini.spread} m can satisfy "
+                f"({MAX_START_DRAWS} draws failed)")
+        return p
+
+    # ------------------------------------------------------------------ dynamics
+    def step(self, state: State, tau: Any) -> State:
+        """Advance every copy by dt under physical controls τ (N, D, B) m/s^2 (within ±τ_max).
+
+        The double integrator's exact zero-order-hold solution:
+            v(t+h) = v + h τ + ∫ω,  p(t+h) = p + h v + h²/2 τ + ∫(h - s) ω(t + s) ds
+        with the integrals from the Gauss-Legendre quadrature of the disturbance terms.
+        """
+        xp, dt = self.xp, self.dt
+        nodes: list[Any] = [0.0, 0.0, 0.0]
+        dist = []
+        for j, term in enumerate(self.terms):
+            vals, new = term.nodes(xp, state.dist[j], state.t, dt, state.ekey, state.steps,
+                                   self.streams[j])
+            nodes = [a + v for a, v in zip(nodes, vals, strict=True)]
+            dist.append(new)
+        dv, dp = quadrature(nodes, dt)
+        nu, oob = state.nu, state.out_of_envelope
+        if self.nonlinear:
+            p, v, nu, oob = self._nonlinear_step(state, tau, dv / dt)
+        else:
+            p = state.p + dt * state.v + (0.5 * dt * dt) * tau + dp
+            v = state.v + dt * tau + dv
+        steps = state.steps + 1
+        new = state._replace(p=p, v=v, tau=tau, v_prev=state.v, steps=steps,
+                             t=xp.astype(steps, self.dtype) * dt,  # no drift from additions
+                             dist=tuple(dist), nu=nu, out_of_envelope=oob)
+        contact = self.derive(new).contact
+        entered = xp.logical_and(contact, xp.logical_not(state.contact))
+        events = xp.sum(xp.astype(xp.logical_and(entered, self.upper), xp.int64), axis=(0, 1))
+        return new._replace(contact=contact, new_events=events)
+
+    def _nonlinear_start(self, p0: Any, v0: Any) -> tuple[Any, Any]:
+        from uuv_marl import nonlinear
+        eta, eta_dot = np.moveaxis(p0, -1, 1), np.moveaxis(v0, -1, 1)  # (N, B, D)
+        nu = np.moveaxis(nonlinear.earth_to_body(eta, eta_dot), 1, -1)
+        return nu, ~nonlinear.pitch_ok(eta, self.cfg.plant.max_pitch)
+
+    def _nonlinear_step(self, state: State, tau: Any, omega_mean: Any) -> tuple[Any, ...]:
+        """The 5-DOF plant under the feedback-linearizing layer, RK4, τ held over dt (numpy)."""
+        from uuv_marl import nonlinear
+        plant = self.cfg.plant
+        last = lambda x: np.moveaxis(x, -1, 1)  # noqa: E731 - (N, D, B) -> (N, B, D)
+        back = lambda x: np.ascontiguousarray(np.moveaxis(x, 1, -1))  # noqa: E731
+        a = last(tau)
+        omega_bar = self.mass_diag * np.broadcast_to(last(omega_mean), a.shape)
+        eta, nu = nonlinear.rk4_step_linearized(
+            last(state.p), last(state.nu), a, self.nominal, self.vehicle, self.dt,
+            plant.substeps, omega_bar=omega_bar, nu_c_earth=self.current,
+            nu_c_hat=self.current if plant.current_known else None,
+            tau_max=self.vehicle.tau_max if plant.thruster_limits else None)
+        v = nonlinear.body_to_earth(eta, nu)
+        oob = ~nonlinear.pitch_ok(eta, plant.max_pitch)
+        return back(eta), back(v), back(nu), oob
+
+    # ------------------------------------------------------------------ derived
+    def derive(self, state: State) -> Derived:
+        """Leader state, tracking errors, pair geometry and contacts of ``state``."""
+        xp, s = self.xp, self.s
+        lp, lv, la = leader_state(self.cfg.leader, state.t, self.dim, xp)
+        e_p = state.p - lp[None] - self.offsets
+        e_v = state.v - lv[None]
+        rel = state.p[:, None, :s] - state.p[None, :, :s]  # (N, N, S, B)
+        dist = xp.sqrt(xp.sum(rel * rel, axis=2))
+        contact = xp.logical_and(dist <= 2.0 * self.cfg.collision_radius, self.off_diag)
+        return Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
+
+    def slot_indices(self, der: Derived) -> Any:
+        """(N, K, B) int64 index j of the vehicle in each observation slot (capped K only:
+        linked vehicles first, then the nearest, stable for ties)."""
+        xp, n = self.xp, self.n
+        d = xp.take(xp.reshape(der.dist, (n * n, -1)), self.slot_pair, axis=0)
+        key = xp.reshape(d, (n, n - 1, -1)) - 1e12 * self.linked_others
+        order = xp.argsort(key, axis=1, stable=True)[:, : self.layout.n_slots]
+        return xp.take_along_axis(xp.broadcast_to(self.others_idx, key.shape), order, axis=1)
+
+    # ------------------------------------------------------------------ observation
+    def observe(self, state: State, der: Derived) -> Any:
+        """Per-vehicle observations (N, F, B) in ``self.dtype``, inside the Box bounds.
+
+        Sources are clipped to the sensor range before they are combined, so every entry lies
+        in the Box without a final clip. Layout: :mod:`uuv_marl.obs`.
+        """
+        xp, n, k = self.xp, self.n, self.layout.n_slots
+        b = state.t.shape[0]
+        ocfg = self.cfg.observation
+        pb, vb = ocfg.position_bound, ocfg.velocity_bound
+        e_p, e_v = _clip(xp, der.e_p, pb), _clip(xp, der.e_v, vb)
+        theta = self.theta
+        head = [
+            _clip(xp, state.v, vb), _clip(xp, state.tau, self.tau_max),
+            xp.broadcast_to(theta, (n, 1, b)), theta * e_p, theta * e_v,
+            theta * _clip(xp, der.leader_a, vb)[None],
+        ]
+        if not k:
+            return xp.concat(head, axis=1)
+        if self.capped:
+            j = self.slot_indices(der)  # (N, K, B)
+            pair = xp.arange(n, dtype=xp.int64, device=self.device)[:, None, None] * n + j
+            flat = xp.reshape(pair, (n * k, 1, b))
+            link = xp.reshape(xp.take(self.adj_flat, xp.reshape(pair, (-1,)), axis=0),
+                              (n, k, 1, b))
+
+            def gather(x: Any) -> Any:  # x (N, F, B) -> (N, K, F, B) at the slots' j
+                idx = xp.reshape(j, (n * k, 1, b))
+                return xp.reshape(xp.take_along_axis(x, idx, axis=0), (n, k, x.shape[1], b))
+
+            def gather_pair(x: Any) -> Any:  # x (N*N, F, B) -> (N, K, F, B)
+                return xp.reshape(xp.take_along_axis(x, flat, axis=0), (n, k, x.shape[1], b))
+        else:
+            link = self.slot_link
+
+            def gather(x: Any) -> Any:
+                return xp.reshape(xp.take(x, self.slot_others, axis=0), (n, k, x.shape[1], b))
+
+            def gather_pair(x: Any) -> Any:
+                return xp.reshape(xp.take(x, self.slot_pair, axis=0), (n, k, x.shape[1], b))
+
+        rpe = (e_p[:, None] - gather(e_p)) * link
+        rve = (e_v[:, None] - gather(e_v)) * link
+        dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
+        near = xp.astype(dist <= self.cfg.safety_radius, self.dtype)
+        rel = gather_pair(xp.reshape(der.rel, (n * n, self.s, b))) * near
+        slots = xp.concat([xp.broadcast_to(link, (n, k, 1, b)), rpe, rve, near, rel], axis=2)
+        return xp.concat(head + [xp.reshape(slots, (n, k * self.layout.slot_size, b))], axis=1)
+
+    # ------------------------------------------------------------------ reward
+    def reward_terms(self, state: State, der: Derived) -> dict[str, Any]:
+        """Per-vehicle metrics and weighted reward terms, each (N, B) (INFO_KEYS).
+
+        formation/velocity error ‖e_p‖, ‖e_v‖ (all D channels, as the paper); collisions c_i
+        the vehicles in contact with i; collision_events the fleet's pairs entering contact this
+        step (the same for every vehicle); min_distance to the nearest other vehicle (capped at
+        position_bound); rewards -w_f‖e_p‖, -w_v‖e_v‖, -w_u‖τ/τ_max‖², -w_c c_i, -w_p h_i.
+        """
+        xp, w, cfg = self.xp, self.cfg.reward, self.cfg
+        n, b = self.n, state.t.shape[0]
+        form = xp.sqrt(xp.sum(der.e_p * der.e_p, axis=1))
+        vel = xp.sqrt(xp.sum(der.e_v * der.e_v, axis=1))
+        u = state.tau / self.tau_max
+        effort = xp.sum(u * u, axis=1)
+        coll = xp.astype(xp.sum(xp.astype(der.contact, xp.int64), axis=1), self.dtype)
+        masked = der.dist + self.self_inf
+        pb = cfg.observation.position_bound
+        min_d = xp.minimum(xp.min(masked, axis=1), pb) if n > 1 else \
+            xp.full((n, b), pb, dtype=self.dtype, device=self.device)
+        events = xp.broadcast_to(xp.astype(state.new_events, self.dtype)[None], (n, b))
+        if w.proximity:  # hinge inside the safety radius: 0 at r_s, 1 at contact (2 r_c)
+            r_s, r_c = cfg.safety_radius, cfg.collision_radius
+            hinge = xp.clip((r_s - masked) / (r_s - 2 * r_c), 0.0, 1.0)
+            prox = -w.proximity * xp.sum(hinge, axis=1)
+        else:
+            prox = self.zeros((n, b))
+        return {
+            "formation_error": form,
+            "velocity_error": vel,
+            "collisions": coll,
+            "collision_events": events,
+            "min_distance": min_d,
+            "reward_formation": -w.formation * form,
+            "reward_velocity": -w.velocity * vel,
+            "reward_effort": -w.effort * effort,
+            "reward_collision": -w.collision * coll,
+            "reward_proximity": prox,
+            "out_of_envelope": xp.astype(state.out_of_envelope, self.dtype),
+        }
+
+    @staticmethod
+    def total_reward(terms: dict[str, Any]) -> Any:
+        """r = the sum of the weighted terms."""
+        return (terms["reward_formation"] + terms["reward_velocity"] + terms["reward_effort"]
+                + terms["reward_collision"] + terms["reward_proximity"])
+
+    def terminated(self, state: State, der: Derived | None = None) -> Any:
+        """(B,) bool: a vehicle left the pitch envelope, or (terminate_on_collision) a contact."""
+        xp = self.xp
+        ended = xp.any(state.out_of_envelope, axis=0)
+        if self.cfg.terminate_on_collision:
+            ended = xp.logical_or(ended, xp.any(state.contact, axis=(0, 1)))
+        return ended
+
+    def truncated(self, state: State) -> Any:
+        """(B,) bool: the episode reached max_cycles."""
+        return state.steps >= self.cfg.max_cycles
+
+    # ------------------------------------------------------------------ the RL step
+    def scale_action(self, action: Any) -> Any:
+        """Normalized actions (N, D, B) -> τ = τ_max ⊙ clip(a, -1, 1)."""
+        return self.xp.clip(action, -1.0, 1.0) * self.tau_max
+
+    def env_step(self, state: State, action: Any) -> StepOut:
+        """Step under normalized actions (N, D, B), score, observe, autoreset ended copies.
+
+        Ended copies start their next episode in the same call; ``final_obs`` holds their
+        last observation. Pure: on JAX this whole function jits into one program.
+        """
+        xp = self.xp
+        state = self.step(state, self.scale_action(action))
+        der = self.derive(state)
+        terms = self.reward_terms(state, der)
+        reward = self.total_reward(terms)
+        terminated = self.terminated(state, der)
+        truncated = xp.logical_and(self.truncated(state), xp.logical_not(terminated))
+        done = xp.logical_or(terminated, truncated)
+        final = self.observe(state, der)
+
+        def restart(st: State) -> tuple[State, Any]:
+            st = self.reset(st, done)
+            return st, self.observe(st, self.derive(st))
+
+        if backend.is_jax(xp):
+            import jax
+            state, obs = jax.lax.cond(xp.any(done), restart, lambda st: (st, final), state)
+        elif bool(xp.any(done)):
+            state, obs = restart(state)
+        else:
+            obs = final
+        return StepOut(state, obs, reward, terminated, truncated, done, terms, final)
+
+
+def initial_keys(seeds: Any) -> np.ndarray:
+    """(B,) int64 copy keys from a list of B ``np.random.SeedSequence``."""
+    return np.array([s.generate_state(1, np.uint64)[0] for s in seeds],
+                    dtype=np.uint64).view(np.int64)
+
+
+__all__ = ["INFO_KEYS", "Derived", "Sim", "State", "StepOut", "initial_keys"]
