@@ -21,6 +21,17 @@ Variants (``VARIANTS``):
     apf        none (v̂ = 0)                   APF
     none       none                           none (consensus only)
     =========  ============================  =========================
+
+Pure functional form, for compiled closed loops (numpy, JAX under ``jax.jit``, torch)::
+
+    params = controller_params(cfg, variant)          # frozen, hashable: static for jax.jit
+    state = init_state(params, obs)                   # obs (B, N, obs_dim), any namespace
+    state, action, estimate = act(params, state, obs, fresh)   # fresh (B,) bool or None
+
+``fresh[b]`` marks a copy that just reset: its observer restarts from ``init`` at this
+observation (as :class:`FormationController` does after ``reset(mask=...)``); pass all True at
+the first step after :func:`init_state`. :class:`FormationController` is a thin stateful
+wrapper around these functions.
 """
 
 from __future__ import annotations
@@ -29,15 +40,28 @@ import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Union
 
+import array_api_compat
 import numpy as np
 
-from baselines.law import APF, Gains, avoidance, check_apf, consensus
-from baselines.observers import NDOParams, SMDOParams, SuperTwistingParams
+from baselines.law import APF, Gains, avoidance, check_apf, consensus, feedforward, normalize
+from baselines.observers import (
+    NDOParams,
+    NDOState,
+    ObserverParams,
+    SMDOParams,
+    SMDOState,
+    STOState,
+    SuperTwistingParams,
+    register_jax_pytrees,
+    restart,
+)
 from uuv_marl.config import Config, from_mapping
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.obs import ObsLayout
+
+Array = Any  # an array of any array-API namespace (numpy, jax.numpy, torch)
 
 VARIANTS: dict[str, tuple[str | None, bool]] = {
     "smdo_apf": ("smdo", True),
@@ -55,7 +79,7 @@ class ControllerConfig:
     """The ``controller`` section of a scenario config (strict: unknown keys are errors).
 
     ``feedforward``: add θ_i g_l (the leader's acceleration, known to informed vehicles) to the
-    law — an option beyond the paper, off in the paper configs (PAPER_NOTES gap 4).
+    law — an option beyond the paper, off in the paper configs (docs/PAPER.md §4).
     """
 
     gains: Gains = field(default_factory=Gains)
@@ -91,6 +115,140 @@ def controller_config(cfg: Config) -> ControllerConfig:
     return cc
 
 
+# ----------------------------------------------------------------------------- pure API
+
+
+@dataclass(frozen=True)
+class NoObserverState:
+    """The (empty) controller state of the variants without an observer."""
+
+
+ControllerState = Union[SMDOState, NDOState, STOState, NoObserverState]
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Everything the pure controller needs: host scalars, strings and frozen value objects.
+
+    Compares and hashes by value, so it can be a static argument of ``jax.jit``
+    (``jax.jit(act, static_argnums=0)``) or be closed over.
+
+    Attributes:
+        variant: one of ``VARIANTS``.
+        layout: the observation layout (D, S, K).
+        observer: the observer's parameters, None for ``apf`` and ``none``.
+        use_apf: add the APF repulsion (Eq. 10).
+        feedforward: add θ_i g_l.
+        gains, apf: the law's gains and the APF parameters.
+        collision_radius, safety_radius: r_c, r_s (m).
+        dt: control step (s).
+        tau_max: (D,) saturation per channel (m/s^2).
+    """
+
+    variant: str
+    layout: ObsLayout
+    observer: ObserverParams | None
+    use_apf: bool
+    feedforward: bool
+    gains: Gains
+    apf: APF
+    collision_radius: float
+    safety_radius: float
+    dt: float
+    tau_max: tuple[float, ...]
+
+
+def controller_params(cfg: Config, variant: str = "smdo_apf",
+                      layout: ObsLayout | None = None) -> ControllerParams:
+    """The validated :class:`ControllerParams` of ``variant`` for scenario ``cfg``.
+
+    ``layout`` defaults to the one ``Fleet(cfg)`` produces. Raises ConfigError naming a bad
+    field (``variant`` or ``controller.<section>.<key>``).
+    """
+    require(variant in VARIANTS, "variant", variant, f"one of {sorted(VARIANTS)}")
+    cc = controller_config(cfg)
+    observer, use_apf = VARIANTS[variant]
+    k = cfg.observation.max_neighbors
+    layout = layout or ObsLayout(cfg.n_dof, cfg.n_spatial,
+                                 max(cfg.n_vehicles - 1, 0) if k is None else k)
+    tau_max = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64), (cfg.n_dof,))
+    return ControllerParams(
+        variant=variant, layout=layout,
+        observer=None if observer is None else cc.observer(observer),
+        use_apf=use_apf, feedforward=bool(cc.feedforward), gains=cc.gains, apf=cc.apf,
+        collision_radius=float(cfg.collision_radius), safety_radius=float(cfg.safety_radius),
+        dt=float(cfg.dt), tau_max=tuple(float(x) for x in tau_max))
+
+
+def init_state(params: ControllerParams, obs: Array) -> ControllerState:
+    """The controller state at reset: the observer's ``init`` at the observed velocities.
+
+    Args:
+        params: from :func:`controller_params`.
+        obs: (B, N, obs_dim) observations (any namespace and floating dtype; the state takes
+            the dtype and device of ``obs``).
+
+    Returns:
+        the observer's state, fields (B, N, D), or :class:`NoObserverState`.
+    """
+    if array_api_compat.is_jax_array(obs):
+        register_jax_pytrees(NoObserverState)
+    if params.observer is None:
+        return NoObserverState()
+    return params.observer.init(params.layout.split(obs).own_velocity)
+
+
+def command(params: ControllerParams, state: ControllerState, obs: Array,
+            fresh: Array | None = None) -> tuple[ControllerState, Array, Array]:
+    """One step of the law (23) with the observer: the command before saturation.
+
+    Args:
+        params: from :func:`controller_params` (static).
+        state: the state from :func:`init_state` or the previous call.
+        obs: (B, N, obs_dim) observations; each vehicle reads only its own row.
+        fresh: (B,) bool, copies that just reset (their observer restarts from ``init`` at
+            ``obs``), or None for none of them (same result as all False, one ``where`` less).
+
+    Returns:
+        ``(state, tau, estimate)``: ``tau`` (B, N, D) m/s^2 the commanded control,
+        ``estimate`` (B, N, D) m/s^2 the observer's reported disturbance estimate (zeros for the
+        variants without one). Namespace, dtype and device of ``obs``.
+    """
+    parts = params.layout.split(obs)
+    v = parts.own_velocity
+    tau = consensus(parts, params.gains)
+    if params.observer is None:
+        xp = array_api_compat.array_namespace(obs)
+        reported = xp.zeros_like(v)
+    else:
+        state, used, reported = params.observer.step(state, v, parts.last_control, params.dt)
+        if fresh is not None:  # copies that just reset restart from init(v)
+            state = restart(state, params.observer.init(v), fresh)
+            used, reported = state.used, state.reported
+        tau = tau - used
+    if params.use_apf:
+        tau = tau + avoidance(parts, params.apf, params.collision_radius,
+                              params.safety_radius, params.layout.n_dof)
+    if params.feedforward:
+        tau = tau + feedforward(parts)
+    return state, tau, reported
+
+
+def act(params: ControllerParams, state: ControllerState, obs: Array,
+        fresh: Array | None = None) -> tuple[ControllerState, Array, Array]:
+    """:func:`command`, then the normalized action clip(τ / τ_max, -1, 1).
+
+    Returns:
+        ``(state, action, estimate)``: ``action`` (B, N, D) in [-1, 1], ``estimate`` as in
+        :func:`command`. Arguments as :func:`command`.
+    """
+    state, tau, estimate = command(params, state, obs, fresh)
+    return state, normalize(tau, params.tau_max), estimate
+
+
+# ----------------------------------------------------------------------------- stateful class
+
+
 class FormationController:
     """The paper's law (23)+(24) with a choice of observer, batched over (B, N).
 
@@ -106,17 +264,14 @@ class FormationController:
 
     def __init__(self, cfg: Config, variant: str = "smdo_apf",
                  layout: ObsLayout | None = None) -> None:
-        require(variant in VARIANTS, "variant", variant, f"one of {sorted(VARIANTS)}")
+        self.pure = controller_params(cfg, variant, layout)
         self.cfg, self.variant = cfg, variant
         self.params = controller_config(cfg)
-        observer, self.use_apf = VARIANTS[variant]
-        self.observer = None if observer is None else self.params.observer(observer)
-        k = cfg.observation.max_neighbors
-        self.layout = layout or ObsLayout(cfg.n_dof, cfg.n_spatial,
-                                          max(cfg.n_vehicles - 1, 0) if k is None else k)
+        self.use_apf = self.pure.use_apf
+        self.observer = self.pure.observer
+        self.layout = self.pure.layout
         self.dt = cfg.dt
-        self.tau_max = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64),
-                                       (cfg.n_dof,)).copy()
+        self.tau_max = np.asarray(self.pure.tau_max, dtype=np.float64)
         self.state: Any = None
         self._fresh: np.ndarray | None = None
         self.tau: np.ndarray | None = None
@@ -133,43 +288,31 @@ class FormationController:
         else:
             self._fresh = self._fresh | np.asarray(mask, dtype=bool)
 
-    def _observe(self, v: np.ndarray, tau_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Advance the observer; returns (estimate used by the law, reported estimate)."""
-        if self.observer is None:
-            zero = np.zeros_like(v)
-            return zero, zero
-        if self.state is None:
-            self.state = self.observer.init(v)
-        else:
-            self.state, _, _ = self.observer.step(self.state, v, tau_prev, self.dt)
-            if self._fresh.any():  # copies that just reset restart from init(v)
-                init = self.observer.init(v)
-                fresh = self._fresh[:, None, None]
-                self.state = type(init)(**{
-                    f.name: np.where(fresh, getattr(init, f.name), getattr(self.state, f.name))
-                    for f in dataclasses.fields(init)})
-        return self.state.used, self.state.reported
-
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Normalized actions (B, N, D) in [-1, 1] from observations (B, N, obs_dim)."""
+        """Normalized actions (B, N, D) in [-1, 1] from observations (B, N, obs_dim).
+
+        Calls the pure :func:`command` on float64 numpy; the observer of a copy marked by
+        ``reset`` restarts from ``init`` at this observation.
+        """
         if self._fresh is None:
             raise RuntimeError("act() called before reset(batch)")
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim != 3 or obs.shape[0] != self._fresh.shape[0]:
             raise ValueError(f"obs: got shape {obs.shape}; allowed: ({self._fresh.shape[0]}, N, "
                              f"{self.layout.size}) (copies, vehicles, observation)")
-        parts = self.layout.split(obs)
-        used, reported = self._observe(parts.own_velocity, parts.last_control)
+        fresh: np.ndarray | None = self._fresh.copy() if self._fresh.any() else None
+        if self.observer is None:
+            state: ControllerState = NoObserverState()
+        elif self.state is None:  # first step of all copies: the observer starts at init(v)
+            state, fresh = init_state(self.pure, obs), np.ones_like(self._fresh)
+        else:
+            state = self.state
+        state, tau, reported = command(self.pure, state, obs, fresh)
         self._fresh[:] = False
-        tau = consensus(parts, self.params.gains) - used
-        if self.use_apf:
-            tau += avoidance(parts, self.params.apf, self.cfg.collision_radius,
-                             self.cfg.safety_radius, self.cfg.n_dof)
-        if self.params.feedforward:
-            tau += parts.leader_flag * parts.leader_acceleration
+        self.state = None if self.observer is None else state
         self.tau = tau
         self.estimate = None if self.observer is None else reported
-        return np.clip(tau / self.tau_max, -1.0, 1.0)
+        return normalize(tau, self.tau_max)
 
 
 class StackedPolicy:

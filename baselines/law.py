@@ -7,17 +7,29 @@ Each vehicle's control uses only its own observation (:mod:`uuv_marl.obs`):
     τ_i    = τ_i^f + τ_i^ca  (+ θ_i g_l with the leader-acceleration feedforward option)
 
 with v̂_i the observer's estimate (the SMDO's switching term v_s in the paper, Eq. 22).
+
+The law's pieces (:func:`consensus`, :func:`avoidance`, :func:`feedforward`, :func:`normalize`)
+are written once against the Python array API standard (``array_api_compat``): the observation
+parts may be numpy, JAX or torch arrays, and the results have their namespace, dtype and device.
+Gains, radii and ``tau_max`` are host values (static under ``jax.jit``). Sums over the K slots
+run in slot order, which reproduces numpy's einsum for these contractions bit for bit.
+:func:`centralized_consensus` is a numpy reference for tests.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
+import array_api_compat
 import numpy as np
 
 from uuv_marl.errors import require
 from uuv_marl.obs import ObsParts
 from uuv_marl.potential import repulsion, validate_apf
+
+Array = Any  # an array of any array-API namespace (numpy, jax.numpy, torch)
 
 
 @dataclass(frozen=True)
@@ -45,23 +57,61 @@ class APF:
     kind: str = "paper"  # "paper" (bounded, as published) or "barrier" (diverges at 2 r_c)
 
 
-def consensus(parts: ObsParts, gains: Gains) -> np.ndarray:
-    """The consensus part of Eq. (23) without the observer term, (..., D) m/s^2."""
-    # Σ_j a_ij (·): one fused multiply-and-sum over the slots
-    neighbours = (gains.mu1 * np.einsum("...k,...kd->...d", parts.link, parts.rel_pos_error)
-                  + gains.mu2 * np.einsum("...k,...kd->...d", parts.link, parts.rel_vel_error))
+def _slot_sum(xp: Any, weight: Array, values: Array) -> Array:
+    """Σ_k weight[..., k] values[..., k, :]: (..., K) and (..., K, D) -> (..., D)."""
+    return xp.sum(weight[..., None] * values, axis=-2)
+
+
+def consensus(parts: ObsParts, gains: Gains) -> Array:
+    """The consensus part of Eq. (23) without the observer term, (..., D) m/s^2.
+
+    ``parts`` from ``ObsLayout.split`` of observations (..., obs_dim) of any namespace.
+    """
+    xp = array_api_compat.array_namespace(parts.link, parts.rel_pos_error)
+    # Σ_j a_ij (·) over the slots
+    neighbours = (gains.mu1 * _slot_sum(xp, parts.link, parts.rel_pos_error)
+                  + gains.mu2 * _slot_sum(xp, parts.link, parts.rel_vel_error))
     leader = parts.leader_flag * (gains.c1 * parts.leader_pos_error
                                   + gains.c2 * parts.leader_vel_error)
     return -(neighbours + leader)
 
 
-def avoidance(parts: ObsParts, apf: APF, r_c: float, r_s: float, n_dof: int) -> np.ndarray:
-    """Eq. (10) from the observed neighbours within r_s, padded to (..., D) m/s^2."""
+def pad_channels(force: Array, n_dof: int) -> Array:
+    """(..., S) spatial force -> (..., D) with zeros on the D - S angle channels."""
+    s = force.shape[-1]
+    if s == n_dof:
+        return force
+    xp = array_api_compat.array_namespace(force)
+    zeros = xp.zeros(tuple(force.shape[:-1]) + (n_dof - s,), dtype=force.dtype,
+                     device=array_api_compat.device(force))
+    return xp.concat([force, zeros], axis=-1)
+
+
+def avoidance(parts: ObsParts, apf: APF, r_c: float, r_s: float, n_dof: int) -> Array:
+    """Eq. (10) from the observed neighbours within r_s, padded to (..., D) m/s^2.
+
+    ``r_c``, ``r_s`` in metres; the angle channels (beyond the S spatial ones) are zero.
+    """
     force = repulsion(parts.rel_position, parts.near > 0.5, apf.beta, apf.beta_bar, r_c, r_s,
                       apf.kind)
-    out = np.zeros(force.shape[:-1] + (n_dof,))
-    out[..., : force.shape[-1]] = force
-    return out
+    return pad_channels(force, n_dof)
+
+
+def feedforward(parts: ObsParts) -> Array:
+    """The leader-acceleration feedforward θ_i g_l, (..., D) m/s^2 (an option beyond the paper,
+    docs/PAPER.md §4)."""
+    return parts.leader_flag * parts.leader_acceleration
+
+
+def normalize(tau: Array, tau_max: Sequence[float] | np.ndarray) -> Array:
+    """Normalized action clip(τ / τ_max, -1, 1), (..., D), from τ (..., D) m/s^2.
+
+    ``tau_max`` (D,) or scalar, m/s^2 (host values), cast to ``tau``'s dtype and device.
+    """
+    xp = array_api_compat.array_namespace(tau)
+    scale = xp.asarray(np.asarray(tau_max, dtype=np.float64), dtype=tau.dtype,
+                       device=array_api_compat.device(tau))
+    return xp.clip(tau / scale, min=-1.0, max=1.0)
 
 
 def centralized_consensus(e_p: np.ndarray, e_v: np.ndarray, laplacian: np.ndarray,

@@ -1,4 +1,4 @@
-"""Disturbance observers for the feedback-linearized plant ``v_dot = tau + omega``, pure numpy.
+"""Disturbance observers for the feedback-linearized plant ``v_dot = tau + omega``, any backend.
 
 Plant and timing (fixed step ``dt`` seconds, zero-order hold on ``tau``)::
 
@@ -17,42 +17,90 @@ is the estimate of ``omega`` to log and compare. Arrays have any shape ``(..., D
 axis). ``params.init(v)`` / ``params.step(state, v, tau_prev, dt)`` are the same functions bound
 to their parameters, so a controller can hold any of the three observers uniformly.
 
+Backends. The functions are written once against the Python array API standard
+(``array_api_compat``): ``v`` and ``tau_prev`` may be numpy, JAX or torch (CPU/CUDA) arrays of
+one namespace, and the state and outputs are arrays of that namespace, dtype and device
+(float32 stays float32; lists and integer arrays become float64). The gains are converted to
+the input's dtype inside the step. Nothing branches on data: ``dt`` and the parameters are
+static Python values, so a step traces under ``jax.jit`` / ``torch.compile``. The states are
+frozen dataclasses (``dataclasses.replace`` works on them) and are registered as JAX pytrees
+(:func:`register_jax_pytrees`, called on import when JAX is already loaded and by every
+``*_init`` that receives a JAX array), so they can be carried through ``jax.jit`` and
+``lax.scan``. The parameter classes compare and hash by value, so they can be static arguments.
+
 Observers:
 
 * :class:`SMDOParams` — the paper's sliding-mode disturbance observer (Eqs 13-16).
 * :class:`NDOParams` — the classic nonlinear disturbance observer (Chen et al. 2000). The paper's
   comparison "ANDO" (ref. [34]) is not written out, so this is what is implemented, under its
-  real name (PAPER_NOTES gap 2).
+  real name (docs/PAPER.md §2).
 * :class:`SuperTwistingParams` — a super-twisting (second-order sliding-mode) velocity observer:
-  finite-time and chattering-free, an option beyond the paper (PAPER_NOTES gap 5).
+  finite-time and chattering-free, an option beyond the paper (docs/PAPER.md §5).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Union
 
+import array_api_compat
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uuv_marl.errors import ConfigError, require
 
 FloatArray = NDArray[np.float64]
+# An array of any array-API namespace (numpy, jax.numpy, torch).
+Array = Any
 SIGN_MODES: tuple[str, ...] = ("sign", "sat")
 
 
 # ----------------------------------------------------------------------------- helpers
 
 
-def sig(e: FloatArray, a: float) -> FloatArray:
-    """Signed power ``sig(e)^a = sign(e) |e|^a``, elementwise, any shape.
+def _is_array(x: object) -> bool:
+    return array_api_compat.is_array_api_obj(x) and not isinstance(x, np.generic)
 
-    PAPER_NOTES gap 6: the paper's ``e_o^{m/n}`` for odd ``m, n`` means this; a plain float power
+
+def _namespace(*xs: object) -> Any:
+    """The array namespace of the arrays among ``xs`` (numpy's when there are none)."""
+    arrays = [x for x in xs if _is_array(x)]
+    if not arrays:
+        return array_api_compat.array_namespace(np.zeros(0))
+    return array_api_compat.array_namespace(*arrays)
+
+
+def _float(xp: Any, x: ArrayLike | Array) -> Array:
+    """``x`` as a floating array of namespace ``xp`` (float arrays keep their dtype)."""
+    if not _is_array(x):
+        return xp.asarray(np.asarray(x, dtype=np.float64))
+    if xp.isdtype(x.dtype, "real floating"):
+        return x
+    return xp.astype(x, xp.float64)
+
+
+def _const(xp: Any, value: Any, like: Array) -> Array:
+    """A host constant (gain, 0-D or (D,)) as an array of ``like``'s namespace, dtype, device."""
+    return xp.asarray(value, dtype=like.dtype, device=array_api_compat.device(like))
+
+
+def _copy(xp: Any, x: Array) -> Array:
+    return xp.asarray(x, copy=True)
+
+
+def sig(e: Array, a: float) -> Array:
+    """Signed power ``sig(e)^a = sign(e) |e|^a``, elementwise, any shape and namespace.
+
+    docs/PAPER.md §6: the paper's ``e_o^{m/n}`` for odd ``m, n`` means this; a plain float power
     ``e**(m/n)`` is NaN for ``e < 0``.
     """
-    return np.sign(e) * np.abs(e) ** a
+    xp = _namespace(e)
+    e = _float(xp, e)
+    return xp.sign(e) * xp.abs(e) ** a
 
 
 def _gain(name: str, value: Any, *, strict: bool) -> FloatArray:
@@ -86,9 +134,9 @@ def _check_dt(dt: float) -> float:
     return _positive_scalar("dt", dt, "seconds")
 
 
-def _check_channels(gains: dict[str, FloatArray], v: FloatArray) -> None:
+def _check_channels(gains: dict[str, FloatArray], v: Array) -> None:
     """Per-channel gains must have length 1 or ``D = v.shape[-1]``."""
-    require(v.ndim >= 1, "v", f"shape {v.shape}", "an array of shape (..., D)")
+    require(v.ndim >= 1, "v", f"shape {tuple(v.shape)}", "an array of shape (..., D)")
     d = v.shape[-1]
     for name, g in gains.items():
         require(
@@ -99,8 +147,32 @@ def _check_channels(gains: dict[str, FloatArray], v: FloatArray) -> None:
         )
 
 
-def _zeros(v: FloatArray) -> FloatArray:
-    return np.zeros_like(v, dtype=np.float64)
+def _zeros(xp: Any, v: Array) -> Array:
+    return xp.zeros_like(v)
+
+
+def _gains_key(obj: Any) -> tuple[Any, ...]:
+    """Value key of a params dataclass: gains as (shape, values) tuples, other fields as is."""
+    key: list[Any] = [type(obj).__name__]
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, np.ndarray):
+            value = (value.shape, tuple(value.ravel().tolist()))
+        key.append((f.name, value))
+    return tuple(key)
+
+
+class _ValueParams:
+    """Mixin: equality and hash by value (gain arrays compared by shape and entries), so a
+    params object is a valid static argument of ``jax.jit``."""
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return _gains_key(self) == _gains_key(other)
+
+    def __hash__(self) -> int:
+        return hash(_gains_key(self))
 
 
 # ----------------------------------------------------------------------------- SMDO
@@ -108,7 +180,7 @@ def _zeros(v: FloatArray) -> FloatArray:
 
 @dataclass(frozen=True, eq=False)
 class SMDOState:
-    """SMDO state after a step. All fields ``(..., D)`` float64.
+    """SMDO state after a step. All fields ``(..., D)``, the namespace and dtype of ``v``.
 
     Attributes:
         z: auxiliary variable ``z_k`` (m/s), Eq 14.
@@ -134,7 +206,7 @@ class SMDOState:
 
 
 @dataclass(frozen=True, eq=False)
-class SMDOParams:
+class SMDOParams(_ValueParams):
     """Sliding-mode disturbance observer (paper Eqs 13-16).
 
     ``e_o = z - v``, ``z_dot = tau + v_s``,
@@ -193,13 +265,32 @@ class SMDOParams:
         require(self.sign in SIGN_MODES, "sign", self.sign, f"one of {SIGN_MODES}")
         _positive_scalar("boundary_layer", self.boundary_layer, "m/s")
 
-    def switching(self, e_o: FloatArray) -> FloatArray:
-        """``v_s(e_o)`` (m/s^2), Eq 16 (or its boundary-layer variant for ``sign="sat"``)."""
+    def switching(self, e_o: Array) -> Array:
+        """``v_s(e_o)`` (m/s^2), Eq 16 (or its boundary-layer variant for ``sign="sat"``).
+
+        ``e_o`` ``(..., D)`` m/s, any namespace; the result has its namespace and dtype.
+        """
+        xp = _namespace(e_o)
+        e_o = _float(xp, e_o)
         if self.sign == "sign":
-            s = np.sign(e_o)
+            s = xp.sign(e_o)
         else:
-            s = np.clip(e_o / self.boundary_layer, -1.0, 1.0)
-        return -self.lambda1 * e_o - self.lambda2 * sig(e_o, self.m / self.n) - self.K * s
+            s = xp.clip(e_o / self.boundary_layer, min=-1.0, max=1.0)
+        lambda1, lambda2, k = (_const(xp, g, e_o) for g in (self.lambda1, self.lambda2, self.K))
+        return -lambda1 * e_o - lambda2 * sig(e_o, self.m / self.n) - k * s
+
+    def check_dt(self, dt: float) -> None:
+        """Raise ConfigError if ``dt`` (s) is not > 0 or, for ``sign="sat"``, the boundary layer
+        is too thin for it (``dt (lambda1 + K/phi) < 2`` is needed). Host-side, no arrays."""
+        dt = _check_dt(dt)
+        if self.sign == "sat":
+            loop_gain = dt * float(np.max(self.lambda1 + self.K / self.boundary_layer))
+            require(
+                loop_gain < 2.0,
+                "boundary_layer",
+                self.boundary_layer,
+                f"phi with dt*(lambda1 + K/phi) < 2 for dt = {dt!r} (got {loop_gain!r})",
+            )
 
     def init(self, v: ArrayLike) -> SMDOState:
         """See :func:`smdo_init`."""
@@ -207,7 +298,7 @@ class SMDOParams:
 
     def step(
         self, state: SMDOState, v: ArrayLike, tau_prev: ArrayLike, dt: float
-    ) -> tuple[SMDOState, FloatArray, FloatArray]:
+    ) -> tuple[SMDOState, Array, Array]:
         """See :func:`smdo_step`."""
         return smdo_step(state, v, tau_prev, dt, self)
 
@@ -216,13 +307,20 @@ def smdo_init(v: ArrayLike, params: SMDOParams | None = None) -> SMDOState:
     """Initial SMDO state at reset: ``z_0 = v_0``, so ``e_o = 0`` and ``v_s = 0``.
 
     Args:
-        v: ``(..., D)`` initial velocity (m/s).
+        v: ``(..., D)`` initial velocity (m/s), any namespace (see the module docstring).
         params: optional; when given, per-channel gain lengths are checked against ``D``.
+
+    Returns:
+        the state, every field ``(..., D)`` in ``v``'s namespace, dtype and device; ``z`` is a
+        copy of ``v``.
     """
-    v = np.asarray(v, dtype=np.float64)
+    xp = _namespace(v)
+    v = _float(xp, v)
+    _register_if_jax(xp)
     if params is not None:
         _check_channels({"lambda1": params.lambda1, "lambda2": params.lambda2, "K": params.K}, v)
-    return SMDOState(z=v.copy(), e_o=_zeros(v), v_s=_zeros(v), estimate=_zeros(v))
+    return SMDOState(z=_copy(xp, v), e_o=_zeros(xp, v), v_s=_zeros(xp, v),
+                     estimate=_zeros(xp, v))
 
 
 def smdo_step(
@@ -236,30 +334,24 @@ def smdo_step(
     Forward Euler is the natural sampled form: with the plant above it gives exactly
     ``e_o,{k+1} = e_o,k + dt v_s,k - integral omega``, the discrete sliding dynamics. With
     ``sign="sign"`` ``e_o`` then stays in the quasi-sliding band ``|e_o| <= dt (K + sup|omega|)``
-    and ``v_s`` switches by about ``2K`` between steps whatever ``dt`` (PAPER_NOTES gap 5), which
+    and ``v_s`` switches by about ``2K`` between steps whatever ``dt`` (docs/PAPER.md §5), which
     is why the reported estimate is the filtered one.
 
     Args:
         state: the state returned at step ``k-1`` (or by :func:`smdo_init`).
         v: ``(..., D)`` measured velocity ``v_k`` (m/s).
-        tau_prev: ``(..., D)`` control applied over the previous step (m/s^2).
-        dt: step (s), > 0.
+        tau_prev: ``(..., D)`` control applied over the previous step (m/s^2), same namespace.
+        dt: step (s), > 0, a Python number (static under ``jax.jit``).
         params: :class:`SMDOParams`.
 
     Returns:
-        ``(state_k, v_s,k, estimate_k)``; the last two ``(..., D)`` float64 in m/s^2.
+        ``(state_k, v_s,k, estimate_k)``; the last two ``(..., D)`` in m/s^2, the namespace and
+        dtype of ``v``.
     """
-    dt = _check_dt(dt)
-    if params.sign == "sat":
-        loop_gain = dt * float(np.max(params.lambda1 + params.K / params.boundary_layer))
-        require(
-            loop_gain < 2.0,
-            "boundary_layer",
-            params.boundary_layer,
-            f"phi with dt*(lambda1 + K/phi) < 2 for dt = {dt!r} (got {loop_gain!r})",
-        )
-    v = np.asarray(v, dtype=np.float64)
-    tau_prev = np.asarray(tau_prev, dtype=np.float64)
+    params.check_dt(dt)
+    dt = float(dt)
+    xp = _namespace(v, tau_prev)
+    v, tau_prev = _float(xp, v), _float(xp, tau_prev)
     z = state.z + dt * (tau_prev + state.v_s)
     e_o = z - v
     v_s = params.switching(e_o)
@@ -273,7 +365,7 @@ def smdo_step(
 
 @dataclass(frozen=True, eq=False)
 class NDOState:
-    """NDO state after a step. Fields ``(..., D)`` float64.
+    """NDO state after a step. Fields ``(..., D)``, the namespace and dtype of ``v``.
 
     Attributes:
         v_prev: the last measured velocity ``v_k`` (m/s), needed for the next increment.
@@ -293,7 +385,7 @@ class NDOState:
 
 
 @dataclass(frozen=True, eq=False)
-class NDOParams:
+class NDOParams(_ValueParams):
     """Classic nonlinear disturbance observer (Chen, Ballance, Gawthrop, O'Reilly 2000).
 
     Continuous form: ``omega_hat = z + lam v``, ``z_dot = -lam z - lam (lam v + tau)``, hence
@@ -320,17 +412,22 @@ class NDOParams:
 
     def step(
         self, state: NDOState, v: ArrayLike, tau_prev: ArrayLike, dt: float
-    ) -> tuple[NDOState, FloatArray, FloatArray]:
+    ) -> tuple[NDOState, Array, Array]:
         """See :func:`ndo_step`."""
         return ndo_step(state, v, tau_prev, dt, self)
 
 
 def ndo_init(v: ArrayLike, params: NDOParams | None = None) -> NDOState:
-    """Initial NDO state: ``omega_hat_0 = 0`` (i.e. ``z_0 = -lam v_0``), ``v_prev = v_0``."""
-    v = np.asarray(v, dtype=np.float64)
+    """Initial NDO state: ``omega_hat_0 = 0`` (i.e. ``z_0 = -lam v_0``), ``v_prev = v_0``.
+
+    ``v`` ``(..., D)`` m/s, any namespace; the fields have its namespace, dtype and device.
+    """
+    xp = _namespace(v)
+    v = _float(xp, v)
+    _register_if_jax(xp)
     if params is not None:
         _check_channels({"lam": params.lam}, v)
-    return NDOState(v_prev=v.copy(), omega_hat=_zeros(v))
+    return NDOState(v_prev=_copy(xp, v), omega_hat=_zeros(xp, v))
 
 
 def ndo_step(
@@ -348,15 +445,18 @@ def ndo_step(
     exactly. (Forward Euler on Chen's ``z`` gives the same recursion with ``1 - a`` replaced by
     ``lam dt``; the exponential keeps it exact and stable for any ``lam dt``.)
 
+    ``a`` and ``1 - a`` are computed on the host in float64 and cast to ``v``'s dtype.
+
     Args/Returns as :func:`smdo_step`; both returned estimates are ``omega_hat_k`` (m/s^2).
     """
     dt = _check_dt(dt)
-    v = np.asarray(v, dtype=np.float64)
-    tau_prev = np.asarray(tau_prev, dtype=np.float64)
+    xp = _namespace(v, tau_prev)
+    v, tau_prev = _float(xp, v), _float(xp, tau_prev)
     omega_bar = (v - state.v_prev) / dt - tau_prev
-    a = np.exp(-params.lam * dt)
-    omega_hat = a * state.omega_hat + (1.0 - a) * omega_bar
-    return NDOState(v_prev=v.copy(), omega_hat=omega_hat), omega_hat, omega_hat
+    a_host = np.exp(-params.lam * dt)
+    a, one_minus_a = _const(xp, a_host, v), _const(xp, 1.0 - a_host, v)
+    omega_hat = a * state.omega_hat + one_minus_a * omega_bar
+    return NDOState(v_prev=_copy(xp, v), omega_hat=omega_hat), omega_hat, omega_hat
 
 
 # ----------------------------------------------------------------------------- super-twisting
@@ -364,7 +464,7 @@ def ndo_step(
 
 @dataclass(frozen=True, eq=False)
 class STOState:
-    """Super-twisting observer state after a step. Fields ``(..., D)`` float64.
+    """Super-twisting observer state after a step. Fields ``(..., D)``, ``v``'s namespace/dtype.
 
     Attributes:
         v_hat: velocity estimate ``v_hat_k`` (m/s).
@@ -386,7 +486,7 @@ class STOState:
 
 
 @dataclass(frozen=True, eq=False)
-class SuperTwistingParams:
+class SuperTwistingParams(_ValueParams):
     """Super-twisting velocity observer (Levant's second-order sliding mode).
 
     ``e = v_hat - v``, ``v_hat_dot = tau + w - k1 sig(e)^{1/2}``, ``w_dot = -k2 sgn(e)``; with
@@ -426,17 +526,22 @@ class SuperTwistingParams:
 
     def step(
         self, state: STOState, v: ArrayLike, tau_prev: ArrayLike, dt: float
-    ) -> tuple[STOState, FloatArray, FloatArray]:
+    ) -> tuple[STOState, Array, Array]:
         """See :func:`sto_step`."""
         return sto_step(state, v, tau_prev, dt, self)
 
 
 def sto_init(v: ArrayLike, params: SuperTwistingParams | None = None) -> STOState:
-    """Initial state: ``v_hat_0 = v_0`` (so ``e_0 = 0``) and ``w_0 = 0``."""
-    v = np.asarray(v, dtype=np.float64)
+    """Initial state: ``v_hat_0 = v_0`` (so ``e_0 = 0``) and ``w_0 = 0``.
+
+    ``v`` ``(..., D)`` m/s, any namespace; the fields have its namespace, dtype and device.
+    """
+    xp = _namespace(v)
+    v = _float(xp, v)
+    _register_if_jax(xp)
     if params is not None:
         _check_channels({"k1": params.k1, "k2": params.k2}, v)
-    return STOState(v_hat=v.copy(), e=_zeros(v), w=_zeros(v))
+    return STOState(v_hat=_copy(xp, v), e=_zeros(xp, v), w=_zeros(xp, v))
 
 
 def sto_step(
@@ -451,16 +556,62 @@ def sto_step(
     Args/Returns as :func:`smdo_step`; both returned estimates are ``w_k`` (m/s^2).
     """
     dt = _check_dt(dt)
-    v = np.asarray(v, dtype=np.float64)
-    tau_prev = np.asarray(tau_prev, dtype=np.float64)
-    v_hat = state.v_hat + dt * (tau_prev + state.w - params.k1 * sig(state.e, 0.5))
+    xp = _namespace(v, tau_prev)
+    v, tau_prev = _float(xp, v), _float(xp, tau_prev)
+    k1, k2 = _const(xp, params.k1, v), _const(xp, params.k2, v)
+    v_hat = state.v_hat + dt * (tau_prev + state.w - k1 * sig(state.e, 0.5))
     e = v_hat - v
-    w = state.w - dt * params.k2 * np.sign(e)
+    w = state.w - dt * k2 * xp.sign(e)
     return STOState(v_hat=v_hat, e=e, w=w), w, w
 
 
 ObserverParams = Union[SMDOParams, NDOParams, SuperTwistingParams]
 ObserverState = Union[SMDOState, NDOState, STOState]
+STATE_CLASSES: tuple[type, ...] = (SMDOState, NDOState, STOState)
+
+
+def restart(state: ObserverState, init: ObserverState, fresh: Array) -> ObserverState:
+    """``init`` where ``fresh``, ``state`` elsewhere, field by field (``xp.where``).
+
+    Args:
+        state, init: two states of the same class, fields ``(B, ..., D)``.
+        fresh: ``(B,)`` bool (or any leading shape of the fields): the copies that restart.
+    """
+    xp = _namespace(fresh)
+    names = [f.name for f in dataclasses.fields(init)]
+    first = getattr(init, names[0])
+    mask = xp.reshape(fresh, tuple(fresh.shape) + (1,) * (first.ndim - fresh.ndim))
+    return type(init)(**{n: xp.where(mask, getattr(init, n), getattr(state, n)) for n in names})
+
+
+_JAX_REGISTERED: list[type] = []
+
+
+def register_jax_pytrees(*classes: type) -> None:
+    """Register the observer state dataclasses (and any given dataclasses) as JAX pytrees.
+
+    Idempotent; needs JAX. Called on import when JAX is already imported and by every
+    ``*_init`` that receives a JAX array, so states built by the init functions can always be
+    passed through ``jax.jit`` and ``lax.scan``; call it yourself before jitting a function
+    whose argument is a state you built by hand.
+    """
+    import jax
+
+    for cls in STATE_CLASSES + classes:
+        if cls in _JAX_REGISTERED:
+            continue
+        names = [f.name for f in dataclasses.fields(cls)]
+        jax.tree_util.register_dataclass(cls, data_fields=names, meta_fields=[])
+        _JAX_REGISTERED.append(cls)
+
+
+def _register_if_jax(xp: Any) -> None:
+    if array_api_compat.is_jax_namespace(xp):
+        register_jax_pytrees()
+
+
+if "jax" in sys.modules:
+    register_jax_pytrees()
 
 __all__ = [
     "NDOParams",
@@ -473,6 +624,8 @@ __all__ = [
     "SuperTwistingParams",
     "ndo_init",
     "ndo_step",
+    "register_jax_pytrees",
+    "restart",
     "sig",
     "smdo_init",
     "smdo_step",

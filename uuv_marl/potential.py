@@ -1,4 +1,10 @@
-"""Artificial potential fields for collision avoidance (paper Eqs 8-10), pure batched numpy.
+"""Artificial potential fields for collision avoidance (paper Eqs 8-10), pure batched functions.
+
+Every function is written once against the Python array API standard (``array_api_compat``):
+arrays of numpy, JAX or torch (CPU/CUDA) go in, arrays of the same namespace, dtype and device
+come out (a float32 input computes in float32; lists and Python numbers become float64 numpy).
+Nothing branches on data, so the functions trace under ``jax.jit`` and ``torch.compile``; the
+parameters (gains, radii, kind) are Python scalars and strings, static for a compiler.
 
 Geometry: ``d_ij = p_i - p_j`` over the ``S`` spatial components only, ``d = ||d_ij||`` in metres.
 A collision is ``d <= 2 r_c``; ``j`` is an avoidance neighbour of ``i`` when ``d < r_s``.
@@ -9,7 +15,7 @@ Two kinds of action function ``zeta`` (units m^2/s^2 per metre of ``beta_bar``; 
 ``"paper"`` (Eq 9)
     ``zeta(d) = -beta_bar / d^2`` on ``(2r_c, r_s)`` and ``0`` on ``[r_s, inf)``. Its potential
     ``delta(d) = beta_bar (1/d - 1/r_s)`` is *bounded* at ``2r_c`` (contrary to the paper's text,
-    PAPER_NOTES gap 3) and ``zeta`` jumps by ``beta_bar/r_s^2`` at ``r_s``. Inside the collision
+    docs/PAPER.md §3) and ``zeta`` jumps by ``beta_bar/r_s^2`` at ``r_s``. Inside the collision
     sphere (``d <= 2r_c``), which the paper leaves undefined, ``zeta`` saturates at its value at
     ``2r_c`` and ``delta`` continues linearly with that slope, so ``delta' = zeta`` everywhere.
 
@@ -31,7 +37,9 @@ the check is a handful of scalar comparisons, negligible next to the array work.
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import array_api_compat
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -44,6 +52,24 @@ APF_KINDS: tuple[str, ...] = ("paper", "barrier")
 BARRIER_EPS_FRACTION: float = 1e-3
 
 FloatArray = NDArray[np.float64]
+# An array of any array-API namespace (numpy, jax.numpy, torch), or for inputs anything
+# np.asarray accepts.
+Array = Any
+
+
+def _is_array(x: object) -> bool:
+    return array_api_compat.is_array_api_obj(x) and not isinstance(x, np.generic)
+
+
+def _float_array(x: ArrayLike | Array) -> tuple[Any, Array]:
+    """``(xp, x)``: ``x`` in its own namespace if it is a floating array, else float64 numpy."""
+    if _is_array(x):
+        xp = array_api_compat.array_namespace(x)
+        if xp.isdtype(x.dtype, "real floating"):
+            return xp, x
+        return xp, xp.astype(x, xp.float64)
+    x = np.asarray(x, dtype=np.float64)
+    return array_api_compat.array_namespace(x), x
 
 
 def _finite_real(x: object) -> bool:
@@ -145,14 +171,16 @@ def zeta(
         barrier_eps: barrier clamp (m); default ``1e-3 (r_s - 2 r_c)``. Ignored for ``"paper"``.
 
     Returns:
-        float64 array of ``d``'s shape, ``<= 0`` (negative = repulsive after Eq 10's sign).
+        array of ``d``'s shape (its namespace and floating dtype; float64 for non-float input),
+        ``<= 0`` (negative = repulsive after Eq 10's sign).
     """
     validate_apf(0.0, beta_bar, r_c, r_s, kind, barrier_eps)
-    d = np.asarray(d, dtype=np.float64)
+    xp, d = _float_array(d)
     edge = _lower_edge(r_c, r_s, kind, barrier_eps)
     # Clamp to the saturation point so nothing inside the collision sphere produces inf/NaN.
-    dc = np.maximum(d, edge)
-    return np.where(d < r_s, _zeta_inside(dc, beta_bar, r_c, r_s, kind), 0.0)
+    dc = xp.clip(d, min=edge)
+    inside = _zeta_inside(dc, beta_bar, r_c, r_s, kind)
+    return xp.where(d < r_s, inside, xp.zeros_like(inside))
 
 
 def potential(
@@ -170,17 +198,19 @@ def potential(
     saturation / clamp point it continues linearly with slope ``zeta(edge)`` (the integral of the
     saturated ``zeta``), so it stays finite and ``d delta/d d = zeta`` holds everywhere.
 
-    Args and shapes as :func:`zeta`. Returns a float64 array ``>= 0`` of ``d``'s shape.
+    Args and shapes as :func:`zeta`. Returns an array ``>= 0`` of ``d``'s shape, namespace and
+    floating dtype (float64 for non-float input).
     """
     validate_apf(0.0, beta_bar, r_c, r_s, kind, barrier_eps)
-    d = np.asarray(d, dtype=np.float64)
+    xp, d = _float_array(d)
     edge = _lower_edge(r_c, r_s, kind, barrier_eps)
-    dc = np.maximum(d, edge)
-    edge_arr = np.float64(edge)
-    # Linear extension below the edge: delta(edge) + zeta(edge) * (d - edge), with zeta < 0.
-    below = _zeta_inside(edge_arr, beta_bar, r_c, r_s, kind) * np.minimum(d - edge, 0.0)
+    dc = xp.clip(d, min=edge)
+    # Linear extension below the edge: delta(edge) + zeta(edge) * (d - edge), with zeta < 0
+    # (zeta(edge) is a host float64 scalar).
+    zeta_edge = float(_zeta_inside(np.float64(edge), beta_bar, r_c, r_s, kind))
+    below = zeta_edge * xp.clip(d - edge, max=0.0)
     inside = _delta_inside(dc, beta_bar, r_c, r_s, kind) + below
-    return np.where(d < r_s, inside, 0.0)
+    return xp.where(d < r_s, inside, xp.zeros_like(inside))
 
 
 def repulsion(
@@ -204,39 +234,51 @@ def repulsion(
         beta: force gain ``>= 0``; ``beta_bar, r_c, r_s, kind, barrier_eps``: see :func:`zeta`.
 
     Returns:
-        ``(..., S)`` float64 acceleration (m/s^2), pointing away from the neighbours. A slot with
-        ``||d_ij|| = 0`` (coincident vehicles, no defined direction) contributes zero force; no
-        NaN or inf is produced for any finite input.
+        ``(..., S)`` acceleration (m/s^2) in ``d_vec``'s namespace and floating dtype, pointing
+        away from the neighbours. A slot with ``||d_ij|| = 0`` (coincident vehicles, no defined
+        direction) contributes zero force; no NaN or inf is produced for any finite input.
+
+    Sums run in index order (``xp.sum`` of products), not through ``np.einsum``: einsum's dot
+    over the last axis adds in an order that depends on the CPU's SIMD width (on AVX-512
+    ``(x0^2 + x2^2) + x1^2`` for S = 3), so ``||d_ij||`` may differ from the einsum of earlier
+    versions in the last bit.
     """
     validate_apf(beta, beta_bar, r_c, r_s, kind, barrier_eps)
-    d_vec = np.asarray(d_vec, dtype=np.float64)
-    mask = np.asarray(mask, dtype=bool)
-    if d_vec.ndim < 2 or mask.shape != d_vec.shape[:-1]:
+    xp, d_vec = _float_array(d_vec)
+    if _is_array(mask):
+        mask = xp.astype(mask, xp.bool) if mask.dtype != xp.bool else mask
+    else:
+        mask = xp.asarray(np.asarray(mask, dtype=bool), device=array_api_compat.device(d_vec))
+    if d_vec.ndim < 2 or tuple(mask.shape) != tuple(d_vec.shape[:-1]):
         raise ConfigError(
             "mask",
-            f"shape {mask.shape} with d_vec shape {d_vec.shape}",
+            f"shape {tuple(mask.shape)} with d_vec shape {tuple(d_vec.shape)}",
             "d_vec of shape (..., K, S) and mask of shape (..., K)",
         )
-    dist = np.sqrt(np.einsum("...s,...s->...", d_vec, d_vec))
+    dist = xp.sqrt(xp.sum(d_vec * d_vec, axis=-1))
     active = mask & (dist < r_s) & (dist > 0.0)
     # Divide by a safe norm; inactive slots (including d = 0) get weight 0 below.
-    safe = np.where(dist > 0.0, dist, 1.0)
-    weight = np.where(active, zeta(dist, beta_bar, r_c, r_s, kind, barrier_eps=barrier_eps), 0.0)
-    return -beta * np.einsum("...k,...ks->...s", weight / safe, d_vec)
+    safe = xp.where(dist > 0.0, dist, xp.ones_like(dist))
+    z = zeta(dist, beta_bar, r_c, r_s, kind, barrier_eps=barrier_eps)
+    weight = xp.where(active, z, xp.zeros_like(z))
+    return -beta * xp.sum((weight / safe)[..., None] * d_vec, axis=-2)
 
 
-def pairwise_differences(p: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
+def pairwise_differences(p: ArrayLike | Array) -> tuple[Array, Array]:
     """All-pairs ``d_ij = p_i - p_j`` and the off-diagonal mask, for :func:`repulsion`.
 
     Args:
         p: ``(..., N, S)`` spatial positions (m) — pass ``pos[..., :S]`` of a ``(B, N, D)`` state.
 
     Returns:
-        ``(d_vec, mask)`` with ``d_vec`` ``(..., N, N, S)`` (``d_vec[..., i, j, :] = p_i - p_j``)
-        and ``mask`` ``(..., N, N)`` bool, ``False`` on the diagonal ``j = i``.
+        ``(d_vec, mask)`` in ``p``'s namespace: ``d_vec`` ``(..., N, N, S)``
+        (``d_vec[..., i, j, :] = p_i - p_j``) and ``mask`` ``(..., N, N)`` bool, ``False`` on the
+        diagonal ``j = i``.
     """
-    p = np.asarray(p, dtype=np.float64)
+    xp, p = _float_array(p)
     d_vec = p[..., :, None, :] - p[..., None, :, :]
     n = p.shape[-2]
-    mask = np.broadcast_to(~np.eye(n, dtype=bool), d_vec.shape[:-1])
+    idx = xp.arange(n, device=array_api_compat.device(p))
+    off_diagonal = idx[:, None] != idx[None, :]
+    mask = xp.broadcast_to(off_diagonal, tuple(d_vec.shape[:-1]))
     return d_vec, mask
