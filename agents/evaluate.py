@@ -30,17 +30,21 @@ def score(cfg: Config, policy: Any, settings: EvalSettings) -> dict[str, np.ndar
     return score_policy(cfg, policy, settings)[0]
 
 
+def check_space(name: str, theirs: Any, mine: Any, source: str) -> None:
+    """Raise ConfigError when a model's ``name`` space differs from the env's (another config)."""
+    same = (theirs.shape == mine.shape and np.array_equal(theirs.low, mine.low)
+            and np.array_equal(theirs.high, mine.high))
+    if not same:
+        raise ConfigError(
+            f"{source} {name} space", f"shape {theirs.shape}",
+            f"the {name} space of this config, shape {mine.shape} with the same bounds; "
+            "the model was trained with another config (scenario, augment or variant)")
+
+
 def check_spaces(model: Any, obs_space: Any, act_space: Any, source: str) -> None:
     """Raise ConfigError when a model's spaces differ from the env's (another config)."""
-    for name, mine, theirs in (("observation", obs_space, model.observation_space),
-                               ("action", act_space, model.action_space)):
-        same = (theirs.shape == mine.shape and np.array_equal(theirs.low, mine.low)
-                and np.array_equal(theirs.high, mine.high))
-        if not same:
-            raise ConfigError(
-                f"{source} {name} space", f"shape {theirs.shape}",
-                f"the {name} space of this config, shape {mine.shape} with the same bounds; "
-                "the model was trained with another config (scenario, augment or variant)")
+    check_space("observation", model.observation_space, obs_space, source)
+    check_space("action", model.action_space, act_space, source)
 
 
 def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config) -> ResidualPolicy:
@@ -70,15 +74,26 @@ def learner_spaces(cfg: TrainConfig, run_cfg: Config) -> tuple[Any, Any]:
 
 
 def load_model(path: str | Path, cfg: TrainConfig) -> Any:
-    """Load an SB3 model and check it fits ``cfg`` (ConfigError otherwise)."""
-    from agents.train import algorithm_class
+    """Load an SB3 model and check it fits ``cfg`` (ConfigError otherwise).
+
+    Nothing in the zip is unpickled (:func:`agents.sb3_adapter.load_sb3`): the policy class,
+    spaces and schedules come from ``cfg``; the stored spaces are compared with the config's
+    through an allow-list reader, and the weights (tensors only) must have this config's shape.
+    """
+    from agents.sb3_adapter import load_sb3, read_model_data, stored_space
+    from agents.train import algorithm_class, known_objects
 
     path = Path(path)
     if not path.is_file():
         raise ConfigError("--model", str(path), "an existing SB3 .zip model file")
-    model = algorithm_class(cfg.algorithm.name).load(path, device="cpu")
     obs_space, act_space = learner_spaces(cfg, cfg.run_scenario())
-    check_spaces(model, obs_space, act_space, f"model {path.name}")
+    data = read_model_data(path)
+    for name, mine in (("observation", obs_space), ("action", act_space)):
+        theirs = stored_space(data, f"{name}_space")
+        if theirs is not None:  # unreadable by the allow-list: the weight shapes still count
+            check_space(name, theirs, mine, f"model {path.name}")
+    model, _ = load_sb3(algorithm_class(cfg.algorithm.name), path,
+                        known_objects(cfg, obs_space, act_space), device="cpu")
     return model
 
 

@@ -7,11 +7,19 @@ Run layout (``logging.run_dir``)::
     baseline.json          the baseline's held-out scores (the reference of the curves)
     eval.csv               one row per evaluation: timesteps, wall_s, scores of the residual
     tb/                    TensorBoard logs (SB3's train/rollout scalars and eval/*)
-    checkpoints/latest.zip the latest checkpoint (+ latest_vecnormalize.pkl, latest.json)
-    model.zip              the final model (+ vecnormalize.pkl)
+    checkpoints/latest.zip the latest checkpoint (+ latest_vecnormalize.npz, latest.json)
+    checkpoints/previous.* the checkpoint before it (kept in case latest.zip is damaged)
+    model.zip              the final model (+ model_vecnormalize.npz)
 
 Every file is written atomically (temporary file + ``os.replace``, :mod:`uuv_marl.io`), so an
 interrupted run leaves the previous checkpoint intact and ``--resume`` continues from it.
+
+A run directory describes one run: :func:`train` refuses a non-empty one unless ``resume``
+(continue it: the config may change only in the budget and logging keys, eval.csv is
+appended without duplicate rows and ``wall_s`` counts the earlier sessions too) or
+``overwrite`` (the run's files are removed first). Normalization statistics are ``.npz``
+(no pickle); models are loaded with :func:`agents.sb3_adapter.load_sb3`, which unpickles
+nothing from the zip (see docs/SECURITY.md).
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-import pickle
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -34,11 +42,19 @@ from tqdm import tqdm
 
 from agents.config import TrainConfig, as_dict
 from agents.evaluate import residual_policy, score
-from agents.sb3_adapter import BatchedVecEnv
+from agents.sb3_adapter import (
+    BatchedVecEnv,
+    load_normalizer,
+    load_sb3,
+    normalizer_bytes,
+    normalizer_path,
+    read_model_data,
+)
 from baselines.controllers import FormationController
 from baselines.evaluation import aggregate
-from uuv_marl.config import Config, to_dict
-from uuv_marl.io import atomic_write_bytes, atomic_write_text
+from uuv_marl.config import Config, check_memory, to_dict
+from uuv_marl.errors import ArtifactError, ConfigError
+from uuv_marl.io import atomic_write_bytes, atomic_write_text, csv_value, strict_json
 from uuv_marl.residual import ResidualVectorEnv
 from uuv_marl.vector import FormationVectorEnv
 
@@ -58,6 +74,7 @@ def make_env(cfg: TrainConfig, copies: int | None = None) -> VecEnv:
     """B copies of the residual env as an SB3 VecEnv (rewards normalized if configured)."""
     run_cfg = cfg.run_scenario()
     b = cfg.algorithm.copies if copies is None else copies
+    check_memory(run_cfg, b)  # refuse before allocating B fleets that cannot fit
     r = cfg.residual
     vec = ResidualVectorEnv(FormationVectorEnv(run_cfg, b),
                             FormationController(run_cfg, r.variant),
@@ -82,35 +99,89 @@ def make_model(cfg: TrainConfig, env: VecEnv, tb_dir: Path | None) -> BaseAlgori
 
 
 # ------------------------------------------------------------------------------- saving
+def known_objects(cfg: TrainConfig, obs_space: Any, act_space: Any) -> dict[str, Any]:
+    """What :func:`agents.sb3_adapter.load_sb3` puts in place of the zip's pickled entries:
+    rebuilt from the config, so a crafted zip cannot run code through them."""
+    cls = algorithm_class(cfg.algorithm.name)
+    known: dict[str, Any] = {"policy_class": cls.policy_aliases["MlpPolicy"],
+                             "observation_space": obs_space, "action_space": act_space}
+    if cfg.algorithm.name == "ppo":  # a float: PPO._setup_model turns it into a schedule
+        known["clip_range"] = float(cfg.algorithm.hyperparameters.get("clip_range", 0.2))
+    return known
+
+
 def save_model(model: BaseAlgorithm, path: Path) -> None:
-    """Save an SB3 model (and its VecNormalize statistics) atomically."""
+    """Save an SB3 model (and its VecNormalize statistics as .npz) atomically."""
     buf = io.BytesIO()
     model.save(buf)
     atomic_write_bytes(path, buf.getvalue())
     env = model.get_env()
     if isinstance(env, VecNormalize):
-        atomic_write_bytes(path.with_name(path.stem + "_vecnormalize.pkl"),
-                           pickle.dumps({"ret_rms": env.ret_rms, "returns": env.returns}))
+        atomic_write_bytes(normalizer_path(path), normalizer_bytes(env))
 
 
 def restore_normalizer(env: VecEnv, path: Path) -> None:
-    """Load the VecNormalize return statistics saved next to a model, if any."""
-    stats = path.with_name(path.stem + "_vecnormalize.pkl")
-    if isinstance(env, VecNormalize) and stats.is_file():
-        data = pickle.loads(stats.read_bytes())
-        env.ret_rms = data["ret_rms"]
+    """Load the VecNormalize return statistics saved next to a model (.npz, no pickle).
+
+    A legacy ``*_vecnormalize.pkl`` is never unpickled (it could run code): ArtifactError.
+    """
+    if not isinstance(env, VecNormalize):
+        return
+    stats = normalizer_path(path)
+    legacy = path.with_name(path.stem + "_vecnormalize.pkl")
+    if stats.is_file():
+        load_normalizer(env, stats)
+    elif legacy.is_file():
+        raise ArtifactError(str(legacy), "<pickle>", f"{stats.name} (.npz): pickle files are "
+                            "not loaded because unpickling can run arbitrary code; this run "
+                            "was saved by an older version: start a new run")
+    else:
+        raise ArtifactError(str(stats), "<missing>", "the VecNormalize statistics saved with "
+                            f"{path.name} (the run normalizes rewards)")
+
+
+def _checkpoint_files(folder: Path, stem: str) -> list[Path]:
+    return [folder / f"{stem}.zip", folder / f"{stem}{'_vecnormalize.npz'}",
+            folder / f"{stem}.json"]
+
+
+def _intact(folder: Path, stem: str) -> int | None:
+    """The timesteps of checkpoint ``stem`` when its zip and JSON read back, else None."""
+    try:
+        read_model_data(folder / f"{stem}.zip")
+        state = json.loads((folder / f"{stem}.json").read_text(encoding="utf-8"))
+        return int(state["timesteps"])
+    except (ConfigError, OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def older_checkpoint_note(folder: Path) -> str:
+    """Whether checkpoints/previous.* can replace a damaged latest.* (for error messages)."""
+    steps = _intact(folder, "previous")
+    if steps is None:
+        return "no older checkpoint is usable (start again with --overwrite)"
+    return (f"the older checkpoint {folder / 'previous.zip'} ({steps} timesteps) is intact: "
+            "rename previous.zip, previous_vecnormalize.npz and previous.json to latest.* "
+            "to resume from it")
 
 
 # ------------------------------------------------------------------------------- callbacks
 class EvalLogger(BaseCallback):
-    """Every ``every`` timesteps: held-out evaluation logged to TensorBoard and eval.csv."""
+    """Every ``every`` timesteps: held-out evaluation logged to TensorBoard and eval.csv.
 
-    def __init__(self, cfg: TrainConfig, run_dir: Path, every: int, start_wall: float) -> None:
+    ``wall_offset``: wall seconds of the earlier sessions of a resumed run (``wall_s`` is
+    cumulative). At most one row per timestep count: the final evaluation is skipped when a
+    periodic one just ran at the same count.
+    """
+
+    def __init__(self, cfg: TrainConfig, run_dir: Path, every: int, start_wall: float,
+                 wall_offset: float = 0.0, last_at: int = -1) -> None:
         super().__init__()
         self.cfg, self.run_dir, self.every = cfg, run_dir, every
         self.run_cfg: Config = cfg.run_scenario()
         self.next_at = 0
-        self.start_wall = start_wall
+        self.start_wall, self.wall_offset = start_wall, wall_offset
+        self.last_at = last_at
 
     def _on_training_start(self) -> None:
         self.next_at = (self.num_timesteps // self.every + 1) * self.every if self.every else 0
@@ -118,37 +189,46 @@ class EvalLogger(BaseCallback):
     def _on_step(self) -> bool:
         if self.every and self.num_timesteps >= self.next_at:
             self.evaluate()
-            self.next_at += self.every
+            self.next_at = (self.num_timesteps // self.every + 1) * self.every
         return True
 
-    def evaluate(self) -> dict[str, float]:
-        """Evaluate now; append a row to eval.csv and log eval/* scalars."""
+    def wall(self) -> float:
+        """Cumulative training wall time (s), earlier sessions included."""
+        return self.wall_offset + time.time() - self.start_wall
+
+    def evaluate(self) -> dict[str, float] | None:
+        """Evaluate now; append a row to eval.csv and log eval/* scalars (None: done already
+        at this timestep count)."""
+        if self.model.num_timesteps <= self.last_at:
+            return None
         scores = score(self.run_cfg, residual_policy(self.cfg, self.model, self.run_cfg),
                        self.cfg.settings())
-        row = {"timesteps": self.model.num_timesteps,
-               "wall_s": round(time.time() - self.start_wall, 2)}
+        row: dict[str, Any] = {"timesteps": self.model.num_timesteps,
+                               "wall_s": round(self.wall(), 2)}
         for key in EVAL_FIELDS[2:]:
             row[key] = float(np.mean(scores[key]))
             self.logger.record(f"eval/{key}", row[key])
         self.logger.dump(self.model.num_timesteps)
         append_csv(self.run_dir / "eval.csv", row)
+        self.last_at = self.model.num_timesteps
         return row
 
 
 class Checkpointer(BaseCallback):
     """Every ``every`` timesteps: checkpoints/latest.zip (+ state JSON), atomically."""
 
-    def __init__(self, run_dir: Path, every: int) -> None:
+    def __init__(self, run_dir: Path, every: int, wall: Any = None) -> None:
         super().__init__()
         self.dir, self.every, self.next_at = run_dir / "checkpoints", every, 0
+        self.wall = wall
 
     def _on_training_start(self) -> None:
         self.next_at = (self.num_timesteps // self.every + 1) * self.every if self.every else 0
 
     def _on_step(self) -> bool:
         if self.every and self.num_timesteps >= self.next_at:
-            save_checkpoint(self.model, self.dir)
-            self.next_at += self.every
+            save_checkpoint(self.model, self.dir, None if self.wall is None else self.wall())
+            self.next_at = (self.num_timesteps // self.every + 1) * self.every
         return True
 
 
@@ -186,26 +266,114 @@ class WallClockLimit(BaseCallback):
         return self.limit is None or time.time() - self.start < self.limit
 
 
-def save_checkpoint(model: BaseAlgorithm, folder: Path) -> None:
-    """checkpoints/latest.zip and latest.json ({"timesteps": ...}), atomically."""
+def save_checkpoint(model: BaseAlgorithm, folder: Path, wall_s: float | None = None) -> None:
+    """checkpoints/latest.zip, latest_vecnormalize.npz and latest.json ({"timesteps",
+    "wall_s"}), atomically; the checkpoint before becomes previous.* (a fallback should
+    latest.zip be damaged)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if _intact(folder, "latest") is not None:
+        for old, new in zip(_checkpoint_files(folder, "latest"),
+                            _checkpoint_files(folder, "previous"), strict=True):
+            if old.is_file():
+                old.replace(new)
     save_model(model, folder / "latest.zip")
-    atomic_write_text(folder / "latest.json", json.dumps({"timesteps": model.num_timesteps}))
+    state: dict[str, Any] = {"timesteps": int(model.num_timesteps)}
+    if wall_s is not None:
+        state["wall_s"] = round(float(wall_s), 2)
+    atomic_write_text(folder / "latest.json", json.dumps(state))
+
+
+def read_csv_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of eval.csv ([] when absent); ArtifactError names a file of another layout."""
+    if not path.is_file():
+        return []
+    with open(path, encoding="utf-8", newline="") as fh:
+        reader = csv.DictReader(fh)
+        if reader.fieldnames is not None and tuple(reader.fieldnames) != EVAL_FIELDS:
+            raise ArtifactError(str(path), reader.fieldnames, f"the columns {list(EVAL_FIELDS)}")
+        return list(reader)
+
+
+def write_csv_rows(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Rewrite eval.csv with ``rows`` (atomic; non-finite numbers as inf / -inf / nan)."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(EVAL_FIELDS))
+    writer.writeheader()
+    writer.writerows({k: csv_value(v) for k, v in row.items()} for row in rows)
+    atomic_write_text(path, buf.getvalue())
 
 
 def append_csv(path: Path, row: dict[str, Any]) -> None:
-    """Rewrite ``path`` with one more row (atomic; the file stays small)."""
-    old = path.read_text(encoding="utf-8") if path.is_file() else ""
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(EVAL_FIELDS))
-    if not old:
-        writer.writeheader()
-    writer.writerow(row)
-    atomic_write_text(path, old + buf.getvalue())
+    """Rewrite ``path`` with one more row (atomic; the file stays small); a row whose
+    timesteps are not beyond the last row's replaces nothing and is dropped (no duplicates)."""
+    rows: list[dict[str, Any]] = list(read_csv_rows(path))
+    if rows and int(float(rows[-1]["timesteps"])) >= int(row["timesteps"]):
+        return
+    write_csv_rows(path, rows + [row])
 
 
 # ------------------------------------------------------------------------------- training
+RUN_FILES = ("config.yaml", "scenario.yaml", "baseline.json", "eval.csv", "model.zip",
+             "model_vecnormalize.npz", "model_vecnormalize.pkl", "checkpoints", "tb")
+#: keys that may change when a run is resumed: the budget and how it is logged
+RESUMABLE = {("algorithm", "total_timesteps"), ("algorithm", "max_wall_minutes"),
+             ("logging", "checkpoint_every"), ("logging", "tensorboard"),
+             ("logging", "progress_bar"), ("torch_threads",)}
+
+
+def _differences(old: Any, new: Any, path: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for key in sorted(set(old) | set(new), key=str):
+            out += _differences(old.get(key), new.get(key), path + (str(key),))
+        return out
+    return [] if old == new else [path]
+
+
+def prepare_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
+    """Enforce "one run per directory" (see the module docstring); ConfigError otherwise."""
+    if resume and overwrite:
+        raise ConfigError("--resume/--overwrite", "both", "at most one of them")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError("logging.run_dir", str(run_dir), "a directory; this is a file")
+    contents = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
+    if resume:
+        latest = run_dir / "checkpoints" / "latest.zip"
+        if not latest.is_file():
+            raise ArtifactError(str(latest), "<missing>",
+                                "a checkpoint to resume from; "
+                                f"{older_checkpoint_note(latest.parent)}; or start without "
+                                "--resume")
+        saved = run_dir / "config.yaml"
+        if saved.is_file():
+            from uuv_marl.config import read_yaml
+
+            changed = [p for p in _differences(read_yaml(saved), as_dict(cfg))
+                       if p not in RESUMABLE]
+            if changed:
+                names = ", ".join(".".join(p) for p in changed[:6])
+                raise ConfigError("--resume", str(run_dir),
+                                  f"the run's own config except the budget and logging keys; "
+                                  f"these differ from {saved}: {names} (start a new run "
+                                  "directory, or --overwrite)")
+        return
+    if contents and not overwrite:
+        raise ConfigError("logging.run_dir", str(run_dir),
+                          f"an empty or new directory; it holds {', '.join(contents[:6])}"
+                          f"{' ...' if len(contents) > 6 else ''}: pass --resume to continue "
+                          "that run or --overwrite to replace it")
+    if overwrite:  # only this project's run files: never anything else the folder holds
+        for name in RUN_FILES:
+            target = run_dir / name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            elif target.exists() or target.is_symlink():
+                target.unlink()
+
+
 def write_run_files(cfg: TrainConfig, run_dir: Path) -> None:
-    """config.yaml, scenario.yaml and baseline.json at the start of a run."""
+    """config.yaml, scenario.yaml and baseline.json at the start of a run (baseline.json is
+    kept on resume: the held-out settings cannot change, see :func:`prepare_run_dir`)."""
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(as_dict(cfg), sort_keys=False))
     run_cfg = cfg.run_scenario()
     atomic_write_text(run_dir / "scenario.yaml",
@@ -215,36 +383,67 @@ def write_run_files(cfg: TrainConfig, run_dir: Path) -> None:
         summary = aggregate({"baseline": base})["baseline"]
         summary["mean_formation_error"] = {"mean": float(base["mean_formation_error"].mean()),
                                            "std": float(base["mean_formation_error"].std())}
-        atomic_write_text(run_dir / "baseline.json", json.dumps(summary, indent=1))
+        atomic_write_text(run_dir / "baseline.json", strict_json(summary))
 
 
-def train(cfg: TrainConfig, resume: bool = False) -> BaseAlgorithm:
-    """Train per ``cfg``; with ``resume`` continue from checkpoints/latest.zip."""
+def load_checkpoint(cfg: TrainConfig, env: VecEnv, run_dir: Path, tb: Path | None
+                    ) -> tuple[BaseAlgorithm, dict[str, Any]]:
+    """Model and state JSON of checkpoints/latest.*; ArtifactError names a damaged file and
+    says whether the older checkpoint is usable."""
+    folder = run_dir / "checkpoints"
+    latest = folder / "latest.zip"
+    try:
+        try:
+            state = json.loads((folder / "latest.json").read_text(encoding="utf-8"))
+            steps = int(state["timesteps"])
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ArtifactError(str(folder / "latest.json"), "<unreadable>",
+                                f'a JSON object {{"timesteps": N}} ({err})') from None
+        model, _ = load_sb3(algorithm_class(cfg.algorithm.name), latest,
+                            known_objects(cfg, env.observation_space, env.action_space),
+                            env=env, device="cpu",
+                            tensorboard_log=None if tb is None else str(tb))
+        restore_normalizer(env, latest)
+    except ArtifactError as err:
+        raise ArtifactError(err.field, err.value,
+                            f"{err.allowed}; {older_checkpoint_note(folder)}") from None
+    if model.num_timesteps != steps:
+        raise ArtifactError(str(folder / "latest.json"), steps,
+                            f"the timesteps of latest.zip ({model.num_timesteps}); "
+                            f"{older_checkpoint_note(folder)}")
+    return model, state
+
+
+def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> BaseAlgorithm:
+    """Train per ``cfg``; with ``resume`` continue from checkpoints/latest.zip, with
+    ``overwrite`` replace the run in a non-empty ``logging.run_dir``."""
     torch.set_num_threads(cfg.torch_threads)
     run_dir = Path(cfg.logging.run_dir)
+    prepare_run_dir(cfg, run_dir, resume, overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)
     start = time.time()
-    write_run_files(cfg, run_dir)
     env = make_env(cfg)
     tb = run_dir / "tb" if cfg.logging.tensorboard else None
-    latest = run_dir / "checkpoints" / "latest.zip"
+    wall_offset, last_at = 0.0, -1
     if resume:
-        if not latest.is_file():
-            raise FileNotFoundError(f"--resume: no checkpoint at {latest}; start without "
-                                    "--resume")
-        model = algorithm_class(cfg.algorithm.name).load(
-            latest, env=env, device="cpu", tensorboard_log=None if tb is None else str(tb))
-        restore_normalizer(env, latest)
+        model, state = load_checkpoint(cfg, env, run_dir, tb)
+        # rows evaluated after the checkpoint (a killed session) are re-done from it
+        rows = [r for r in read_csv_rows(run_dir / "eval.csv")
+                if int(float(r["timesteps"])) <= model.num_timesteps]
+        write_csv_rows(run_dir / "eval.csv", rows)
+        last_at = int(float(rows[-1]["timesteps"])) if rows else -1
+        wall_offset = float(state.get("wall_s", float(rows[-1]["wall_s"]) if rows else 0.0))
     else:
         model = make_model(cfg, env, tb)
+    write_run_files(cfg, run_dir)
     total = cfg.algorithm.total_timesteps
-    evaluator = EvalLogger(cfg, run_dir, cfg.eval.every, start)
-    callbacks = [evaluator, Checkpointer(run_dir, cfg.logging.checkpoint_every),
+    evaluator = EvalLogger(cfg, run_dir, cfg.eval.every, start, wall_offset, last_at)
+    callbacks = [evaluator, Checkpointer(run_dir, cfg.logging.checkpoint_every, evaluator.wall),
                  ProgressBar(total, cfg.logging.progress_bar),
                  WallClockLimit(cfg.algorithm.max_wall_minutes, start)]
     model.learn(total_timesteps=max(total - model.num_timesteps, 0), callback=callbacks,
                 reset_num_timesteps=not resume, tb_log_name="run")
     evaluator.evaluate()
     save_model(model, run_dir / "model.zip")
-    save_checkpoint(model, run_dir / "checkpoints")
+    save_checkpoint(model, run_dir / "checkpoints", evaluator.wall())
     return model

@@ -67,3 +67,8 @@ def require(condition: bool, field: str, value: Any, allowed: str) -> None:
     """Raise ``ConfigError(field, value, allowed)`` unless ``condition`` holds."""
     if not condition:
         raise ConfigError(field, value, allowed)
+
+
+class ArtifactError(ConfigError):
+    """A file we were asked to load (model, checkpoint, statistics) is unusable: names the
+    file, what is wrong and, for checkpoints, whether an older one can be used instead."""
