@@ -1,18 +1,28 @@
 """The batched view: B copies of the fleet stepped at once, with same-step autoreset.
 
-``FormationVectorEnv`` is the training/evaluation view of :class:`uuv_marl.fleet.Fleet`. Arrays
-are batch first: observations (B, N, obs_dim) float32, actions (B, N, D) in [-1, 1], rewards
-(B, N) float64, terminated/truncated (B,) bool. A copy whose episode ends is reset in the same
-call (Stable-Baselines3 VecEnv semantics): the returned observation is the first of the new
-episode and ``infos["final_observation"]`` holds the last observation of the old one (valid
-where ``infos["done"]``). Reset copies continue their own random streams, so a run is
-reproducible from the seed given to the first ``reset``.
+``FormationVectorEnv`` is a :class:`gymnasium.vector.VectorEnv` over the simulator core
+(:class:`uuv_marl.core.Sim`), multi-agent: arrays are batch first, observations (B, N,
+obs_dim), actions (B, N, D) in [-1, 1], rewards (B, N), terminated/truncated (B,) bool.
+``metadata["autoreset_mode"]`` is ``AutoresetMode.SAME_STEP``: a copy whose episode ends is
+reset in the same call (Stable-Baselines3 VecEnv semantics), the returned observation is the
+first of the new episode, and ``infos["final_obs"]`` holds the last observation of the old one
+(valid where ``infos["_final_obs"]``, Gymnasium's convention; ``final_observation`` and ``done``
+are the same arrays under the names this project used before). Reset copies continue their own
+random streams, so a run is reproducible from the seed given to the first ``reset``.
 
-``threads > 1`` splits the copies into that many contiguous shards (one Fleet each) stepped in
-a thread pool: numpy releases the GIL inside its kernels, so large batches use several cores.
-Every copy is seeded and computed exactly as without sharding, so results are bit for bit the
-same for any ``threads``. ``fleet`` (the single underlying simulator) exists only with
-``threads == 1``.
+Backends (``backend=``):
+
+- ``"numpy"`` (default): float32 observations, float64 rewards, numpy arrays.
+  ``threads > 1`` splits the copies into that many contiguous shards (one Fleet each) stepped
+  in a thread pool (numpy releases the GIL inside its kernels); results are bit for bit the
+  same for any ``threads``. ``fleet`` (the single simulator) exists only with ``threads == 1``.
+- ``"jax"`` / ``"torch"``: the same core on that backend, the whole step (physics,
+  observation, reward, autoreset) compiled into one program by ``jax.jit`` (or, with
+  ``compile=True``, ``torch.compile``); arrays of that backend on ``device``, in ``dtype``
+  (``"float32"`` default, ``"float64"`` for the reference precision). ``layout="batch_last"``
+  returns the core's own layout — observations (N, obs_dim, B), rewards and infos (N, B),
+  actions taken as (N, D, B) — which skips the transposes (the fast path for an on-device
+  learner, whose first layer is one matmul in either layout).
 
 Spaces: ``single_observation_space`` / ``single_action_space`` are one vehicle's (the same as
 the PettingZoo env's); ``observation_space`` / ``action_space`` cover the whole batch.
@@ -20,17 +30,22 @@ the PettingZoo env's); ``observation_space`` / ``action_space`` cover the whole 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
 
 from uuv_marl.config import Config, load_config
+from uuv_marl.core import backend as bk
+from uuv_marl.core.sim import Sim, State, initial_keys
 from uuv_marl.fleet import INFO_KEYS, Fleet, SeedLike, check_action, seed_sequences
 
-StepResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]
+StepResult = tuple[Any, Any, Any, Any, dict[str, Any]]
+LAYOUTS = ("batch_first", "batch_last")
 
 
 def _step_fleet(fleet: Fleet, actions: np.ndarray, obs: np.ndarray) -> StepResult:
@@ -55,47 +70,156 @@ def _step_fleet(fleet: Fleet, actions: np.ndarray, obs: np.ndarray) -> StepResul
     return obs, rewards, terminated, truncated, infos
 
 
-class FormationVectorEnv:
+class _Compiled:
+    """The core on a jax/torch backend with one compiled step (see the module docstring)."""
+
+    def __init__(self, cfg: Config, num_envs: int, backend: str, device: Any, dtype: str,
+                 layout: str, compile: bool) -> None:
+        self.xp = xp = bk.namespace(backend)
+        self.backend, self.layout, self.num_envs = backend, layout, num_envs
+        if dtype not in ("float32", "float64"):
+            raise ValueError(f"dtype: got {dtype!r}; allowed: 'float32' or 'float64'")
+        with bk.x64(xp):
+            self.sim = Sim(cfg, xp, getattr(xp, dtype), device)
+        self.state: State | None = None
+        self._step = self._make_step(compile)
+
+    def _make_step(self, compile: bool) -> Callable[[State, Any], Any]:
+        sim, xp, first = self.sim, self.xp, self.layout == "batch_first"
+
+        def step(state: State, action: Any) -> Any:
+            if first:
+                action = xp.permute_dims(action, (1, 2, 0))
+            out = sim.env_step(state, xp.astype(action, sim.dtype))
+            reward, infos = out.reward, {k: out.infos[k] for k in INFO_KEYS}
+            obs, final = out.obs, out.final_obs
+            if first:
+                obs, final = (xp.permute_dims(x, (2, 0, 1)) for x in (obs, final))
+                reward = xp.permute_dims(reward, (1, 0))
+                infos = {k: xp.permute_dims(v, (1, 0)) for k, v in infos.items()}
+            return out.state, obs, reward, out.terminated, out.truncated, out.done, infos, final
+
+        if self.backend == "jax":
+            import jax
+            return jax.jit(step)
+        if compile:
+            import torch
+            return torch.compile(step, dynamic=False)
+        return step
+
+    def _public(self, der_obs: Any, terms: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+        xp = self.xp
+        infos = {k: terms[k] for k in INFO_KEYS}
+        if self.layout == "batch_first":
+            der_obs = xp.permute_dims(der_obs, (2, 0, 1))
+            infos = {k: xp.permute_dims(v, (1, 0)) for k, v in infos.items()}
+        return der_obs, infos
+
+    def reset(self, seeds: list[np.random.SeedSequence]) -> tuple[Any, dict[str, Any]]:
+        with bk.x64(self.xp):
+            self.state = self.sim.init(initial_keys(seeds))
+            der = self.sim.derive(self.state)
+            return self._public(self.sim.observe(self.state, der),
+                                self.sim.reward_terms(self.state, der))
+
+    def step(self, action: Any) -> StepResult:
+        with bk.x64(self.xp):
+            st, obs, rew, term, trunc, done, infos, final = self._step(self.state, action)
+        self.state = st
+        infos = dict(infos)
+        infos["done"] = infos["_final_obs"] = done
+        infos["final_observation"] = infos["final_obs"] = final
+        return obs, rew, term, trunc, infos
+
+
+class FormationVectorEnv(gymnasium.vector.VectorEnv):
     """B copies of the formation scenario (see the module docstring).
 
     Args:
         config: a bundled config name, a YAML path, a mapping or a Config.
         num_envs: B >= 1.
-        threads: shards stepped in parallel (1: one Fleet, no threads).
+        threads: numpy backend: shards stepped in parallel (1: one Fleet, no threads).
+        backend: ``"numpy"``, ``"jax"`` or ``"torch"``.
+        device: jax/torch device (default: the backend's default device).
+        dtype: jax/torch float dtype, ``"float32"`` (default) or ``"float64"``.
+        layout: jax/torch: ``"batch_first"`` (B, N, ·) or ``"batch_last"`` (N, ·, B).
+        compile: torch: compile the step with ``torch.compile`` (jax always jits).
         **overrides: as for :func:`uuv_marl.load_config`.
     """
 
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
     def __init__(self, config: str | Mapping[str, Any] | Config = "paper_3d",
-                 num_envs: int = 1, threads: int = 1, **overrides: Any) -> None:
+                 num_envs: int = 1, threads: int = 1, backend: str = "numpy",
+                 device: Any = None, dtype: str = "float32", layout: str = "batch_first",
+                 compile: bool = False, **overrides: Any) -> None:
         self.cfg = load_config(config, **overrides)
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) \
+                or num_envs < 1:
             raise ValueError(f"num_envs: got {num_envs!r}; allowed: an integer >= 1")
         if not isinstance(threads, (int, np.integer)) or not 1 <= threads <= num_envs:
             raise ValueError(f"threads: got {threads!r}; allowed: an integer in [1, num_envs]")
-        sizes = [len(a) for a in np.array_split(np.arange(num_envs), threads)]
-        self._shards = [Fleet(self.cfg, size) for size in sizes]
-        self._cuts = np.cumsum([0] + sizes)
-        self._pool = ThreadPoolExecutor(threads) if threads > 1 else None
+        if backend not in bk.BACKENDS:
+            raise ValueError(f"backend: got {backend!r}; allowed: one of {bk.BACKENDS}")
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout: got {layout!r}; allowed: one of {LAYOUTS}")
+        if backend == "numpy" and (layout != "batch_first" or device is not None or compile
+                                   or dtype != "float32"):
+            raise ValueError("layout, device, dtype and compile apply to the jax and torch "
+                             "backends; the numpy backend is batch first, float32 observations")
+        if backend != "numpy" and threads != 1:
+            raise ValueError(f"threads: got {threads}; allowed: 1 with backend {backend!r} "
+                             "(its compiled step uses the backend's own threads)")
+        self.backend, self.layout = backend, layout
         self.num_envs, self.n_agents = int(num_envs), self.cfg.n_vehicles
         self.agents = [f"uuv_{i}" for i in range(self.n_agents)]
-        first = self._shards[0]
-        self.single_observation_space = spaces.Box(first.obs_low, first.obs_high,
-                                                   dtype=np.float32)
+        self._compiled: _Compiled | None = None
+        self._shards: list[Fleet] = []
+        self._pool: ThreadPoolExecutor | None = None
+        if backend == "numpy":
+            sizes = [len(a) for a in np.array_split(np.arange(num_envs), threads)]
+            self._shards = [Fleet(self.cfg, size) for size in sizes]
+            self._cuts = np.cumsum([0] + sizes)
+            self._pool = ThreadPoolExecutor(threads) if threads > 1 else None
+            low, high = self._shards[0].obs_low, self._shards[0].obs_high
+        else:
+            self._compiled = _Compiled(self.cfg, self.num_envs, backend, device, dtype, layout,
+                                       compile)
+            low, high = self._compiled.sim.obs_low, self._compiled.sim.obs_high
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (self.cfg.n_dof,), dtype=np.float32)
-        b, n, size = self.num_envs, self.n_agents, first.layout.size
-        self.observation_space = spaces.Box(np.broadcast_to(first.obs_low, (b, n, size)),
-                                            np.broadcast_to(first.obs_high, (b, n, size)),
-                                            dtype=np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (b, n, self.cfg.n_dof), dtype=np.float32)
+        b, n, size, d = self.num_envs, self.n_agents, low.shape[0], self.cfg.n_dof
+        obs_shape, act_shape = ((b, n, size), (b, n, d)) if layout == "batch_first" else \
+            ((n, size, b), (n, d, b))
+        first = layout == "batch_first"
+        self.observation_space = spaces.Box(
+            np.broadcast_to(low if first else low[:, None], obs_shape),
+            np.broadcast_to(high if first else high[:, None], obs_shape), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, act_shape, dtype=np.float32)
         self._started = False
+        self.closed = False
 
     @property
     def fleet(self) -> Fleet:
-        """The underlying simulator (threads == 1 only)."""
-        if len(self._shards) > 1:
-            raise AttributeError("fleet: a sharded vector env (threads > 1) has one Fleet per "
-                                 "shard; create it with threads=1 to access the simulator")
+        """The underlying numpy simulator (backend numpy, threads == 1 only)."""
+        if len(self._shards) != 1:
+            raise AttributeError("fleet: only a numpy vector env with threads=1 has one Fleet; "
+                                 "create it with threads=1 (and backend='numpy')")
         return self._shards[0]
+
+    @property
+    def sim(self) -> Sim:
+        """The core simulator of a jax/torch vector env."""
+        if self._compiled is None:
+            raise AttributeError("sim: numpy vector envs hold Fleets (see .fleet)")
+        return self._compiled.sim
+
+    @property
+    def state(self) -> State:
+        """The core state of a jax/torch vector env (batch-last arrays of its backend)."""
+        if self._compiled is None or self._compiled.state is None:
+            raise AttributeError("state: a jax/torch vector env after reset() has one")
+        return self._compiled.state
 
     def _map(self, fn: Any, *per_shard: list[Any]) -> list[Any]:
         args = list(zip(self._shards, *per_shard, strict=True))
@@ -114,35 +238,74 @@ class FormationVectorEnv:
             return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
         return np.concatenate(parts)
 
-    def reset(self, seed: SeedLike = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _check_open(self, call: str) -> None:
+        if self.closed:
+            raise RuntimeError(f"{call}() called on a closed FormationVectorEnv; create a new one")
+
+    def reset(self, *, seed: SeedLike = None,
+              options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Reset every copy; an int seed s gives copy i the child i of SeedSequence(s)."""
-        seqs = self._split(np.array(seed_sequences(seed, self.num_envs), dtype=object))
+        self._check_open("reset")
+        if options:
+            raise ValueError(f"options: got {options!r}; allowed: None (no reset options)")
+        seqs = seed_sequences(seed, self.num_envs)
+        self._started = True
+        if self._compiled is not None:
+            return self._compiled.reset(seqs)
 
         def reset_shard(fleet: Fleet, s: np.ndarray) -> tuple[np.ndarray, dict]:
             fleet.reset(seed=list(s))
             terms = fleet.reward_terms()
             return fleet.observe(), {k: terms[k] for k in INFO_KEYS}
 
-        parts = self._map(reset_shard, seqs)
-        self._started = True
+        parts = self._map(reset_shard, self._split(np.array(seqs, dtype=object)))
         return self._join([p[0] for p in parts]), self._join([p[1] for p in parts])
 
-    def step(self, actions: np.ndarray) -> StepResult:
-        """Step all copies under normalized actions (B, N, D); autoreset the ones that end."""
+    def step(self, actions: Any) -> StepResult:
+        """Step all copies under normalized actions; autoreset the ones that end."""
+        self._check_open("step")
         if not self._started:
             raise RuntimeError("step() called before reset(); call reset() first")
+        if self._compiled is not None:
+            return self._compiled.step(self._check_backend_action(actions))
         actions = check_action(actions, (self.num_envs, self.n_agents, self.cfg.n_dof),
                                self.agents)
         obs = np.empty(self.observation_space.shape, dtype=np.float32)
         parts = self._map(_step_fleet, self._split(actions), self._split(obs))
         rewards, terminated, truncated = (self._join([p[i] for p in parts]) for i in (1, 2, 3))
         infos = self._join([{k: p[4][k] for k in ("done", *INFO_KEYS)} for p in parts])
+        infos["_final_obs"] = infos["done"]
         if infos["done"].any():  # shards without an ended copy: their current observation
-            infos["final_observation"] = self._join(
+            infos["final_observation"] = infos["final_obs"] = self._join(
                 [p[4].get("final_observation", p[0]) for p in parts])
         return obs, rewards, terminated, truncated, infos
 
-    def close(self) -> None:
+    def _check_backend_action(self, actions: Any) -> Any:
+        """Shape and finiteness of a jax/torch action (one device reduction, no host copy of
+        the whole array unless it is bad)."""
+        xp = self._compiled.xp  # type: ignore[union-attr]
+        shape = tuple(self.action_space.shape)
+        actions = xp.asarray(actions)
+        if tuple(actions.shape) != shape:
+            raise ValueError(f"action: got shape {tuple(actions.shape)}; allowed: {shape} "
+                             f"({self.layout}) in [-1, 1]")
+        if not bool(xp.all(xp.isfinite(actions))):
+            bad = ~np.isfinite(bk.to_numpy(actions))
+            where = np.argwhere(bad)[0]
+            i = where[1] if self.layout == "batch_first" else where[0]
+            b = where[0] if self.layout == "batch_first" else where[-1]
+            raise ValueError(f"action for agent {self.agents[i]} (copy {b}): not finite; "
+                             "allowed: finite numbers in [-1, 1]")
+        return actions
+
+    def close(self, **kwargs: Any) -> None:
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+        self.closed = True
+
+    def __enter__(self) -> FormationVectorEnv:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()

@@ -161,6 +161,7 @@ class Sim:
         self.off_diag = backend.asarray(xp, ~np.eye(n, dtype=bool)[:, :, None], device=device)
         self.upper = backend.asarray(xp, np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None],
                                      device=device)
+        self.others_np.setflags(write=False)
         self.self_inf = c(np.where(np.eye(n, dtype=bool), np.inf, 0.0)[:, :, None])
         ini = cfg.initial
         if isinstance(ini.positions, str):  # the formation slots around the leader's start
@@ -182,7 +183,8 @@ class Sim:
         self.__dict__.update(state)
 
     def _const(self, x: np.ndarray) -> Any:
-        return backend.asarray(self.xp, x, self.dtype, self.device)
+        # a fresh writable host copy: torch warns on (and may alias) read-only numpy views
+        return backend.asarray(self.xp, np.array(x, dtype=np.float64), self.dtype, self.device)
 
     def _init_plant(self) -> None:
         if not self.nonlinear:
