@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -19,7 +20,7 @@ from typing import Any
 
 from baselines.controllers import VARIANTS
 from baselines.evaluation import EvalSettings, scenario
-from uuv_marl.config import Config, from_mapping, load_config, read_yaml, to_dict
+from uuv_marl.config import Config, check_memory, from_mapping, load_config, read_yaml, to_dict
 from uuv_marl.errors import ConfigError, require
 
 ALGORITHMS = ("ppo", "sac")
@@ -144,33 +145,135 @@ def _algorithm_class(name: str) -> type:
     return {"ppo": PPO, "sac": SAC}[name]
 
 
+#: SB3 hyperparameters whose values we can check at load time: (kind, low, high, low open)
+#: with kind "int", "float", "bool", or "float|null"; SB3 itself checks little and fails
+#: (or trains on NaN) long after the start otherwise
+HYPERPARAMETERS: dict[str, tuple[str, float, float, bool]] = {
+    "learning_rate": ("float", 0.0, 1.0, True),
+    "n_steps": ("int", 1, 10**7, False),
+    "batch_size": ("int", 1, 10**7, False),
+    "n_epochs": ("int", 1, 10**4, False),
+    "gamma": ("float", 0.0, 1.0, True),
+    "gae_lambda": ("float", 0.0, 1.0, False),
+    "clip_range": ("float", 0.0, 1e3, True),
+    "clip_range_vf": ("float|null", 0.0, 1e3, True),
+    "normalize_advantage": ("bool", 0, 0, False),
+    "ent_coef": ("float", 0.0, 1e3, False),  # SAC's "auto" is a string: allowed below
+    "vf_coef": ("float", 0.0, 1e3, False),
+    "max_grad_norm": ("float", 0.0, 1e6, True),
+    "use_sde": ("bool", 0, 0, False),
+    "sde_sample_freq": ("int", -1, 10**7, False),
+    "target_kl": ("float|null", 0.0, 1e3, True),
+    "stats_window_size": ("int", 1, 10**6, False),
+    "buffer_size": ("int", 1, 10**9, False),
+    "learning_starts": ("int", 0, 10**9, False),
+    "tau": ("float", 0.0, 1.0, True),
+    "train_freq": ("int", 1, 10**7, False),
+    "gradient_steps": ("int", -1, 10**6, False),
+    "target_update_interval": ("int", 1, 10**7, False),
+}
+MAX_TRAIN_SEED = 2**32 - 1  # SB3 seeds numpy's legacy RandomState, which needs < 2**32
+
+
+def _check_hyperparameter(key: str, value: Any) -> None:
+    field_name = f"algorithm.hyperparameters.{key}"
+    if key == "ent_coef" and isinstance(value, str):
+        ok = value == "auto" or (value.startswith("auto_") and _is_float(value[5:]))
+        require(ok, field_name, value, "a number >= 0, 'auto' or 'auto_<initial value>' (SAC)")
+        return
+    if key == "target_entropy" and isinstance(value, str):
+        require(value == "auto", field_name, value, "'auto' or a finite number")
+        return
+    if key not in HYPERPARAMETERS:
+        if isinstance(value, float):
+            require(math.isfinite(value), field_name, value, "a finite number")
+        return
+    kind, lo, hi, lo_open = HYPERPARAMETERS[key]
+    interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+    if kind == "bool":
+        require(isinstance(value, bool), field_name, value, "true or false")
+        return
+    if kind == "float|null" and value is None:
+        return
+    if kind == "int":
+        require(isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi,
+                field_name, value, f"an integer in {interval}")
+        if key == "gradient_steps":
+            require(value != 0, field_name, value, "-1 or an integer >= 1")
+        return
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+          and math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi)
+    require(ok, field_name, value, f"a finite number in {interval}"
+            + (" or null" if kind == "float|null" else ""))
+
+
+def _is_float(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
+
+
+def _finite(value: float | None, field_name: str, lo: float, hi: float, unit: str,
+            lo_open: bool = False) -> None:
+    ok = (value is not None and math.isfinite(value)
+          and (value > lo if lo_open else value >= lo) and value <= hi)
+    require(ok, field_name, value, f"a finite number in {'(' if lo_open else '['}{lo:g}, "
+            f"{hi:g}] {unit}".rstrip())
+
+
 def validate(cfg: TrainConfig) -> None:
     """Value checks beyond types; ConfigError names the first bad field."""
     r, a, e, lg = cfg.residual, cfg.algorithm, cfg.eval, cfg.logging
     require(0 < r.alpha <= 2, "residual.alpha", r.alpha, "0 < alpha <= 2 (fraction of tau_max)")
-    require(r.action_repeat >= 1, "residual.action_repeat", r.action_repeat, "an integer >= 1")
+    require(1 <= r.action_repeat <= 10**6, "residual.action_repeat", r.action_repeat,
+            "an integer in [1, 1000000]")
     require(r.variant in VARIANTS, "residual.variant", r.variant, f"one of {sorted(VARIANTS)}")
     require(a.name in ALGORITHMS, "algorithm.name", a.name, f"one of {list(ALGORITHMS)}")
-    require(a.total_timesteps >= 1, "algorithm.total_timesteps", a.total_timesteps, ">= 1")
-    require(a.max_wall_minutes is None or a.max_wall_minutes > 0, "algorithm.max_wall_minutes",
-            a.max_wall_minutes, "null or a number of minutes > 0")
-    require(a.copies >= 1, "algorithm.copies", a.copies, "an integer >= 1")
-    require(all(h >= 1 for h in a.net_arch), "algorithm.net_arch", a.net_arch,
-            "a list of layer widths >= 1")
+    require(1 <= a.total_timesteps <= 10**12, "algorithm.total_timesteps", a.total_timesteps,
+            "an integer in [1, 10**12]")
+    if a.max_wall_minutes is not None:
+        _finite(a.max_wall_minutes, "algorithm.max_wall_minutes", 0.0, 1e7,
+                "minutes (or null)", lo_open=True)
+    require(1 <= a.copies <= 10**5, "algorithm.copies", a.copies, "an integer in [1, 100000]")
+    require(1 <= len(a.net_arch) <= 64 and all(1 <= h <= 65536 for h in a.net_arch),
+            "algorithm.net_arch", a.net_arch, "a list of 1 to 64 layer widths in [1, 65536]")
+    _finite(a.log_std_init, "algorithm.log_std_init", -20.0, 5.0, "(log of a std)")
     allowed = sorted(set(inspect.signature(_algorithm_class(a.name).__init__).parameters)
                      - {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
                         "verbose", "device", "_init_setup_model"})
     for key in a.hyperparameters:
         require(key in allowed, f"algorithm.hyperparameters.{key}", a.hyperparameters[key],
                 f"a {a.name.upper()} argument: one of {allowed}")
-    require(e.episodes >= 1, "eval.episodes", e.episodes, "an integer >= 1")
+        _check_hyperparameter(key, a.hyperparameters[key])
+    require(1 <= e.episodes <= 10**6, "eval.episodes", e.episodes, "an integer in [1, 1000000]")
+    require(0 <= e.seed <= 2**64 - 1, "eval.seed", e.seed, "an integer in [0, 2**64 - 1]")
     require(e.every >= 0, "eval.every", e.every, "an integer >= 0 (timesteps; 0: end only)")
+    _finite(e.init_noise, "eval.init_noise", 0.0, 1e4, "m")
+    _finite(e.current_sigma, "eval.current_sigma", 0.0, 1e4, "m/s^2")
+    _finite(e.band, "eval.band", 0.0, 1e6, "m", lo_open=True)
+    _finite(e.after, "eval.after", 0.0, 1e9, "s")
+    require(bool(lg.run_dir.strip()) and "\x00" not in lg.run_dir, "logging.run_dir",
+            lg.run_dir, "a non-empty folder path")
     require(lg.checkpoint_every >= 0, "logging.checkpoint_every", lg.checkpoint_every,
             "an integer >= 0 (timesteps; 0: none)")
-    require(cfg.seed >= 0, "seed", cfg.seed, "an integer >= 0")
-    require(cfg.torch_threads >= 1, "torch_threads", cfg.torch_threads, "an integer >= 1")
+    require(0 <= cfg.seed <= MAX_TRAIN_SEED, "seed", cfg.seed, "an integer in [0, 2**32 - 1]")
+    require(1 <= cfg.torch_threads <= 1024, "torch_threads", cfg.torch_threads,
+            "an integer in [1, 1024]")
     cfg.settings()
-    cfg.scenario()  # the scenario loads and validates (ConfigError names its field)
+    scenario = cfg.scenario()  # the scenario loads and validates (ConfigError names its field)
+    duration = scenario.max_cycles * scenario.dt
+    require(e.after < duration, "eval.after", e.after,
+            f"a time before the end of an episode, {duration:g} s (max_cycles x dt)")
+    n_envs = a.copies * scenario.n_vehicles
+    hp = a.hyperparameters
+    if a.name == "ppo":  # SB3 asserts these deep inside the constructor
+        n_steps = hp.get("n_steps", 2048)
+        require(n_steps * n_envs > 1, "algorithm.hyperparameters.n_steps", n_steps,
+                f"n_steps x copies x n_vehicles = n_steps x {n_envs} > 1")
+        require(hp.get("batch_size", 64) > 1, "algorithm.hyperparameters.batch_size",
+                hp.get("batch_size", 64), "an integer > 1 (PPO normalizes advantages)")
+    check_memory(cfg.run_scenario(), max(a.copies, e.episodes))  # the biggest batch we run
 
 
 def train_config(data: Mapping[str, Any], **overrides: Any) -> TrainConfig:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import sys
 import time
 from pathlib import Path
@@ -33,62 +32,80 @@ from baselines.evaluation import (
     evaluate,
     format_table,
 )
-from uuv_marl.config import load_config, to_dict
-from uuv_marl.io import atomic_write_text
+from uuv_marl.config import check_memory, load_config, to_dict
+from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
+from uuv_marl.io import atomic_write_text, check_output_dir, csv_value, strict_json
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--config", default="paper_3d", help="bundled config name or YAML path")
     p.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS),
                    choices=sorted(VARIANTS), metavar="VARIANT",
                    help=f"variants to run (default: all). Choices: {sorted(VARIANTS)}")
-    p.add_argument("--episodes", "--seeds", type=int, default=1, dest="episodes",
+    p.add_argument("--episodes", "--seeds", type=int_option(1, 10**6), default=1,
+                   dest="episodes",
                    help="copies run as one batch; >1 randomizes initial state and currents")
-    p.add_argument("--seed", type=int, default=0, help="base seed of the batch")
-    p.add_argument("--init-noise", type=float, default=1.0,
+    p.add_argument("--seed", type=int_option(0, 2**64 - 1), default=0,
+                   help="base seed of the batch (>= 0)")
+    p.add_argument("--init-noise", type=float_option(0.0, 1e4), default=1.0,
                    help="std of initial position noise with --episodes > 1 (m)")
-    p.add_argument("--current-sigma", type=float, default=0.1,
+    p.add_argument("--current-sigma", type=float_option(0.0, 1e4), default=0.1,
                    help="std of the added Gauss-Markov current with --episodes > 1 (m/s^2)")
-    p.add_argument("--band", type=float, default=1.0, help="settling band on e_p (m)")
-    p.add_argument("--after", type=float, default=5.0,
+    p.add_argument("--band", type=float_option(0.0, 1e6, low_open=True), default=1.0,
+                   help="settling band on e_p (m, > 0)")
+    p.add_argument("--after", type=float_option(0.0, 1e9), default=5.0,
                    help="estimation error is scored after this time (s)")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default results/<config name>)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--feedforward", action="store_true",
                    help="turn on the leader-acceleration feedforward (an option beyond the paper)")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if len(set(args.variants)) != len(args.variants):
+        p.error(f"argument --variants: got {args.variants}; allowed: each variant once")
+    return args
 
 
 def write_results(out: Path, summary: dict, meta: dict) -> None:
-    """results.json (everything) and results.csv (means and stds), atomically."""
-    atomic_write_text(out / "results.json", json.dumps({"meta": meta, "results": summary},
-                                                       indent=2))
+    """results.json (everything, strict JSON) and results.csv (means and stds), atomically.
+
+    A non-finite score (a settling time of "never" is inf) is null in results.json, with its
+    path and meaning under ``non_finite``; results.csv spells it inf / -inf / nan, the tokens
+    float(), numpy and pandas read back.
+    """
+    atomic_write_text(out / "results.json", strict_json({"meta": meta, "results": summary},
+                                                        indent=2))
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(["variant"] + [f"{k}_{stat}" for k, *_ in COLUMNS for stat in ("mean", "std")])
     for variant, s in summary.items():
         row = [variant]
         for key, *_ in COLUMNS:
-            row += [s[key]["mean"], s[key]["std"]] if key in s else ["", ""]
+            row += [csv_value(s[key]["mean"]), csv_value(s[key]["std"])] if key in s else ["", ""]
         writer.writerow(row)
     atomic_write_text(out / "results.csv", buf.getvalue())
 
 
-def main(argv: list[str] | None = None) -> int:
+def run(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     start = time.perf_counter()
     cfg = load_config(args.config)
     if args.feedforward:
         cfg = load_config(cfg, controller=dict(cfg.controller, feedforward=True))
+    # everything that can be refused is refused before the rollouts
+    out = check_output_dir(args.out or Path("results") / cfg.name, "--out")
+    duration = cfg.max_cycles * cfg.dt
+    if args.after >= duration:
+        raise ConfigError("--after", args.after, f"a time before the end of the episode, "
+                          f"{duration:g} s (max_cycles x dt)")
+    check_memory(cfg, args.episodes * len(args.variants))  # all variants run as one batch
     settings = EvalSettings(episodes=args.episodes, seed=args.seed, init_noise=args.init_noise,
                             current_sigma=args.current_sigma, band=args.band, after=args.after)
     total = len(args.variants) * (cfg.max_cycles + 1)
     with tqdm(total=total, desc="rollouts", unit="step", disable=None, leave=False) as bar:
         scores, traces = evaluate(cfg, args.variants, settings, progress=bar)
     summary = aggregate(scores)
-    out = args.out or Path("results") / cfg.name
     meta = {"config": to_dict(cfg), "settings": vars(settings) if hasattr(settings, "__dict__")
             else {}, "variants": list(args.variants), "argv": sys.argv[1:]}
     write_results(out, summary, meta)
@@ -102,6 +119,11 @@ def main(argv: list[str] | None = None) -> int:
           + "".join(f", {p.name}" for p in paths))
     print(f"total wall time {time.perf_counter() - start:.2f} s")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Bad input: one line ``error: ...`` and exit status 2 (see uuv_marl.errors)."""
+    return script_main(run, argv)
 
 
 if __name__ == "__main__":

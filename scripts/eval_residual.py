@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,8 +27,8 @@ import numpy as np
 from agents.config import load_train_config
 from agents.evaluate import compare, differences, load_model
 from baselines.evaluation import aggregate, format_table
-from uuv_marl.errors import ConfigError
-from uuv_marl.io import atomic_write_text
+from uuv_marl.errors import ConfigError, ScriptParser, int_option, script_main
+from uuv_marl.io import atomic_write_text, check_output_file, strict_json
 
 
 @dataclass
@@ -42,13 +41,16 @@ class Args:
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--model", type=Path, nargs="+", required=True,
-                   help="SB3 model .zip file(s)")
+                   help="SB3 model .zip file(s); load only models you trust or made "
+                        "(docs/SECURITY.md)")
     p.add_argument("--config", type=Path, default=None,
                    help="training YAML (default: config.yaml next to each model)")
-    p.add_argument("--episodes", type=int, default=None, help="held-out copies (>= 32)")
-    p.add_argument("--seed", type=int, default=None, help="held-out base seed")
+    p.add_argument("--episodes", type=int_option(32, 10**6), default=None,
+                   help="held-out copies (>= 32)")
+    p.add_argument("--seed", type=int_option(0, 2**64 - 1), default=None,
+                   help="held-out base seed (>= 0)")
     p.add_argument("--json", type=Path, default=None, help="also write the summary here")
     return Args(**vars(p.parse_args(argv)))
 
@@ -79,15 +81,21 @@ def evaluate_one(path: Path, args: Args) -> dict:
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
+def run(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    # refused before the first (long) evaluation: a missing model, config or --json place
+    for path in args.model:
+        if not path.is_file():
+            raise ConfigError("--model", str(path), "an existing SB3 .zip model file")
+        cfg_path = args.config or path.parent / "config.yaml"
+        if not cfg_path.is_file():
+            raise ConfigError("--config", str(cfg_path), "an existing training YAML (default: "
+                              "config.yaml next to the model)")
+    if args.json is not None:
+        check_output_file(args.json, "--json")
     results = {}
     for path in args.model:
-        try:
-            results[str(path)] = evaluate_one(path, args)
-        except ConfigError as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
+        results[str(path)] = evaluate_one(path, args)
     if len(results) > 1:  # ---- over models (training seeds)
         def over(name: str, key: str) -> np.ndarray:
             return np.array([r[name][key]["mean"] for r in results.values()])
@@ -100,9 +108,14 @@ def main(argv: list[str] | None = None) -> int:
               f"reduction {cut.mean():.1f} ± {cut.std():.1f} %; collision events residual "
               f"{over('residual', 'collision_events').mean():.3f} vs baseline "
               f"{over('baseline', 'collision_events').mean():.3f} per episode")
-    if args.json is not None:
-        atomic_write_text(args.json, json.dumps(results, indent=1))
+    if args.json is not None:  # strict JSON: a "never" settling time is null + non_finite
+        atomic_write_text(args.json, strict_json(results, indent=1))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Bad input: one line ``error: ...`` and exit status 2 (see uuv_marl.errors)."""
+    return script_main(run, argv)
 
 
 if __name__ == "__main__":

@@ -24,33 +24,59 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from uuv_marl.io import atomic_write_bytes  # noqa: E402
+from uuv_marl.errors import ConfigError, ScriptParser, script_main  # noqa: E402
+from uuv_marl.io import atomic_write_bytes, check_output_file  # noqa: E402
+
+
+def _float(text: str | None, where: str, column: str) -> float:
+    """A CSV cell as a float ('inf' / 'nan' included); ConfigError names file and column."""
+    try:
+        return float(text)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError(where, text, f"a number in column {column}") from None
 
 
 def read_run(run: Path) -> tuple[list[float], list[float], list[float], float | None]:
     """(timesteps, mean formation error, collision events, baseline error) of one run."""
-    with open(run / "eval.csv", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
+    path = run / "eval.csv"
+    if not path.is_file():
+        raise ConfigError(str(run), "<no eval.csv>", "a run folder of scripts/train_residual.py "
+                          "(with eval.csv)")
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except (UnicodeDecodeError, csv.Error) as err:
+        raise ConfigError(str(path), "<unreadable>", f"a UTF-8 CSV file ({err})") from None
     base = None
-    if (run / "baseline.json").is_file():
-        base = json.loads((run / "baseline.json").read_text())["mean_formation_error"]["mean"]
-    return ([float(r["timesteps"]) for r in rows],
-            [float(r["mean_formation_error"]) for r in rows],
-            [float(r["collision_events"]) for r in rows], base)
+    base_path = run / "baseline.json"
+    if base_path.is_file():
+        try:
+            # strict JSON (null for non-finite); NaN/Infinity of older runs are read too
+            value = json.loads(base_path.read_text(encoding="utf-8")
+                               )["mean_formation_error"]["mean"]
+        except (ValueError, KeyError, TypeError) as err:
+            raise ConfigError(str(base_path), "<unreadable>",
+                              f"a baseline.json of scripts/train_residual.py ({err})") from None
+        base = float(value) if isinstance(value, (int, float)) else None
+    where = str(path)
+    return ([_float(r.get("timesteps"), where, "timesteps") for r in rows],
+            [_float(r.get("mean_formation_error"), where, "mean_formation_error") for r in rows],
+            [_float(r.get("collision_events"), where, "collision_events") for r in rows], base)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+def run(argv: list[str] | None = None) -> int:
+    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("runs", nargs="+", type=Path, help="run folders with eval.csv")
     p.add_argument("--out", type=Path, required=True, help="PNG path")
     args = p.parse_args(argv)
+    check_output_file(args.out, "--out")
+    runs = [read_run(r) for r in args.runs]  # every run is read before anything is drawn
     fig, (ax, axc) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
                                   gridspec_kw={"height_ratios": [3, 1]})
     base = None
-    for run in args.runs:
-        steps, err, coll, b = read_run(run)
+    for run_dir, (steps, err, coll, b) in zip(args.runs, runs, strict=True):
         base = b if b is not None else base
-        ax.plot(steps, err, marker="o", ms=3, label=run.name)
+        ax.plot(steps, err, marker="o", ms=3, label=run_dir.name)
         axc.plot(steps, coll, marker="o", ms=3)
     if base is not None:
         ax.axhline(base, color="k", ls="--", label=f"baseline (paper's law) {base:.3f} m")
@@ -64,9 +90,15 @@ def main(argv: list[str] | None = None) -> int:
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
     atomic_write_bytes(args.out, buf.getvalue())
     print(f"wrote {args.out}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Bad input: one line ``error: ...`` and exit status 2 (see uuv_marl.errors)."""
+    return script_main(run, argv)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,10 @@ Examples:
     python scripts/train_residual.py --config configs/residual_ppo.yaml --seed 1 \\
         --run-dir runs/residual_ppo/seed1
     python scripts/train_residual.py --config runs/residual_ppo/seed1/config.yaml --resume
+    python scripts/train_residual.py --config configs/residual_ppo.yaml --overwrite
+
+A non-empty run directory is refused unless --resume (continue it) or --overwrite (replace
+the run's files). Bad input: one line ``error: ...`` on stderr and exit status 2.
 
 Writes into ``logging.run_dir``: config.yaml (resolved), scenario.yaml, baseline.json,
 eval.csv, tb/ (TensorBoard), checkpoints/latest.zip and the final model.zip.
@@ -21,6 +25,8 @@ from dataclasses import dataclass
 
 from agents.config import load_train_config, with_overrides
 from agents.train import train
+from uuv_marl.errors import ScriptParser, int_option, script_main
+from uuv_marl.io import check_output_dir
 
 
 @dataclass
@@ -29,24 +35,32 @@ class Args:
 
     config: str
     resume: bool
+    overwrite: bool
     seed: int | None
     run_dir: str | None
     total_timesteps: int | None
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--config", default="configs/residual_ppo.yaml", help="training YAML")
-    p.add_argument("--resume", action="store_true",
-                   help="continue from RUN_DIR/checkpoints/latest.zip")
-    p.add_argument("--seed", type=int, default=None, help="override the YAML's seed")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help="continue from RUN_DIR/checkpoints/latest.zip")
+    mode.add_argument("--overwrite", action="store_true",
+                      help="replace the run in a non-empty RUN_DIR (its run files are removed)")
+    p.add_argument("--seed", type=int_option(0, 2**32 - 1), default=None,
+                   help="override the YAML's seed")
     p.add_argument("--run-dir", default=None, help="override logging.run_dir")
-    p.add_argument("--total-timesteps", type=int, default=None,
+    p.add_argument("--total-timesteps", type=int_option(1, 10**12), default=None,
                    help="override algorithm.total_timesteps")
-    return Args(**vars(p.parse_args(argv)))
+    args = p.parse_args(argv)
+    if args.run_dir is not None and not args.run_dir.strip():
+        p.error("argument --run-dir: got ''; allowed: a folder path")
+    return Args(**vars(args))
 
 
-def main(argv: list[str] | None = None) -> int:
+def run(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     # ---- config: the YAML, then the command-line overrides (validated again)
     cfg = load_train_config(args.config)
@@ -56,12 +70,18 @@ def main(argv: list[str] | None = None) -> int:
         cfg = with_overrides(cfg, logging={"run_dir": args.run_dir})
     if args.total_timesteps is not None:
         cfg = with_overrides(cfg, algorithm={"total_timesteps": args.total_timesteps})
+    check_output_dir(cfg.logging.run_dir, "logging.run_dir")  # before minutes of training
     # ---- train
     start = time.perf_counter()
-    model = train(cfg, resume=args.resume)
+    model = train(cfg, resume=args.resume, overwrite=args.overwrite)
     print(f"trained {cfg.algorithm.name.upper()} for {model.num_timesteps} steps in "
           f"{time.perf_counter() - start:.0f} s; model: {cfg.logging.run_dir}/model.zip")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Bad input: one line ``error: ...`` and exit status 2 (see uuv_marl.errors)."""
+    return script_main(run, argv)
 
 
 if __name__ == "__main__":

@@ -43,7 +43,8 @@ from agents.rllib import (
     ppo_settings,
     register_envs,
 )
-from uuv_marl.io import atomic_write_text
+from uuv_marl.errors import ScriptParser, int_option, script_main
+from uuv_marl.io import atomic_write_text, check_output_dir
 
 FIELDS = ("iteration", "env_steps", "agent_steps", "episodes", "episode_return_mean",
           "return_per_vehicle", "wall_s")
@@ -62,15 +63,16 @@ class Args:
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--config", default="configs/residual_ppo.yaml", help="training YAML")
-    p.add_argument("--iterations", type=int, default=None,
+    p.add_argument("--iterations", type=int_option(1, 10**9), default=None,
                    help="training iterations (default: algorithm.total_timesteps' worth)")
-    p.add_argument("--num-env-runners", type=int, default=2,
+    p.add_argument("--num-env-runners", type=int_option(0, 10**5), default=2,
                    help="RLlib env runners (sampling actors, one CPU each; 0: sample here)")
-    p.add_argument("--num-cpus", type=int, default=None,
+    p.add_argument("--num-cpus", type=int_option(1, 10**6), default=None,
                    help="CPUs of the local Ray (ignored with RAY_ADDRESS)")
-    p.add_argument("--seed", type=int, default=None, help="override the YAML's seed")
+    p.add_argument("--seed", type=int_option(0, 2**32 - 1), default=None,
+                   help="override the YAML's seed")
     p.add_argument("--run-dir", default=None,
                    help="output folder (default: logging.run_dir + '_rllib')")
     return Args(**vars(p.parse_args(argv)))
@@ -109,12 +111,14 @@ def csv_text(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def main(argv: list[str] | None = None) -> int:
+def run(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     cfg = load_train_config(args.config)
     if args.seed is not None:
         cfg = with_overrides(cfg, seed=args.seed)
-    run_dir = Path(args.run_dir or cfg.logging.run_dir + "_rllib").resolve()
+    given = args.run_dir or cfg.logging.run_dir + "_rllib"
+    check_output_dir(given, "--run-dir")  # before Ray starts: the user's path in the error
+    run_dir = Path(given).resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(as_dict(cfg), sort_keys=False))
     n_agents = cfg.scenario().n_vehicles
@@ -148,6 +152,11 @@ def main(argv: list[str] | None = None) -> int:
         ray.shutdown()
     print(f"checkpoint: {checkpoint}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Bad input: one line ``error: ...`` and exit status 2 (see uuv_marl.errors)."""
+    return script_main(run, argv)
 
 
 if __name__ == "__main__":

@@ -8,8 +8,12 @@ input (a YAML alias bomb, a million-row matrix) would otherwise make a message o
 
 from __future__ import annotations
 
+import argparse
+import math
 import reprlib
-from typing import Any
+import sys
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 #: longest value / field / allowed text in a message (characters); the message is then at
 #: most about MAX_FIELD + MAX_VALUE + MAX_ALLOWED + 20 characters long
@@ -72,3 +76,65 @@ def require(condition: bool, field: str, value: Any, allowed: str) -> None:
 class ArtifactError(ConfigError):
     """A file we were asked to load (model, checkpoint, statistics) is unusable: names the
     file, what is wrong and, for checkpoints, whether an older one can be used instead."""
+
+
+# ------------------------------------------------------------------------------- scripts
+class ScriptParser(argparse.ArgumentParser):
+    """argparse with the scripts' error convention: one line ``error: ...`` on stderr, exit 2
+    (argparse's own prints the usage too; ``--help`` still shows it)."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"error: {_cut(message, MAX_FIELD + MAX_VALUE + MAX_ALLOWED)}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _number(text: str, option: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{option}: got {abbreviate(text)}; allowed: a number"
+                                         ) from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{option}: got {text}; allowed: a finite number")
+    return value
+
+
+def int_option(low: int, high: int | None = None) -> Callable[[str], int]:
+    """argparse ``type=``: an integer in [low, high] (high None: no upper bound)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"got {abbreviate(text)}; allowed: an integer >= {low}") from None
+        if value < low or (high is not None and value > high):
+            span = f">= {low}" if high is None else f"in [{low}, {high}]"
+            raise argparse.ArgumentTypeError(f"got {value}; allowed: an integer {span}")
+        return value
+    parse.__name__ = "integer"  # argparse names the type in its messages
+    return parse
+
+
+def float_option(low: float, high: float = math.inf, low_open: bool = False
+                 ) -> Callable[[str], float]:
+    """argparse ``type=``: a finite number in [low, high] (``low_open``: (low, high])."""
+    def parse(text: str) -> float:
+        value = _number(text, "value")
+        if (value <= low if low_open else value < low) or value > high:
+            span = f"{'>' if low_open else '>='} {low:g}" + (f" and <= {high:g}"
+                                                            if math.isfinite(high) else "")
+            raise argparse.ArgumentTypeError(f"got {value:g}; allowed: a finite number {span}")
+        return value
+    parse.__name__ = "number"
+    return parse
+
+
+def script_main(run: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
+    """Run a script's ``run(argv)``: bad input (ConfigError: configs, options, paths, files to
+    load) is one line ``error: ...`` on stderr and exit status 2; real bugs keep their
+    traceback."""
+    try:
+        return run(argv)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
