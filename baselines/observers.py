@@ -85,7 +85,10 @@ def _float(xp: Any, x: ArrayLike | Array) -> Array:
 
 def _const(xp: Any, value: Any, like: Array) -> Array:
     """A host constant (gain, 0-D or (D,)) as an array of ``like``'s namespace, dtype, device."""
-    return xp.asarray(value, dtype=like.dtype, device=array_api_compat.device(like))
+    host = np.asarray(value, dtype=np.float64)
+    if not array_api_compat.is_numpy_namespace(xp):
+        host = host.copy()  # the gains are read-only; torch warns when wrapping such memory
+    return xp.asarray(host, dtype=like.dtype, device=array_api_compat.device(like))
 
 
 def _copy(xp: Any, x: Array) -> Array:

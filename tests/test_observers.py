@@ -28,6 +28,7 @@ from baselines.observers import (
     SuperTwistingParams,
     ndo_init,
     ndo_step,
+    restart,
     sig,
     smdo_init,
     smdo_step,
@@ -390,3 +391,65 @@ def test_bad_step_inputs_name_field() -> None:
         with pytest.raises(ConfigError) as err:
             p.step(p.init(v), v, v, 0.0)
         assert err.value.field == "dt"
+
+
+# ----------------------------------------------------------------------------- array-API form
+
+
+def test_params_compare_and_hash_by_value() -> None:
+    """Equal gains (list or array, int or float) give equal params with equal hashes, so a
+    params object can be a static jax.jit argument; any changed field makes them differ."""
+    a = SMDOParams(K=[1.1, 1.2, 1.3, 1.4, 1.5], m=3, n=5)
+    b = SMDOParams(K=np.array([1.1, 1.2, 1.3, 1.4, 1.5]), m=3, n=5)
+    assert a == b and hash(a) == hash(b)
+    assert a != SMDOParams(K=[1.1, 1.2, 1.3, 1.4, 1.6])
+    assert a != SMDOParams(K=[1.1, 1.2, 1.3, 1.4, 1.5], sign="sat")
+    assert NDOParams(lam=5) == NDOParams(lam=5.0) and hash(NDOParams(lam=5)) == hash(NDOParams())
+    assert NDOParams(lam=5.0) != NDOParams(lam=[5.0])  # a scalar and a length-1 vector differ
+    assert SuperTwistingParams() != NDOParams()
+
+
+@pytest.mark.parametrize("params", [SMDOParams(), NDOParams(), SuperTwistingParams()],
+                         ids=["smdo", "ndo", "sto"])
+def test_float32_inputs_compute_in_float32(params) -> None:
+    """float32 in, float32 state and outputs (the gains are cast), within float32 rounding of
+    the float64 run over 100 steps of the paper disturbance."""
+    dt, n = 0.01, 100
+    rng = np.random.default_rng(3)
+    v64 = rng.normal(size=SHAPE)
+    taus = rng.normal(size=(n, *SHAPE))
+    runs = {}
+    for dtype in (np.float64, np.float32):
+        v = v64.astype(dtype)
+        state = params.init(v)
+        outs = []
+        for k in range(n):
+            v = (v + dt * taus[k] + paper_omega_integral(k * dt, (k + 1) * dt)).astype(dtype)
+            state, used, rep = params.step(state, v, taus[k].astype(dtype), dt)
+            assert used.dtype == dtype and rep.dtype == dtype
+            assert all(getattr(state, f.name).dtype == dtype
+                       for f in dataclasses.fields(state))
+            outs.append(rep)
+        runs[dtype] = np.array(outs, dtype=np.float64)
+    assert np.max(np.abs(runs[np.float64])) > 0.1
+    if isinstance(params, NDOParams):
+        # differencing float32 velocities (|v| <= ~3 m/s) over dt = 0.01 s: up to
+        # 2 * 2^-24 * 3 / 0.01 ~ 4e-5 m/s^2 per step (measured 2.5e-6)
+        np.testing.assert_allclose(runs[np.float32], runs[np.float64], rtol=0, atol=5e-5)
+    else:
+        # sign(e) switching: a float32 rounding can flip one step's sign (measured max 0.13 for
+        # the SMDO, one dt*k2 = 0.011 step for super-twisting); the mean agrees (measured 3e-5)
+        np.testing.assert_allclose(runs[np.float32].mean(), runs[np.float64].mean(), atol=1e-3)
+
+
+def test_restart_replaces_only_fresh_copies() -> None:
+    p = SMDOParams()
+    v = np.arange(60, dtype=float).reshape(SHAPE)
+    state, _, _ = p.step(p.init(v), v + 0.5, np.ones(SHAPE), 0.01)
+    init = p.init(-v)
+    fresh = np.array([False, True, False])
+    got = restart(state, init, fresh)
+    for f in dataclasses.fields(state):
+        np.testing.assert_array_equal(getattr(got, f.name)[1], getattr(init, f.name)[1])
+        np.testing.assert_array_equal(getattr(got, f.name)[[0, 2]], getattr(state, f.name)[[0, 2]])
+    assert np.any(state.e_o[1] != init.e_o[1])  # the replacement is visible
