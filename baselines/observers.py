@@ -578,11 +578,14 @@ def restart(state: ObserverState, init: ObserverState, fresh: Array) -> Observer
 
     Args:
         state, init: two states of the same class, fields ``(B, ..., D)``.
-        fresh: ``(B,)`` bool (or any leading shape of the fields): the copies that restart.
+        fresh: ``(B,)`` bool (or any leading shape of the fields): the copies that restart;
+            a numpy or list mask is moved to the states' namespace and device.
     """
-    xp = _namespace(fresh)
     names = [f.name for f in dataclasses.fields(init)]
     first = getattr(init, names[0])
+    xp = _namespace(first)
+    if not (_is_array(fresh) and array_api_compat.array_namespace(fresh) is xp):
+        fresh = xp.asarray(np.asarray(fresh, dtype=bool), device=array_api_compat.device(first))
     mask = xp.reshape(fresh, tuple(fresh.shape) + (1,) * (first.ndim - fresh.ndim))
     return type(init)(**{n: xp.where(mask, getattr(init, n), getattr(state, n)) for n in names})
 
