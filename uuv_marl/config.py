@@ -673,6 +673,7 @@ LEADER_SPEED = 100.0  # m/s, leader climb/speed/velocity; rad/s for its rate
 TIME = 1e6  # s: periods, correlation times
 WEIGHT = 1e6  # reward weights
 MAX_CYCLES = 10**9
+START_DRAWS = 1000  # the fleet's redraws of random initial positions at reset
 MAX_VEHICLES = 10**6  # a hard cap before the memory estimate (which is then the real bound)
 
 RANGES: dict[str, tuple[float, float, str, bool]] = {
@@ -825,6 +826,10 @@ def validate(cfg: Config) -> None:
     from uuv_marl import formation
 
     _check_finite(cfg)
+    # the name becomes a folder (results/<name>): no path tricks, no megabyte names
+    require(0 < len(cfg.name) <= 128 and not set(cfg.name) & set("/\\\0")
+            and cfg.name not in (".", ".."), "name", cfg.name,
+            "1 to 128 characters, no '/', '\\' or NUL, not '.' or '..' (it names folders)")
     require(cfg.dim in (2, 3), "dim", cfg.dim, "2 or 3")
     require(1 <= cfg.n_vehicles <= MAX_VEHICLES, "n_vehicles", cfg.n_vehicles,
             f"an integer in [1, {MAX_VEHICLES}] (and a fleet that fits in memory)")
@@ -900,18 +905,34 @@ def _validate_separation(cfg: Config, offsets: Any) -> None:
     if random_slots and ini.spread == 0 and ini.noise == 0:
         if n <= 2000:  # N x N x S doubles: 96 MB at the cap, skipped beyond
             diff = base[:, None, :] - base[None, :, :]
-            dist = np.sqrt((diff ** 2).sum(-1)) + np.eye(n) * np.inf
+            dist = np.sqrt((diff ** 2).sum(-1))
+            np.fill_diagonal(dist, np.inf)
             require(float(dist.min()) >= d, "initial.min_separation", d,
                     f"at most the smallest distance between formation slots, "
                     f"{float(dist.min()):.6g} m, when initial.spread and initial.noise are 0")
         return
     reach = (ini.spread if random_slots else 0.0) + 4.0 * ini.noise  # noise: 4 sigma
     side = base.max(axis=0) - base.min(axis=0) + 2 * reach + d
-    ball = math.pi ** (s / 2) / math.gamma(s / 2 + 1) * (d / 2) ** s
-    require(n * ball <= float(np.prod(side)), "initial.min_separation", d,
+    unit_ball = math.pi ** (s / 2) / math.gamma(s / 2 + 1)
+    require(n * unit_ball * (d / 2) ** s <= float(np.prod(side)), "initial.min_separation", d,
             f"a separation that {n} vehicles can have within the reachable start region "
             f"(spread {ini.spread} m, noise {ini.noise} m): {n} balls of diameter {d} m do "
             "not fit in it")
+    if random_slots and ini.noise == 0:
+        # The fleet redraws all N positions (up to START_DRAWS times) until every pair is d
+        # apart. Uniform draws: the expected number of close pairs is about
+        # lam = C(N, 2) v_d / V (v_d: the ball of radius d, V: the region the draws cover), so
+        # a draw succeeds with probability ~exp(-lam) (the birthday problem). Beyond
+        # lam = 8 the 1000 draws fail more often than not: refuse now, not at reset.
+        # V: each start's own box (side 2 spread) widened by half the slots' extent, between
+        # the pair bound (2 spread)^S (an upper bound of lam) and the union's volume
+        volume = float(np.prod(0.5 * (base.max(axis=0) - base.min(axis=0)) + 2 * ini.spread))
+        lam = n * (n - 1) / 2 * unit_ball * d ** s / max(volume, 1e-300)
+        require(lam <= 8.0, "initial.min_separation", d,
+                f"a separation that {n} random starts (spread {ini.spread} m) can meet: about "
+                f"{lam:.3g} pairs closer than {d} m are expected per draw, so the reset's "
+                f"{START_DRAWS} redraws would almost surely fail (lower min_separation, raise "
+                "initial.spread or formation.scale)")
 
 
 PLANT_KINDS = ("double_integrator", "nonlinear_5dof")
@@ -932,12 +953,12 @@ def _validate_plant(cfg: Config) -> None:
     _in_range(plant.current, "plant.current")
     require(0 < plant.max_pitch < 1.5, "plant.max_pitch", plant.max_pitch,
             "a pitch envelope in (0, 1.5) rad (J(η) is singular at ±π/2)")
+    for fld in dataclasses.fields(plant.vehicle):  # magnitudes: keep the forces far from inf
+        _in_range(getattr(plant.vehicle, fld.name), f"plant.vehicle.{fld.name}")
     if plant.kind == "double_integrator":
         return
     require(cfg.dim == 3, "plant.kind", plant.kind, "nonlinear_5dof only with dim: 3")
     plant.vehicle.validate(prefix="plant.vehicle.")
-    for fld in dataclasses.fields(plant.vehicle):  # magnitudes: keep the forces far from inf
-        _in_range(getattr(plant.vehicle, fld.name), f"plant.vehicle.{fld.name}")
 
 
 def _validate_leader(cfg: Config) -> None:
