@@ -639,8 +639,10 @@ def test_run_dir_resume_and_damaged_checkpoints(tmp_path: Path) -> None:
     assert "latest_vecnormalize.npz" in str(info.value) and "older checkpoint" in str(info.value)
     # --overwrite replaces the run: a single fresh eval.csv and a new baseline
     train(with_overrides(cfg, eval={"episodes": 3}), overwrite=True)
-    assert [int(r["timesteps"]) for r in _rows(run)][0] <= 1024
-    assert not (ck / "previous.zip").is_file() or True  # rotation restarts with the run
+    steps = [int(r["timesteps"]) for r in _rows(run)]
+    assert steps == sorted(set(steps)) and steps[-1] < 2048  # only the new run's rows
+    baseline = json.loads((run / "baseline.json").read_text())
+    assert len(baseline["final_formation_error"]["values"]) == 3  # not the stale 2-episode one
 
 
 # --------------------------------------------------------------------------------------------
