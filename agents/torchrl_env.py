@@ -27,11 +27,20 @@ infos alike). ``compile_step=True`` wraps the non-resetting step in ``torch.comp
 first step compiles; ``compile_seconds`` holds how long it took). Note: TorchRL's own
 ``compile=`` constructor keyword, consumed by EnvBase, compiles the whole
 ``step_and_maybe_reset`` instead.
+
+Compilation and array_api_compat: through ``array_api_compat.torch`` the step has 29 graph
+breaks — its two-argument wrappers (``minimum``, ``maximum``, ``where``, ...) turn a Python
+scalar into a tensor via ``torch.result_type``, which returns a dtype that Dynamo cannot trace,
+and its ``clip`` calls ``array_namespace`` — so the compiled step is no faster than eager. With
+``compile_step=True`` the Sim is therefore built on :func:`compile_namespace`: the same
+namespace with those few functions replaced by the native torch ops (one graph, no break).
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
+import types
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -50,6 +59,42 @@ __all__ = ["FormationTorchRLEnv"]
 
 XP = namespace("torch")
 DTYPES = (torch.float32, torch.float64)
+
+
+def _tensor(x: Any) -> bool:
+    return isinstance(x, torch.Tensor)
+
+
+def _minimum(a: Any, b: Any) -> Any:
+    if _tensor(a) and _tensor(b):
+        return torch.minimum(a, b)
+    return torch.clamp(a, max=b) if _tensor(a) else torch.clamp(b, max=a)
+
+
+def _maximum(a: Any, b: Any) -> Any:
+    if _tensor(a) and _tensor(b):
+        return torch.maximum(a, b)
+    return torch.clamp(a, min=b) if _tensor(a) else torch.clamp(b, min=a)
+
+
+def _clip(x: Any, min: Any = None, max: Any = None) -> Any:  # noqa: A002 - array API names
+    return torch.clamp(x, min, max)
+
+
+def compile_namespace() -> Any:
+    """``array_api_compat.torch`` with ``minimum``, ``maximum``, ``clip``, ``where`` and the
+    logical functions as native torch ops, which ``torch.compile`` traces without a graph break.
+
+    The same values for the floating inputs the core passes (a Python scalar takes the tensor's
+    dtype in both); used only for ``compile_step=True``. Its ``__name__`` is the compat
+    module's, so the core's backend checks see the torch backend.
+    """
+    ns = types.SimpleNamespace(**{k: getattr(XP, k) for k in dir(XP) if not k.startswith("__")})
+    ns.minimum, ns.maximum, ns.clip, ns.where = _minimum, _maximum, _clip, torch.where
+    ns.logical_and, ns.logical_or = torch.logical_and, torch.logical_or
+    ns.logical_not = torch.logical_not
+    ns.__name__ = XP.__name__
+    return ns
 
 
 def _map_state(fn: Callable[[torch.Tensor], torch.Tensor], state: State) -> State:
@@ -90,11 +135,12 @@ class FormationTorchRLEnv(EnvBase):
         super().__init__(device=torch.device(device), batch_size=torch.Size([int(num_envs)]),
                          allow_done_after_reset=True)
         self.cfg, self.num_envs, self.dtype, self.group = cfg, int(num_envs), dtype, group
-        self.sim = Sim(cfg, XP, dtype=dtype, device=self.device)
+        self.compile_step = bool(compile_step)
+        self._xp = compile_namespace() if self.compile_step else XP
+        self.sim = Sim(cfg, self._xp, dtype=dtype, device=self.device)
         self.n_agents, self.n_dof = cfg.n_vehicles, cfg.n_dof
         self.agent_names = [f"uuv_{i}" for i in range(self.n_agents)]
         self.group_map = {group: list(self.agent_names)}
-        self.compile_step = bool(compile_step)
         self.compile_seconds: float | None = None
         self._step_fn: Callable[..., Any] = self._core_step
         if self.compile_step:
@@ -156,6 +202,14 @@ class FormationTorchRLEnv(EnvBase):
         self._state = None
 
     # ------------------------------------------------------------------ core calls
+    def _default_device(self) -> Any:
+        """Off the CPU, make ``self.device`` the default of factory calls: the core's
+        ``rng._bits`` calls ``xp.arange`` without a device, which would put a CPU tensor into
+        CUDA arithmetic. On the CPU nothing (the context also trips Dynamo's numpy tracing)."""
+        if self.device.type == "cpu":
+            return contextlib.nullcontext()
+        return torch.device(self.device)
+
     def _core_step(self, state: State, action: torch.Tensor) -> tuple[Any, ...]:
         """One non-resetting step of the core on normalized actions (N, D, B)."""
         sim = self.sim
@@ -192,7 +246,7 @@ class FormationTorchRLEnv(EnvBase):
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(self.num_envs).to(self.device)
-        with torch.device(self.device):  # factory calls in the core without a device
+        with self._default_device():
             if self._state is None:
                 self._state = sim.init(self._keys)
             else:
@@ -214,7 +268,7 @@ class FormationTorchRLEnv(EnvBase):
         action = action.to(device=self.device, dtype=self.dtype).permute(1, 2, 0).contiguous()
         start = time.perf_counter() if self.compile_step and self.compile_seconds is None \
             else None
-        with torch.device(self.device):
+        with self._default_device():
             state, obs, reward, terminated, truncated, terms = self._step_fn(self._state, action)
         if start is not None:
             if self.device.type == "cuda":
@@ -228,7 +282,7 @@ class FormationTorchRLEnv(EnvBase):
         device = torch.device(device)
         if device == self.device:
             return self
-        self.sim = Sim(self.cfg, XP, dtype=self.dtype, device=device)
+        self.sim = Sim(self.cfg, self._xp, dtype=self.dtype, device=device)
         if self._state is not None:
             self._state = _map_state(lambda x: x.to(device), self._state)
         if self._keys is not None:

@@ -215,3 +215,25 @@ def test_bad_arguments() -> None:
     with pytest.raises(RuntimeError, match="reset"):
         env = FormationTorchRLEnv("paper_3d", num_envs=1, seed=0)
         env._step(env.full_action_spec.zero())
+
+
+@pytest.mark.slow
+def test_compiled_step_equals_eager() -> None:
+    """compile_step=True (torch.compile of the step, ~10-45 s to compile on 2 cores) gives the
+    eager numbers in float64 over resets."""
+    b, seed = 3, 2
+    envs = [FormationTorchRLEnv("paper_3d", num_envs=b, dtype=torch.float64, seed=seed,
+                                compile_step=c, **RANDOM_WORLD) for c in (False, True)]
+    tds = [e.reset() for e in envs]
+    for a in _actions(envs[0].cfg, b, 8, seed=4):
+        outs = []
+        for i, e in enumerate(envs):
+            tds[i]["agents", "action"] = torch.as_tensor(a)
+            out, tds[i] = e.step_and_maybe_reset(tds[i])
+            outs.append(out["next"])
+        for key in (("agents", "observation"), ("agents", "reward"), "done"):
+            np.testing.assert_allclose(outs[1][key].numpy(), outs[0][key].numpy(),
+                                       rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(tds[1]["agents", "observation"], tds[0]["agents", "observation"],
+                                   rtol=1e-12, atol=1e-12)
+    assert envs[1].compile_seconds is not None and envs[0].compile_seconds is None
