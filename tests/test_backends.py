@@ -113,9 +113,10 @@ def test_vector_env_backends_match_numpy(name):
         np.testing.assert_allclose(backend.to_numpy(r), r_ref, rtol=1e-12)
         np.testing.assert_array_equal(backend.to_numpy(tr), tr_ref)
         np.testing.assert_array_equal(backend.to_numpy(i["done"]), i_ref["done"])
-        np.testing.assert_array_equal(np.moveaxis(backend.to_numpy(o_last), -1, 0),
-                                      backend.to_numpy(o))
-        np.testing.assert_array_equal(backend.to_numpy(r_last).T, backend.to_numpy(r))
+        # two compiled programs: XLA may fuse them differently (1 ulp)
+        np.testing.assert_allclose(np.moveaxis(backend.to_numpy(o_last), -1, 0),
+                                   backend.to_numpy(o), rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(backend.to_numpy(r_last).T, backend.to_numpy(r), rtol=1e-14)
 
 
 @pytest.mark.parametrize("name", ["jax", "torch"])
@@ -144,3 +145,22 @@ def test_closed_env_refuses_calls():
         env.reset(seed=0)
     with pytest.raises(RuntimeError, match="closed"):
         env.step(np.zeros((2, 4, 5)))
+
+
+def test_sharded_jax_vector_env_matches_numpy():
+    """shard=True places the copies on every local JAX device (one here unless XLA_FLAGS
+    asks for more); the numbers stay the numpy ones."""
+    jax = pytest.importorskip("jax")
+    b = 2 * len(jax.devices())
+    ref = FormationVectorEnv("paper_3d", num_envs=b, max_cycles=20)
+    env = FormationVectorEnv("paper_3d", num_envs=b, backend="jax", shard=True,
+                             dtype="float64", max_cycles=20)
+    ref.reset(seed=2)
+    env.reset(seed=2)
+    for k in range(25):
+        a = np.random.default_rng(k).uniform(-1, 1, (b, 4, 5)).astype(np.float32)
+        _, r_ref, *_ = ref.step(a)
+        _, r, *_ = env.step(a)
+        np.testing.assert_allclose(backend.to_numpy(r), r_ref, rtol=1e-12)
+    with pytest.raises(ValueError, match="shard"):
+        FormationVectorEnv("paper_3d", num_envs=2, shard=True)

@@ -22,7 +22,8 @@ Backends (``backend=``):
   (``"float32"`` default, ``"float64"`` for the reference precision). ``layout="batch_last"``
   returns the core's own layout — observations (N, obs_dim, B), rewards and infos (N, B),
   actions taken as (N, D, B) — which skips the transposes (the fast path for an on-device
-  learner, whose first layer is one matmul in either layout).
+  learner, whose first layer is one matmul in either layout). ``shard=True`` (JAX) spreads
+  the copies over the local JAX devices, e.g. one per CPU core.
 
 Spaces: ``single_observation_space`` / ``single_action_space`` are one vehicle's (the same as
 the PettingZoo env's); ``observation_space`` / ``action_space`` cover the whole batch.
@@ -74,9 +75,12 @@ class _Compiled:
     """The core on a jax/torch backend with one compiled step (see the module docstring)."""
 
     def __init__(self, cfg: Config, num_envs: int, backend: str, device: Any, dtype: str,
-                 layout: str, compile: bool) -> None:
+                 layout: str, compile: bool, shard: bool) -> None:
         self.xp = xp = bk.namespace(backend)
         self.backend, self.layout, self.num_envs = backend, layout, num_envs
+        self._place: Callable[[Any], Any] = lambda tree: tree
+        if shard:
+            self._place = self._sharding(num_envs)
         if dtype not in ("float32", "float64"):
             raise ValueError(f"dtype: got {dtype!r}; allowed: 'float32' or 'float64'")
         with bk.x64(xp):
@@ -84,24 +88,53 @@ class _Compiled:
         self.state: State | None = None
         self._step = self._make_step(compile)
 
+    @staticmethod
+    def _sharding(num_envs: int) -> Callable[[Any], Any]:
+        """Spread the copies (the state's last axis) over every local JAX device. On a CPU,
+        ``XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`` (set before JAX is
+        imported) makes one device per core, so one jitted step uses every core."""
+        import jax
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        devices = jax.devices()
+        if num_envs % len(devices):
+            raise ValueError(f"num_envs: got {num_envs}; allowed with shard=True: a multiple "
+                             f"of the {len(devices)} JAX devices")
+        mesh = Mesh(np.array(devices), ("copies",))
+
+        def put(x: Any) -> Any:
+            if getattr(x, "ndim", 0) == 0:
+                return x
+            spec = PartitionSpec(*([None] * (x.ndim - 1)), "copies")
+            return jax.device_put(x, NamedSharding(mesh, spec))
+
+        return lambda tree: jax.tree_util.tree_map(put, tree)
+
     def _make_step(self, compile: bool) -> Callable[[State, Any], Any]:
         sim, xp, first = self.sim, self.xp, self.layout == "batch_first"
 
         def step(state: State, action: Any) -> Any:
             if first:
                 action = xp.permute_dims(action, (1, 2, 0))
-            out = sim.env_step(state, xp.astype(action, sim.dtype))
+            out = sim.env_step(state, xp.astype(action, sim.dtype), final_obs=False)
             reward, infos = out.reward, {k: out.infos[k] for k in INFO_KEYS}
-            obs, final = out.obs, out.final_obs
+            obs = out.obs
             if first:
-                obs, final = (xp.permute_dims(x, (2, 0, 1)) for x in (obs, final))
+                obs = xp.permute_dims(obs, (2, 0, 1))
                 reward = xp.permute_dims(reward, (1, 0))
                 infos = {k: xp.permute_dims(v, (1, 0)) for k, v in infos.items()}
-            return out.state, obs, reward, out.terminated, out.truncated, out.done, infos, final
+            return (out.state, obs, reward, out.terminated, out.truncated, out.done, infos,
+                    out.last_state)
 
+        def observe(state: State) -> Any:
+            obs = sim.observe_state(state)
+            return xp.permute_dims(obs, (2, 0, 1)) if first else obs
+
+        self._observe = observe
         if self.backend == "jax":
             import jax
-            return jax.jit(step)
+            self._observe = jax.jit(observe)
+            return jax.jit(step, donate_argnums=(0,))  # the env owns its state: reuse buffers
         if compile:
             import torch
             return torch.compile(step, dynamic=False)
@@ -117,14 +150,16 @@ class _Compiled:
 
     def reset(self, seeds: list[np.random.SeedSequence]) -> tuple[Any, dict[str, Any]]:
         with bk.x64(self.xp):
-            self.state = self.sim.init(initial_keys(seeds))
+            self.state = self._place(self.sim.init(initial_keys(seeds)))
             der = self.sim.derive(self.state)
             return self._public(self.sim.observe(self.state, der),
                                 self.sim.reward_terms(self.state, der))
 
     def step(self, action: Any) -> StepResult:
         with bk.x64(self.xp):
-            st, obs, rew, term, trunc, done, infos, final = self._step(self.state, action)
+            st, obs, rew, term, trunc, done, infos, last = self._step(self.state, action)
+            # the observation before autoreset, computed only when a copy ended
+            final = self._observe(last) if bool(self.xp.any(done)) else obs
         self.state = st
         infos = dict(infos)
         infos["done"] = infos["_final_obs"] = done
@@ -144,6 +179,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         dtype: jax/torch float dtype, ``"float32"`` (default) or ``"float64"``.
         layout: jax/torch: ``"batch_first"`` (B, N, ·) or ``"batch_last"`` (N, ·, B).
         compile: torch: compile the step with ``torch.compile`` (jax always jits).
+        shard: jax: spread the copies over all local JAX devices (see ``_Compiled``).
         **overrides: as for :func:`uuv_marl.load_config`.
     """
 
@@ -152,7 +188,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
     def __init__(self, config: str | Mapping[str, Any] | Config = "paper_3d",
                  num_envs: int = 1, threads: int = 1, backend: str = "numpy",
                  device: Any = None, dtype: str = "float32", layout: str = "batch_first",
-                 compile: bool = False, **overrides: Any) -> None:
+                 compile: bool = False, shard: bool = False, **overrides: Any) -> None:
         self.cfg = load_config(config, **overrides)
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) \
                 or num_envs < 1:
@@ -164,9 +200,12 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         if layout not in LAYOUTS:
             raise ValueError(f"layout: got {layout!r}; allowed: one of {LAYOUTS}")
         if backend == "numpy" and (layout != "batch_first" or device is not None or compile
-                                   or dtype != "float32"):
-            raise ValueError("layout, device, dtype and compile apply to the jax and torch "
-                             "backends; the numpy backend is batch first, float32 observations")
+                                   or dtype != "float32" or shard):
+            raise ValueError("layout, device, dtype, compile and shard apply to the jax and "
+                             "torch backends; the numpy backend is batch first, float32 "
+                             "observations")
+        if shard and backend != "jax":
+            raise ValueError(f"shard: got True with backend {backend!r}; allowed: jax only")
         if backend != "numpy" and threads != 1:
             raise ValueError(f"threads: got {threads}; allowed: 1 with backend {backend!r} "
                              "(its compiled step uses the backend's own threads)")
@@ -184,7 +223,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
             low, high = self._shards[0].obs_low, self._shards[0].obs_high
         else:
             self._compiled = _Compiled(self.cfg, self.num_envs, backend, device, dtype, layout,
-                                       compile)
+                                       compile, shard)
             low, high = self._compiled.sim.obs_low, self._compiled.sim.obs_high
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (self.cfg.n_dof,), dtype=np.float32)

@@ -11,6 +11,7 @@ functions of explicit state, with no hidden state of their own:
     observe(state, der)            -> (N, F, B)  per-vehicle observations (uuv_marl.obs layout)
     reward_terms(state, der)       -> dict of (N, B) per-vehicle metrics and reward terms
     env_step(state, action)        -> StepOut    the whole RL step with same-step autoreset
+    autoreset(state, done)         -> State      reset only if some copy is done
 
 Layout: every array is batch-last, copies on the last axis — (N, D, B) for vehicle
 quantities, (N, N, B) for pairs, (B,) per copy — because the hot loops then run over
@@ -93,7 +94,8 @@ class Derived(NamedTuple):
 class StepOut(NamedTuple):
     """One RL step: state after autoreset; obs (N, F, B) of the new state; reward (N, B);
     terminated, truncated, done (B,) bool; infos (N, B) per INFO_KEYS; final_obs (N, F, B)
-    the observation before autoreset (equal to obs where not done)."""
+    the observation before autoreset (equal to obs where not done; None when not asked for);
+    last_state the state before autoreset."""
 
     state: State
     obs: Any
@@ -103,6 +105,7 @@ class StepOut(NamedTuple):
     done: Any
     infos: dict[str, Any]
     final_obs: Any
+    last_state: State
 
 
 def _clip(xp: Any, x: Any, bound: Any) -> Any:
@@ -506,34 +509,49 @@ class Sim:
         """Normalized actions (N, D, B) -> τ = τ_max ⊙ clip(a, -1, 1)."""
         return self.xp.clip(action, -1.0, 1.0) * self.tau_max
 
-    def env_step(self, state: State, action: Any) -> StepOut:
-        """Step under normalized actions (N, D, B), score, observe, autoreset ended copies.
+    def observe_state(self, state: State) -> Any:
+        """``observe(state, derive(state))``."""
+        return self.observe(state, self.derive(state))
 
-        Ended copies start their next episode in the same call; ``final_obs`` holds their
-        last observation. Pure: on JAX this whole function jits into one program.
-        """
+    def autoreset(self, state: State, done: Any) -> State:
+        """``reset(state, done)`` where any copy is done, else ``state`` (a ``lax.cond`` on
+        JAX around the state only: a conditional that also carried the observation measured
+        3x slower on CPU)."""
         xp = self.xp
-        state = self.step(state, self.scale_action(action))
-        der = self.derive(state)
-        terms = self.reward_terms(state, der)
-        reward = self.total_reward(terms)
-        terminated = self.terminated(state, der)
-        truncated = xp.logical_and(self.truncated(state), xp.logical_not(terminated))
-        done = xp.logical_or(terminated, truncated)
-        final = self.observe(state, der)
-
-        def restart(st: State) -> tuple[State, Any]:
-            st = self.reset(st, done)
-            return st, self.observe(st, self.derive(st))
-
         if backend.is_jax(xp):
             import jax
-            state, obs = jax.lax.cond(xp.any(done), restart, lambda st: (st, final), state)
-        elif bool(xp.any(done)):
-            state, obs = restart(state)
-        else:
-            obs = final
-        return StepOut(state, obs, reward, terminated, truncated, done, terms, final)
+            return jax.lax.cond(xp.any(done), lambda st: self.reset(st, done), lambda st: st,
+                                state)
+        return self.reset(state, done) if bool(xp.any(done)) else state
+
+    def env_step(self, state: State, action: Any, final_obs: bool = True) -> StepOut:
+        """Step under normalized actions (N, D, B), score, observe, autoreset ended copies.
+
+        Ended copies start their next episode in the same call. ``final_obs``: also return
+        the observation before the autoreset (equal to ``obs`` where not done); without it
+        ``final_obs`` is None and a caller that needs it computes ``observe_state(last_state)``
+        only when some copy is done (one observation less per step on JAX). Pure: on JAX this
+        whole function jits into one program.
+        """
+        xp = self.xp
+        last = self.step(state, self.scale_action(action))
+        der = self.derive(last)
+        terms = self.reward_terms(last, der)
+        reward = self.total_reward(terms)
+        terminated = self.terminated(last, der)
+        truncated = xp.logical_and(self.truncated(last), xp.logical_not(terminated))
+        done = xp.logical_or(terminated, truncated)
+        state = self.autoreset(last, done)
+        obs = self.observe(last, der) if state is last else self.observe_state(state)
+        final = None
+        if final_obs:
+            if state is last:  # numpy/torch without an ended copy
+                final = obs
+            elif backend.is_jax(xp):
+                final = xp.where(done, self.observe(last, der), obs)
+            else:
+                final = self.observe(last, der)
+        return StepOut(state, obs, reward, terminated, truncated, done, terms, final, last)
 
 
 def initial_keys(seeds: Any) -> np.ndarray:
