@@ -54,7 +54,7 @@ def _small_train_config(max_cycles: int, n_steps: int, copies: int = 2) -> Any:
         algorithm={"copies": copies, "hyperparameters": dict(
             cfg.algorithm.hyperparameters, n_steps=n_steps, batch_size=2 * n_steps,
             n_epochs=1)},
-        eval={"episodes": 2})
+        eval={"episodes": 2, "after": 0.0})
 
 
 # --------------------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from uuv_marl.config import Config
-from uuv_marl.core.sim import INFO_KEYS, Sim, State, initial_keys
+from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, initial_keys
 
 SeedLike = int | Sequence[int] | None
 
@@ -76,9 +76,12 @@ def check_action(action: np.ndarray, expected: tuple[int, int, int],
     return action
 
 
+_FIRST = {k: (k - 1, *range(k - 1)) for k in range(1, 6)}
+
+
 def _first(x: np.ndarray) -> np.ndarray:
-    """Batch-last (..., B) -> batch-first (B, ...) view."""
-    return np.moveaxis(x, -1, 0)
+    """Batch-last (..., B) -> batch-first (B, ...) view (transpose: cheaper than moveaxis)."""
+    return x.transpose(_FIRST[x.ndim])
 
 
 def _last(x: np.ndarray) -> np.ndarray:
@@ -191,16 +194,18 @@ class Fleet:
 
     def apply(self, tau: np.ndarray) -> None:
         """Advance by dt under physical controls τ (B, N, D) m/s^2, already within ±τ_max."""
-        self.sim_state = self.sim.step(self.sim_state, _last(tau))
-        self._refresh()
+        self.sim_state, der = self.sim.step_derive(self.sim_state, _last(tau))
+        self._refresh(der)
 
     # ---------------------------------------------------------------- derived quantities
-    def _refresh(self) -> None:
-        """Recompute leader, errors, distances and contacts for the current state."""
-        self.der = self.sim.derive(self.sim_state)
-        if not np.array_equal(self.der.contact, self.sim_state.contact):
-            self.sim_state = self.sim_state._replace(contact=self.der.contact)
-        der = self.der
+    def _refresh(self, der: Derived | None = None) -> None:
+        """Recompute leader, errors, distances and contacts for the current state (``der``:
+        already computed by the step)."""
+        if der is None:
+            der = self.sim.derive(self.sim_state)
+            if not np.array_equal(der.contact, self.sim_state.contact):
+                self.sim_state = self.sim_state._replace(contact=der.contact)
+        self.der = der
         self.leader_p, self.leader_v = _first(der.leader_p), _first(der.leader_v)
         self.leader_a = _first(der.leader_a)
         self.e_p, self.e_v = _first(der.e_p), _first(der.e_v)

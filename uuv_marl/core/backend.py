@@ -7,7 +7,7 @@ The core (:mod:`uuv_marl.core`) is written once against the Python array API sta
     =========  ======================================  =======================================
     name       namespace                               notes
     =========  ======================================  =======================================
-    numpy      array_api_compat.numpy                  the default; no extra dependency
+    numpy      numpy (>= 2: the standard's functions)  the default; no extra dependency
     jax        jax.numpy                               extra ``jax``; jit/vmap/scan-able;
                                                        64-bit integers (the counter-based noise)
                                                        need ``jax.enable_x64`` (see :func:`x64`)
@@ -30,8 +30,9 @@ BACKENDS = ("numpy", "jax", "torch")
 def namespace(name: str) -> Any:
     """The array namespace of backend ``name`` (one of ``BACKENDS``)."""
     if name == "numpy":
-        import array_api_compat.numpy as xnp
-        return xnp
+        # numpy >= 2 implements the standard in its main namespace; the compat wrapper's
+        # per-call overhead dominated the B = 1 step
+        return np
     if name == "jax":
         try:
             import jax.numpy as jnp

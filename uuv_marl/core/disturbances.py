@@ -106,6 +106,13 @@ class Paper(Term):
     def value(self, xp: Any, state: Any, t: Any) -> Any:
         return self.cfg.scale * paper_formula(xp, t, self.dim)[None]
 
+    def nodes(self, xp: Any, state: Any, t: Any, dt: float, ekey: Any, step: Any,
+              j: int) -> tuple[list[Any], Any]:
+        # the three nodes in one evaluation of the formula: (D, 3, B)
+        f = self.cfg.scale * paper_formula(xp, xp.stack([t + c * dt for c in GL_NODES]),
+                                           self.dim)
+        return [f[None, :, k] for k in range(3)], state
+
 
 @register("constant")
 class Constant(Term):

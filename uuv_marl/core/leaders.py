@@ -16,8 +16,6 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-import array_api_compat
-
 Channels = list[Any]
 LeaderFn = Callable[[Any, Any, Any], tuple[Channels, Channels, Channels]]
 LEADERS: dict[str, LeaderFn] = {}
@@ -73,14 +71,15 @@ def lawnmower(leader: Any, t: Any, xp: Any) -> tuple[Channels, Channels, Channel
     return p, v, a
 
 
-def _stack(xp: Any, channels: Channels, t: Any, dim: int) -> Any:
-    keep = channels if dim == 3 else [channels[0], channels[1], channels[4]]
-    dev = array_api_compat.device(t)
-    return xp.stack([c if hasattr(c, "shape") else xp.full(t.shape, c, dtype=t.dtype, device=dev)
-                     for c in keep])
+_PLANAR = (0, 1, 4)  # 2-D keeps x, y, ψ
 
 
 def leader_state(leader: Any, t: Any, dim: int, xp: Any) -> tuple[Any, Any, Any]:
     """Leader p_l (m), v_l (m/s), g_l (m/s^2) at times t (B,) s, each batch-last (D, B)."""
     p, v, a = LEADERS[leader.kind](leader, t, xp)
-    return _stack(xp, p, t, dim), _stack(xp, v, t, dim), _stack(xp, a, t, dim)
+    zero = t * 0.0  # constant channels broadcast by one addition each (cheaper than full)
+    keep = range(5) if dim == 3 else _PLANAR
+    out = xp.stack([c if hasattr(c, "shape") else zero + c
+                    for q in (p, v, a) for c in (q[i] for i in keep)])
+    d = len(keep)
+    return out[:d], out[d:2 * d], out[2 * d:]

@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import array_api_compat
+
 # SplitMix64 constants as signed int64 (the same 64 bits as the usual unsigned literals)
 _GOLDEN = 0x9E3779B97F4A7C15 - (1 << 64)
 _M2 = 0xBF58476D1CE4E5B9 - (1 << 64)
@@ -39,7 +41,8 @@ def splitmix64(xp: Any, x: Any) -> Any:
 def _bits(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], stream: int) -> Any:
     size = math.prod(shape)
     base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,)
-    idx = xp.arange(size, dtype=xp.int64)[:, None] * 2 + stream  # (size, 1)
+    idx = xp.arange(size, dtype=xp.int64, device=array_api_compat.device(key))[:, None] * 2
+    idx = idx + stream  # (size, 1)
     return splitmix64(xp, base[None, :] + idx)  # (size, B)
 
 

@@ -321,7 +321,13 @@ class Sim:
 
     # ------------------------------------------------------------------ dynamics
     def step(self, state: State, tau: Any) -> State:
-        """Advance every copy by dt under physical controls τ (N, D, B) m/s^2 (within ±τ_max).
+        """Advance every copy by dt under physical controls τ (N, D, B) m/s^2: see
+        :meth:`step_derive`."""
+        return self.step_derive(state, tau)[0]
+
+    def step_derive(self, state: State, tau: Any) -> tuple[State, Derived]:
+        """Advance every copy by dt under physical controls τ (N, D, B) m/s^2 (within ±τ_max);
+        returns the new state and its derived quantities (computed once for both).
 
         The double integrator's exact zero-order-hold solution:
             v(t+h) = v + h τ + ∫ω,  p(t+h) = p + h v + h²/2 τ + ∫(h - s) ω(t + s) ds
@@ -346,10 +352,10 @@ class Sim:
         new = state._replace(p=p, v=v, tau=tau, v_prev=state.v, steps=steps,
                              t=xp.astype(steps, self.dtype) * dt,  # no drift from additions
                              dist=tuple(dist), nu=nu, out_of_envelope=oob)
-        contact = self.derive(new).contact
-        entered = xp.logical_and(contact, xp.logical_not(state.contact))
+        der = self.derive(new)
+        entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.astype(xp.logical_and(entered, self.upper), xp.int64), axis=(0, 1))
-        return new._replace(contact=contact, new_events=events)
+        return new._replace(contact=der.contact, new_events=events), der
 
     def _nonlinear_start(self, p0: Any, v0: Any) -> tuple[Any, Any]:
         from uuv_marl import nonlinear
@@ -534,8 +540,7 @@ class Sim:
         whole function jits into one program.
         """
         xp = self.xp
-        last = self.step(state, self.scale_action(action))
-        der = self.derive(last)
+        last, der = self.step_derive(state, self.scale_action(action))
         terms = self.reward_terms(last, der)
         reward = self.total_reward(terms)
         terminated = self.terminated(last, der)
