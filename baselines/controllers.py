@@ -58,6 +58,7 @@ from baselines.observers import (
     restart,
 )
 from uuv_marl.config import Config, from_mapping
+from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.obs import ObsLayout
 
@@ -218,7 +219,7 @@ def command(params: ControllerParams, state: ControllerState, obs: Array,
     v = parts.own_velocity
     tau = consensus(parts, params.gains)
     if params.observer is None:
-        xp = array_api_compat.array_namespace(obs)
+        xp = array_namespace(obs)
         reported = xp.zeros_like(v)
     else:
         state, used, reported = params.observer.step(state, v, parts.last_control, params.dt)

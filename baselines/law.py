@@ -25,6 +25,7 @@ from typing import Any
 import array_api_compat
 import numpy as np
 
+from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import require
 from uuv_marl.obs import ObsParts
 from uuv_marl.potential import repulsion, validate_apf
@@ -73,7 +74,7 @@ def consensus(parts: ObsParts, gains: Gains) -> Array:
 
     ``parts`` from ``ObsLayout.split`` of observations (..., obs_dim) of any namespace.
     """
-    xp = array_api_compat.array_namespace(parts.link, parts.rel_pos_error)
+    xp = array_namespace(parts.link, parts.rel_pos_error)
     # Σ_j a_ij (·) over the slots
     neighbours = (gains.mu1 * _slot_sum(xp, parts.link, parts.rel_pos_error)
                   + gains.mu2 * _slot_sum(xp, parts.link, parts.rel_vel_error))
@@ -87,7 +88,7 @@ def pad_channels(force: Array, n_dof: int) -> Array:
     s = force.shape[-1]
     if s == n_dof:
         return force
-    xp = array_api_compat.array_namespace(force)
+    xp = array_namespace(force)
     zeros = xp.zeros(tuple(force.shape[:-1]) + (n_dof - s,), dtype=force.dtype,
                      device=array_api_compat.device(force))
     return xp.concat([force, zeros], axis=-1)
@@ -114,7 +115,7 @@ def normalize(tau: Array, tau_max: Sequence[float] | np.ndarray) -> Array:
 
     ``tau_max`` (D,) or scalar, m/s^2 (host values), cast to ``tau``'s dtype and device.
     """
-    xp = array_api_compat.array_namespace(tau)
+    xp = array_namespace(tau)
     scale = xp.asarray(np.asarray(tau_max, dtype=np.float64), dtype=tau.dtype,
                        device=array_api_compat.device(tau))
     return xp.clip(tau / scale, min=-1.0, max=1.0)

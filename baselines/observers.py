@@ -51,6 +51,7 @@ import array_api_compat
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require
 
 FloatArray = NDArray[np.float64]
@@ -70,8 +71,8 @@ def _namespace(*xs: object) -> Any:
     """The array namespace of the arrays among ``xs`` (numpy's when there are none)."""
     arrays = [x for x in xs if _is_array(x)]
     if not arrays:
-        return array_api_compat.array_namespace(np.zeros(0))
-    return array_api_compat.array_namespace(*arrays)
+        return array_namespace(np.zeros(0))
+    return array_namespace(*arrays)
 
 
 def _float(xp: Any, x: ArrayLike | Array) -> Array:
@@ -584,7 +585,7 @@ def restart(state: ObserverState, init: ObserverState, fresh: Array) -> Observer
     names = [f.name for f in dataclasses.fields(init)]
     first = getattr(init, names[0])
     xp = _namespace(first)
-    if not (_is_array(fresh) and array_api_compat.array_namespace(fresh) is xp):
+    if not (_is_array(fresh) and array_namespace(fresh) is xp):
         fresh = xp.asarray(np.asarray(fresh, dtype=bool), device=array_api_compat.device(first))
     mask = xp.reshape(fresh, tuple(fresh.shape) + (1,) * (first.ndim - fresh.ndim))
     return type(init)(**{n: xp.where(mask, getattr(init, n), getattr(state, n)) for n in names})

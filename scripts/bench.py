@@ -2,51 +2,74 @@
 """Throughput benchmarks against peers measured in the same run (see BENCHMARKS.md).
 
 Measures, on this machine, N = 4 vehicles, 3-D (paper_3d), pre-drawn random actions:
-  1. the PettingZoo parallel env vs mpe2 simple_spread_v3 (N = 4, continuous), env-steps/s;
-  2. the batched vector env at B in {1, 64, 1024, 8192}, bare and with the paper's controller
-     (smdo_apf) in the loop, vs VMAS simple_spread on CPU at the same B (when installed);
-  3. peak memory of the batched env at each B (tracemalloc: numpy buffers);
-  4. scaling with N (4 ... 64) at fixed B, and with B;
-  5. the default paper evaluation (scripts/eval_baseline.py without figures), wall time;
-  6. SB3 PPO training steps/s through the batched adapter (when agents/ is usable).
+  1. the PettingZoo parallel env (B = 1) vs mpe2 simple_spread (N = 4, continuous);
+  2. the numpy vector env at B in --batches, bare (1 thread and thread shards) and with the
+     paper's controller (smdo_apf) in the loop, vs VMAS simple_spread on CPU at the same B;
+  3. the core on every backend at B in --backend-batches: JAX (jit) and torch, float32 and
+     float64, the public (B, N, ·) layout and the batch-last one an on-device learner reads,
+     JAX sharded over one device per core; compile/warm-up time of the first call;
+  4. closed loops: the core with the paper's controller (smdo_apf) in one compiled program;
+  5. peak memory of the numpy vector env, scaling with N, the default paper evaluation,
+     SB3 PPO training throughput;
+  6. optionally (--legacy PATH) the vector env of an older checkout, same timing code.
 
-Every rate is the median of --repeats timed runs after a warm-up. Ratios compare numbers taken
-minutes apart in one process, on one machine.
+Every rate is the median of --repeats timed runs after a warm-up. A missing peer (mpe2, VMAS,
+JAX, torch) is reported as missing, loudly, and recorded under "missing" in the JSON.
 
 Usage: python scripts/bench.py [--quick] [--json PATH] [--skip-peers] [--skip-train]
+                               [--device cuda] [--torch-compile] [--legacy PATH]
 """
 
 from __future__ import annotations
 
-import argparse
-import gc
-import json
 import os
-import platform
-import statistics
-import sys
-import time
-import tracemalloc
-from collections.abc import Callable
-from typing import Any
 
-import numpy as np
+# One XLA host device per core, so the sharded JAX rows use both cores (must precede JAX's
+# import; the unsharded rows use the first device and are unaffected).
+os.environ.setdefault("XLA_FLAGS",
+                      f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # 2-thread torch: 5-30x slower without
 
-from uuv_marl.io import atomic_write_text
+import gc  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import tracemalloc  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 N_AGENTS = 4
+MISSING: list[str] = []
 
 
-def timed(fn: Callable[[], None], steps: int, repeats: int) -> float:
-    """Median seconds per call of fn over ``repeats`` runs of ``steps`` calls (after warm-up)."""
+def missing(what: str, why: str) -> None:
+    """Record and print, loudly, a peer or backend that could not be measured."""
+    line = f"{what}: {why}"
+    MISSING.append(line)
+    print(f"  !! NOT MEASURED — {line}", flush=True)
+
+
+def timed(fn: Callable[[], None], steps: int, repeats: int,
+          sync: Callable[[], None] = lambda: None) -> float:
+    """Median seconds per call of fn over ``repeats`` runs of ``steps`` calls (after warm-up).
+
+    ``sync`` waits for asynchronous backends (JAX, CUDA) at the end of each timed run.
+    """
     for _ in range(max(1, steps // 10)):
         fn()
+    sync()
     runs = []
     for _ in range(repeats):
         gc.collect()
         t0 = time.perf_counter()
         for _ in range(steps):
             fn()
+        sync()
         runs.append((time.perf_counter() - t0) / steps)
     return statistics.median(runs)
 
@@ -54,6 +77,11 @@ def timed(fn: Callable[[], None], steps: int, repeats: int) -> float:
 def steps_for(batch: int, quick: bool) -> int:
     budget = 2e5 if quick else 1e6  # vehicle-copies stepped per timed run
     return int(min(2000, max(10, budget / batch)))
+
+
+def rate(batch: int, sec: float, n: int = N_AGENTS) -> dict[str, float]:
+    return {"env_steps_per_s": batch / sec, "agent_steps_per_s": batch * n / sec,
+            "ms_per_step": 1e3 * sec}
 
 
 # ------------------------------------------------------------------ PettingZoo parallel env
@@ -80,16 +108,27 @@ def bench_parallel(quick: bool, repeats: int) -> dict[str, float]:
     return bench_pettingzoo(env, -1.0, quick, repeats)
 
 
-def bench_mpe2(quick: bool, repeats: int) -> dict[str, float] | None:
+def bench_mpe2(quick: bool, repeats: int) -> tuple[str, dict[str, float]] | None:
+    """mpe2's simple_spread under either name (v3 until mpe2 1.1, v4 from 1.2)."""
     try:
-        from mpe2 import simple_spread_v3
+        import mpe2
     except ImportError:
+        missing("mpe2", "not installed (pip install -c constraints.txt -e '.[bench]')")
         return None
-    env = simple_spread_v3.parallel_env(N=N_AGENTS, continuous_actions=True, max_cycles=10**9)
-    return bench_pettingzoo(env, 0.0, quick, repeats)  # mpe2's continuous actions are in [0, 1]
+    import importlib
+    for name in ("simple_spread_v4", "simple_spread_v3"):
+        try:
+            mod = importlib.import_module(f"mpe2.{name}")
+        except ImportError:
+            continue
+        env = mod.parallel_env(N=N_AGENTS, continuous_actions=True, max_cycles=10**9)
+        # mpe2's continuous actions are in [0, 1]
+        return f"mpe2 {name} ({mpe2.__version__})", bench_pettingzoo(env, 0.0, quick, repeats)
+    missing("mpe2", f"version {mpe2.__version__} has neither simple_spread_v3 nor v4")
+    return None
 
 
-# ------------------------------------------------------------------ batched
+# ------------------------------------------------------------------ numpy vector env
 def bench_vector(batch: int, quick: bool, repeats: int, controller: bool,
                  n_vehicles: int = N_AGENTS, config: str = "paper_3d",
                  threads: int = 1) -> dict[str, float]:
@@ -117,8 +156,7 @@ def bench_vector(batch: int, quick: bool, repeats: int, controller: bool,
 
     sec = timed(step, steps_for(batch * n_vehicles // N_AGENTS, quick), repeats)
     vec.close()
-    return {"env_steps_per_s": batch / sec, "agent_steps_per_s": batch * n_vehicles / sec,
-            "ms_per_step": 1e3 * sec}
+    return rate(batch, sec, n_vehicles)
 
 
 def peak_memory(batch: int) -> float:
@@ -138,19 +176,19 @@ def peak_memory(batch: int) -> float:
     return peak / 2**20
 
 
-def bench_vmas(batch: int, quick: bool, repeats: int) -> dict[str, float] | None:
+def bench_vmas(batch: int, quick: bool, repeats: int, device: str) -> dict[str, float] | None:
     try:
         import torch
         import vmas
     except ImportError:
         return None
-    torch.set_num_threads(2)
-    env = vmas.make_env("simple_spread", num_envs=batch, device="cpu", continuous_actions=True,
-                        n_agents=N_AGENTS, max_steps=None, seed=0)
+    torch.set_num_threads(os.cpu_count() or 1)
+    env = vmas.make_env("simple_spread", num_envs=batch, device=device,
+                        continuous_actions=True, n_agents=N_AGENTS, max_steps=None, seed=0)
     env.reset()
     gen = torch.Generator().manual_seed(0)
-    acts = [[torch.rand(batch, 2, generator=gen) * 2 - 1 for _ in range(N_AGENTS)]
-            for _ in range(4)]
+    acts = [[(torch.rand(batch, 2, generator=gen) * 2 - 1).to(device)
+             for _ in range(N_AGENTS)] for _ in range(4)]
     k = [0]
 
     def step() -> None:
@@ -158,8 +196,175 @@ def bench_vmas(batch: int, quick: bool, repeats: int) -> dict[str, float] | None
             env.step(acts[k[0] % 4])
         k[0] += 1
 
-    sec = timed(step, steps_for(batch, quick), repeats)
-    return {"env_steps_per_s": batch / sec, "agent_steps_per_s": batch * N_AGENTS / sec}
+    sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+    return rate(batch, timed(step, steps_for(batch, quick), repeats, sync))
+
+
+# ------------------------------------------------------------------ core backends
+def _sync_for(name: str) -> Callable[[Any], None]:
+    if name == "jax":
+        import jax
+        return jax.block_until_ready
+    import torch
+    return lambda _: torch.cuda.synchronize() if torch.cuda.is_available() else None
+
+
+def bench_backend(name: str, batch: int, dtype: str, layout: str, quick: bool, repeats: int,
+                  device: str, shard: bool = False, compile: bool = False) -> dict[str, Any]:
+    """The vector env on backend ``name``: agent-steps/s and the first (compiling) call."""
+    from uuv_marl.core import namespace
+    from uuv_marl.vector import FormationVectorEnv
+
+    xp = namespace(name)
+    dev = None
+    if device == "cuda":
+        if name == "jax":
+            import jax
+            dev = jax.devices("gpu")[0]
+        else:
+            dev = "cuda"
+    env = FormationVectorEnv("paper_3d", num_envs=batch, max_cycles=10**9, backend=name,
+                             dtype=dtype, layout=layout, device=dev, shard=shard,
+                             compile=compile)
+    env.reset(seed=0)
+    shape = env.action_space.shape
+    rng = np.random.default_rng(0)
+    acts = [xp.asarray(rng.uniform(-1, 1, shape).astype(dtype)) for _ in range(4)]
+    if dev is not None and name == "torch":
+        acts = [a.to(dev) for a in acts]
+    sync = _sync_for(name)
+    t0 = time.perf_counter()
+    sync(env.step(acts[0])[0])
+    first = time.perf_counter() - t0
+    k = [0]
+    last: list[Any] = [None]
+
+    def step() -> None:
+        last[0] = env.step(acts[k[0] % 4])[0]
+        k[0] += 1
+
+    sec = timed(step, steps_for(batch, quick), repeats, lambda: sync(last[0]))
+    env.close()
+    return {**rate(batch, sec), "first_call_s": first}
+
+
+def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: int,
+                      scan: bool = False) -> dict[str, Any]:
+    """The core + smdo_apf in one program (baselines.compiled.ClosedLoop)."""
+    from baselines.compiled import ClosedLoop
+    from uuv_marl.config import load_config
+
+    loop = ClosedLoop(load_config("paper_3d", max_cycles=10**9), "smdo_apf", batch, name,
+                      dtype)
+    carry = [loop.reset(0)]
+    sync = _sync_for(name) if name != "numpy" else (lambda _: None)
+    t0 = time.perf_counter()
+    carry[0] = loop.step(carry[0])
+    sync(carry[0])
+    first = time.perf_counter() - t0
+    if scan:
+        steps = steps_for(batch, quick)
+        t0 = time.perf_counter()
+        carry[0] = loop.run(carry[0], steps, scan=True)  # compiles the scan
+        sync(carry[0])
+        first = time.perf_counter() - t0
+        runs = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            carry[0] = loop.run(carry[0], steps, scan=True)
+            sync(carry[0])
+            runs.append((time.perf_counter() - t0) / steps)
+        return {**rate(batch, statistics.median(runs)), "first_call_s": first}
+
+    def step() -> None:
+        carry[0] = loop.step(carry[0])
+
+    sec = timed(step, steps_for(batch, quick), repeats, lambda: sync(carry[0]))
+    return {**rate(batch, sec), "first_call_s": first}
+
+
+def backend_rows(args: Any) -> list[dict[str, Any]]:
+    """Section 3 and 4: every backend and layout at the --backend-batches."""
+    rows: list[dict[str, Any]] = []
+    available = []
+    for name in ("jax", "torch"):
+        try:
+            __import__(name)
+            available.append(name)
+        except ImportError:
+            missing(f"backend {name}", "not installed (extras 'jax' / 'rl')")
+    shard_ok = False
+    if "jax" in available:
+        import jax
+        shard_ok = len(jax.devices()) > 1
+    plans: list[tuple[str, str, str, bool, bool]] = []  # backend, dtype, layout, shard, compile
+    for name in available:
+        for dtype in ("float32", "float64"):
+            plans.append((name, dtype, "batch_first", False, False))
+        plans.append((name, "float32", "batch_last", False, False))
+    if shard_ok and args.device == "cpu":
+        plans.append(("jax", "float32", "batch_last", True, False))
+        plans.append(("jax", "float32", "batch_first", True, False))
+    if args.torch_compile and "torch" in available:
+        plans.append(("torch", "float32", "batch_last", False, True))
+    print(f"\nCore on each backend ({args.device}), N = 4, 3-D, agent-steps/s (first call = "
+          "compile + first step)")
+    print(f"  {'B':>6} {'backend':>7} {'dtype':>8} {'layout':>12} {'shard':>5} "
+          f"{'agent-steps/s':>14} {'first call':>10}")
+    for b in args.backend_batches:
+        for name, dtype, layout, shard, comp in plans:
+            try:
+                r = bench_backend(name, b, dtype, layout, args.quick, args.repeats,
+                                  args.device, shard, comp)
+            except Exception as err:  # a backend that cannot run here: say so, go on
+                missing(f"{name} {dtype} {layout} B={b}", f"{type(err).__name__}: {err}")
+                continue
+            tag = name + ("+compile" if comp else "")
+            rows.append({"batch": b, "backend": tag, "dtype": dtype, "layout": layout,
+                         "shard": shard, **r})
+            print(f"  {b:>6} {tag:>7} {dtype:>8} {layout:>12} {'yes' if shard else 'no':>5} "
+                  f"{fmt(r['agent_steps_per_s']):>14} {r['first_call_s']:>9.2f}s", flush=True)
+    return rows
+
+
+def closed_loop_rows(args: Any) -> list[dict[str, Any]]:
+    names = ["numpy"] + [n for n in ("jax", "torch") if n in sys.modules]
+    print("\nClosed loop: core + smdo_apf in one program (baselines.compiled), agent-steps/s")
+    rows = []
+    for b in args.backend_batches:
+        for name in names:
+            for dtype, scan in (("float64", False), ("float32", False), ("float32", True)):
+                if name != "jax" and scan:
+                    continue
+                r = bench_closed_loop(name, b, dtype, args.quick, args.repeats, scan)
+                rows.append({"batch": b, "backend": name, "dtype": dtype, "scan": scan, **r})
+                print(f"  {b:>6} {name:>6} {dtype:>8} {'lax.scan' if scan else 'step':>8} "
+                      f"{fmt(r['agent_steps_per_s']):>10}   first call "
+                      f"{r['first_call_s']:.2f}s", flush=True)
+    return rows
+
+
+# ------------------------------------------------------------------ legacy checkout
+def legacy_worker(threads: int, batches: list[int]) -> int:
+    """Run in a subprocess whose sys.path starts with an older checkout: print JSON rates
+    (uses only ``uuv_marl.vector.FormationVectorEnv``, whose API the older versions share)."""
+    out = {}
+    for b in batches:
+        r = bench_vector(b, False, 3, controller=False, threads=min(threads, b))
+        out[str(b)] = r["agent_steps_per_s"]
+    print(json.dumps(out))
+    return 0
+
+
+def bench_legacy(path: str, batches: list[int], threads: int) -> dict[str, float] | None:
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(path))
+    cmd = [sys.executable, os.path.abspath(__file__), "--legacy-worker", str(threads),
+           *map(str, batches)]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=path)
+    if res.returncode:
+        missing(f"legacy checkout {path}", res.stderr.strip().splitlines()[-1][:200])
+        return None
+    return {k: float(v) for k, v in json.loads(res.stdout.strip().splitlines()[-1]).items()}
 
 
 # ------------------------------------------------------------------ evaluation and training
@@ -177,6 +382,7 @@ def bench_train(quick: bool) -> dict[str, float] | None:
     try:
         from agents.bench import ppo_steps_per_second
     except ImportError:  # the rl extra (torch, stable-baselines3) is not installed
+        missing("SB3 PPO", "the rl extra is not installed")
         return None
     return ppo_steps_per_second(total_timesteps=4096 if quick else 16384)
 
@@ -193,55 +399,113 @@ def ratio(a: float | None, b: float | None) -> str:
     return f"{a / b:.2f}×" if a and b else "—"
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def summary(out: dict[str, Any], big: int) -> None:
+    """The targets of issue 10 at B = ``big`` from this run's numbers."""
+    vm = next((r["vmas"] for r in out["batched"] if r["batch"] == big and r["vmas"]), None)
+    rows = [r for r in out.get("backends", []) if r["batch"] == big]
+    if not rows:
+        return
+    best = max(rows, key=lambda r: r["agent_steps_per_s"])
+    public = max((r for r in rows if r["layout"] == "batch_first"),
+                 key=lambda r: r["agent_steps_per_s"], default=None)
+    loops = [r for r in out.get("closed_loop", []) if r["batch"] == big]
+    loop = max(loops, key=lambda r: r["agent_steps_per_s"], default=None)
+    print(f"\nAt B = {big}:")
+    print(f"  best layout: {fmt(best['agent_steps_per_s'])} agent-steps/s ({best['backend']} "
+          f"{best['dtype']} {best['layout']}{' sharded' if best['shard'] else ''})")
+    if public:
+        vmas_rate = vm["agent_steps_per_s"] if vm else None
+        print(f"  public (B, N, ·): {fmt(public['agent_steps_per_s'])} ({public['backend']} "
+              f"{public['dtype']}{' sharded' if public['shard'] else ''}) = "
+              f"{ratio(public['agent_steps_per_s'], vmas_rate)} VMAS")
+    leg = out.get("legacy")
+    if leg and str(big) in leg and public:
+        print(f"  legacy checkout: {fmt(leg[str(big)])} -> public now "
+              f"{ratio(public['agent_steps_per_s'], leg[str(big)])}")
+    if loop:
+        print(f"  closed loop (+smdo_apf): {fmt(loop['agent_steps_per_s'])} "
+              f"({loop['backend']} {loop['dtype']}{' scan' if loop['scan'] else ''})")
+    out["summary"] = {"batch": big, "best": best, "public": public, "closed_loop": loop}
+
+
+def run(argv: list[str] | None = None) -> int:
+    import argparse
+
+    from uuv_marl.errors import ScriptParser, int_option
+    from uuv_marl.io import atomic_write_text, check_output_file, strict_json
+
+    p = ScriptParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true", help="fewer steps (noisier)")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int_option(1, 100), default=3)
     p.add_argument("--json", default=None, help="also write all numbers to this JSON file")
     p.add_argument("--skip-peers", action="store_true", help="do not run mpe2 / VMAS")
     p.add_argument("--skip-train", action="store_true", help="do not time SB3 PPO training")
-    p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024, 8192])
+    p.add_argument("--batches", type=int_option(1, 2**22), nargs="+",
+                   default=[1, 64, 1024, 8192])
+    p.add_argument("--backend-batches", type=int_option(1, 2**22), nargs="+",
+                   default=[1024, 8192])
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu",
+                   help="device of the jax/torch rows and of VMAS")
+    p.add_argument("--torch-compile", action="store_true",
+                   help="also time torch.compile (20-40 s to compile on 2 cores)")
+    p.add_argument("--legacy", default=None, metavar="PATH",
+                   help="also time the vector env of an older checkout at PATH")
     args = p.parse_args(argv)
+    if args.json:
+        check_output_file(args.json, "--json")
     out: dict[str, Any] = {"machine": {"python": platform.python_version(),
                                        "numpy": np.__version__, "cpu": platform.processor()
-                                       or platform.machine()}}
+                                       or platform.machine(), "cores": os.cpu_count()}}
 
     par = bench_parallel(args.quick, args.repeats)
+    print("PettingZoo parallel env (B = 1), N = 4, random actions")
+    print(f"  uuv_marl formation_v0        {fmt(par['env_steps_per_s'])} env-steps/s")
     mpe = None if args.skip_peers else bench_mpe2(args.quick, args.repeats)
-    out["parallel"] = {"uuv_marl": par, "mpe2_simple_spread_v3": mpe}
-    print("PettingZoo parallel env, N = 4, random actions")
-    print(f"  uuv_marl formation_v0   {fmt(par['env_steps_per_s'])} env-steps/s")
+    out["parallel"] = {"uuv_marl": par, "mpe2": mpe[1] if mpe else None,
+                       "mpe2_name": mpe[0] if mpe else None}
     if mpe:
-        print(f"  mpe2 simple_spread_v3   {fmt(mpe['env_steps_per_s'])} env-steps/s   "
-              f"ratio {ratio(par['env_steps_per_s'], mpe['env_steps_per_s'])}")
+        print(f"  {mpe[0]:<28} {fmt(mpe[1]['env_steps_per_s'])} env-steps/s   ratio "
+              f"{ratio(par['env_steps_per_s'], mpe[1]['env_steps_per_s'])}")
 
     threads = min(2, os.cpu_count() or 1)
-    print(f"\nBatched, N = 4, 3-D, agent-steps/s. bare: 1 thread; bare x{threads}: {threads} "
-          "shards in threads; +smdo_apf: the paper's controller in the loop (1 thread); loop "
-          "cost = bare / +smdo_apf time; ratio = best bare / VMAS")
-    print(f"  {'B':>6} {'bare':>10} {f'bare x{threads}':>10} {'+smdo_apf':>10} {'loop cost':>9} "
+    print(f"\nnumpy vector env, N = 4, 3-D, agent-steps/s. bare: 1 thread; bare x{threads}: "
+          f"{threads} shards in threads; +smdo_apf: the paper's controller in the loop; "
+          "ratio = best bare / VMAS")
+    print(f"  {'B':>6} {'bare':>10} {f'bare x{threads}':>10} {'+smdo_apf':>10} "
           f"{'VMAS':>10} {'ratio':>7} {'peak MiB':>9}")
     rows = []
+    have_vmas = True
     for b in args.batches:
         bare = bench_vector(b, args.quick, args.repeats, controller=False)
-        par = (bench_vector(b, args.quick, args.repeats, controller=False, threads=threads)
-               if threads > 1 and b >= 1024 else None)
+        par2 = (bench_vector(b, args.quick, args.repeats, controller=False, threads=threads)
+                if threads > 1 and b >= 1024 else None)
         ctl = bench_vector(b, args.quick, args.repeats, controller=True)
-        vm = None if args.skip_peers else bench_vmas(b, args.quick, args.repeats)
+        vm = None
+        if not args.skip_peers and have_vmas:
+            vm = bench_vmas(b, args.quick, args.repeats, args.device)
+            if vm is None:
+                have_vmas = False
+                missing("VMAS", "not installed (pip install -c constraints.txt -e '.[bench]')")
         mem = peak_memory(b)
-        cost = bare["agent_steps_per_s"] / ctl["agent_steps_per_s"]
-        best = max(bare["agent_steps_per_s"], par["agent_steps_per_s"] if par else 0.0)
-        rows.append({"batch": b, "bare": bare, "threaded": par, "threads": threads,
-                     "controller": ctl, "vmas": vm, "loop_cost": cost, "peak_mib": mem})
+        best = max(bare["agent_steps_per_s"], par2["agent_steps_per_s"] if par2 else 0.0)
+        rows.append({"batch": b, "bare": bare, "threaded": par2, "threads": threads,
+                     "controller": ctl, "vmas": vm, "peak_mib": mem})
         vmr = vm["agent_steps_per_s"] if vm else None
         print(f"  {b:>6} {fmt(bare['agent_steps_per_s']):>10} "
-              f"{fmt(par['agent_steps_per_s']) if par else '—':>10} "
-              f"{fmt(ctl['agent_steps_per_s']):>10} {cost:>8.2f}× "
-              f"{fmt(vmr) if vmr else '—':>10} {ratio(best, vmr):>7} {mem:>9.1f}")
+              f"{fmt(par2['agent_steps_per_s']) if par2 else '—':>10} "
+              f"{fmt(ctl['agent_steps_per_s']):>10} "
+              f"{fmt(vmr) if vmr else '—':>10} {ratio(best, vmr):>7} {mem:>9.1f}", flush=True)
     out["batched"] = rows
+    if args.legacy:
+        out["legacy"] = bench_legacy(args.legacy, args.batches, threads)
+        if out["legacy"]:
+            print(f"  legacy checkout ({args.legacy}), best bare: " + ", ".join(
+                f"B={k}: {fmt(v)}" for k, v in out["legacy"].items()))
 
-    print("\nScaling with N (bare, B = 256): ms per step, agent-steps/s")
+    out["backends"] = backend_rows(args)
+    out["closed_loop"] = closed_loop_rows(args)
+
+    print("\nScaling with N (numpy bare, B = 256): ms per step, agent-steps/s")
     scale_n = []
     for n in (4, 8, 16, 32, 64):
         r = bench_vector(256, True, args.repeats, controller=False, n_vehicles=n,
@@ -262,11 +526,23 @@ def main(argv: list[str] | None = None) -> int:
             print(f"SB3 PPO through the batched adapter: {fmt(tr['steps_per_s'])} "
                   f"decisions/s = {fmt(tr['physics_agent_steps_per_s'])} physics agent-steps/s "
                   f"({tr['describe']})")
+    summary(out, max(args.backend_batches))
+    out["missing"] = MISSING
+    if MISSING:
+        print("\n!! Not measured in this run:\n" + "\n".join(f"   - {m}" for m in MISSING))
     if args.json:
-        atomic_write_text(args.json, json.dumps(out, indent=2))
+        atomic_write_text(args.json, strict_json(out, indent=2))
         print(f"\nwrote {args.json}")
     return 0
 
 
+def main(argv: list[str] | None = None) -> int:
+    from uuv_marl.errors import script_main
+
+    return script_main(run, argv)
+
+
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["--legacy-worker"]:  # the subprocess of --legacy
+        sys.exit(legacy_worker(int(sys.argv[2]), [int(b) for b in sys.argv[3:]]))
     sys.exit(main())

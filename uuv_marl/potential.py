@@ -36,6 +36,7 @@ the check is a handful of scalar comparisons, negligible next to the array work.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -43,6 +44,7 @@ import array_api_compat
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require
 
 APF_KINDS: tuple[str, ...] = ("paper", "barrier")
@@ -63,13 +65,15 @@ def _is_array(x: object) -> bool:
 
 def _float_array(x: ArrayLike | Array) -> tuple[Any, Array]:
     """``(xp, x)``: ``x`` in its own namespace if it is a floating array, else float64 numpy."""
+    if isinstance(x, np.ndarray) and x.dtype.kind == "f":  # the common case, checked cheaply
+        return np, x
     if _is_array(x):
-        xp = array_api_compat.array_namespace(x)
+        xp = array_namespace(x)
         if xp.isdtype(x.dtype, "real floating"):
             return xp, x
         return xp, xp.astype(x, xp.float64)
     x = np.asarray(x, dtype=np.float64)
-    return array_api_compat.array_namespace(x), x
+    return array_namespace(x), x
 
 
 def _finite_real(x: object) -> bool:
@@ -82,6 +86,7 @@ def _finite_real(x: object) -> bool:
         return False
 
 
+@functools.lru_cache(maxsize=64)  # the same parameters are checked at every control step
 def validate_apf(
     beta: float,
     beta_bar: float,

@@ -80,35 +80,14 @@ class _Compiled:
         self.backend, self.layout, self.num_envs = backend, layout, num_envs
         self._place: Callable[[Any], Any] = lambda tree: tree
         if shard:
-            self._place = self._sharding(num_envs)
+            bk.shard_copies((), num_envs)  # refuse a batch the devices do not divide, now
+            self._place = lambda tree: bk.shard_copies(tree, num_envs)
         if dtype not in ("float32", "float64"):
             raise ValueError(f"dtype: got {dtype!r}; allowed: 'float32' or 'float64'")
         with bk.x64(xp):
             self.sim = Sim(cfg, xp, getattr(xp, dtype), device)
         self.state: State | None = None
         self._step = self._make_step(compile)
-
-    @staticmethod
-    def _sharding(num_envs: int) -> Callable[[Any], Any]:
-        """Spread the copies (the state's last axis) over every local JAX device. On a CPU,
-        ``XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`` (set before JAX is
-        imported) makes one device per core, so one jitted step uses every core."""
-        import jax
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-        devices = jax.devices()
-        if num_envs % len(devices):
-            raise ValueError(f"num_envs: got {num_envs}; allowed with shard=True: a multiple "
-                             f"of the {len(devices)} JAX devices")
-        mesh = Mesh(np.array(devices), ("copies",))
-
-        def put(x: Any) -> Any:
-            if getattr(x, "ndim", 0) == 0:
-                return x
-            spec = PartitionSpec(*([None] * (x.ndim - 1)), "copies")
-            return jax.device_put(x, NamedSharding(mesh, spec))
-
-        return lambda tree: jax.tree_util.tree_map(put, tree)
 
     def _make_step(self, compile: bool) -> Callable[[State, Any], Any]:
         sim, xp, first = self.sim, self.xp, self.layout == "batch_first"
@@ -179,7 +158,8 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         dtype: jax/torch float dtype, ``"float32"`` (default) or ``"float64"``.
         layout: jax/torch: ``"batch_first"`` (B, N, ·) or ``"batch_last"`` (N, ·, B).
         compile: torch: compile the step with ``torch.compile`` (jax always jits).
-        shard: jax: spread the copies over all local JAX devices (see ``_Compiled``).
+        shard: jax: spread the copies over all local JAX devices
+            (:func:`uuv_marl.core.backend.shard_copies`).
         **overrides: as for :func:`uuv_marl.load_config`.
     """
 

@@ -48,6 +48,16 @@ def namespace(name: str) -> Any:
     raise ValueError(f"backend: got {name!r}; allowed: one of {BACKENDS}")
 
 
+def array_namespace(*arrays: Any) -> Any:
+    """The namespace of ``arrays``: numpy itself for numpy arrays and scalars (numpy >= 2 has
+    the standard's functions; the compat wrapper's per-call cost dominated small batches),
+    else ``array_api_compat.array_namespace``."""
+    if all(isinstance(x, (np.ndarray, np.generic, int, float, bool)) or x is None
+           for x in arrays):
+        return np
+    return array_api_compat.array_namespace(*(x for x in arrays if x is not None))
+
+
 def name_of(xp: Any) -> str:
     """The backend name of namespace ``xp``."""
     if array_api_compat.is_jax_namespace(xp):
@@ -90,6 +100,33 @@ def while_loop(xp: Any, cond: Callable[[Any], Any], body: Callable[[Any], Any], 
     while bool(cond(val)):
         val = body(val)
     return val
+
+
+def shard_copies(tree: Any, batch: int, axis: int = -1) -> Any:
+    """Spread the copies of every array in ``tree`` over all local JAX devices.
+
+    ``axis``: the copies' axis of the arrays (-1 for the core's batch-last state, 0 for
+    batch-first ones); scalars stay replicated. On a CPU, ``XLA_FLAGS=
+    --xla_force_host_platform_device_count=<cores>`` (set before JAX is imported) makes one
+    device per core, so one jitted step uses every core.
+    """
+    import jax
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    devices = jax.devices()
+    if batch % len(devices):
+        raise ValueError(f"num_envs: got {batch}; allowed when sharding: a multiple of the "
+                         f"{len(devices)} JAX devices")
+    mesh = Mesh(np.array(devices), ("copies",))
+
+    def put(x: Any) -> Any:
+        if getattr(x, "ndim", 0) == 0:
+            return x
+        spec = [None] * x.ndim
+        spec[axis] = "copies"
+        return jax.device_put(x, NamedSharding(mesh, PartitionSpec(*spec)))
+
+    return jax.tree_util.tree_map(put, tree)
 
 
 def asarray(xp: Any, x: Any, dtype: Any = None, device: Any = None) -> Any:
