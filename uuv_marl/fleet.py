@@ -86,7 +86,8 @@ def _first(x: np.ndarray) -> np.ndarray:
 
 def _last(x: np.ndarray) -> np.ndarray:
     """Batch-first (B, ...) -> batch-last (..., B) contiguous array."""
-    return np.ascontiguousarray(np.moveaxis(np.asarray(x, dtype=np.float64), 0, -1))
+    x = np.asarray(x, dtype=np.float64)
+    return np.ascontiguousarray(x.transpose((*range(1, x.ndim), 0)))
 
 
 class Fleet:
@@ -189,8 +190,8 @@ class Fleet:
         Finite actions outside [-1, 1] are clipped to the Box; τ = τ_max ⊙ clip(a). Bad
         actions raise ValueError naming the agent (``names[i]``, default ``uuv_i``).
         """
-        a = np.clip(self.check_action(action, names), -1.0, 1.0)
-        self.apply(a * self.tau_max)
+        a = self.check_action(action, names)
+        self.apply(np.minimum(np.maximum(a, -1.0), 1.0) * self.tau_max)
 
     def apply(self, tau: np.ndarray) -> None:
         """Advance by dt under physical controls τ (B, N, D) m/s^2, already within ±τ_max."""
@@ -258,11 +259,9 @@ class Fleet:
         controllers see the state at full precision. ``out``: an array (B, N, obs_dim) of
         ``dtype`` to write into (returned).
         """
-        obs = _first(self.sim.observe(self.sim_state, self.der))
         if out is None:
-            out = np.empty(obs.shape, dtype=dtype)
-        out[...] = obs
-        return out
+            out = np.empty((self.batch, self.n, self.layout.size), dtype=dtype)
+        return self.sim.observe(self.sim_state, self.der, out=out)
 
     def state(self) -> np.ndarray:
         """Global state (B, 3·N·D + 2·D) float32: p, v, τ of all vehicles, leader p and v."""
@@ -286,9 +285,11 @@ class Fleet:
         return -high, high
 
     # ---------------------------------------------------------------- reward and infos
-    def reward_terms(self) -> dict[str, np.ndarray]:
-        """Per-vehicle metrics and weighted reward terms, each (B, N) float64 (INFO_KEYS)."""
-        return {k: _first(v) for k, v in self.sim.reward_terms(self.sim_state, self.der).items()}
+    def reward_terms(self, batch_last: bool = False) -> dict[str, np.ndarray]:
+        """Per-vehicle metrics and weighted reward terms, each (B, N) float64 (INFO_KEYS);
+        (N, B) as the core computes them with ``batch_last``."""
+        terms = self.sim.reward_terms(self.sim_state, self.der)
+        return terms if batch_last else {k: _first(v) for k, v in terms.items()}
 
     @staticmethod
     def total_reward(terms: dict[str, np.ndarray]) -> np.ndarray:

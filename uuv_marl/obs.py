@@ -1,4 +1,4 @@
-"""The per-vehicle observation layout, shared by the environment and the controllers.
+"""The per-vehicle observation layout, defined once as a table, shared by env and controllers.
 
 Vehicle i observes only what it may know (D degrees of freedom, S spatial dims, K slots):
 
@@ -21,30 +21,64 @@ Vehicle i observes only what it may know (D degrees of freedom, S spatial dims, 
 
 Slots: with K = N - 1 slot k of vehicle i holds the k-th other vehicle in index order. With a
 cap K < N - 1 the slots hold the linked vehicles first, then the nearest others, by distance.
+
+``HEAD`` and ``SLOT`` below are that table; the offsets (``ObsLayout.offsets``), the reader
+(``split``), the Box bounds (``bounds``) and the writer (``assemble``, used by the simulator)
+are all derived from it, so a new field is one row.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 
-class ObsParts(NamedTuple):
-    """Views into a batch of observations (..., obs_dim); slot fields are (..., K, ·)."""
+class Field(NamedTuple):
+    """One observation field: its name, size (``"D"``, ``"S"`` or ``"1"``) and the name of its
+    bound (a key of the mapping :meth:`ObsLayout.bounds` builds; flags are in [0, 1])."""
 
-    own_velocity: np.ndarray
-    last_control: np.ndarray
-    leader_flag: np.ndarray  # (..., 1)
-    leader_pos_error: np.ndarray
-    leader_vel_error: np.ndarray
-    leader_acceleration: np.ndarray
-    link: np.ndarray  # (..., K)
-    rel_pos_error: np.ndarray
-    rel_vel_error: np.ndarray
-    near: np.ndarray  # (..., K)
-    rel_position: np.ndarray  # (..., K, S)
+    name: str
+    size: str
+    bound: str
+
+
+HEAD = (
+    Field("own_velocity", "D", "velocity"),
+    Field("last_control", "D", "tau_max"),
+    Field("leader_flag", "1", "flag"),
+    Field("leader_pos_error", "D", "position"),
+    Field("leader_vel_error", "D", "velocity"),
+    Field("leader_acceleration", "D", "acceleration"),
+)
+SLOT = (
+    Field("link", "1", "flag"),
+    Field("rel_pos_error", "D", "rel_position"),
+    Field("rel_vel_error", "D", "rel_velocity"),
+    Field("near", "1", "flag"),
+    Field("rel_position", "S", "safety_radius"),
+)
+
+
+class ObsParts(NamedTuple):
+    """Views into a batch of observations (..., obs_dim); slot fields are (..., K, ·), slot
+    flags (..., K); the head flag keeps its axis (..., 1). Arrays of any namespace."""
+
+    own_velocity: Any
+    last_control: Any
+    leader_flag: Any
+    leader_pos_error: Any
+    leader_vel_error: Any
+    leader_acceleration: Any
+    link: Any
+    rel_pos_error: Any
+    rel_vel_error: Any
+    near: Any
+    rel_position: Any
+
+
+assert ObsParts._fields == tuple(f.name for f in HEAD + SLOT)  # one table, one order
 
 
 @dataclass(frozen=True)
@@ -55,38 +89,40 @@ class ObsLayout:
     n_spatial: int
     n_slots: int
 
+    def size_of(self, field: Field) -> int:
+        return {"D": self.n_dof, "S": self.n_spatial, "1": 1}[field.size]
+
+    def offsets(self, fields: tuple[Field, ...]) -> list[tuple[Field, int, int]]:
+        """(field, start, stop) of each field within its part (head or one slot)."""
+        out, start = [], 0
+        for f in fields:
+            out.append((f, start, start + self.size_of(f)))
+            start += self.size_of(f)
+        return out
+
     @property
     def head_size(self) -> int:
-        return 5 * self.n_dof + 1
+        return sum(self.size_of(f) for f in HEAD)
 
     @property
     def slot_size(self) -> int:
-        return 2 + 2 * self.n_dof + self.n_spatial
+        return sum(self.size_of(f) for f in SLOT)
 
     @property
     def size(self) -> int:
         return self.head_size + self.n_slots * self.slot_size
 
-    def split(self, obs: np.ndarray) -> ObsParts:
-        """Split observations (..., size) into named views (no copy)."""
+    def split(self, obs: Any) -> ObsParts:
+        """Split observations (..., size) into named views (no copy for numpy)."""
         d, s, k = self.n_dof, self.n_spatial, self.n_slots
         if obs.shape[-1] != self.size:
             raise ValueError(f"obs: last axis has {obs.shape[-1]} entries; this layout "
                              f"expects {self.size} (D={d}, S={s}, K={k})")
-        slots = obs[..., self.head_size:].reshape(obs.shape[:-1] + (k, self.slot_size))
-        return ObsParts(
-            own_velocity=obs[..., 0:d],
-            last_control=obs[..., d:2 * d],
-            leader_flag=obs[..., 2 * d:2 * d + 1],
-            leader_pos_error=obs[..., 2 * d + 1:3 * d + 1],
-            leader_vel_error=obs[..., 3 * d + 1:4 * d + 1],
-            leader_acceleration=obs[..., 4 * d + 1:5 * d + 1],
-            link=slots[..., 0],
-            rel_pos_error=slots[..., 1:1 + d],
-            rel_vel_error=slots[..., 1 + d:1 + 2 * d],
-            near=slots[..., 1 + 2 * d],
-            rel_position=slots[..., 2 + 2 * d:],
-        )
+        slots = obs[..., self.head_size:].reshape(tuple(obs.shape[:-1]) + (k, self.slot_size))
+        head = [obs[..., a:b] for _, a, b in self.offsets(HEAD)]
+        slot = [slots[..., a] if f.size == "1" else slots[..., a:b]
+                for f, a, b in self.offsets(SLOT)]
+        return ObsParts(*head, *slot)
 
     def bounds(self, velocity_bound: float, position_bound: float, tau_max: np.ndarray,
                safety_radius: float, acceleration_bound: float) -> tuple[np.ndarray, np.ndarray]:
@@ -95,21 +131,55 @@ class ObsLayout:
         Positions and position errors are clipped to ±position_bound, velocities, velocity
         errors and the leader acceleration to ±velocity_bound / ±acceleration_bound (the
         sensor range); relative errors, differences of two clipped errors, to twice that.
+        Flags are in [0, 1].
         """
-        d, s = self.n_dof, self.n_spatial
-        head = np.concatenate([
-            np.full(d, velocity_bound), tau_max, [1.0],
-            np.full(d, position_bound), np.full(d, velocity_bound),
-            np.full(d, acceleration_bound),
-        ])
-        # relative errors are differences of two clipped errors: twice the bound
-        slot = np.concatenate([
-            [1.0], np.full(d, 2 * position_bound), np.full(d, 2 * velocity_bound), [1.0],
-            np.full(s, safety_radius),
-        ])
-        high = np.concatenate([head, np.tile(slot, self.n_slots)]).astype(np.float32)
-        low = -high
-        flags = [2 * d] + [self.head_size + k * self.slot_size + off
-                           for k in range(self.n_slots) for off in (0, 1 + 2 * d)]
-        low[flags] = 0.0
+        high_of = {"velocity": velocity_bound, "position": position_bound,
+                   "acceleration": acceleration_bound, "safety_radius": safety_radius,
+                   "rel_position": 2 * position_bound, "rel_velocity": 2 * velocity_bound,
+                   "tau_max": np.asarray(tau_max, dtype=np.float64), "flag": 1.0}
+
+        def part(fields: tuple[Field, ...]) -> tuple[np.ndarray, np.ndarray]:
+            highs = [np.broadcast_to(high_of[f.bound], (self.size_of(f),)) for f in fields]
+            lows = [np.zeros(self.size_of(f)) if f.bound == "flag" else -h
+                    for f, h in zip(fields, highs, strict=True)]
+            return np.concatenate(lows), np.concatenate(highs)
+
+        (hl, hh), (sl, sh) = part(HEAD), part(SLOT)
+        low = np.concatenate([hl, np.tile(sl, self.n_slots)]).astype(np.float32)
+        high = np.concatenate([hh, np.tile(sh, self.n_slots)]).astype(np.float32)
         return low, high
+
+    def assemble(self, xp: Any, head: dict[str, Any], slots: dict[str, Any], n: int,
+                 batch: int, out: Any = None) -> Any:
+        """Write the fields into one observation array.
+
+        ``head[name]``: (N, size, B) arrays (or broadcastable), ``slots[name]``: (N, K, size,
+        B), batch-last as the simulator computes them, for ``n`` vehicles and ``batch``
+        copies. Without ``out``: the batch-last observation (N, obs_dim, B) by concatenation
+        (any backend). With ``out``, an array
+        (B, N, obs_dim) of a backend that supports item assignment (numpy, torch): each field
+        is written straight into its slice in the public layout and dtype (one strided pass
+        instead of concatenating, transposing and casting).
+        """
+        n_slots = self.n_slots
+        if out is None:
+            parts = [xp.broadcast_to(head[f.name], (n, self.size_of(f), batch)) for f in HEAD]
+            if n_slots:
+                cols = [xp.broadcast_to(slots[f.name], (n, n_slots, self.size_of(f), batch))
+                        for f in SLOT]
+                parts.append(xp.reshape(xp.concat(cols, axis=2),
+                                        (n, n_slots * self.slot_size, batch)))
+            return xp.concat(parts, axis=1)
+        for f, a, c in self.offsets(HEAD):
+            out[:, :, a:c] = _batch_first(head[f.name])
+        if n_slots:
+            view = out[:, :, self.head_size:].reshape(out.shape[:2] + (n_slots, self.slot_size))
+            for f, a, c in self.offsets(SLOT):
+                view[:, :, :, a:c] = _batch_first(slots[f.name])
+        return out
+
+
+def _batch_first(x: Any) -> Any:
+    """(..., B) -> (B, ...) (a view)."""
+    axes = (x.ndim - 1, *range(x.ndim - 1))
+    return x.permute(*axes) if hasattr(x, "permute") else x.transpose(axes)

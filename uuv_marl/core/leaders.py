@@ -1,12 +1,17 @@
 """Virtual leader trajectories (paper Eq. 5): analytic p_l, v_l, g_l, one function per kind.
 
-A leader kind is a function ``(leader_config, t, xp) -> (p, v, a)``, each a list of the five
-earth-frame channels (x, y, z, θ, ψ) as arrays of t's shape (B,) or Python floats (constant
-channels), registered in ``LEADERS`` under the config's ``kind``. :func:`leader_state` stacks
-them batch-last, ``(D, B)``: metres, m/s, m/s^2; the angle channels are zero, and in 2-D
-(D = 3: x, y, ψ) z is dropped.
+Every leader here is a constant plus a few scalar functions of time times fixed vectors:
 
-A new kind: a frozen config dataclass (``uuv_marl.config``) and a function here, decorated
+    [p_l; v_l; g_l](t) = c_0 + Σ_m c_m f_m(t)        (15 channels: x, y, z, θ, ψ of each)
+
+so a kind is a function ``(leader_config) -> LeaderModel`` that returns the constant and the
+(coefficient vector, basis function) pairs, registered in ``LEADERS`` under the config's
+``kind``. :func:`build` binds a model to an array namespace once (constants on the device);
+evaluating it costs one basis evaluation and one multiply-add per term, whatever the batch.
+The angle channels are zero; in 2-D (D = 3: x, y, ψ) z is dropped. Shapes batch-last: t (B,)
+s, each of p (m), v (m/s), g (m/s^2) is (D, B).
+
+A new kind: a frozen config dataclass (``uuv_marl.config``) and a function here decorated
 with ``@register("name")``.
 """
 
@@ -14,72 +19,129 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
-Channels = list[Any]
-LeaderFn = Callable[[Any, Any, Any], tuple[Channels, Channels, Channels]]
-LEADERS: dict[str, LeaderFn] = {}
+import numpy as np
+
+Basis = Callable[[Any, Any], Any]  # (xp, t (B,)) -> (B,)
 
 
-def register(kind: str) -> Callable[[LeaderFn], LeaderFn]:
-    """Register a leader function under ``kind`` (the config's ``kind`` value)."""
-    def deco(fn: LeaderFn) -> LeaderFn:
+class LeaderModel(NamedTuple):
+    """``const`` (15,) and ``terms``: (coefficients (15,), basis function) pairs; the 15
+    channels are p, v, g, each (x, y, z, θ, ψ)."""
+
+    const: np.ndarray
+    terms: tuple[tuple[np.ndarray, Basis], ...]
+
+
+LEADERS: dict[str, Callable[[Any], LeaderModel]] = {}
+_PLANAR = (0, 1, 4)  # 2-D keeps x, y, ψ
+
+
+def register(kind: str) -> Callable[[Callable[[Any], LeaderModel]],
+                                    Callable[[Any], LeaderModel]]:
+    """Register a leader model function under ``kind`` (the config's ``kind`` value)."""
+    def deco(fn: Callable[[Any], LeaderModel]) -> Callable[[Any], LeaderModel]:
         LEADERS[kind] = fn
         return fn
     return deco
 
 
-def _circle(leader: Any, t: Any, xp: Any, climb: float) -> tuple[Channels, Channels, Channels]:
+def _vec(p: tuple[float, ...] = (), v: tuple[float, ...] = (),
+         a: tuple[float, ...] = ()) -> np.ndarray:
+    """A 15-channel vector from (x, y, z) entries of p, v and g (missing entries zero)."""
+    out = np.zeros(15)
+    for block, vals in enumerate((p, v, a)):
+        out[5 * block:5 * block + len(vals)] = vals
+    return out
+
+
+def _time(xp: Any, t: Any) -> Any:
+    return t
+
+
+class Trig(NamedTuple):
+    """``xp.<fn>(rate t)``: a picklable basis function."""
+
+    fn: str
+    rate: float
+
+    def __call__(self, xp: Any, t: Any) -> Any:
+        return getattr(xp, self.fn)(self.rate * t)
+
+
+def _circle(leader: Any, climb: float) -> LeaderModel:
     r, w = leader.radius, leader.rate
-    c, s = xp.cos(w * t), xp.sin(w * t)
     cx, cy, cz = leader.center
-    p = [cx + r * c, cy + r * s, cz + climb * t, 0.0, 0.0]
-    v = [-r * w * s, r * w * c, climb, 0.0, 0.0]
-    a = [-r * w * w * c, -r * w * w * s, 0.0, 0.0, 0.0]
-    return p, v, a
+    return LeaderModel(
+        _vec(p=(cx, cy, cz), v=(0.0, 0.0, climb)),
+        ((_vec(p=(r, 0.0), v=(0.0, r * w), a=(-r * w * w, 0.0)), Trig("cos", w)),
+         (_vec(p=(0.0, r), v=(-r * w, 0.0), a=(0.0, -r * w * w)), Trig("sin", w)),
+         (_vec(p=(0.0, 0.0, climb)), _time)))
 
 
 @register("helix")
-def helix(leader: Any, t: Any, xp: Any) -> tuple[Channels, Channels, Channels]:
+def helix(leader: Any) -> LeaderModel:
     """p_l = [c_x + R cos wt, c_y + R sin wt, c_z + climb t] (the paper's leader)."""
-    return _circle(leader, t, xp, leader.climb)
+    return _circle(leader, leader.climb)
 
 
 @register("circle")
-def circle(leader: Any, t: Any, xp: Any) -> tuple[Channels, Channels, Channels]:
+def circle(leader: Any) -> LeaderModel:
     """p_l = [c_x + R cos wt, c_y + R sin wt, c_z]."""
-    return _circle(leader, t, xp, 0.0)
+    return _circle(leader, 0.0)
 
 
 @register("line")
-def line(leader: Any, t: Any, xp: Any) -> tuple[Channels, Channels, Channels]:
+def line(leader: Any) -> LeaderModel:
     """p_l = start + velocity t."""
-    p = [s0 + vel * t for s0, vel in zip(leader.start, leader.velocity, strict=True)]
-    return p + [0.0, 0.0], [*leader.velocity, 0.0, 0.0], [0.0] * 5
+    return LeaderModel(_vec(p=tuple(leader.start), v=tuple(leader.velocity)),
+                       ((_vec(p=tuple(leader.velocity)), _time),))
 
 
 @register("lawnmower")
-def lawnmower(leader: Any, t: Any, xp: Any) -> tuple[Channels, Channels, Channels]:
+def lawnmower(leader: Any) -> LeaderModel:
     """p_l = [x0 + speed t, y0 + A sin(2π t / T), z0]."""
-    x0, y0, z0 = leader.start
     k = 2 * math.pi / leader.period
     amp = leader.amplitude
-    s, c = xp.sin(k * t), xp.cos(k * t)
-    p = [x0 + leader.speed * t, y0 + amp * s, z0, 0.0, 0.0]
-    v = [leader.speed, amp * k * c, 0.0, 0.0, 0.0]
-    a = [0.0, -amp * k * k * s, 0.0, 0.0, 0.0]
-    return p, v, a
+    return LeaderModel(
+        _vec(p=tuple(leader.start), v=(leader.speed,)),
+        ((_vec(p=(leader.speed,)), _time),
+         (_vec(p=(0.0, amp), a=(0.0, -amp * k * k)), Trig("sin", k)),
+         (_vec(v=(0.0, amp * k)), Trig("cos", k))))
 
 
-_PLANAR = (0, 1, 4)  # 2-D keeps x, y, ψ
+class Leader:
+    """A leader model with its constants in a namespace, dtype and device:
+    ``leader(xp, t) -> (p, v, g)``."""
+
+    def __init__(self, cfg_leader: Any, dim: int, xp: Any, dtype: Any, device: Any) -> None:
+        model = LEADERS[cfg_leader.kind](cfg_leader)
+        keep = [5 * q + i for q in range(3) for i in (range(5) if dim == 3 else _PLANAR)]
+        self.d = len(keep) // 3
+
+        def col(v: np.ndarray) -> Any:
+            x = np.ascontiguousarray(v[keep][:, None])
+            return xp.asarray(x, dtype=dtype) if device is None else \
+                xp.asarray(x, dtype=dtype, device=device)
+
+        self.const = col(model.const)
+        # terms whose coefficients vanish on the kept channels are dropped (e.g. z in 2-D)
+        self.terms = [(col(c), f) for c, f in model.terms if np.any(c[keep])]
+
+    def __call__(self, xp: Any, t: Any) -> tuple[Any, Any, Any]:
+        out = self.const
+        for coef, basis in self.terms:
+            out = out + coef * basis(xp, t)[None]
+        if out.shape[-1] != t.shape[0]:  # no time-dependent term: a constant leader
+            out = out + 0.0 * t[None]
+        d = self.d
+        return out[:d], out[d:2 * d], out[2 * d:]
 
 
 def leader_state(leader: Any, t: Any, dim: int, xp: Any) -> tuple[Any, Any, Any]:
-    """Leader p_l (m), v_l (m/s), g_l (m/s^2) at times t (B,) s, each batch-last (D, B)."""
-    p, v, a = LEADERS[leader.kind](leader, t, xp)
-    zero = t * 0.0  # constant channels broadcast by one addition each (cheaper than full)
-    keep = range(5) if dim == 3 else _PLANAR
-    out = xp.stack([c if hasattr(c, "shape") else zero + c
-                    for q in (p, v, a) for c in (q[i] for i in keep)])
-    d = len(keep)
-    return out[:d], out[d:2 * d], out[2 * d:]
+    """Leader p_l (m), v_l (m/s), g_l (m/s^2) at times t (B,) s, each batch-last (D, B).
+
+    Builds the bound model on every call; the simulator builds it once (:class:`Leader`).
+    """
+    return Leader(leader, dim, xp, t.dtype, None)(xp, t)

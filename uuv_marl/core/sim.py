@@ -37,7 +37,7 @@ import numpy as np
 from uuv_marl.config import Config
 from uuv_marl.core import backend, rng
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
-from uuv_marl.core.leaders import leader_state
+from uuv_marl.core.leaders import Leader, leader_state
 from uuv_marl.formation import build
 from uuv_marl.obs import ObsLayout
 
@@ -132,6 +132,7 @@ class Sim:
         self.dt = float(cfg.dt)
         self.formation = build(cfg)
         self.terms = build_terms(cfg)
+        self.leader = Leader(cfg.leader, self.dim, xp, self.dtype, device)
         self.streams = streams(cfg)
         self.nonlinear = cfg.plant.kind != "double_integrator"
         if self.nonlinear and backend.name_of(xp) != "numpy":
@@ -354,7 +355,7 @@ class Sim:
                              dist=tuple(dist), nu=nu, out_of_envelope=oob)
         der = self.derive(new)
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
-        events = xp.sum(xp.astype(xp.logical_and(entered, self.upper), xp.int64), axis=(0, 1))
+        events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
 
     def _nonlinear_start(self, p0: Any, v0: Any) -> tuple[Any, Any]:
@@ -384,7 +385,7 @@ class Sim:
     def derive(self, state: State) -> Derived:
         """Leader state, tracking errors, pair geometry and contacts of ``state``."""
         xp, s = self.xp, self.s
-        lp, lv, la = leader_state(self.cfg.leader, state.t, self.dim, xp)
+        lp, lv, la = self.leader(xp, state.t)
         e_p = state.p - lp[None] - self.offsets
         e_v = state.v - lv[None]
         rel = state.p[:, None, :s] - state.p[None, :, :s]  # (N, N, S, B)
@@ -402,11 +403,12 @@ class Sim:
         return xp.take_along_axis(xp.broadcast_to(self.others_idx, key.shape), order, axis=1)
 
     # ------------------------------------------------------------------ observation
-    def observe(self, state: State, der: Derived) -> Any:
+    def observe(self, state: State, der: Derived, out: Any = None) -> Any:
         """Per-vehicle observations (N, F, B) in ``self.dtype``, inside the Box bounds.
 
         Sources are clipped to the sensor range before they are combined, so every entry lies
-        in the Box without a final clip. Layout: :mod:`uuv_marl.obs`.
+        in the Box without a final clip. Layout: :mod:`uuv_marl.obs`. ``out``: a (B, N, F)
+        array (numpy or torch) to write straight into, in its dtype (returned).
         """
         xp, n, k = self.xp, self.n, self.layout.n_slots
         b = state.t.shape[0]
@@ -414,13 +416,22 @@ class Sim:
         pb, vb = ocfg.position_bound, ocfg.velocity_bound
         e_p, e_v = _clip(xp, der.e_p, pb), _clip(xp, der.e_v, vb)
         theta = self.theta
-        head = [
-            _clip(xp, state.v, vb), _clip(xp, state.tau, self.tau_max),
-            xp.broadcast_to(theta, (n, 1, b)), theta * e_p, theta * e_v,
-            theta * _clip(xp, der.leader_a, vb)[None],
-        ]
-        if not k:
-            return xp.concat(head, axis=1)
+        head = {
+            "own_velocity": _clip(xp, state.v, vb),
+            "last_control": _clip(xp, state.tau, self.tau_max),
+            "leader_flag": theta,
+            "leader_pos_error": theta * e_p,
+            "leader_vel_error": theta * e_v,
+            "leader_acceleration": theta * _clip(xp, der.leader_a, vb)[None],
+        }
+        slots: dict[str, Any] = {}
+        if k:
+            slots = self._slot_fields(der, e_p, e_v, b)
+        return self.layout.assemble(xp, head, slots, n, b, out)
+
+    def _slot_fields(self, der: Derived, e_p: Any, e_v: Any, b: int) -> dict[str, Any]:
+        """The neighbour-slot fields, each (N, K, size, B) (see :mod:`uuv_marl.obs`)."""
+        xp, n, k = self.xp, self.n, self.layout.n_slots
         if self.capped:
             j = self.slot_indices(der)  # (N, K, B)
             pair = xp.arange(n, dtype=xp.int64, device=self.device)[:, None, None] * n + j
@@ -443,13 +454,15 @@ class Sim:
             def gather_pair(x: Any) -> Any:
                 return xp.reshape(xp.take(x, self.slot_pair, axis=0), (n, k, x.shape[1], b))
 
-        rpe = (e_p[:, None] - gather(e_p)) * link
-        rve = (e_v[:, None] - gather(e_v)) * link
         dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
         near = xp.astype(dist <= self.cfg.safety_radius, self.dtype)
-        rel = gather_pair(xp.reshape(der.rel, (n * n, self.s, b))) * near
-        slots = xp.concat([xp.broadcast_to(link, (n, k, 1, b)), rpe, rve, near, rel], axis=2)
-        return xp.concat(head + [xp.reshape(slots, (n, k * self.layout.slot_size, b))], axis=1)
+        return {
+            "link": link,
+            "rel_pos_error": (e_p[:, None] - gather(e_p)) * link,
+            "rel_vel_error": (e_v[:, None] - gather(e_v)) * link,
+            "near": near,
+            "rel_position": gather_pair(xp.reshape(der.rel, (n * n, self.s, b))) * near,
+        }
 
     # ------------------------------------------------------------------ reward
     def reward_terms(self, state: State, der: Derived) -> dict[str, Any]:
@@ -466,12 +479,12 @@ class Sim:
         vel = xp.sqrt(xp.sum(der.e_v * der.e_v, axis=1))
         u = state.tau / self.tau_max
         effort = xp.sum(u * u, axis=1)
-        coll = xp.astype(xp.sum(xp.astype(der.contact, xp.int64), axis=1), self.dtype)
+        coll = xp.sum(der.contact, axis=1, dtype=self.dtype)
         masked = der.dist + self.self_inf
         pb = cfg.observation.position_bound
         min_d = xp.minimum(xp.min(masked, axis=1), pb) if n > 1 else \
             xp.full((n, b), pb, dtype=self.dtype, device=self.device)
-        events = xp.broadcast_to(xp.astype(state.new_events, self.dtype)[None], (n, b))
+        events = xp.astype(state.new_events, self.dtype)[None] + self.zeros((n, 1))
         if w.proximity:  # hinge inside the safety radius: 0 at r_s, 1 at contact (2 r_c)
             r_s, r_c = cfg.safety_radius, cfg.collision_radius
             hinge = xp.clip((r_s - masked) / (r_s - 2 * r_c), 0.0, 1.0)

@@ -121,8 +121,9 @@ class FormationParallelEnv(ParallelEnv):
 
     def _infos(self, terms: dict[str, np.ndarray] | None = None
                ) -> dict[str, dict[str, float]]:
-        terms = self.fleet.reward_terms() if terms is None else terms
-        table = np.stack([terms[k][0] for k in INFO_KEYS], axis=1).tolist()  # (N, keys)
+        # the core's (N, B = 1) terms side by side: one (N, keys) table, one tolist
+        terms = self.fleet.reward_terms(batch_last=True) if terms is None else terms
+        table = np.concatenate([terms[k] for k in INFO_KEYS], axis=1).tolist()
         return {a: dict(zip(INFO_KEYS, row, strict=True))
                 for a, row in zip(self.possible_agents, table, strict=True)}
 
@@ -159,8 +160,8 @@ class FormationParallelEnv(ParallelEnv):
             raise RuntimeError("step() called before reset() or after the episode ended; "
                                "call reset() first")
         self.fleet.step(self._action_array(actions), self.possible_agents)
-        terms = self.fleet.reward_terms()
-        reward = Fleet.total_reward(terms)[0]
+        terms = self.fleet.reward_terms(batch_last=True)
+        reward = Fleet.total_reward(terms)[:, 0]
         term = bool(self.fleet.terminated[0])
         trunc = bool(self.fleet.truncated[0]) and not term
         obs = self._obs()
