@@ -1,0 +1,74 @@
+"""Registering new component kinds: a disturbance term or a leader is one file.
+
+A kind is two pieces: its frozen config dataclass (the YAML schema: the loader builds it from
+a mapping whose ``kind`` names it, strictly — a key it does not declare is an error) and its
+pure functions on the simulator core (any backend). ``register_disturbance`` and
+``register_leader`` put both where the config loader and the core look them up, with the
+documented range of every float field (configs are checked against it at load time).
+
+Worked example: ``docs/examples/ramp_disturbance.py`` (tested in ``tests/test_plugins.py``)
+and docs/ARCHITECTURE.md, "Adding a component".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from uuv_marl import config
+from uuv_marl.core import disturbances, leaders
+
+Range = tuple[float, float, str, bool]  # low, high, unit, low end open
+
+
+def _kind_of(config_cls: type) -> str:
+    if not dataclasses.is_dataclass(config_cls):
+        raise TypeError(f"config_cls: got {config_cls!r}; allowed: a frozen dataclass")
+    fields = {f.name: f for f in dataclasses.fields(config_cls)}
+    kind = fields.get("kind")
+    if kind is None or not isinstance(kind.default, str):
+        raise TypeError(f"config_cls {config_cls.__name__}: needs a field kind: str = '<name>'")
+    return kind.default
+
+
+def _register(section: str, config_cls: type, kinds: dict[str, type],
+              core: dict[str, Any], impl: Any, ranges: Mapping[str, Range]) -> str:
+    kind = _kind_of(config_cls)
+    if kind in kinds and kinds[kind] is not config_cls:
+        raise ValueError(f"{section} kind {kind!r} is already registered "
+                         f"({kinds[kind].__name__})")
+    floats = [f.name for f in dataclasses.fields(config_cls)
+              if f.name != "kind" and f.type not in ("bool", "str", bool, str)]
+    for name in floats:
+        key = f"{section}.{name}"
+        if key not in config.RANGES and name not in ranges:
+            raise ValueError(f"ranges: no documented range for {key}; pass "
+                             f"ranges={{'{name}': (low, high, unit, low_open)}}")
+    for name, rng in ranges.items():
+        key = f"{section}.{name}"
+        if key in config.RANGES and config.RANGES[key] != tuple(rng):
+            raise ValueError(f"ranges: {key} already has the range {config.RANGES[key]}")
+        config.RANGES[key] = tuple(rng)  # type: ignore[assignment]
+    kinds[kind] = config_cls
+    core[kind] = impl
+    return kind
+
+
+def register_disturbance(config_cls: type, term_cls: type,
+                         ranges: Mapping[str, Range] | None = None) -> str:
+    """Register a disturbance kind: its config dataclass and its core class (a subclass of
+    :class:`uuv_marl.core.disturbances.Term`). Returns the kind name."""
+    if not (isinstance(term_cls, type) and issubclass(term_cls, disturbances.Term)):
+        raise TypeError(f"term_cls: got {term_cls!r}; allowed: a subclass of "
+                        "uuv_marl.core.disturbances.Term")
+    return _register("disturbance", config_cls, config.DISTURBANCE_KINDS, disturbances.TERMS,
+                     term_cls, ranges or {})
+
+
+def register_leader(config_cls: type, model: Callable[[Any], leaders.LeaderModel],
+                    ranges: Mapping[str, Range] | None = None) -> str:
+    """Register a leader kind: its config dataclass and its model function
+    ``(config) -> LeaderModel`` (:mod:`uuv_marl.core.leaders`). Returns the kind name."""
+    return _register("leader", config_cls, config.LEADER_KINDS, leaders.LEADERS, model,
+                     ranges or {})
