@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from uuv_marl.config import Config
+from uuv_marl.config import Config, check_memory
 from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, initial_keys
 
 SeedLike = int | Sequence[int] | None
@@ -101,6 +101,7 @@ class Fleet:
     def __init__(self, cfg: Config, batch: int = 1) -> None:
         if not isinstance(batch, (int, np.integer)) or isinstance(batch, bool) or batch < 1:
             raise ValueError(f"batch: got {batch!r}; allowed: an integer >= 1")
+        check_memory(cfg, int(batch))  # refuse, naming the estimate, what cannot fit
         self.cfg = cfg
         self.batch, self.n, self.d, self.s = int(batch), cfg.n_vehicles, cfg.n_dof, cfg.n_spatial
         self.dt = cfg.dt

@@ -40,7 +40,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
-from uuv_marl.config import Config, load_config
+from uuv_marl.config import Config, check_memory, load_config
 from uuv_marl.core import backend as bk
 from uuv_marl.core.sim import Sim, State, initial_keys
 from uuv_marl.fleet import INFO_KEYS, Fleet, SeedLike, check_action, seed_sequences
@@ -189,6 +189,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         if backend != "numpy" and threads != 1:
             raise ValueError(f"threads: got {threads}; allowed: 1 with backend {backend!r} "
                              "(its compiled step uses the backend's own threads)")
+        check_memory(self.cfg, int(num_envs))
         self.backend, self.layout = backend, layout
         self.num_envs, self.n_agents = int(num_envs), self.cfg.n_vehicles
         self.agents = [f"uuv_{i}" for i in range(self.n_agents)]

@@ -143,12 +143,18 @@ class Waves(Term):
         return (2 * math.pi) * rng.uniform(xp, ekey, RESET_COUNTER + 8 + 16 * j, (nv, k, self.d),
                                            dtype)
 
+    def __init__(self, cfg: Any, n: int, dim: int) -> None:
+        super().__init__(cfg, n, dim)
+        k = len(cfg.periods)
+        amp = np.broadcast_to(np.asarray(cfg.amplitude, dtype=np.float64), (k,))
+        # Python floats: no host array work inside a traced (jit/compile) step
+        self.parts = [(float(a), 2 * math.pi / float(p)) for a, p in zip(amp, cfg.periods,
+                                                                         strict=True)]
+
     def value(self, xp: Any, state: Any, t: Any) -> Any:
-        k = len(self.cfg.periods)
-        amp = np.broadcast_to(np.asarray(self.cfg.amplitude, dtype=np.float64), (k,))
         out = 0.0
-        for i, period in enumerate(self.cfg.periods):
-            out = out + float(amp[i]) * xp.sin((2 * math.pi / period) * t + state[:, i])
+        for i, (amp, freq) in enumerate(self.parts):
+            out = out + amp * xp.sin(freq * t + state[:, i])
         return out
 
 

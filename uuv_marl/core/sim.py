@@ -38,6 +38,7 @@ from uuv_marl.config import Config
 from uuv_marl.core import backend, rng
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
 from uuv_marl.core.leaders import Leader, leader_state
+from uuv_marl.errors import ConfigError
 from uuv_marl.formation import build
 from uuv_marl.obs import ObsLayout
 
@@ -314,9 +315,9 @@ class Sim:
 
         _, p, good = backend.while_loop(xp, cond, body, init)
         if not backend.is_jax(xp) and not bool(xp.all(good)):
-            raise ValueError(
-                f"initial.min_separation: got {ini.min_separation}; allowed: a value that "
-                f"{n} vehicles drawn with spread {ini.spread} m can satisfy "
+            raise ConfigError(
+                "initial.min_separation", ini.min_separation,
+                f"a value that {n} vehicles drawn with spread {ini.spread} m can satisfy "
                 f"({MAX_START_DRAWS} draws failed)")
         return p
 
