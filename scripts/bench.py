@@ -28,7 +28,6 @@ import os
 # import; the unsharded rows use the first device and are unaffected).
 os.environ.setdefault("XLA_FLAGS",
                       f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # 2-thread torch: 5-30x slower without
 
 import gc  # noqa: E402
 import json  # noqa: E402

@@ -617,7 +617,9 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     name = str(path)
     try:
         with open(path, "rb") as fh:
-            raw = fh.read(MAX_YAML_BYTES + 1)
+            # check the size first: read(n) allocates n bytes up front (64 MiB per load)
+            size = os.fstat(fh.fileno()).st_size
+            raw = fh.read(min(size, MAX_YAML_BYTES) + 1)
     except OSError as err:
         raise ConfigError(name, "<unreadable>", f"a readable YAML file ({err.strerror})") from None
     require(len(raw) <= MAX_YAML_BYTES, name, f"<more than {MAX_YAML_BYTES} bytes>",
