@@ -69,6 +69,8 @@ def _is_array(x: object) -> bool:
 
 def _namespace(*xs: object) -> Any:
     """The array namespace of the arrays among ``xs`` (numpy's when there are none)."""
+    if all(isinstance(x, np.ndarray) for x in xs):  # the common case, decided cheaply
+        return np
     arrays = [x for x in xs if _is_array(x)]
     if not arrays:
         return array_namespace(np.zeros(0))
@@ -77,6 +79,8 @@ def _namespace(*xs: object) -> Any:
 
 def _float(xp: Any, x: ArrayLike | Array) -> Array:
     """``x`` as a floating array of namespace ``xp`` (float arrays keep their dtype)."""
+    if isinstance(x, np.ndarray) and x.dtype.kind == "f":
+        return x
     if not _is_array(x):
         return xp.asarray(np.asarray(x, dtype=np.float64))
     if xp.isdtype(x.dtype, "real floating"):
@@ -86,6 +90,8 @@ def _float(xp: Any, x: ArrayLike | Array) -> Array:
 
 def _const(xp: Any, value: Any, like: Array) -> Array:
     """A host constant (gain, 0-D or (D,)) as an array of ``like``'s namespace, dtype, device."""
+    if isinstance(like, np.ndarray):  # numpy: the gain as it is (float64), no conversion
+        return value if like.dtype == np.float64 else np.asarray(value, dtype=like.dtype)
     host = np.asarray(value, dtype=np.float64)
     if not array_api_compat.is_numpy_namespace(xp):
         host = host.copy()  # the gains are read-only; torch warns when wrapping such memory

@@ -22,27 +22,22 @@ Usage: python scripts/bench.py [--quick] [--json PATH] [--skip-peers] [--skip-tr
 
 from __future__ import annotations
 
+import gc
+import json
 import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable
+from typing import Any
 
-# One XLA host device per core, so the sharded JAX rows use both cores (must precede JAX's
-# import; the unsharded rows use the first device and are unaffected).
-os.environ.setdefault("XLA_FLAGS",
-                      f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
-
-import gc  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import tracemalloc  # noqa: E402
-from collections.abc import Callable  # noqa: E402
-from typing import Any  # noqa: E402
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 N_AGENTS = 4
+SECTIONS = ("parallel", "numpy", "backends", "closed_loop", "scaling", "eval", "train")
 MISSING: list[str] = []
 
 
@@ -181,7 +176,6 @@ def bench_vmas(batch: int, quick: bool, repeats: int, device: str) -> dict[str, 
         import vmas
     except ImportError:
         return None
-    torch.set_num_threads(os.cpu_count() or 1)
     env = vmas.make_env("simple_spread", num_envs=batch, device=device,
                         continuous_actions=True, n_agents=N_AGENTS, max_steps=None, seed=0)
     env.reset()
@@ -282,20 +276,21 @@ def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: i
     return {**rate(batch, sec), "first_call_s": first}
 
 
+def _importable(name: str) -> bool:
+    import importlib.util
+    return importlib.util.find_spec(name) is not None
+
+
 def backend_rows(args: Any) -> list[dict[str, Any]]:
     """Section 3 and 4: every backend and layout at the --backend-batches."""
     rows: list[dict[str, Any]] = []
     available = []
     for name in ("jax", "torch"):
-        try:
-            __import__(name)
+        if _importable(name):
             available.append(name)
-        except ImportError:
+        else:
             missing(f"backend {name}", "not installed (extras 'jax' / 'rl')")
-    shard_ok = False
-    if "jax" in available:
-        import jax
-        shard_ok = len(jax.devices()) > 1
+    shard_ok = "jax" in available and (os.cpu_count() or 1) > 1  # see isolated()
     plans: list[tuple[str, str, str, bool, bool]] = []  # backend, dtype, layout, shard, compile
     for name in available:
         for dtype in ("float32", "float64"):
@@ -313,10 +308,11 @@ def backend_rows(args: Any) -> list[dict[str, Any]]:
     for b in args.backend_batches:
         for name, dtype, layout, shard, comp in plans:
             try:
-                r = bench_backend(name, b, dtype, layout, args.quick, args.repeats,
-                                  args.device, shard, comp)
-            except Exception as err:  # a backend that cannot run here: say so, go on
-                missing(f"{name} {dtype} {layout} B={b}", f"{type(err).__name__}: {err}")
+                r = isolated("bench_backend", name=name, batch=b, dtype=dtype, layout=layout,
+                             quick=args.quick, repeats=args.repeats, device=args.device,
+                             shard=shard, compile=comp)
+            except RuntimeError as err:  # a backend that cannot run here: say so, go on
+                missing(f"{name} {dtype} {layout} B={b}", str(err))
                 continue
             tag = name + ("+compile" if comp else "")
             rows.append({"batch": b, "backend": tag, "dtype": dtype, "layout": layout,
@@ -327,7 +323,7 @@ def backend_rows(args: Any) -> list[dict[str, Any]]:
 
 
 def closed_loop_rows(args: Any) -> list[dict[str, Any]]:
-    names = ["numpy"] + [n for n in ("jax", "torch") if n in sys.modules]
+    names = ["numpy"] + [n for n in ("jax", "torch") if _importable(n)]
     print("\nClosed loop: core + smdo_apf in one program (baselines.compiled), agent-steps/s")
     rows = []
     for b in args.backend_batches:
@@ -335,12 +331,38 @@ def closed_loop_rows(args: Any) -> list[dict[str, Any]]:
             for dtype, scan in (("float64", False), ("float32", False), ("float32", True)):
                 if name != "jax" and scan:
                     continue
-                r = bench_closed_loop(name, b, dtype, args.quick, args.repeats, scan)
+                r = isolated("bench_closed_loop", name=name, batch=b, dtype=dtype,
+                             quick=args.quick, repeats=args.repeats, scan=scan)
                 rows.append({"batch": b, "backend": name, "dtype": dtype, "scan": scan, **r})
                 print(f"  {b:>6} {name:>6} {dtype:>8} {'lax.scan' if scan else 'step':>8} "
                       f"{fmt(r['agent_steps_per_s']):>10}   first call "
                       f"{r['first_call_s']:.2f}s", flush=True)
     return rows
+
+
+# ------------------------------------------------------------------ isolation
+def isolated(func: str, **kwargs: Any) -> Any:
+    """``func(**kwargs)`` of this script in a fresh interpreter, its result as JSON.
+
+    Each backend and peer runs in its own process: torch's OpenMP threads spin after every op
+    (OMP_WAIT_POLICY=active, its default, which VMAS is measured with) and took the cores from
+    XLA when both ran in one process. Raises RuntimeError with the worker's last error line.
+    """
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps([func, kwargs])]
+    env = dict(os.environ)
+    if kwargs.get("shard"):  # one XLA host device per core (only here: it slowed the others)
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if res.returncode:
+        lines = res.stderr.strip().splitlines() or ["no output"]
+        raise RuntimeError(lines[-1][:300])
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def worker(spec: str) -> int:
+    func, kwargs = json.loads(spec)
+    print(json.dumps(globals()[func](**kwargs)))
+    return 0
 
 
 # ------------------------------------------------------------------ legacy checkout
@@ -400,7 +422,8 @@ def ratio(a: float | None, b: float | None) -> str:
 
 def summary(out: dict[str, Any], big: int) -> None:
     """The targets of issue 10 at B = ``big`` from this run's numbers."""
-    vm = next((r["vmas"] for r in out["batched"] if r["batch"] == big and r["vmas"]), None)
+    vm = next((r["vmas"] for r in out.get("batched", []) if r["batch"] == big and r["vmas"]),
+              None)
     rows = [r for r in out.get("backends", []) if r["batch"] == big]
     if not rows:
         return
@@ -449,6 +472,8 @@ def run(argv: list[str] | None = None) -> int:
                    help="also time torch.compile (20-40 s to compile on 2 cores)")
     p.add_argument("--legacy", default=None, metavar="PATH",
                    help="also time the vector env of an older checkout at PATH")
+    p.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
+                   help="run only these sections (default: all)")
     args = p.parse_args(argv)
     if args.json:
         check_output_file(args.json, "--json")
@@ -456,69 +481,77 @@ def run(argv: list[str] | None = None) -> int:
                                        "numpy": np.__version__, "cpu": platform.processor()
                                        or platform.machine(), "cores": os.cpu_count()}}
 
-    par = bench_parallel(args.quick, args.repeats)
-    print("PettingZoo parallel env (B = 1), N = 4, random actions")
-    print(f"  uuv_marl formation_v0        {fmt(par['env_steps_per_s'])} env-steps/s")
-    mpe = None if args.skip_peers else bench_mpe2(args.quick, args.repeats)
-    out["parallel"] = {"uuv_marl": par, "mpe2": mpe[1] if mpe else None,
-                       "mpe2_name": mpe[0] if mpe else None}
-    if mpe:
-        print(f"  {mpe[0]:<28} {fmt(mpe[1]['env_steps_per_s'])} env-steps/s   ratio "
-              f"{ratio(par['env_steps_per_s'], mpe[1]['env_steps_per_s'])}")
+    if "parallel" in args.sections:
+        par = bench_parallel(args.quick, args.repeats)
+        print("PettingZoo parallel env (B = 1), N = 4, random actions")
+        print(f"  uuv_marl formation_v0        {fmt(par['env_steps_per_s'])} env-steps/s")
+        mpe = None if args.skip_peers else bench_mpe2(args.quick, args.repeats)
+        out["parallel"] = {"uuv_marl": par, "mpe2": mpe[1] if mpe else None,
+                           "mpe2_name": mpe[0] if mpe else None}
+        if mpe:
+            print(f"  {mpe[0]:<28} {fmt(mpe[1]['env_steps_per_s'])} env-steps/s   ratio "
+                  f"{ratio(par['env_steps_per_s'], mpe[1]['env_steps_per_s'])}")
 
-    threads = min(2, os.cpu_count() or 1)
-    print(f"\nnumpy vector env, N = 4, 3-D, agent-steps/s. bare: 1 thread; bare x{threads}: "
-          f"{threads} shards in threads; +smdo_apf: the paper's controller in the loop; "
-          "ratio = best bare / VMAS")
-    print(f"  {'B':>6} {'bare':>10} {f'bare x{threads}':>10} {'+smdo_apf':>10} "
-          f"{'VMAS':>10} {'ratio':>7} {'peak MiB':>9}")
-    rows = []
-    have_vmas = True
-    for b in args.batches:
-        bare = bench_vector(b, args.quick, args.repeats, controller=False)
-        par2 = (bench_vector(b, args.quick, args.repeats, controller=False, threads=threads)
-                if threads > 1 and b >= 1024 else None)
-        ctl = bench_vector(b, args.quick, args.repeats, controller=True)
-        vm = None
-        if not args.skip_peers and have_vmas:
-            vm = bench_vmas(b, args.quick, args.repeats, args.device)
-            if vm is None:
-                have_vmas = False
-                missing("VMAS", "not installed (pip install -c constraints.txt -e '.[bench]')")
-        mem = peak_memory(b)
-        best = max(bare["agent_steps_per_s"], par2["agent_steps_per_s"] if par2 else 0.0)
-        rows.append({"batch": b, "bare": bare, "threaded": par2, "threads": threads,
-                     "controller": ctl, "vmas": vm, "peak_mib": mem})
-        vmr = vm["agent_steps_per_s"] if vm else None
-        print(f"  {b:>6} {fmt(bare['agent_steps_per_s']):>10} "
-              f"{fmt(par2['agent_steps_per_s']) if par2 else '—':>10} "
-              f"{fmt(ctl['agent_steps_per_s']):>10} "
-              f"{fmt(vmr) if vmr else '—':>10} {ratio(best, vmr):>7} {mem:>9.1f}", flush=True)
-    out["batched"] = rows
-    if args.legacy:
-        out["legacy"] = bench_legacy(args.legacy, args.batches, threads)
-        if out["legacy"]:
-            print(f"  legacy checkout ({args.legacy}), best bare: " + ", ".join(
-                f"B={k}: {fmt(v)}" for k, v in out["legacy"].items()))
+    if "numpy" in args.sections:
+        threads = min(2, os.cpu_count() or 1)
+        print(f"\nnumpy vector env, N = 4, 3-D, agent-steps/s. bare: 1 thread; bare x{threads}: "
+              f"{threads} shards in threads; +smdo_apf: the paper's controller in the loop; "
+              "ratio = best bare / VMAS")
+        print(f"  {'B':>6} {'bare':>10} {f'bare x{threads}':>10} {'+smdo_apf':>10} "
+              f"{'VMAS':>10} {'ratio':>7} {'peak MiB':>9}")
+        rows = []
+        have_vmas = True
+        for b in args.batches:
+            bare = bench_vector(b, args.quick, args.repeats, controller=False)
+            par2 = (bench_vector(b, args.quick, args.repeats, controller=False, threads=threads)
+                    if threads > 1 and b >= 1024 else None)
+            ctl = bench_vector(b, args.quick, args.repeats, controller=True)
+            vm = None
+            if not args.skip_peers and have_vmas:
+                vm = isolated("bench_vmas", batch=b, quick=args.quick, repeats=args.repeats,
+                              device=args.device)
+                if vm is None:
+                    have_vmas = False
+                    missing("VMAS", "not installed (pip install -c constraints.txt -e '.[bench]')")
+            mem = peak_memory(b)
+            best = max(bare["agent_steps_per_s"], par2["agent_steps_per_s"] if par2 else 0.0)
+            rows.append({"batch": b, "bare": bare, "threaded": par2, "threads": threads,
+                         "controller": ctl, "vmas": vm, "peak_mib": mem})
+            vmr = vm["agent_steps_per_s"] if vm else None
+            print(f"  {b:>6} {fmt(bare['agent_steps_per_s']):>10} "
+                  f"{fmt(par2['agent_steps_per_s']) if par2 else '—':>10} "
+                  f"{fmt(ctl['agent_steps_per_s']):>10} "
+                  f"{fmt(vmr) if vmr else '—':>10} {ratio(best, vmr):>7} {mem:>9.1f}", flush=True)
+        out["batched"] = rows
+        if args.legacy:
+            out["legacy"] = bench_legacy(args.legacy, args.batches, threads)
+            if out["legacy"]:
+                print(f"  legacy checkout ({args.legacy}), best bare: " + ", ".join(
+                    f"B={k}: {fmt(v)}" for k, v in out["legacy"].items()))
 
-    out["backends"] = backend_rows(args)
-    out["closed_loop"] = closed_loop_rows(args)
+    if "backends" in args.sections:
+        out["backends"] = backend_rows(args)
 
-    print("\nScaling with N (numpy bare, B = 256): ms per step, agent-steps/s")
-    scale_n = []
-    for n in (4, 8, 16, 32, 64):
-        r = bench_vector(256, True, args.repeats, controller=False, n_vehicles=n,
-                         config="formation_3d")
-        scale_n.append({"n_vehicles": n, **r})
-        print(f"  N = {n:>3}: {r['ms_per_step']:8.3f} ms   {fmt(r['agent_steps_per_s'])}")
-    out["scaling_n"] = scale_n
+    if "closed_loop" in args.sections:
+        out["closed_loop"] = closed_loop_rows(args)
 
-    ev = bench_eval()
-    out["eval_baseline"] = ev
-    print(f"\nDefault paper evaluation ({ev['variants']} variants × 3000 steps): "
-          f"{ev['seconds']:.2f} s")
+    if "scaling" in args.sections:
+        print("\nScaling with N (numpy bare, B = 256): ms per step, agent-steps/s")
+        scale_n = []
+        for n in (4, 8, 16, 32, 64):
+            r = bench_vector(256, True, args.repeats, controller=False, n_vehicles=n,
+                             config="formation_3d")
+            scale_n.append({"n_vehicles": n, **r})
+            print(f"  N = {n:>3}: {r['ms_per_step']:8.3f} ms   {fmt(r['agent_steps_per_s'])}")
+        out["scaling_n"] = scale_n
 
-    if not args.skip_train:
+    if "eval" in args.sections:
+        ev = bench_eval()
+        out["eval_baseline"] = ev
+        print(f"\nDefault paper evaluation ({ev['variants']} variants × 3000 steps): "
+              f"{ev['seconds']:.2f} s")
+
+    if not args.skip_train and "train" in args.sections:
         tr = bench_train(args.quick)
         out["sb3_ppo"] = tr
         if tr:
@@ -544,4 +577,6 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--legacy-worker"]:  # the subprocess of --legacy
         sys.exit(legacy_worker(int(sys.argv[2]), [int(b) for b in sys.argv[3:]]))
+    if sys.argv[1:2] == ["--worker"]:  # the subprocess of isolated()
+        sys.exit(worker(sys.argv[2]))
     sys.exit(main())

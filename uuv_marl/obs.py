@@ -29,6 +29,7 @@ are all derived from it, so a new field is one row.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -94,21 +95,28 @@ class ObsLayout:
 
     def offsets(self, fields: tuple[Field, ...]) -> list[tuple[Field, int, int]]:
         """(field, start, stop) of each field within its part (head or one slot)."""
-        out, start = [], 0
-        for f in fields:
-            out.append((f, start, start + self.size_of(f)))
-            start += self.size_of(f)
-        return out
+        return self._offsets[fields is SLOT]
 
-    @property
+    @functools.cached_property
+    def _offsets(self) -> tuple[list[tuple[Field, int, int]], list[tuple[Field, int, int]]]:
+        # computed once per layout: split() runs at every control step
+        def walk(fields: tuple[Field, ...]) -> list[tuple[Field, int, int]]:
+            out, start = [], 0
+            for f in fields:
+                out.append((f, start, start + self.size_of(f)))
+                start += self.size_of(f)
+            return out
+        return walk(HEAD), walk(SLOT)
+
+    @functools.cached_property
     def head_size(self) -> int:
         return sum(self.size_of(f) for f in HEAD)
 
-    @property
+    @functools.cached_property
     def slot_size(self) -> int:
         return sum(self.size_of(f) for f in SLOT)
 
-    @property
+    @functools.cached_property
     def size(self) -> int:
         return self.head_size + self.n_slots * self.slot_size
 
