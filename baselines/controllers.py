@@ -40,7 +40,7 @@ import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any, Union, cast
 
 import array_api_compat
 import numpy as np
@@ -222,7 +222,9 @@ def command(params: ControllerParams, state: ControllerState, obs: Array,
         xp = array_namespace(obs)
         reported = xp.zeros_like(v)
     else:
-        state, used, reported = params.observer.step(state, v, parts.last_control, params.dt)
+        # the state is the one this observer made (init_state pairs them)
+        state, used, reported = params.observer.step(cast(Any, state), v, parts.last_control,
+                                                     params.dt)
         if fresh is not None:  # copies that just reset restart from init(v)
             state = restart(state, params.observer.init(v), fresh)
             used, reported = state.used, state.reported

@@ -49,7 +49,7 @@ from typing import Any, Union
 
 import array_api_compat
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require
@@ -77,7 +77,7 @@ def _namespace(*xs: object) -> Any:
     return array_namespace(*arrays)
 
 
-def _float(xp: Any, x: ArrayLike | Array) -> Array:
+def _float(xp: Any, x: Array) -> Array:
     """``x`` as a floating array of namespace ``xp`` (float arrays keep their dtype)."""
     if isinstance(x, np.ndarray) and x.dtype.kind == "f":
         return x
@@ -113,7 +113,7 @@ def sig(e: Array, a: float) -> Array:
     return xp.sign(e) * xp.abs(e) ** a
 
 
-def _gain(name: str, value: Any, *, strict: bool) -> FloatArray:
+def _gain(name: str, value: Any, *, strict: bool) -> Array:
     """Normalise a scalar or per-channel gain to a read-only float64 array (0-D or 1-D).
 
     ``strict`` requires every entry > 0, otherwise >= 0. Raises ConfigError naming ``name``.
@@ -205,12 +205,12 @@ class SMDOState:
     estimate: FloatArray
 
     @property
-    def used(self) -> FloatArray:
+    def used(self) -> Array:
         """What the law subtracts: ``v_s`` as written in the paper."""
         return self.v_s
 
     @property
-    def reported(self) -> FloatArray:
+    def reported(self) -> Array:
         """The estimate to report: the filtered equivalent control."""
         return self.estimate
 
@@ -302,18 +302,18 @@ class SMDOParams(_ValueParams):
                 f"phi with dt*(lambda1 + K/phi) < 2 for dt = {dt!r} (got {loop_gain!r})",
             )
 
-    def init(self, v: ArrayLike) -> SMDOState:
+    def init(self, v: Array) -> SMDOState:
         """See :func:`smdo_init`."""
         return smdo_init(v, self)
 
     def step(
-        self, state: SMDOState, v: ArrayLike, tau_prev: ArrayLike, dt: float
+        self, state: SMDOState, v: Array, tau_prev: Array, dt: float
     ) -> tuple[SMDOState, Array, Array]:
         """See :func:`smdo_step`."""
         return smdo_step(state, v, tau_prev, dt, self)
 
 
-def smdo_init(v: ArrayLike, params: SMDOParams | None = None) -> SMDOState:
+def smdo_init(v: Array, params: SMDOParams | None = None) -> SMDOState:
     """Initial SMDO state at reset: ``z_0 = v_0``, so ``e_o = 0`` and ``v_s = 0``.
 
     Args:
@@ -334,7 +334,7 @@ def smdo_init(v: ArrayLike, params: SMDOParams | None = None) -> SMDOState:
 
 
 def smdo_step(
-    state: SMDOState, v: ArrayLike, tau_prev: ArrayLike, dt: float, params: SMDOParams
+    state: SMDOState, v: Array, tau_prev: Array, dt: float, params: SMDOParams
 ) -> tuple[SMDOState, FloatArray, FloatArray]:
     """One SMDO step: forward Euler on ``z`` (Eq 14), then Eqs 13 and 16 at the new sample.
 
@@ -386,11 +386,11 @@ class NDOState:
     omega_hat: FloatArray
 
     @property
-    def used(self) -> FloatArray:
+    def used(self) -> Array:
         return self.omega_hat
 
     @property
-    def reported(self) -> FloatArray:
+    def reported(self) -> Array:
         return self.omega_hat
 
 
@@ -416,18 +416,18 @@ class NDOParams(_ValueParams):
         """Normalise ``lam`` to an array and raise ConfigError naming it when invalid."""
         object.__setattr__(self, "lam", _gain("lam", self.lam, strict=True))
 
-    def init(self, v: ArrayLike) -> NDOState:
+    def init(self, v: Array) -> NDOState:
         """See :func:`ndo_init`."""
         return ndo_init(v, self)
 
     def step(
-        self, state: NDOState, v: ArrayLike, tau_prev: ArrayLike, dt: float
+        self, state: NDOState, v: Array, tau_prev: Array, dt: float
     ) -> tuple[NDOState, Array, Array]:
         """See :func:`ndo_step`."""
         return ndo_step(state, v, tau_prev, dt, self)
 
 
-def ndo_init(v: ArrayLike, params: NDOParams | None = None) -> NDOState:
+def ndo_init(v: Array, params: NDOParams | None = None) -> NDOState:
     """Initial NDO state: ``omega_hat_0 = 0`` (i.e. ``z_0 = -lam v_0``), ``v_prev = v_0``.
 
     ``v`` ``(..., D)`` m/s, any namespace; the fields have its namespace, dtype and device.
@@ -441,7 +441,7 @@ def ndo_init(v: ArrayLike, params: NDOParams | None = None) -> NDOState:
 
 
 def ndo_step(
-    state: NDOState, v: ArrayLike, tau_prev: ArrayLike, dt: float, params: NDOParams
+    state: NDOState, v: Array, tau_prev: Array, dt: float, params: NDOParams
 ) -> tuple[NDOState, FloatArray, FloatArray]:
     """One NDO step, the exact sampled form of ``omega_hat_dot = lam (omega - omega_hat)``.
 
@@ -487,11 +487,11 @@ class STOState:
     w: FloatArray
 
     @property
-    def used(self) -> FloatArray:
+    def used(self) -> Array:
         return self.w
 
     @property
-    def reported(self) -> FloatArray:
+    def reported(self) -> Array:
         return self.w
 
 
@@ -530,18 +530,18 @@ class SuperTwistingParams(_ValueParams):
         object.__setattr__(self, "k1", _gain("k1", self.k1, strict=True))
         object.__setattr__(self, "k2", _gain("k2", self.k2, strict=True))
 
-    def init(self, v: ArrayLike) -> STOState:
+    def init(self, v: Array) -> STOState:
         """See :func:`sto_init`."""
         return sto_init(v, self)
 
     def step(
-        self, state: STOState, v: ArrayLike, tau_prev: ArrayLike, dt: float
+        self, state: STOState, v: Array, tau_prev: Array, dt: float
     ) -> tuple[STOState, Array, Array]:
         """See :func:`sto_step`."""
         return sto_step(state, v, tau_prev, dt, self)
 
 
-def sto_init(v: ArrayLike, params: SuperTwistingParams | None = None) -> STOState:
+def sto_init(v: Array, params: SuperTwistingParams | None = None) -> STOState:
     """Initial state: ``v_hat_0 = v_0`` (so ``e_0 = 0``) and ``w_0 = 0``.
 
     ``v`` ``(..., D)`` m/s, any namespace; the fields have its namespace, dtype and device.
@@ -555,7 +555,7 @@ def sto_init(v: ArrayLike, params: SuperTwistingParams | None = None) -> STOStat
 
 
 def sto_step(
-    state: STOState, v: ArrayLike, tau_prev: ArrayLike, dt: float, params: SuperTwistingParams
+    state: STOState, v: Array, tau_prev: Array, dt: float, params: SuperTwistingParams
 ) -> tuple[STOState, FloatArray, FloatArray]:
     """One super-twisting step (explicit Euler, ``w`` updated with the newest error).
 

@@ -366,7 +366,7 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
         require(value is None, path, value, "null")
         return None
     if dataclasses.is_dataclass(tp):
-        return from_mapping(tp, value, path)
+        return from_mapping(typing.cast(type, tp), value, path)
     if origin is tuple:
         args = typing.get_args(tp)
         require(isinstance(value, (list, tuple)), path, value, f"a list ({_type_name(tp)})")

@@ -248,7 +248,7 @@ def model_error(params: VehicleParams, rel: float, rng: np.random.Generator) -> 
             changes[name] = tuple(float(x) for x in np.asarray(getattr(params, name)) * f[k:k + 5])
             k += 5
         changes["volume"] = params.volume * f[0]  # same factor as mass: trim preserved
-        nominal = dataclasses.replace(params, **changes)
+        nominal = dataclasses.replace(params, **changes)  # type: ignore[arg-type]  # per field
         try:
             nominal.validate()
         except ConfigError:

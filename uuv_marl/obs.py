@@ -141,7 +141,7 @@ class ObsLayout:
         sensor range); relative errors, differences of two clipped errors, to twice that.
         Flags are in [0, 1].
         """
-        high_of = {"velocity": velocity_bound, "position": position_bound,
+        high_of: dict[str, Any] = {"velocity": velocity_bound, "position": position_bound,
                    "acceleration": acceleration_bound, "safety_radius": safety_radius,
                    "rel_position": 2 * position_bound, "rel_velocity": 2 * velocity_bound,
                    "tau_max": np.asarray(tau_max, dtype=np.float64), "flag": 1.0}

@@ -42,7 +42,7 @@ from typing import Any
 
 import array_api_compat
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require
@@ -63,7 +63,7 @@ def _is_array(x: object) -> bool:
     return array_api_compat.is_array_api_obj(x) and not isinstance(x, np.generic)
 
 
-def _float_array(x: ArrayLike | Array) -> tuple[Any, Array]:
+def _float_array(x: Array) -> tuple[Any, Array]:
     """``(xp, x)``: ``x`` in its own namespace if it is a floating array, else float64 numpy."""
     if isinstance(x, np.ndarray) and x.dtype.kind == "f":  # the common case, checked cheaply
         return np, x
@@ -140,7 +140,7 @@ def _lower_edge(r_c: float, r_s: float, kind: str, barrier_eps: float | None) ->
     return 2.0 * r_c + _eps(r_c, r_s, barrier_eps)
 
 
-def _zeta_inside(d: FloatArray, beta_bar: float, r_c: float, r_s: float, kind: str) -> FloatArray:
+def _zeta_inside(d: FloatArray, beta_bar: float, r_c: float, r_s: float, kind: str) -> Array:
     """The analytic ``zeta`` on the open band ``(edge, r_s)``; callers clamp ``d`` first."""
     if kind == "paper":
         return -beta_bar / d**2
@@ -148,7 +148,7 @@ def _zeta_inside(d: FloatArray, beta_bar: float, r_c: float, r_s: float, kind: s
     return -beta_bar * (1.0 / (d - 2.0 * r_c) ** 2 - 1.0 / gap**2)
 
 
-def _delta_inside(d: FloatArray, beta_bar: float, r_c: float, r_s: float, kind: str) -> FloatArray:
+def _delta_inside(d: FloatArray, beta_bar: float, r_c: float, r_s: float, kind: str) -> Array:
     """Closed-form ``integral_{r_s}^{d} zeta`` on the band; callers clamp ``d`` first."""
     if kind == "paper":
         return beta_bar * (1.0 / d - 1.0 / r_s)
@@ -157,14 +157,14 @@ def _delta_inside(d: FloatArray, beta_bar: float, r_c: float, r_s: float, kind: 
 
 
 def zeta(
-    d: ArrayLike,
+    d: Array,
     beta_bar: float,
     r_c: float,
     r_s: float,
     kind: str = "paper",
     *,
     barrier_eps: float | None = None,
-) -> FloatArray:
+) -> Array:
     """Action function ``zeta(d)`` (Eq 9 for ``kind="paper"``), elementwise on any shape.
 
     Args:
@@ -189,14 +189,14 @@ def zeta(
 
 
 def potential(
-    d: ArrayLike,
+    d: Array,
     beta_bar: float,
     r_c: float,
     r_s: float,
     kind: str = "paper",
     *,
     barrier_eps: float | None = None,
-) -> FloatArray:
+) -> Array:
     """Potential ``delta(d) = integral_{r_s}^{d} zeta(s) ds`` in closed form (Eq 8).
 
     Paper kind: ``beta_bar (1/d - 1/r_s)`` on ``(2r_c, r_s)``; ``0`` for ``d >= r_s``. Below the
@@ -212,15 +212,16 @@ def potential(
     dc = xp.clip(d, min=edge)
     # Linear extension below the edge: delta(edge) + zeta(edge) * (d - edge), with zeta < 0
     # (zeta(edge) is a host float64 scalar).
-    zeta_edge = float(_zeta_inside(np.float64(edge), beta_bar, r_c, r_s, kind))
+    zeta_edge = float(_zeta_inside(np.asarray(edge, dtype=np.float64), beta_bar, r_c, r_s,
+                                   kind))
     below = zeta_edge * xp.clip(d - edge, max=0.0)
     inside = _delta_inside(dc, beta_bar, r_c, r_s, kind) + below
     return xp.where(d < r_s, inside, xp.zeros_like(inside))
 
 
 def repulsion(
-    d_vec: ArrayLike,
-    mask: ArrayLike,
+    d_vec: Array,
+    mask: Array,
     beta: float,
     beta_bar: float,
     r_c: float,
@@ -228,7 +229,7 @@ def repulsion(
     kind: str = "paper",
     *,
     barrier_eps: float | None = None,
-) -> FloatArray:
+) -> Array:
     """Collision-avoidance force ``tau_ca_i = -beta sum_j zeta(||d_ij||) d_ij/||d_ij||`` (Eq 10).
 
     Args:
@@ -274,7 +275,7 @@ def repulsion(
     return -beta * xp.sum((weight / safe)[..., None] * d_vec, axis=-2)
 
 
-def pairwise_differences(p: ArrayLike | Array) -> tuple[Array, Array]:
+def pairwise_differences(p: Array) -> tuple[Array, Array]:
     """All-pairs ``d_ij = p_i - p_j`` and the off-diagonal mask, for :func:`repulsion`.
 
     Args:

@@ -88,7 +88,7 @@ class ResidualCore:
         self.has_estimate = hasattr(controller, "estimate")
         self.estimate_bound = float(estimate_bound)
         d = n_dof
-        ext = np.concatenate([np.ones(d), np.full(d if self.has_estimate else 0,
+        ext: Any = np.concatenate([np.ones(d), np.full(d if self.has_estimate else 0,
                                                   self.estimate_bound)]) if augment else []
         self.low = np.concatenate([obs_low, -np.asarray(ext)]).astype(np.float32)
         self.high = np.concatenate([obs_high, np.asarray(ext)]).astype(np.float32)
@@ -164,6 +164,7 @@ class ResidualPolicy:
             self._residual = np.asarray(self.residual_fn(self.core.learner_obs(obs)),
                                         dtype=np.float64)
         self._calls += 1
+        assert self._residual is not None  # set at the first call (_calls == 0)
         return self.core.applied(self._residual)
 
 
@@ -250,7 +251,8 @@ class ResidualParallelEnv(ParallelEnv):
             if not self.env.agents:
                 break
             self.core.advance(self._fleet_obs())
-            base, est = None, None
+            base, est = None, None  # type: ignore[assignment]  # recomputed next pass
+        assert total is not None  # the loop ran at least once (action_repeat >= 1)
         infos = {a: {k: float(total[k][i]) for k in INFO_KEYS}
                  for i, a in enumerate(self.possible_agents)}
         self.agents = list(self.env.agents)
@@ -333,6 +335,7 @@ class ResidualVectorEnv:
             self.core.advance(self._fleet_obs())
             if not active.any():
                 break
+        assert total is not None  # the loop ran at least once (action_repeat >= 1)
         out: dict[str, np.ndarray] = dict(total)
         out["done"] = term | trunc
         if final is not None:

@@ -135,6 +135,8 @@ class _Compiled:
                                 self.sim.reward_terms(self.state, der))
 
     def step(self, action: Any) -> StepResult:
+        if self.state is None:
+            raise RuntimeError("step() called before reset(); call reset() first")
         with bk.x64(self.xp):
             st, obs, rew, term, trunc, done, infos, last = self._step(self.state, action)
             # the observation before autoreset, computed only when a copy ended
@@ -207,6 +209,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
                                        compile, shard)
             low, high = self._compiled.sim.obs_low, self._compiled.sim.obs_high
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._obs_dim = int(low.shape[0])
         self.single_action_space = spaces.Box(-1.0, 1.0, (self.cfg.n_dof,), dtype=np.float32)
         b, n, size, d = self.num_envs, self.n_agents, low.shape[0], self.cfg.n_dof
         obs_shape, act_shape = ((b, n, size), (b, n, d)) if layout == "batch_first" else \
@@ -290,7 +293,8 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
             return self._compiled.step(self._check_backend_action(actions))
         actions = check_action(actions, (self.num_envs, self.n_agents, self.cfg.n_dof),
                                self.agents)
-        obs = np.empty(self.observation_space.shape, dtype=np.float32)
+        obs = np.empty((self.num_envs, self.n_agents, self._obs_dim),
+                       dtype=np.float32)
         parts = self._map(_step_fleet, self._split(actions), self._split(obs))
         rewards, terminated, truncated = (self._join([p[i] for p in parts]) for i in (1, 2, 3))
         infos = self._join([{k: p[4][k] for k in ("done", *INFO_KEYS)} for p in parts])
@@ -304,7 +308,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         """Shape and finiteness of a jax/torch action (one device reduction, no host copy of
         the whole array unless it is bad)."""
         xp = self._compiled.xp  # type: ignore[union-attr]
-        shape = tuple(self.action_space.shape)
+        shape = tuple(self.action_space.shape or ())
         actions = xp.asarray(actions)
         if tuple(actions.shape) != shape:
             raise ValueError(f"action: got shape {tuple(actions.shape)}; allowed: {shape} "

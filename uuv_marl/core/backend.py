@@ -122,7 +122,7 @@ def shard_copies(tree: Any, batch: int, axis: int = -1) -> Any:
     def put(x: Any) -> Any:
         if getattr(x, "ndim", 0) == 0:
             return x
-        spec = [None] * x.ndim
+        spec: list[str | None] = [None] * x.ndim
         spec[axis] = "copies"
         return jax.device_put(x, NamedSharding(mesh, PartitionSpec(*spec)))
 

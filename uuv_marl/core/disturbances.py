@@ -73,8 +73,8 @@ def paper_formula(xp: Any, t: Any, dim: int) -> Any:
 
 def ou_transition(x: Any, delta: Any, mean: Any, sigma: Any, tau_c: float, xi: Any) -> Any:
     """Exact Ornstein-Uhlenbeck transition over ``delta`` seconds with standard normals ``xi``."""
-    rho = np.exp(-np.asarray(delta, dtype=np.float64) / tau_c)  # host constants: delta is
-    gain = np.sqrt(1.0 - rho * rho)  # a Python float inside the simulator
+    rho: Any = np.exp(-np.asarray(delta, dtype=np.float64) / tau_c)  # host constants: delta
+    gain: Any = np.sqrt(1.0 - rho * rho)  # is a Python float inside the simulator
     if rho.ndim == 0:
         rho, gain = float(rho), float(gain)
     return mean + (x - mean) * rho + sigma * gain * xi

@@ -31,7 +31,7 @@ class LeaderModel(NamedTuple):
     channels are p, v, g, each (x, y, z, θ, ψ)."""
 
     const: np.ndarray
-    terms: tuple[tuple[np.ndarray, Basis], ...]
+    terms: tuple[tuple[np.ndarray, Any], ...]  # (coefficients, Basis)
 
 
 LEADERS: dict[str, Callable[[Any], LeaderModel]] = {}

@@ -85,7 +85,7 @@ from uuv_marl.fleet import INFO_KEYS, Fleet
 class FormationParallelEnv(ParallelEnv):
     """The PettingZoo parallel view of one fleet (B = 1). See the module docstring."""
 
-    metadata = {"name": "uuv_formation_v0", "render_modes": ["rgb_array", "human"],
+    metadata: dict[str, Any] = {"name": "uuv_formation_v0", "render_modes": ["rgb_array", "human"],
                 "render_fps": 20, "is_parallelizable": True}
 
     def __init__(self, config: str | Mapping[str, Any] | Config = "paper_3d",
@@ -105,7 +105,7 @@ class FormationParallelEnv(ParallelEnv):
         self.action_spaces = {a: act_space for a in self.possible_agents}
         low, high = self.fleet.state_bounds()
         self.state_space = spaces.Box(low, high, dtype=np.float32)
-        self._renderer = None
+        self._renderer: Any = None  # uuv_marl.render.Renderer, made on the first render
         self._needs_reset = True
 
     # PettingZoo wants the same object back every call: the dicts above hold one Box each
