@@ -7,11 +7,12 @@ Prints ms per call of each part and its share of the vector env's step (see BENC
 
 from __future__ import annotations
 
-import argparse
+import sys
 import time
 
 import numpy as np
 
+from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.vector import FormationVectorEnv
 
 
@@ -23,11 +24,11 @@ def per_call(fn, steps: int) -> float:
     return (time.perf_counter() - start) / steps * 1e3
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--batch", type=int, default=8192)
-    p.add_argument("--steps", type=int, default=50)
-    args = p.parse_args()
+def run(argv: list[str] | None = None) -> int:
+    p = ScriptParser(description=__doc__)
+    p.add_argument("--batch", type=int_option(1, 2**22), default=8192)
+    p.add_argument("--steps", type=int_option(1, 10**6), default=50)
+    args = p.parse_args(argv)
     vec = FormationVectorEnv("paper_3d", num_envs=args.batch, max_cycles=10**9)
     vec.reset(seed=0)
     f = vec.fleet
@@ -36,7 +37,7 @@ def main() -> None:
     total = per_call(lambda: vec.step(act), args.steps)
     parts = {
         "physics (disturbance, exact step, errors, pair geometry)": lambda: f.apply(tau),
-        "  of which pair geometry and errors (_refresh)": f._refresh,
+        "  of which pair geometry and errors (Sim.derive)": lambda: f.sim.derive(f.sim_state),
         "observation assembly": f.observe,
         "reward and info terms": f.reward_terms,
         "action checks": lambda: f.check_action(act),
@@ -45,7 +46,8 @@ def main() -> None:
     for name, fn in parts.items():
         ms = per_call(fn, args.steps)
         print(f"  {name:58s} {ms:8.3f} ms  {100 * ms / total:5.1f} %")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(script_main(run))

@@ -138,7 +138,11 @@ class FormationParallelEnv(ParallelEnv):
         return self._obs(), self._infos()
 
     def _action_array(self, actions: Mapping[str, Any]) -> np.ndarray:
-        unknown = [a for a in actions if a not in self._index]
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions: got {type(actions).__name__}; allowed: a dict "
+                             f"{{agent: action of shape ({self.cfg.n_dof},)}} for the agents "
+                             f"{self.agents}")
+        unknown = [a for a in actions if not isinstance(a, str) or a not in self._index]
         if unknown:
             raise ValueError(f"actions: unknown agent {unknown[0]!r}; allowed agents: "
                              f"{self.agents}")
@@ -148,7 +152,11 @@ class FormationParallelEnv(ParallelEnv):
                              f"needs one: {self.agents}")
         out = np.empty((1, self.cfg.n_vehicles, self.cfg.n_dof))
         for agent, act in actions.items():
-            arr = np.asarray(act, dtype=np.float64)
+            try:
+                arr = np.asarray(act, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action for agent {agent}: got {str(act)[:60]!r}; allowed: "
+                                 f"{self.cfg.n_dof} numbers in [-1, 1]") from None
             if arr.shape != (self.cfg.n_dof,):
                 raise ValueError(f"action for agent {agent}: got shape {arr.shape}; allowed: "
                                  f"({self.cfg.n_dof},) in [-1, 1]")
