@@ -42,7 +42,7 @@ approximation: with ``phi = 0`` held, the attitude kinematics imply a body roll 
 ``-r tan(theta)`` that the 5-DOF model ignores; it is exact for ``theta = 0`` or ``r = 0``.
 
 Pitch envelope: ``J`` has ``1/cos(theta)`` (the Euler singularity at ``theta = +-90 deg``,
-paper gap 9). In J's ``1/cos(theta)`` entry and its time derivative (only there: in
+docs/PAPER.md §9). In J's ``1/cos(theta)`` entry and its time derivative (only there: in
 :func:`kinematics_matrix`, :func:`kinematics_matrix_dot` and the closed forms of the same
 entries in :func:`body_to_earth` and :func:`feedback_linearize`) ``cos(theta)`` is clipped
 away from zero by :data:`COS_EPS`, so no function here divides by exactly zero and, with
@@ -571,7 +571,7 @@ def rk4_step(eta: np.ndarray, nu: np.ndarray, tau_bar: np.ndarray,
 
     ``tau_bar``, ``omega_bar`` and the current are held constant over the whole step
     (zero-order hold, as a digital controller applies them). Fixed step on purpose: the
-    controllers upstream contain sgn() terms (paper gap 8). Batched over any leading shape.
+    controllers upstream contain sgn() terms (docs/PAPER.md §8). Batched over any leading shape.
 
     The integrated coordinates are (eta, nu_r) with nu = nu_r + nu_c(eta), the same ODE as
     :func:`derivatives` but without the term nu_c_dot, whose roll-rate part -r tan(theta)
