@@ -9,6 +9,7 @@ disturbance, seeded per copy. All scores come from :func:`uuv_marl.metrics.summa
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -60,6 +61,11 @@ class EvalSettings:
 
     def __post_init__(self) -> None:
         require(self.episodes >= 1, "episodes", self.episodes, "an integer >= 1")
+        require(self.seed >= 0, "seed", self.seed, "an integer >= 0")
+        # finite first: a NaN fails every comparison below, inf would pass them
+        for name in ("init_noise", "current_sigma", "band", "after"):
+            value = getattr(self, name)
+            require(math.isfinite(value), name, value, "a finite number")
         require(self.band > 0, "band", self.band, "> 0 (m)")
         require(self.after >= 0, "after", self.after, ">= 0 (s)")
         require(self.init_noise >= 0, "init_noise", self.init_noise, ">= 0 (m)")

@@ -46,3 +46,10 @@ def test_stacked_policy_needs_a_multiple_of_its_policies():
 def test_unknown_variant_is_rejected():
     with pytest.raises(ConfigError, match="variants"):
         evaluate(load_config("paper_3d"), ("smdo_apf", "pid"), EvalSettings())
+
+
+@pytest.mark.parametrize("field, value", [("band", float("inf")), ("after", float("nan")),
+                                          ("init_noise", float("inf")), ("seed", -1)])
+def test_eval_settings_refuse_non_finite_and_negative(field, value):
+    with pytest.raises(ConfigError, match=field):
+        EvalSettings(**{field: value})
