@@ -52,3 +52,18 @@ def test_vector_env_seed_errors_are_ours():
     vec.close()
     with pytest.raises(RuntimeError, match="closed"):
         vec.reset(seed=0)
+
+
+def test_hopeless_random_geometric_radius_is_refused_at_once():
+    import time
+
+    from uuv_marl import load_config
+    from uuv_marl.errors import ConfigError
+
+    start = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"graph\.radius.*connectivity threshold"):
+        load_config("formation_3d", n_vehicles=2000,
+                    graph={"adjacency": "random_geometric", "radius": 0.001})
+    assert time.perf_counter() - start < 2.0
+    load_config("formation_3d", n_vehicles=12,  # a feasible radius still loads
+                graph={"adjacency": "random_geometric", "radius": 0.6, "seed": 1})

@@ -7,6 +7,7 @@ offset per vehicle). Every failure raises ConfigError naming the field.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -78,6 +79,12 @@ def graph_preset(name: str, n: int, radius: float = 0.6, seed: int = 0) -> np.nd
         return np.maximum(a, a.T)
     if name == "random_geometric":
         require(radius > 0, "graph.radius", radius, "> 0 (unit-square distance)")
+        # Below half the connectivity threshold sqrt(ln n / (π n)) of random geometric graphs a
+        # connected draw is hopeless for large n: refuse now instead of 1000 slow redraws.
+        threshold = math.sqrt(math.log(n) / (math.pi * n)) if n > 1 else 0.0
+        require(n < 8 or radius >= 0.5 * threshold, "graph.radius", radius,
+                f"a radius >= {0.5 * threshold:.3g} for {n} random points (half the "
+                f"connectivity threshold sqrt(ln N / (pi N)) = {threshold:.3g})")
         rng = np.random.default_rng(seed)
         for _ in range(1000):
             q = rng.uniform(size=(n, 2))
