@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import contextlib
 import time
-import types
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -53,6 +52,7 @@ from torchrl.envs.common import EnvBase
 
 from uuv_marl.config import Config, load_config
 from uuv_marl.core import INFO_KEYS, Sim, State, initial_keys, namespace
+from uuv_marl.core.backend import torch_compile_namespace
 from uuv_marl.fleet import SeedLike, seed_sequences
 
 __all__ = ["FormationTorchRLEnv"]
@@ -61,40 +61,10 @@ XP = namespace("torch")
 DTYPES = (torch.float32, torch.float64)
 
 
-def _tensor(x: Any) -> bool:
-    return isinstance(x, torch.Tensor)
-
-
-def _minimum(a: Any, b: Any) -> Any:
-    if _tensor(a) and _tensor(b):
-        return torch.minimum(a, b)
-    return torch.clamp(a, max=b) if _tensor(a) else torch.clamp(b, max=a)
-
-
-def _maximum(a: Any, b: Any) -> Any:
-    if _tensor(a) and _tensor(b):
-        return torch.maximum(a, b)
-    return torch.clamp(a, min=b) if _tensor(a) else torch.clamp(b, min=a)
-
-
-def _clip(x: Any, min: Any = None, max: Any = None) -> Any:  # noqa: A002 - array API names
-    return torch.clamp(x, min, max)
-
-
 def compile_namespace() -> Any:
-    """``array_api_compat.torch`` with ``minimum``, ``maximum``, ``clip``, ``where`` and the
-    logical functions as native torch ops, which ``torch.compile`` traces without a graph break.
-
-    The same values for the floating inputs the core passes (a Python scalar takes the tensor's
-    dtype in both); used only for ``compile_step=True``. Its ``__name__`` is the compat
-    module's, so the core's backend checks see the torch backend.
-    """
-    ns = types.SimpleNamespace(**{k: getattr(XP, k) for k in dir(XP) if not k.startswith("__")})
-    ns.minimum, ns.maximum, ns.clip, ns.where = _minimum, _maximum, _clip, torch.where
-    ns.logical_and, ns.logical_or = torch.logical_and, torch.logical_or
-    ns.logical_not = torch.logical_not
-    ns.__name__ = XP.__name__
-    return ns
+    """The torch namespace ``torch.compile`` traces without graph breaks
+    (:func:`uuv_marl.core.backend.torch_compile_namespace`)."""
+    return torch_compile_namespace()
 
 
 def _map_state(fn: Callable[[torch.Tensor], torch.Tensor], state: State) -> State:

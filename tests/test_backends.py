@@ -164,3 +164,20 @@ def test_sharded_jax_vector_env_matches_numpy():
         np.testing.assert_allclose(backend.to_numpy(r), r_ref, rtol=1e-12)
     with pytest.raises(ValueError, match="shard"):
         FormationVectorEnv("paper_3d", num_envs=2, shard=True)
+
+
+@pytest.mark.slow  # torch.compile takes 20-40 s on 2 cores
+def test_torch_compiled_vector_env_equals_eager():
+    pytest.importorskip("torch")
+    kw = dict(num_envs=4, backend="torch", dtype="float64", max_cycles=30)
+    eager = FormationVectorEnv("paper_3d", **kw)
+    comp = FormationVectorEnv("paper_3d", compile=True, **kw)
+    eager.reset(seed=5)
+    comp.reset(seed=5)
+    for k in range(40):  # crosses an autoreset
+        a = namespace("torch").asarray(np.random.default_rng(k).uniform(-1, 1, (4, 4, 5)))
+        o1, r1, *_ = eager.step(a)
+        o2, r2, *_ = comp.step(a)
+        np.testing.assert_allclose(backend.to_numpy(o2), backend.to_numpy(o1), rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_allclose(backend.to_numpy(r2), backend.to_numpy(r1), rtol=1e-12)

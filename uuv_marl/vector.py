@@ -85,7 +85,9 @@ class _Compiled:
         if dtype not in ("float32", "float64"):
             raise ValueError(f"dtype: got {dtype!r}; allowed: 'float32' or 'float64'")
         with bk.x64(xp):
-            self.sim = Sim(cfg, xp, getattr(xp, dtype), device)
+            # torch.compile: a namespace Dynamo traces without graph breaks (same values)
+            sim_xp = bk.torch_compile_namespace() if compile and backend == "torch" else xp
+            self.sim = Sim(cfg, sim_xp, getattr(xp, dtype), device)
         self.state: State | None = None
         self._step = self._make_step(compile)
 

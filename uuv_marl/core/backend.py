@@ -58,6 +58,44 @@ def array_namespace(*arrays: Any) -> Any:
     return array_api_compat.array_namespace(*(x for x in arrays if x is not None))
 
 
+def torch_compile_namespace() -> Any:
+    """``array_api_compat.torch`` with ``minimum``, ``maximum``, ``clip``, ``where`` and the
+    logical functions as native torch ops, which ``torch.compile`` traces without a graph break
+    (the compat versions turn a Python scalar into a tensor through ``torch.result_type``,
+    which Dynamo cannot trace: 29 graph breaks on the paper scenario). Same values for the
+    floating inputs the core passes; its ``__name__`` is the compat module's, so the backend
+    checks see torch.
+    """
+    import types
+
+    import torch
+
+    xp = namespace("torch")
+
+    def tensor(x: Any) -> bool:
+        return isinstance(x, torch.Tensor)
+
+    def minimum(a: Any, b: Any) -> Any:
+        if tensor(a) and tensor(b):
+            return torch.minimum(a, b)
+        return torch.clamp(a, max=b) if tensor(a) else torch.clamp(b, max=a)
+
+    def maximum(a: Any, b: Any) -> Any:
+        if tensor(a) and tensor(b):
+            return torch.maximum(a, b)
+        return torch.clamp(a, min=b) if tensor(a) else torch.clamp(b, min=a)
+
+    def clip(x: Any, min: Any = None, max: Any = None) -> Any:  # noqa: A002 - array API names
+        return torch.clamp(x, min, max)
+
+    ns = types.SimpleNamespace(**{k: getattr(xp, k) for k in dir(xp) if not k.startswith("__")})
+    ns.minimum, ns.maximum, ns.clip, ns.where = minimum, maximum, clip, torch.where
+    ns.logical_and, ns.logical_or = torch.logical_and, torch.logical_or
+    ns.logical_not = torch.logical_not
+    ns.__name__ = xp.__name__
+    return ns
+
+
 def name_of(xp: Any) -> str:
     """The backend name of namespace ``xp``."""
     if array_api_compat.is_jax_namespace(xp):
