@@ -187,7 +187,7 @@ class FormationTorchRLEnv(EnvBase):
         der = sim.derive(state)
         terms = sim.reward_terms(state, der)
         reward = sim.total_reward(terms)
-        terminated = sim.terminated(state, der)
+        terminated = sim.terminated(state)
         truncated = torch.logical_and(sim.truncated(state), torch.logical_not(terminated))
         return state, sim.observe(state, der), reward, terminated, truncated, terms
 
@@ -226,7 +226,7 @@ class FormationTorchRLEnv(EnvBase):
             state = self._state
             der = sim.derive(state)
             terms = sim.reward_terms(state, der)
-            terminated = sim.terminated(state, der)
+            terminated = sim.terminated(state)
             truncated = torch.logical_and(sim.truncated(state), torch.logical_not(terminated))
             obs = sim.observe(state, der)
         return self._output(obs, terms, terminated, truncated)

@@ -91,25 +91,25 @@ class _Compiled:
         self.state: State | None = None
         self._step = self._make_step(compile)
 
+    def _out(self, x: Any) -> Any:
+        """A core array (..., B) in the env's layout: copies first for ``batch_first``."""
+        if self.layout == "batch_last":
+            return x
+        return self.xp.permute_dims(x, (x.ndim - 1, *range(x.ndim - 1)))
+
     def _make_step(self, compile: bool) -> Callable[[State, Any], Any]:
-        sim, xp, first = self.sim, self.xp, self.layout == "batch_first"
+        sim, xp, out_ = self.sim, self.xp, self._out
 
         def step(state: State, action: Any) -> Any:
-            if first:
+            if self.layout == "batch_first":
                 action = xp.permute_dims(action, (1, 2, 0))
             out = sim.env_step(state, xp.astype(action, sim.dtype), final_obs=False)
-            reward, infos = out.reward, {k: out.infos[k] for k in INFO_KEYS}
-            obs = out.obs
-            if first:
-                obs = xp.permute_dims(obs, (2, 0, 1))
-                reward = xp.permute_dims(reward, (1, 0))
-                infos = {k: xp.permute_dims(v, (1, 0)) for k, v in infos.items()}
-            return (out.state, obs, reward, out.terminated, out.truncated, out.done, infos,
-                    out.last_state)
+            infos = {k: out_(out.infos[k]) for k in INFO_KEYS}
+            return (out.state, out_(out.obs), out_(out.reward), out.terminated, out.truncated,
+                    out.done, infos, out.last_state)
 
         def observe(state: State) -> Any:
-            obs = sim.observe_state(state)
-            return xp.permute_dims(obs, (2, 0, 1)) if first else obs
+            return out_(sim.observe_state(state))
 
         self._observe = observe
         if self.backend == "jax":
@@ -121,20 +121,13 @@ class _Compiled:
             return torch.compile(step, dynamic=False)
         return step
 
-    def _public(self, der_obs: Any, terms: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
-        xp = self.xp
-        infos = {k: terms[k] for k in INFO_KEYS}
-        if self.layout == "batch_first":
-            der_obs = xp.permute_dims(der_obs, (2, 0, 1))
-            infos = {k: xp.permute_dims(v, (1, 0)) for k, v in infos.items()}
-        return der_obs, infos
-
     def reset(self, seeds: list[np.random.SeedSequence]) -> tuple[Any, dict[str, Any]]:
         with bk.x64(self.xp):
             self.state = self._place(self.sim.init(initial_keys(seeds)))
             der = self.sim.derive(self.state)
-            return self._public(self.sim.observe(self.state, der),
-                                self.sim.reward_terms(self.state, der))
+            terms = self.sim.reward_terms(self.state, der)
+            return (self._out(self.sim.observe(self.state, der)),
+                    {k: self._out(terms[k]) for k in INFO_KEYS})
 
     def step(self, action: Any) -> StepResult:
         if self.state is None:

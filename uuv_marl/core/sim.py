@@ -31,10 +31,9 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import array_api_compat
 import numpy as np
 
-from uuv_marl.config import Config
+from uuv_marl.config import START_DRAWS, Config
 from uuv_marl.core import backend, rng
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
 from uuv_marl.core.leaders import Leader, leader_state
@@ -49,7 +48,6 @@ INFO_KEYS = (
 )
 """Per-vehicle numeric info keys, the same at reset and at every step."""
 
-MAX_START_DRAWS = 1000  # redraws of a random start until every pair is min_separation apart
 
 
 class State(NamedTuple):
@@ -208,14 +206,11 @@ class Sim:
         return self.xp.zeros(shape, dtype=self.dtype if dtype is None else dtype,
                              device=self.device)
 
-    def _dev(self, x: Any) -> Any:
-        return array_api_compat.device(x)
-
     # ------------------------------------------------------------------ reset
     def init(self, keys: Any) -> State:
         """A state of B = len(keys) copies, each at the start of its first episode.
 
-        keys: (B,) int64 copy keys (:func:`uuv_marl.fleet.seed_keys` makes them from seeds).
+        keys: (B,) int64 copy keys (:func:`initial_keys` makes them from seed sequences).
         """
         xp = self.xp
         keys = backend.asarray(xp, keys, xp.int64, self.device)
@@ -281,7 +276,7 @@ class Sim:
             return base
 
         def trial(i: Any) -> Any:
-            counter = 2 * i - 2 * MAX_START_DRAWS  # negative: a range the steps never use
+            counter = 2 * i - 2 * START_DRAWS  # negative: a range the steps never use
             jitter = self.zeros((n, s, b))
             if random_start:
                 u = rng.uniform(xp, ekey, counter, (n, s), self.dtype)
@@ -296,8 +291,7 @@ class Sim:
         def ok(p: Any) -> Any:
             if n < 2:
                 return xp.ones((b,), dtype=xp.bool, device=self.device)
-            rel = p[:, None, :s] - p[None, :, :s]
-            dist = xp.sqrt(xp.sum(rel * rel, axis=2)) + self.self_inf
+            dist = self._pairs(p)[1] + self.self_inf
             return xp.min(xp.min(dist, axis=0), axis=0) >= ini.min_separation
 
         first = trial(0)
@@ -305,7 +299,7 @@ class Sim:
 
         def cond(val: Any) -> Any:
             i, _, good = val
-            return xp.logical_and(i < MAX_START_DRAWS, xp.logical_not(xp.all(good)))
+            return xp.logical_and(i < START_DRAWS, xp.logical_not(xp.all(good)))
 
         def body(val: Any) -> Any:
             i, p, good = val
@@ -318,7 +312,7 @@ class Sim:
             raise ConfigError(
                 "initial.min_separation", ini.min_separation,
                 f"a value that {n} vehicles drawn with spread {ini.spread} m can satisfy "
-                f"({MAX_START_DRAWS} draws failed)")
+                f"({START_DRAWS} draws failed)")
         return p
 
     # ------------------------------------------------------------------ dynamics
@@ -383,14 +377,19 @@ class Sim:
         return back(eta), back(v), back(nu), oob
 
     # ------------------------------------------------------------------ derived
+    def _pairs(self, p: Any) -> tuple[Any, Any]:
+        """Spatial d_ij = p_i - p_j (N, N, S, B) and ‖d_ij‖ (N, N, B) of positions (N, D, B)."""
+        s = self.s
+        rel = p[:, None, :s] - p[None, :, :s]
+        return rel, self.xp.sqrt(self.xp.sum(rel * rel, axis=2))
+
     def derive(self, state: State) -> Derived:
         """Leader state, tracking errors, pair geometry and contacts of ``state``."""
-        xp, s = self.xp, self.s
+        xp = self.xp
         lp, lv, la = self.leader(xp, state.t)
         e_p = state.p - lp[None] - self.offsets
         e_v = state.v - lv[None]
-        rel = state.p[:, None, :s] - state.p[None, :, :s]  # (N, N, S, B)
-        dist = xp.sqrt(xp.sum(rel * rel, axis=2))
+        rel, dist = self._pairs(state.p)
         contact = xp.logical_and(dist <= 2.0 * self.cfg.collision_radius, self.off_diag)
         return Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
 
@@ -512,7 +511,7 @@ class Sim:
         return (terms["reward_formation"] + terms["reward_velocity"] + terms["reward_effort"]
                 + terms["reward_collision"] + terms["reward_proximity"])
 
-    def terminated(self, state: State, der: Derived | None = None) -> Any:
+    def terminated(self, state: State) -> Any:
         """(B,) bool: a vehicle left the pitch envelope, or (terminate_on_collision) a contact."""
         xp = self.xp
         ended = xp.any(state.out_of_envelope, axis=0)
@@ -557,7 +556,7 @@ class Sim:
         last, der = self.step_derive(state, self.scale_action(action))
         terms = self.reward_terms(last, der)
         reward = self.total_reward(terms)
-        terminated = self.terminated(last, der)
+        terminated = self.terminated(last)
         truncated = xp.logical_and(self.truncated(last), xp.logical_not(terminated))
         done = xp.logical_or(terminated, truncated)
         state = self.autoreset(last, done)
