@@ -341,18 +341,21 @@ def closed_loop_rows(args: Any) -> list[dict[str, Any]]:
 
 
 # ------------------------------------------------------------------ isolation
-def isolated(func: str, **kwargs: Any) -> Any:
+def isolated(func: str, pythonpath: str | None = None, **kwargs: Any) -> Any:
     """``func(**kwargs)`` of this script in a fresh interpreter, its result as JSON.
 
     Each backend and peer runs in its own process: torch's OpenMP threads spin after every op
     (OMP_WAIT_POLICY=active, its default, which VMAS is measured with) and took the cores from
-    XLA when both ran in one process. Raises RuntimeError with the worker's last error line.
+    XLA when both ran in one process. ``pythonpath``: a checkout whose packages the worker
+    imports first (the legacy peer). Raises RuntimeError with the worker's last error line.
     """
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps([func, kwargs])]
     env = dict(os.environ)
     if kwargs.get("shard"):  # one XLA host device per core (only here: it slowed the others)
         env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
-    res = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if pythonpath is not None:
+        env["PYTHONPATH"] = os.path.abspath(pythonpath)
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=pythonpath)
     if res.returncode:
         lines = res.stderr.strip().splitlines() or ["no output"]
         raise RuntimeError(lines[-1][:300])
@@ -366,26 +369,21 @@ def worker(spec: str) -> int:
 
 
 # ------------------------------------------------------------------ legacy checkout
-def legacy_worker(threads: int, batches: list[int]) -> int:
-    """Run in a subprocess whose sys.path starts with an older checkout: print JSON rates
-    (uses only ``uuv_marl.vector.FormationVectorEnv``, whose API the older versions share)."""
-    out = {}
-    for b in batches:
-        r = bench_vector(b, False, 3, controller=False, threads=min(threads, b))
-        out[str(b)] = r["agent_steps_per_s"]
-    print(json.dumps(out))
-    return 0
+def legacy_rates(threads: int, batches: list[int]) -> dict[str, float]:
+    """Best bare agent-steps/s per B of the vector env importable here (run by
+    :func:`bench_legacy` in a process whose sys.path starts with an older checkout; it uses
+    only ``uuv_marl.vector.FormationVectorEnv``, whose API the older versions share)."""
+    return {str(b): bench_vector(b, False, 3, controller=False,
+                                 threads=min(threads, b))["agent_steps_per_s"]
+            for b in batches}
 
 
 def bench_legacy(path: str, batches: list[int], threads: int) -> dict[str, float] | None:
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(path))
-    cmd = [sys.executable, os.path.abspath(__file__), "--legacy-worker", str(threads),
-           *map(str, batches)]
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=path)
-    if res.returncode:
-        missing(f"legacy checkout {path}", res.stderr.strip().splitlines()[-1][:200])
+    try:
+        return isolated("legacy_rates", pythonpath=path, threads=threads, batches=batches)
+    except RuntimeError as err:
+        missing(f"legacy checkout {path}", str(err))
         return None
-    return {k: float(v) for k, v in json.loads(res.stdout.strip().splitlines()[-1]).items()}
 
 
 # ------------------------------------------------------------------ evaluation and training
@@ -575,8 +573,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["--legacy-worker"]:  # the subprocess of --legacy
-        sys.exit(legacy_worker(int(sys.argv[2]), [int(b) for b in sys.argv[3:]]))
     if sys.argv[1:2] == ["--worker"]:  # the subprocess of isolated()
         sys.exit(worker(sys.argv[2]))
     sys.exit(main())
