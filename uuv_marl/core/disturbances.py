@@ -181,10 +181,12 @@ class GaussMarkov(Term):
               j: int) -> tuple[list[Any], Any]:
         mean, sigma = self._moments(state, xp)
         base = step * DRAWS_PER_STEP
+        # the four sub-step draws (counters base + 16 k + j) in one pass: (4, N', D, B)
+        counters = xp.stack([xp.broadcast_to(base + (16 * k + j), ekey.shape) for k in range(4)])
+        xi = rng.normals(xp, ekey, counters, tuple(state.shape[:-1]), state.dtype)
         prev, cur, values = 0.0, state, []
         for k, c in enumerate((*GL_NODES, 1.0)):
-            xi = rng.normal(xp, ekey, base + (16 * k + j), tuple(state.shape[:-1]), state.dtype)
-            cur = ou_transition(cur, (c - prev) * dt, mean, sigma, self.cfg.tau_c, xi)
+            cur = ou_transition(cur, (c - prev) * dt, mean, sigma, self.cfg.tau_c, xi[k])
             prev = c
             values.append(cur)
         return values[:3], cur

@@ -17,12 +17,15 @@ import math
 from typing import Any
 
 import array_api_compat
+import numpy as np
 
 # SplitMix64 constants as signed int64 (the same 64 bits as the usual unsigned literals)
 _GOLDEN = 0x9E3779B97F4A7C15 - (1 << 64)
 _M2 = 0xBF58476D1CE4E5B9 - (1 << 64)
 _M3 = 0x94D049BB133111EB - (1 << 64)
 _MASK = {k: (1 << (64 - k)) - 1 for k in (11, 27, 30, 31)}
+_U64 = tuple(np.uint64(c) for c in (0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB,
+                                      30, 27, 31))
 
 
 def _srl(x: Any, k: int) -> Any:
@@ -30,20 +33,31 @@ def _srl(x: Any, k: int) -> Any:
     return (x >> k) & _MASK[k]
 
 
+def _splitmix64_numpy(x: np.ndarray) -> np.ndarray:
+    """The same finalizer on numpy's native uint64 (fewer passes than the masked shifts)."""
+    u = np.atleast_1d(x).view(np.uint64)  # 0-d scalars would warn on the wrapping ops
+    u = u + _U64[0]
+    u = (u ^ (u >> _U64[3])) * _U64[1]
+    u = (u ^ (u >> _U64[4])) * _U64[2]
+    return (u ^ (u >> _U64[5])).view(np.int64).reshape(x.shape)
+
+
 def splitmix64(xp: Any, x: Any) -> Any:
     """The SplitMix64 finalizer of int64 array x (bits as uint64), int64 out."""
+    if xp is np:
+        return _splitmix64_numpy(np.asarray(x, dtype=np.int64))
     x = x + xp.asarray(_GOLDEN, dtype=xp.int64)
     x = (x ^ _srl(x, 30)) * xp.asarray(_M2, dtype=xp.int64)
     x = (x ^ _srl(x, 27)) * xp.asarray(_M3, dtype=xp.int64)
     return x ^ _srl(x, 31)
 
 
-def _bits(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], stream: int) -> Any:
-    size = math.prod(shape)
-    base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,)
-    idx = xp.arange(size, dtype=xp.int64, device=array_api_compat.device(key))[:, None] * 2
-    idx = idx + stream  # (size, 1)
-    return splitmix64(xp, base[None, :] + idx)  # (size, B)
+def _bits(xp: Any, key: Any, counter: Any, size: int, stride: int = 1) -> Any:
+    """Bits of elements 0, stride, ..., stride (size - 1) for every counter: counter (B,),
+    scalar or (K, B) -> (size, B) or (K, size, B). Element 2e + s is element e of stream s."""
+    base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,) or (K, B)
+    idx = xp.arange(size, dtype=xp.int64, device=array_api_compat.device(key))[:, None] * stride
+    return splitmix64(xp, base[..., None, :] + idx)
 
 
 def _unit(xp: Any, bits: Any, dtype: Any) -> Any:
@@ -54,14 +68,27 @@ def _unit(xp: Any, bits: Any, dtype: Any) -> Any:
 def uniform(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
     """Uniforms in [0, 1), ``(*shape, B)``, for int64 keys (B,) and counters (B,) or scalar."""
     dtype = xp.float64 if dtype is None else dtype
-    u = _unit(xp, _bits(xp, key, counter, shape, 0), dtype)
+    size = math.prod(shape)
+    u = _unit(xp, _bits(xp, key, counter, size, 2), dtype)
     return xp.reshape(u, tuple(shape) + (key.shape[0],))
+
+
+def normals(xp: Any, key: Any, counters: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
+    """Standard normals ``(K, *shape, B)`` for K counters (K, B) at once: slice k equals
+    ``normal(xp, key, counters[k], shape)`` bit for bit (one pass instead of K)."""
+    dtype = xp.float64 if dtype is None else dtype
+    size = math.prod(shape)
+    bits = _bits(xp, key, counters, 2 * size)  # (K, 2 size, B): Box-Muller pairs interleaved
+    k, b = bits.shape[0], key.shape[0]
+    bits = xp.reshape(bits, (k, size, 2, b))
+    u1 = 1.0 - _unit(xp, bits[:, :, 0, :], xp.float64)  # (0, 1]
+    u2 = _unit(xp, bits[:, :, 1, :], xp.float64)
+    z = xp.sqrt(-2.0 * xp.log(u1)) * xp.cos((2.0 * math.pi) * u2)
+    return xp.reshape(xp.astype(z, dtype), (k, *shape, b))
 
 
 def normal(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
     """Standard normals, ``(*shape, B)``, for int64 keys (B,) and counters (B,) or scalar."""
-    dtype = xp.float64 if dtype is None else dtype
-    u1 = 1.0 - _unit(xp, _bits(xp, key, counter, shape, 0), xp.float64)  # (0, 1]
-    u2 = _unit(xp, _bits(xp, key, counter, shape, 1), xp.float64)
-    z = xp.sqrt(-2.0 * xp.log(u1)) * xp.cos((2.0 * math.pi) * u2)
-    return xp.reshape(xp.astype(z, dtype), tuple(shape) + (key.shape[0],))
+    counter = xp.broadcast_to(xp.asarray(counter, dtype=xp.int64,
+                                         device=array_api_compat.device(key)), key.shape)
+    return normals(xp, key, counter[None], shape, dtype)[0]
