@@ -14,6 +14,7 @@ The controller reads the observation in the public (B, N, obs_dim) layout; the c
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -22,6 +23,8 @@ import numpy as np
 from baselines.controllers import ControllerParams, act, controller_params, init_state
 from uuv_marl.config import Config
 from uuv_marl.core import Sim, backend, initial_keys, namespace
+from uuv_marl.fleet import SeedLike, seed_sequences
+from uuv_marl.streaming import Sample, Scorer
 
 
 class ClosedLoop:
@@ -57,24 +60,32 @@ class ClosedLoop:
     def _public(self, obs: Any) -> Any:
         return self.xp.permute_dims(obs, (2, 0, 1))  # (N, F, B) -> (B, N, F)
 
-    def _act(self, cstates: tuple[Any, ...], obs: Any, fresh: Any) -> tuple[tuple, Any]:
-        """Every variant on its block of copies: new controller states, actions (N, D, B)."""
+    def _act(self, cstates: tuple[Any, ...], obs: Any, fresh: Any
+             ) -> tuple[tuple, Any, Any]:
+        """Every variant on its block of copies: new controller states, actions and the
+        observers' disturbance estimates, both (N, D, B)."""
         xp, e = self.xp, self.block
         pub = self._public(obs)
-        new, actions = [], []
+        new, actions, estimates = [], [], []
         for k, params in enumerate(self.params):
-            cs, a, _ = act(params, cstates[k], pub[k * e:(k + 1) * e], fresh[k * e:(k + 1) * e])
+            cs, a, est = act(params, cstates[k], pub[k * e:(k + 1) * e],
+                             fresh[k * e:(k + 1) * e])
             new.append(cs)
             actions.append(a)
-        action = actions[0] if len(actions) == 1 else xp.concat(actions, axis=0)
-        return tuple(new), xp.permute_dims(action, (1, 2, 0))
+            estimates.append(est)
+
+        def batch_last(parts: list[Any]) -> Any:
+            return xp.permute_dims(parts[0] if len(parts) == 1 else xp.concat(parts, axis=0),
+                                   (1, 2, 0))
+
+        return tuple(new), batch_last(actions), batch_last(estimates)
 
     def _make_step(self) -> Any:
         sim = self.sim
 
         def step(carry: tuple[Any, ...]) -> tuple[Any, ...]:
             state, obs, cstates, fresh = carry
-            cstates, action = self._act(cstates, obs, fresh)
+            cstates, action, _ = self._act(cstates, obs, fresh)
             out = sim.env_step(state, action, final_obs=False)
             return out.state, out.obs, cstates, out.done
 
@@ -83,11 +94,12 @@ class ClosedLoop:
             return jax.jit(step, donate_argnums=(0,))
         return step
 
-    def reset(self, seed: int = 0) -> tuple[Any, ...]:
-        """The initial carry (state, obs, controller states, fresh) for seed ``seed``."""
+    def reset(self, seed: SeedLike = 0) -> tuple[Any, ...]:
+        """The initial carry (state, obs, controller states, fresh) for ``seed`` (an int or
+        one per copy, as :meth:`uuv_marl.fleet.Fleet.reset` takes it)."""
         xp, e = self.xp, self.block
         with backend.x64(xp):
-            state = self.sim.init(initial_keys(np.random.SeedSequence(seed).spawn(self.batch)))
+            state = self.sim.init(initial_keys(seed_sequences(seed, self.batch)))
             obs = self.sim.observe_state(state)
             pub = self._public(obs)
             cstates = tuple(init_state(p, pub[k * e:(k + 1) * e])
@@ -98,6 +110,54 @@ class ClosedLoop:
                 return (backend.shard_copies(state, b), backend.shard_copies(obs, b),
                         backend.shard_copies(cstates, b, 0), backend.shard_copies(fresh, b))
             return state, obs, cstates, fresh
+
+    def score(self, seed: SeedLike, scorer: Scorer, progress: Any = None
+              ) -> list[dict[str, np.ndarray]]:
+        """Run ``scorer.n_samples - 1`` steps without autoreset, streaming every sample into
+        ``scorer`` (:mod:`uuv_marl.streaming`): the scores of :func:`baselines.rollout.rollout`
+        + :func:`uuv_marl.metrics.summarize` without recording a series. Returns one dict of
+        (batch / len(variants),) scores per variant, in order (``estimation_rms`` for the
+        variants with an observer). ``progress``: a tqdm-like bar updated once per sample."""
+        sample = self._sampler(scorer)
+        xp, e, b = self.xp, self.block, self.batch
+        with backend.x64(xp):
+            state, obs, cstates, fresh = self.reset(seed)
+            der = self.sim.derive(state)
+            acc = scorer.init(Sample(der.e_p, der.e_v, der.e_p, der.e_p, der.e_p, der.dist,
+                                     der.contact))
+            carry = (state, der, cstates, acc)
+            stale = xp.zeros((b,), dtype=xp.bool, device=self.sim.device)
+            for k in range(scorer.n_samples):
+                carry = sample[k < scorer.n_samples - 1](carry, fresh if k == 0 else stale)
+                if progress is not None:
+                    progress.update(1)
+            scores = scorer.result(carry[3])
+        return [{key: v[i * e:(i + 1) * e] for key, v in scores.items()
+                 if key != "estimation_rms" or p.observer is not None}
+                for i, p in enumerate(self.params)]
+
+    def _sampler(self, scorer: Scorer) -> dict[bool, Any]:
+        """The scoring step, without (False) and with (True) the advance to the next state;
+        jitted on JAX."""
+        sim = self.sim
+        disturbance = sim.lumped_disturbance if sim.nonlinear else sim.omega
+
+        def sample(carry: tuple[Any, ...], fresh: Any, advance: bool) -> tuple[Any, ...]:
+            state, der, cstates, acc = carry
+            cstates, action, estimate = self._act(cstates, sim.observe(state, der), fresh)
+            tau = sim.scale_action(action)
+            acc = scorer.update(acc, Sample(der.e_p, der.e_v, tau, disturbance(state),
+                                            estimate, der.dist, der.contact),
+                                sim.terminated(state))
+            if advance:
+                state, der = sim.step_derive(state, tau)
+            return state, der, cstates, acc
+
+        fns = {adv: functools.partial(sample, advance=adv) for adv in (False, True)}
+        if backend.is_jax(self.xp):
+            import jax
+            return {adv: jax.jit(f) for adv, f in fns.items()}
+        return fns
 
     def step(self, carry: tuple[Any, ...]) -> tuple[Any, ...]:
         """One closed-loop step of every copy (a jitted program on JAX)."""

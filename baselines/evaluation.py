@@ -22,6 +22,7 @@ from baselines.rollout import rollout
 from uuv_marl import metrics
 from uuv_marl.config import Config, load_config, to_dict
 from uuv_marl.errors import require
+from uuv_marl.streaming import Scorer
 
 #: The variants the default evaluation runs, in table order.
 DEFAULT_VARIANTS: tuple[str, ...] = ("smdo_apf", "smdo", "ndo_apf", "sto_apf", "apf", "none")
@@ -151,6 +152,49 @@ def evaluate(cfg: Config, variants: Sequence[str], settings: EvalSettings,
         scores[v]["wall_time"] = np.full(e, stacked.seconds[k] + shared)
         traces[v] = {key: (a if key in ("t", "ended") else a[:, 0]) for key, a in block.items()}
     return scores, traces
+
+
+Scores = dict[str, dict[str, np.ndarray]]
+
+
+def evaluate_streamed(cfg: Config, variants: Sequence[str], settings: EvalSettings,
+                      backend: str = "numpy", dtype: str = "float64", traces: bool = True,
+                      progress: Any = None) -> tuple[Scores, Scores]:
+    """:func:`evaluate` on the compiled closed loop (:class:`baselines.compiled.ClosedLoop`)
+    with streamed scores (:mod:`uuv_marl.streaming`): no series is recorded, so memory stays
+    O(B·N²) whatever the episode length, and on JAX the step is one jitted program.
+
+    The same copies, seeds and scores as :func:`evaluate` (equal to rounding in float64).
+    ``traces``: the copy-0 series for the figures, from a recorded numpy float64 rollout of
+    copy 0 alone (batch == singles: the same episode the batch ran). ``wall_time`` is the
+    whole streamed run, compilation included, the same for every variant.
+    """
+    from baselines.compiled import ClosedLoop  # the backends load only when asked for
+
+    for v in variants:
+        require(v in VARIANTS, "variants", v, f"names from {sorted(VARIANTS)}")
+    run_cfg = scenario(cfg, settings)
+    e = settings.episodes
+    start = time.perf_counter()
+    loop = ClosedLoop(run_cfg, list(variants), e * len(variants), backend, dtype)
+    scorer = Scorer(loop.xp, run_cfg.n_vehicles, run_cfg.max_cycles + 1, run_cfg.dt,
+                    settings.band, run_cfg.collision_radius, after=settings.after,
+                    hold=loop.sim.can_terminate, device=loop.sim.device)
+    blocks = loop.score(episode_seeds(settings) * len(variants), scorer, progress)
+    wall = time.perf_counter() - start
+    scores = {}
+    for v, block in zip(variants, blocks, strict=True):
+        block["mean_formation_error"] = block["iae_formation"] / (run_cfg.max_cycles
+                                                                  * run_cfg.dt)
+        block["wall_time"] = np.full(e, wall)
+        scores[v] = block
+    if not traces:
+        return scores, {}
+    policies = [FormationController(run_cfg, v) for v in variants]
+    series = rollout(run_cfg, StackedPolicy(policies), len(variants),
+                     seed=episode_seeds(settings)[:1] * len(variants))
+    return scores, {v: {key: (a if key == "t" else a[:, k] if a.ndim > 1 else a[k:k + 1])
+                        for key, a in series.items()} for k, v in enumerate(variants)}
 
 
 def aggregate(scores: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, dict]]:

@@ -30,6 +30,7 @@ from baselines.evaluation import (
     EvalSettings,
     aggregate,
     evaluate,
+    evaluate_streamed,
     format_table,
 )
 from uuv_marl.config import check_memory, load_config, to_dict
@@ -59,9 +60,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default results/<config name>)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--backend", choices=("numpy", "jax", "torch"), default=None,
+                   help="score on the compiled closed loop on this backend, streaming the "
+                        "scores instead of recording the series (memory O(copies) whatever "
+                        "the length; the figures re-run copy 0 alone in numpy). Default: the "
+                        "recorded numpy rollout")
+    p.add_argument("--dtype", choices=("float64", "float32"), default="float64",
+                   help="precision of --backend (default float64)")
     p.add_argument("--feedforward", action="store_true",
                    help="turn on the leader-acceleration feedforward (an option beyond the paper)")
     args = p.parse_args(argv)
+    if args.dtype != "float64" and args.backend is None:
+        p.error(f"argument --dtype: got {args.dtype}; allowed: float64 without --backend "
+                "(the recorded rollout is float64)")
     if len(set(args.variants)) != len(args.variants):
         p.error(f"argument --variants: got {args.variants}; allowed: each variant once")
     return args
@@ -99,21 +110,30 @@ def run(argv: list[str] | None = None) -> int:
     if args.after >= duration:
         raise ConfigError("--after", args.after, f"a time before the end of the episode, "
                           f"{duration:g} s (max_cycles x dt)")
-    check_memory(cfg, args.episodes * len(args.variants))  # all variants run as one batch
+    if args.backend is None:  # all variants run as one recorded batch
+        check_memory(cfg, args.episodes * len(args.variants))
     settings = EvalSettings(episodes=args.episodes, seed=args.seed, init_noise=args.init_noise,
                             current_sigma=args.current_sigma, band=args.band, after=args.after)
-    total = len(args.variants) * (cfg.max_cycles + 1)
-    with tqdm(total=total, desc="rollouts", unit="step", disable=None, leave=False) as bar:
-        scores, traces = evaluate(cfg, args.variants, settings, progress=bar)
+    with tqdm(total=cfg.max_cycles + 1, desc="rollouts", unit="step", disable=None,
+              leave=False) as bar:
+        if args.backend is None:
+            scores, traces = evaluate(cfg, args.variants, settings, progress=bar)
+        else:
+            scores, traces = evaluate_streamed(cfg, args.variants, settings, args.backend,
+                                               args.dtype, traces=not args.no_figures,
+                                               progress=bar)
     summary = aggregate(scores)
     meta = {"config": to_dict(cfg), "settings": vars(settings) if hasattr(settings, "__dict__")
-            else {}, "variants": list(args.variants), "argv": sys.argv[1:]}
+            else {}, "variants": list(args.variants), "argv": sys.argv[1:],
+            "engine": {"backend": args.backend or "numpy-recorded", "dtype": args.dtype}}
     write_results(out, summary, meta)
     paths = [] if args.no_figures else figures.write_all(traces, cfg, out)
     episodes = f"{args.episodes} episodes (mean ± std)" if args.episodes > 1 else "1 episode"
+    engine = ("recorded numpy rollout" if args.backend is None else
+              f"streamed closed loop on {args.backend} {args.dtype}")
     print(f"{cfg.name}: {cfg.n_vehicles} UUVs, {cfg.dim}-D, {cfg.max_cycles} steps of "
-          f"{cfg.dt} s, {episodes}; settling band {args.band} m, estimation error after "
-          f"{args.after} s")
+          f"{cfg.dt} s, {episodes}, {engine}; settling band {args.band} m, estimation error "
+          f"after {args.after} s")
     print(format_table(summary))
     print(f"wrote {out / 'results.json'}, {out / 'results.csv'}"
           + "".join(f", {p.name}" for p in paths))

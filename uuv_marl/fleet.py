@@ -216,21 +216,12 @@ class Fleet:
 
     def omega(self) -> np.ndarray:
         """The true disturbance ω(t) now, (B, N, D) m/s^2 (for metrics; never observed)."""
-        total = 0.0
-        for j, term in enumerate(self.sim.terms):
-            total = total + term.value(self.sim.xp, self.sim_state.dist[j], self.sim_state.t)
-        return np.broadcast_to(_first(np.broadcast_to(total, (self.n, self.d, self.batch))),
-                               (self.batch, self.n, self.d))
+        return _first(self.sim.omega(self.sim_state))
 
     def lumped_disturbance(self) -> np.ndarray:
-        """The disturbance the observers face over the last step, (B, N, D) m/s^2.
-
-        (v_k - v_{k-1}) / dt - τ_{k-1}: the mean of ω over the step for the double
-        integrator; with the nonlinear plant everything the linearization got wrong (model
-        error, current, saturation) plus the external forces. Zero before the first step.
-        """
-        st = self.sim_state
-        return _first((st.v - st.v_prev) / self.dt - st.tau)
+        """The disturbance the observers face over the last step, (B, N, D) m/s^2
+        (:meth:`uuv_marl.core.Sim.lumped_disturbance`)."""
+        return _first(self.sim.lumped_disturbance(self.sim_state))
 
     @property
     def truncated(self) -> np.ndarray:

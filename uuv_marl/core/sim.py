@@ -393,6 +393,21 @@ class Sim:
         contact = xp.logical_and(dist <= 2.0 * self.cfg.collision_radius, self.off_diag)
         return Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
 
+    def omega(self, state: State) -> Any:
+        """The configured disturbance ω(t) of every vehicle now, (N, D, B) m/s^2 (for scores;
+        never observed)."""
+        total: Any = self.zeros((self.n, self.d, state.t.shape[0]))
+        for j, term in enumerate(self.terms):
+            total = total + term.value(self.xp, state.dist[j], state.t)
+        return total
+
+    def lumped_disturbance(self, state: State) -> Any:
+        """The disturbance the observers face over the last step, (N, D, B) m/s^2:
+        (v_k - v_{k-1}) / dt - τ_{k-1}, the mean of ω over the step for the double integrator;
+        with the nonlinear plant everything the linearization got wrong (model error,
+        current, saturation) plus the external forces. Zero before the first step."""
+        return (state.v - state.v_prev) / self.dt - state.tau
+
     def slot_indices(self, der: Derived) -> Any:
         """(N, K, B) int64 index j of the vehicle in each observation slot (capped K only:
         linked vehicles first, then the nearest, stable for ties)."""
@@ -510,6 +525,12 @@ class Sim:
         """r = the sum of the weighted terms."""
         return (terms["reward_formation"] + terms["reward_velocity"] + terms["reward_effort"]
                 + terms["reward_collision"] + terms["reward_proximity"])
+
+    @property
+    def can_terminate(self) -> bool:
+        """Whether :meth:`terminated` can ever be true (the nonlinear plant's envelope, or
+        ``terminate_on_collision``)."""
+        return self.nonlinear or bool(self.cfg.terminate_on_collision)
 
     def terminated(self, state: State) -> Any:
         """(B,) bool: a vehicle left the pitch envelope, or (terminate_on_collision) a contact."""
