@@ -37,6 +37,7 @@ wrapper around these functions.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -47,6 +48,7 @@ import numpy as np
 
 from baselines.law import APF, Gains, avoidance, check_apf, consensus, feedforward, normalize
 from baselines.observers import (
+    STATE_CLASSES,
     NDOParams,
     NDOState,
     ObserverParams,
@@ -64,6 +66,7 @@ from uuv_marl.obs import ObsLayout
 
 Array = Any  # an array of any array-API namespace (numpy, jax.numpy, torch)
 
+#: variant name -> (observer name or None, APF on): the table above, plus registered ones
 VARIANTS: dict[str, tuple[str | None, bool]] = {
     "smdo_apf": ("smdo", True),
     "smdo": ("smdo", False),
@@ -72,7 +75,50 @@ VARIANTS: dict[str, tuple[str | None, bool]] = {
     "apf": (None, True),
     "none": (None, False),
 }
-OBSERVERS = {"smdo": SMDOParams, "ndo": NDOParams, "sto": SuperTwistingParams}
+#: observer name (its ``controller.<name>`` config section) -> its parameters class
+OBSERVERS: dict[str, type] = {"smdo": SMDOParams, "ndo": NDOParams, "sto": SuperTwistingParams}
+
+
+def register_observer(name: str, params_cls: type, state_cls: type,
+                      variants: Mapping[str, bool] | None = None) -> None:
+    """Register a disturbance observer: one file, then one YAML line (``controller.<name>``).
+
+    Args:
+        name: the observer's name, also its config section ``controller.<name>`` (the keys
+            of that mapping are ``params_cls``'s fields, checked strictly).
+        params_cls: a frozen dataclass whose ``__init__`` validates its fields (raising
+            :class:`uuv_marl.errors.ConfigError` naming one) and which provides
+            ``init(v) -> state``, ``step(state, v, tau_prev, dt) -> (state, used, reported)``
+            (see :mod:`baselines.observers`) and ``check_dt(dt)``; compared and hashed by
+            value (``eq=False`` plus :class:`baselines.observers._ValueParams`, or plain
+            scalar fields), so it can be a static argument of ``jax.jit``.
+        state_cls: its state, a frozen dataclass of arrays (B, N, D) with ``used`` and
+            ``reported`` properties; registered as a JAX pytree.
+        variants: variant name -> APF on; default ``{name + "_apf": True, name: False}``.
+
+    Worked example: docs/examples/eso_observer.py (tests/test_plugins.py).
+    """
+    if not (isinstance(name, str) and name.isidentifier()):
+        raise ValueError(f"name: got {name!r}; allowed: a Python identifier")
+    if OBSERVERS.get(name, params_cls) is not params_cls:
+        raise ValueError(f"observer {name!r} is already registered "
+                         f"({OBSERVERS[name].__name__})")
+    for attr in ("init", "step", "check_dt"):
+        if not callable(getattr(params_cls, attr, None)):
+            raise TypeError(f"params_cls {params_cls.__name__}: needs a method {attr}")
+    for attr in ("used", "reported"):
+        if not hasattr(state_cls, attr):
+            raise TypeError(f"state_cls {state_cls.__name__}: needs a property {attr}")
+    named = dict(variants) if variants is not None else {f"{name}_apf": True, name: False}
+    for variant in named:
+        if VARIANTS.get(variant, (name,))[0] != name:
+            raise ValueError(f"variant {variant!r} is already registered: {VARIANTS[variant]}")
+    OBSERVERS[name] = params_cls
+    STATE_CLASSES.append(state_cls)
+    for variant, use_apf in named.items():
+        VARIANTS[variant] = (name, bool(use_apf))
+    if "jax" in sys.modules:
+        register_jax_pytrees()
 
 
 @dataclass(frozen=True)
@@ -81,19 +127,19 @@ class ControllerConfig:
 
     ``feedforward``: add θ_i g_l (the leader's acceleration, known to informed vehicles) to the
     law — an option beyond the paper, off in the paper configs (docs/PAPER.md §4).
+    ``observers``: the sections of the registered observers (``smdo``, ``ndo``, ``sto``, …),
+    each a mapping of that observer's parameters.
     """
 
     gains: Gains = field(default_factory=Gains)
     apf: APF = field(default_factory=APF)
-    smdo: Mapping[str, Any] = field(default_factory=dict)
-    ndo: Mapping[str, Any] = field(default_factory=dict)
-    sto: Mapping[str, Any] = field(default_factory=dict)
     feedforward: bool = False
+    observers: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def observer(self, name: str) -> Any:
         """The validated parameters of observer ``name`` (ConfigError names a bad field)."""
         cls = OBSERVERS[name]
-        given = dict(getattr(self, name))
+        given = dict(self.observers.get(name, {}))
         allowed = [f.name for f in dataclasses.fields(cls) if f.init]
         for key in given:
             require(key in allowed, f"controller.{name}.{key}", given[key],
@@ -106,7 +152,17 @@ class ControllerConfig:
 
 def controller_config(cfg: Config) -> ControllerConfig:
     """Parse and validate ``cfg.controller`` (every observer section is checked)."""
-    cc = from_mapping(ControllerConfig, cfg.controller, "controller")
+    data = dict(cfg.controller)
+    sections = {name: data.pop(name) for name in list(data) if name in OBSERVERS}
+    fixed = [f.name for f in dataclasses.fields(ControllerConfig) if f.name != "observers"]
+    for key in data:
+        require(key in fixed, f"controller.{key}", data[key],
+                f"a known key: one of {fixed + sorted(OBSERVERS)}")
+    for name, section in sections.items():
+        require(isinstance(section, Mapping), f"controller.{name}", section,
+                f"a mapping of {OBSERVERS[name].__name__} fields")
+    cc = from_mapping(ControllerConfig, data, "controller")
+    cc = dataclasses.replace(cc, observers=sections)
     try:
         check_apf(cc.apf, cfg.collision_radius, cfg.safety_radius)
     except ConfigError as err:

@@ -577,7 +577,8 @@ def sto_step(
 
 ObserverParams = Union[SMDOParams, NDOParams, SuperTwistingParams]
 ObserverState = Union[SMDOState, NDOState, STOState]
-STATE_CLASSES: tuple[type, ...] = (SMDOState, NDOState, STOState)
+#: every observer state class, registered as JAX pytrees (registered observers append theirs)
+STATE_CLASSES: list[type] = [SMDOState, NDOState, STOState]
 
 
 def restart(state: ObserverState, init: ObserverState, fresh: Array) -> ObserverState:
@@ -610,7 +611,7 @@ def register_jax_pytrees(*classes: type) -> None:
     """
     import jax
 
-    for cls in STATE_CLASSES + classes:
+    for cls in (*STATE_CLASSES, *classes):
         if cls in _JAX_REGISTERED:
             continue
         names = [f.name for f in dataclasses.fields(cls)]
@@ -629,6 +630,7 @@ if "jax" in sys.modules:
 __all__ = [
     "NDOParams",
     "NDOState",
+    "STATE_CLASSES",
     "ObserverParams",
     "ObserverState",
     "SMDOParams",

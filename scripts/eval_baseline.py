@@ -9,6 +9,8 @@ Examples:
     python scripts/eval_baseline.py --config paper_2d
     python scripts/eval_baseline.py --episodes 32 --variants smdo_apf ndo_apf apf
     python scripts/eval_baseline.py --config configs/challenge_current.yaml --out /tmp/ch
+    python scripts/eval_baseline.py --episodes 1024 --backend jax        # streamed, compiled
+    python scripts/eval_baseline.py --plugin docs/examples/eso_observer.py --variants eso_apf
 """
 
 from __future__ import annotations
@@ -36,10 +38,19 @@ from baselines.evaluation import (
 from uuv_marl.config import check_memory, load_config, to_dict
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir, csv_value, strict_json
+from uuv_marl.plugins import load_plugin
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    # plug-ins first: they may register variants that --variants then accepts
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--plugin", action="append", default=[])
+    for spec in pre.parse_known_args(argv)[0].plugin:
+        load_plugin(spec)
     p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE_OR_FILE",
+                   help="import a plug-in first (a module name or a .py file that registers "
+                        "components, e.g. docs/examples/eso_observer.py); repeatable")
     p.add_argument("--config", default="paper_3d", help="bundled config name or YAML path")
     p.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS),
                    choices=sorted(VARIANTS), metavar="VARIANT",

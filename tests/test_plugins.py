@@ -15,21 +15,12 @@ from uuv_marl.config import ConfigError
 from uuv_marl.core import Sim, backend, initial_keys, namespace
 from uuv_marl.core.disturbances import Term
 from uuv_marl.fleet import Fleet
-from uuv_marl.plugins import register_disturbance, register_leader
+from uuv_marl.plugins import load_plugin, register_disturbance, register_leader
 
 EXAMPLE = pathlib.Path(__file__).parents[1] / "docs" / "examples" / "ramp_disturbance.py"
 
 
-def _load_example():
-    spec = importlib.util.spec_from_file_location("ramp_disturbance", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    import sys
-    sys.modules["ramp_disturbance"] = module  # importable by name: configs must pickle
-    spec.loader.exec_module(module)
-    return module
-
-
-RAMP = _load_example()
+RAMP = load_plugin(str(EXAMPLE))  # importable by name afterwards: configs must pickle
 RATE, T = 0.05, 2.0
 
 
@@ -127,3 +118,87 @@ def test_new_leader_kind_runs_on_the_core():
     fleet.step(np.zeros((2, 3, 5)))
     np.testing.assert_array_equal(fleet.leader_p, [[4, 5, 6, 0, 0]] * 2)
     np.testing.assert_array_equal(fleet.leader_v, 0.0)
+
+
+# ------------------------------------------------------------------ a new observer
+ESO = load_plugin(str(EXAMPLE.parent / "eso_observer.py"))
+
+
+def test_load_plugin_refuses_what_it_cannot_load(tmp_path):
+    assert load_plugin(str(EXAMPLE)) is RAMP  # loading twice is loading once
+    with pytest.raises(ValueError, match="existing .py file"):
+        load_plugin(str(tmp_path / "missing.py"))
+    with pytest.raises(ValueError, match="importable module"):
+        load_plugin("no_such_module_here")
+    clash = tmp_path / "json.py"
+    clash.write_text("")
+    with pytest.raises(ValueError, match="already taken"):
+        load_plugin(str(clash))
+
+
+def test_new_observer_matches_its_closed_form_error_recursion():
+    """Double integrator under a constant ω: the error x - x̂ follows M^k e_0 exactly."""
+    dt, c, wo = 0.01, np.array([0.7, -0.3, 1.1]), 15.0
+    params = ESO.ESOParams(bandwidth=wo)
+    l1, l2 = params.gains(dt)
+    m = (np.eye(2) - np.array([[l1], [l2]]) @ np.array([[1.0, 0.0]])) @ np.array([[1, dt],
+                                                                                  [0, 1]])
+    assert np.allclose(np.linalg.eigvals(m), np.exp(-wo * dt))  # the double pole
+    rng = np.random.default_rng(0)
+    v = rng.standard_normal((2, 4, 3))
+    state = params.init(v)
+    for k in range(1, 200):
+        tau = rng.uniform(-1, 1, v.shape)
+        v = v + dt * (tau + c)  # exact for a constant ω
+        state, used, reported = params.step(state, v, tau, dt)
+        err = np.linalg.matrix_power(m, k) @ np.array([0.0, 1.0])  # e_0 = (0, c) per channel
+        np.testing.assert_allclose(reported, np.broadcast_to(c * (1 - err[1]), v.shape),
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(used, reported)
+
+
+def test_new_observer_is_one_file_and_one_yaml_line():
+    from baselines.controllers import VARIANTS
+    from baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
+
+    assert VARIANTS["eso_apf"] == ("eso", True) and VARIANTS["eso"] == ("eso", False)
+    cfg = load_config("paper_3d", max_cycles=600, controller={"eso": {"bandwidth": 20.0}})
+    settings = EvalSettings(episodes=2, seed=1, after=2.0)
+    ref, _ = evaluate(cfg, ["eso_apf", "smdo_apf", "apf"], settings)
+    # it estimates the paper's disturbance (|ω| <= 1), and the law tracks with it as with the
+    # SMDO and better than without an observer
+    eso, smdo = ref["eso_apf"], ref["smdo_apf"]
+    assert np.all(eso["estimation_rms"] < 0.05)
+    assert np.all(eso["final_formation_error"] < ref["apf"]["final_formation_error"])
+    np.testing.assert_allclose(eso["final_formation_error"], smdo["final_formation_error"],
+                               rtol=0.05)
+    backends = ["numpy"] + [b for b in ("jax", "torch") if importlib.util.find_spec(b)]
+    for name in backends:  # the pure controller path: JAX pytree registration included
+        got, _ = evaluate_streamed(cfg, ["eso_apf"], settings, backend=name, traces=False)
+        for key in ("iae_formation", "estimation_rms", "min_distance"):
+            np.testing.assert_allclose(got["eso_apf"][key], ref["eso_apf"][key], rtol=1e-9)
+
+
+@pytest.mark.parametrize("section, field", [
+    ({"eso": {"bw": 3.0}}, "controller.eso.bw"),
+    ({"eso": {"bandwidth": -1.0}}, "controller.eso.bandwidth"),
+    ({"eso": 3.0}, "controller.eso"),
+    ({"esoo": {}}, "controller.esoo"),
+])
+def test_new_observer_config_is_strict(section, field):
+    from baselines.controllers import controller_config
+
+    with pytest.raises(ConfigError) as err:
+        controller_config(load_config("paper_3d", controller=section))
+    assert err.value.field == field
+
+
+def test_observer_registration_refuses_clashes():
+    from baselines.controllers import register_observer
+
+    with pytest.raises(ValueError, match="already registered"):
+        register_observer("smdo", ESO.ESOParams, ESO.ESOState)
+    with pytest.raises(ValueError, match="variant 'apf'"):
+        register_observer("eso2", ESO.ESOParams, ESO.ESOState, variants={"apf": True})
+    with pytest.raises(TypeError, match="needs a method init"):
+        register_observer("eso3", int, ESO.ESOState)

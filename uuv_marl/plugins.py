@@ -1,4 +1,4 @@
-"""Registering new component kinds: a disturbance term or a leader is one file.
+"""Registering new component kinds: a disturbance term, a leader or an observer is one file.
 
 A kind is two pieces: its frozen config dataclass (the YAML schema: the loader builds it from
 a mapping whose ``kind`` names it, strictly — a key it does not declare is an error) and its
@@ -6,14 +6,22 @@ pure functions on the simulator core (any backend). ``register_disturbance`` and
 ``register_leader`` put both where the config loader and the core look them up, with the
 documented range of every float field (configs are checked against it at load time).
 
-Worked example: ``docs/examples/ramp_disturbance.py`` (tested in ``tests/test_plugins.py``)
-and docs/ARCHITECTURE.md, "Adding a component".
+Observers live with the controllers: :func:`baselines.controllers.register_observer`.
+:func:`load_plugin` imports such a file by path or module name (the scripts' ``--plugin``).
+
+Worked examples: ``docs/examples/ramp_disturbance.py`` and ``docs/examples/eso_observer.py``
+(tested in ``tests/test_plugins.py``) and docs/ARCHITECTURE.md, "Components are plug-ins".
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import importlib.util
+import sys
 from collections.abc import Callable, Mapping
+from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from uuv_marl import config
@@ -72,3 +80,36 @@ def register_leader(config_cls: type, model: Callable[[Any], leaders.LeaderModel
     ``(config) -> LeaderModel`` (:mod:`uuv_marl.core.leaders`). Returns the kind name."""
     return _register("leader", config_cls, config.LEADER_KINDS, leaders.LEADERS, model,
                      ranges or {})
+
+
+def load_plugin(spec: str) -> ModuleType:
+    """Import a plug-in module (which registers its kinds on import): a dotted module name
+    (``my_pkg.my_observer``) or the path of a ``.py`` file, imported under its file name so
+    that configs and objects that refer to it pickle. Importing runs the file's code: load
+    only files you trust (docs/SECURITY.md)."""
+    if not spec.endswith(".py"):
+        try:
+            return importlib.import_module(spec)
+        except ImportError as err:
+            raise ValueError(f"plugin: got {spec!r}; allowed: an importable module name or a "
+                             f".py file ({err})") from None
+    path = Path(spec)
+    if not path.is_file():
+        raise ValueError(f"plugin: got {spec!r}; allowed: an existing .py file or a module name")
+    name = path.stem
+    if name in sys.modules:
+        loaded = getattr(sys.modules[name], "__file__", None)
+        if loaded and Path(loaded).resolve() == path.resolve():
+            return sys.modules[name]
+        raise ValueError(f"plugin: got {spec!r}; its module name {name!r} is already taken by "
+                         f"{loaded or 'a built-in module'}")
+    module_spec = importlib.util.spec_from_file_location(name, path)
+    assert module_spec is not None and module_spec.loader is not None
+    module = importlib.util.module_from_spec(module_spec)
+    sys.modules[name] = module
+    try:
+        module_spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module
