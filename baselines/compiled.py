@@ -140,7 +140,7 @@ class ClosedLoop:
         """The scoring step, without (False) and with (True) the advance to the next state;
         jitted on JAX."""
         sim = self.sim
-        disturbance = sim.lumped_disturbance if sim.nonlinear else sim.omega
+        disturbance = sim.lumped_disturbance if sim.plant.lumped else sim.omega
 
         def sample(carry: tuple[Any, ...], fresh: Any, advance: bool) -> tuple[Any, ...]:
             state, der, cstates, acc = carry

@@ -25,8 +25,9 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     ``omega_hat`` (T, B, N, D) and ``leader_p`` (T, B, D), and ``ended`` (B,): the time a copy
     terminated (inf if it ran to the end). After a copy terminates its series hold their
     values at termination (the error at failure is held, so the scores penalize it).
-    ``omega`` is the configured disturbance ω(t) for the double integrator and the lumped
-    disturbance (:meth:`Fleet.lumped_disturbance`) for the nonlinear plant. With
+    ``omega`` is the configured disturbance ω(t), or the lumped disturbance
+    (:meth:`Fleet.lumped_disturbance`) for a plant that sets ``lumped`` (the 5-DOF plant:
+    :mod:`uuv_marl.core.plants`). With
     ``record=False`` only the final state is returned (for benchmarks).
     """
     fleet = Fleet(cfg, batch)
@@ -37,7 +38,7 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     series: dict[str, list[np.ndarray]] = {k: [] for k in keys + ("leader_p",)}
     zero = np.zeros((batch, cfg.n_vehicles, cfg.n_dof))
     end = np.full(batch, steps, dtype=np.int64)
-    lumped = cfg.plant.kind != "double_integrator"
+    lumped = fleet.sim.plant.lumped
     for k in range(steps + 1):
         obs = fleet.observe(np.float64)
         action = policy.act(obs)

@@ -202,3 +202,61 @@ def test_observer_registration_refuses_clashes():
         register_observer("eso2", ESO.ESOParams, ESO.ESOState, variants={"apf": True})
     with pytest.raises(TypeError, match="needs a method init"):
         register_observer("eso3", int, ESO.ESOState)
+
+
+# ------------------------------------------------------------------ a new vehicle (plant)
+LAG = load_plugin(str(EXAMPLE.parent / "thruster_lag.py"))
+
+
+@pytest.mark.parametrize("name", ["numpy", "jax", "torch"])
+def test_new_plant_is_one_file_and_one_yaml_line(name):
+    """From rest under a constant τ, no disturbance: v(t) = τ (t − T (1 − e^(−t/T))) and
+    p(t) − p(0) = τ (t²/2 − T t + T² (1 − e^(−t/T))), exact at every step."""
+    pytest.importorskip(name)
+    lag, dt = 0.3, 0.01
+    cfg = load_config("formation_3d", n_vehicles=3, initial={"spread": 0.0}, dt=dt,
+                      disturbance=[{"kind": "none"}],
+                      plant={"kind": "thruster_lag", "time_constant": lag})
+    xp = namespace(name)
+    tau = np.array([1.0, -2.0, 0.5, 0.1, 0.0])[None, :, None] * np.ones((3, 1, 2))
+    with backend.x64(xp):
+        sim = Sim(cfg, xp)
+        state = sim.init(initial_keys(np.random.SeedSequence(0).spawn(2)))
+        p0 = backend.to_numpy(state.p).copy()
+        u = backend.asarray(xp, tau, xp.float64)
+        for k in range(1, 151):
+            state = sim.step(state, u)
+            if k % 50 == 0:
+                t, e = k * dt, 1 - np.exp(-k * dt / lag)
+                np.testing.assert_allclose(backend.to_numpy(state.v), tau * (t - lag * e),
+                                           rtol=1e-10, atol=1e-13)
+                np.testing.assert_allclose(backend.to_numpy(state.p) - p0,
+                                           tau * (t * t / 2 - lag * t + lag * lag * e),
+                                           rtol=1e-9, atol=1e-13)
+
+
+def test_new_plant_config_is_strict_and_the_law_absorbs_the_lag():
+    from baselines.evaluation import EvalSettings, evaluate
+
+    with pytest.raises(ConfigError) as err:
+        load_config("paper_3d", plant={"kind": "thruster_lag", "time_constant": -1.0})
+    assert err.value.field == "plant.time_constant"
+    with pytest.raises(ConfigError) as err:
+        load_config("paper_3d", plant={"kind": "thruster_lag", "model_error": 0.1})
+    assert err.value.field == "plant.model_error"  # a 5-DOF key means nothing here
+    with pytest.raises(ConfigError) as err:
+        load_config("paper_3d", plant={"substeps": 4})  # nor under the double integrator
+    assert err.value.field == "plant.substeps"
+    cfg = load_config("paper_3d", max_cycles=1000,
+                      plant={"kind": "thruster_lag", "time_constant": 0.1})
+    scores, _ = evaluate(cfg, ["smdo_apf", "apf"], EvalSettings(episodes=2, seed=0, after=2.0))
+    # the SMDO lumps the lag with ω: the law with it tracks better than without an observer
+    assert np.all(scores["smdo_apf"]["final_formation_error"]
+                  < scores["apf"]["final_formation_error"])
+    assert np.all(np.isfinite(scores["smdo_apf"]["estimation_rms"]))
+
+
+def test_plant_registration_refuses_non_plants():
+    with pytest.raises(TypeError, match="subclass of uuv_marl.core.plants.Plant"):
+        from uuv_marl.plugins import register_plant
+        register_plant(LAG.ThrusterLagPlant, int)

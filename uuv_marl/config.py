@@ -247,24 +247,30 @@ class ObservationConfig:
     velocity_bound: float = 100.0
 
 
+# --------------------------------------------------------------------------------------------
+# Plant kinds (tagged union on ``kind``; the simulator side is uuv_marl.core.plants)
 @dataclass(frozen=True)
-class PlantConfig:
-    """The simulated vehicle.
-
-    ``double_integrator``: the paper's linearized model (4), ṗ = v, v̇ = τ + ω (the default).
-    ``nonlinear_5dof`` (3-D only): the 5-DOF model (1)-(2) of ``vehicle`` (default: the
-    BlueROV2 Heavy, see :class:`uuv_marl.nonlinear.VehicleParams`) behind a feedback
-    linearization through a nominal model whose parameters are perturbed by a seeded uniform
-    factor in [1 - model_error, 1 + model_error] (``model_error_seed``, the same nominal model
-    for every copy). The controller's τ is the desired earth-frame acceleration η̈; the body
-    forces are saturated at ``vehicle.tau_max`` when ``thruster_limits``. The configured
-    disturbance terms act as body-frame forces ω̄ = diag(M) ω (so ω keeps its units of
-    acceleration), and an earth-frame ``current`` (m/s) acts through the relative velocity;
-    ``current_known`` lets the linearization compensate it. Leaving |pitch| <= ``max_pitch``
-    ends the episode (terminated, info ``out_of_envelope``), well before J(η)'s singularity.
-    """
+class DoubleIntegratorPlant:
+    """The paper's linearized model (4), ṗ = v, v̇ = τ + ω (the default). No other keys."""
 
     kind: str = "double_integrator"
+
+
+@dataclass(frozen=True)
+class Nonlinear5DOFPlant:
+    """The 5-DOF model (1)-(2) of ``vehicle`` (3-D only; default: the BlueROV2 Heavy, see
+    :class:`uuv_marl.nonlinear.VehicleParams`) behind a feedback linearization through a
+    nominal model whose parameters are perturbed by a seeded uniform factor in
+    [1 - model_error, 1 + model_error] (``model_error_seed``, the same nominal model for every
+    copy). The controller's τ is the desired earth-frame acceleration η̈; the body forces are
+    saturated at ``vehicle.tau_max`` when ``thruster_limits``. The configured disturbance
+    terms act as body-frame forces ω̄ = diag(M) ω (so ω keeps its units of acceleration), and
+    an earth-frame ``current`` (m/s) acts through the relative velocity; ``current_known``
+    lets the linearization compensate it. Leaving |pitch| <= ``max_pitch`` ends the episode
+    (terminated, info ``out_of_envelope``), well before J(η)'s singularity.
+    """
+
+    kind: str = "nonlinear_5dof"
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     model_error: float = 0.0
     model_error_seed: int = 0
@@ -273,6 +279,13 @@ class PlantConfig:
     thruster_limits: bool = True
     substeps: int = 2  # RK4 substeps per dt
     max_pitch: float = 1.2  # rad
+
+
+PlantConfig = Union[DoubleIntegratorPlant, Nonlinear5DOFPlant]
+PLANT_KINDS: dict[str, type] = {
+    "double_integrator": DoubleIntegratorPlant,
+    "nonlinear_5dof": Nonlinear5DOFPlant,
+}
 
 
 @dataclass(frozen=True)
@@ -288,7 +301,7 @@ class Config:
     safety_radius: float = 0.8  # r_s, m: collision-avoidance neighbours within r_s
     tau_max: Vector = 50.0  # m/s^2, action scale per channel
     terminate_on_collision: bool = False
-    plant: PlantConfig = field(default_factory=PlantConfig)
+    plant: PlantConfig = field(default_factory=DoubleIntegratorPlant)
     initial: InitialConfig = field(default_factory=InitialConfig)
     graph: GraphConfig = field(default_factory=GraphConfig)
     formation: FormationConfig = field(default_factory=FormationConfig)
@@ -312,7 +325,10 @@ class Config:
 # --------------------------------------------------------------------------------------------
 # Strict loading
 # --------------------------------------------------------------------------------------------
-_TAGGED = {LeaderConfig: LEADER_KINDS, DisturbanceTerm: DISTURBANCE_KINDS}
+_TAGGED = {LeaderConfig: LEADER_KINDS, DisturbanceTerm: DISTURBANCE_KINDS,
+           PlantConfig: PLANT_KINDS}
+#: the kind of a tagged section written without ``kind`` (the paper configs omit the plant)
+_DEFAULT_KIND = {PlantConfig: "double_integrator"}
 
 #: deepest nesting of lists/mappings accepted in a YAML file or a ``controller`` mapping
 #: (the configs need 4; the bound keeps parsers and copies far from Python's recursion limit)
@@ -348,7 +364,7 @@ def _is_number(value: Any) -> bool:
 def _coerce(value: Any, tp: Any, path: str) -> Any:
     """Convert a YAML value to annotation ``tp`` or raise ConfigError naming ``path``."""
     if tp in _TAGGED:
-        return _tagged(value, _TAGGED[tp], path)
+        return _tagged(value, _TAGGED[tp], path, _DEFAULT_KIND.get(tp))
     if isinstance(value, np.ndarray):  # an array where a list is expected: same rules
         value = value.tolist()
     origin = typing.get_origin(tp)
@@ -430,14 +446,14 @@ def _plain_copy(value: Any, path: str, count: list[int], depth: int) -> Any:
     return value
 
 
-def _tagged(value: Any, kinds: dict[str, type], path: str) -> Any:
+def _tagged(value: Any, kinds: dict[str, type], path: str, default: str | None = None) -> Any:
     if dataclasses.is_dataclass(value) and type(value) in kinds.values():
         return value
     require(isinstance(value, Mapping), path, value, f"a mapping with kind in {sorted(kinds)}")
-    kind = value.get("kind")
+    kind = value.get("kind", default)
     require(isinstance(kind, str) and kind in kinds, f"{path}.kind", kind,
             f"one of {sorted(kinds)}")
-    return from_mapping(kinds[kind], value, path)
+    return from_mapping(kinds[kind], {"kind": kind, **value}, path)
 
 
 def from_mapping(cls: type, data: Any, path: str = "") -> Any:
@@ -460,11 +476,17 @@ def from_mapping(cls: type, data: Any, path: str = "") -> Any:
 
 
 def _merge(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """Recursive dict merge: mappings merge key by key, anything else replaces."""
+    """Recursive dict merge: mappings merge key by key, anything else replaces. A tagged
+    section (a mapping with ``kind``) is replaced when the override names another kind, as
+    the keys of one kind mean nothing to another; ``leader`` is always replaced."""
     out = dict(base)
     for key, value in overrides.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping) and key != "leader":
-            out[key] = _merge(out[key], value)
+        old = out.get(key)
+        other_kind = (isinstance(value, Mapping) and isinstance(old, Mapping)
+                      and "kind" in value and value["kind"] != old.get("kind"))
+        if isinstance(value, Mapping) and isinstance(old, Mapping) and key != "leader" \
+                and not other_kind:
+            out[key] = _merge(old, value)
         else:
             out[key] = value
     return out
@@ -937,14 +959,15 @@ def _validate_separation(cfg: Config, offsets: Any) -> None:
                 "initial.spread or formation.scale)")
 
 
-PLANT_KINDS = ("double_integrator", "nonlinear_5dof")
-
-
 def _validate_plant(cfg: Config) -> None:
     plant = cfg.plant
-    require(plant.kind in PLANT_KINDS, "plant.kind", plant.kind, f"one of {PLANT_KINDS}")
-    # checked for both kinds: a field the double integrator ignores must still be sane, so a
-    # config does not turn invalid when only plant.kind changes
+    if not isinstance(plant, Nonlinear5DOFPlant):  # a registered kind: its ranges
+        for fld in dataclasses.fields(plant):
+            value = getattr(plant, fld.name)
+            if fld.name != "kind" and not isinstance(value, (bool, str)):
+                _in_range(value, f"plant.{fld.name}")
+        return
+    require(cfg.dim == 3, "plant.kind", plant.kind, "nonlinear_5dof only with dim: 3")
     _seed(plant.model_error_seed, "plant.model_error_seed")
     require(1 <= plant.substeps <= 1000, "plant.substeps", plant.substeps,
             "an integer in [1, 1000]")
@@ -957,9 +980,6 @@ def _validate_plant(cfg: Config) -> None:
             "a pitch envelope in (0, 1.5) rad (J(η) is singular at ±π/2)")
     for fld in dataclasses.fields(plant.vehicle):  # magnitudes: keep the forces far from inf
         _in_range(getattr(plant.vehicle, fld.name), f"plant.vehicle.{fld.name}")
-    if plant.kind == "double_integrator":
-        return
-    require(cfg.dim == 3, "plant.kind", plant.kind, "nonlinear_5dof only with dim: 3")
     plant.vehicle.validate(prefix="plant.vehicle.")
 
 

@@ -1,16 +1,18 @@
-"""Registering new component kinds: a disturbance term, a leader or an observer is one file.
+"""Registering new component kinds: a disturbance, a leader, a plant or an observer is a file.
 
 A kind is two pieces: its frozen config dataclass (the YAML schema: the loader builds it from
 a mapping whose ``kind`` names it, strictly — a key it does not declare is an error) and its
-pure functions on the simulator core (any backend). ``register_disturbance`` and
-``register_leader`` put both where the config loader and the core look them up, with the
-documented range of every float field (configs are checked against it at load time).
+pure functions on the simulator core (any backend). ``register_disturbance``,
+``register_leader`` and ``register_plant`` put both where the config loader and the core
+look them up, with the documented range of every number field (configs are checked against
+it at load time).
 
 Observers live with the controllers: :func:`baselines.controllers.register_observer`.
 :func:`load_plugin` imports such a file by path or module name (the scripts' ``--plugin``).
 
-Worked examples: ``docs/examples/ramp_disturbance.py`` and ``docs/examples/eso_observer.py``
-(tested in ``tests/test_plugins.py``) and docs/ARCHITECTURE.md, "Components are plug-ins".
+Worked examples: ``docs/examples/ramp_disturbance.py``, ``docs/examples/thruster_lag.py`` and
+``docs/examples/eso_observer.py`` (tested in ``tests/test_plugins.py``) and
+docs/ARCHITECTURE.md, "Components are plug-ins".
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from types import ModuleType
 from typing import Any
 
 from uuv_marl import config
-from uuv_marl.core import disturbances, leaders
+from uuv_marl.core import disturbances, leaders, plants
 
 Range = tuple[float, float, str, bool]  # low, high, unit, low end open
 
@@ -79,6 +81,17 @@ def register_leader(config_cls: type, model: Callable[[Any], leaders.LeaderModel
     """Register a leader kind: its config dataclass and its model function
     ``(config) -> LeaderModel`` (:mod:`uuv_marl.core.leaders`). Returns the kind name."""
     return _register("leader", config_cls, config.LEADER_KINDS, leaders.LEADERS, model,
+                     ranges or {})
+
+
+def register_plant(config_cls: type, plant_cls: type,
+                   ranges: Mapping[str, Range] | None = None) -> str:
+    """Register a plant (vehicle) kind: its config dataclass (the ``plant`` section) and its
+    core class (a subclass of :class:`uuv_marl.core.plants.Plant`). Returns the kind name."""
+    if not (isinstance(plant_cls, type) and issubclass(plant_cls, plants.Plant)):
+        raise TypeError(f"plant_cls: got {plant_cls!r}; allowed: a subclass of "
+                        "uuv_marl.core.plants.Plant")
+    return _register("plant", config_cls, config.PLANT_KINDS, plants.PLANTS, plant_cls,
                      ranges or {})
 
 

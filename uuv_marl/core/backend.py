@@ -18,6 +18,7 @@ The core (:mod:`uuv_marl.core`) is written once against the Python array API sta
 from __future__ import annotations
 
 import contextlib
+import types
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -66,7 +67,6 @@ def torch_compile_namespace() -> Any:
     floating inputs the core passes; its ``__name__`` is the compat module's, so the backend
     checks see torch.
     """
-    import types
 
     import torch
 
@@ -97,7 +97,12 @@ def torch_compile_namespace() -> Any:
 
 
 def name_of(xp: Any) -> str:
-    """The backend name of namespace ``xp``."""
+    """The backend name of namespace ``xp`` (including the torch.compile-friendly copy of
+    the torch namespace, :func:`torch_compile_namespace`, by its ``__name__``)."""
+    if isinstance(xp, types.SimpleNamespace):
+        xp = {"array_api_compat.torch": "torch"}.get(getattr(xp, "__name__", ""), xp)
+        if xp == "torch":
+            return "torch"
     if array_api_compat.is_jax_namespace(xp):
         return "jax"
     if array_api_compat.is_torch_namespace(xp):

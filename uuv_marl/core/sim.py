@@ -37,6 +37,7 @@ from uuv_marl.config import START_DRAWS, Config
 from uuv_marl.core import backend, rng
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
 from uuv_marl.core.leaders import Leader, leader_state
+from uuv_marl.core.plants import PLANTS
 from uuv_marl.errors import ConfigError
 from uuv_marl.formation import build
 from uuv_marl.obs import ObsLayout
@@ -133,11 +134,11 @@ class Sim:
         self.terms = build_terms(cfg)
         self.leader = Leader(cfg.leader, self.dim, xp, self.dtype, device)
         self.streams = streams(cfg)
-        self.nonlinear = cfg.plant.kind != "double_integrator"
-        if self.nonlinear and backend.name_of(xp) != "numpy":
+        self.plant = PLANTS[cfg.plant.kind](cfg, self.dt)
+        if backend.name_of(xp) not in self.plant.backends:
             raise ValueError(f"plant.kind: got {cfg.plant.kind!r} on backend "
-                             f"{backend.name_of(xp)!r}; allowed: the nonlinear plant runs on "
-                             "the numpy backend only")
+                             f"{backend.name_of(xp)!r}; allowed: this plant runs on "
+                             f"{list(self.plant.backends)}")
         n, d = self.n, self.d
         k = cfg.observation.max_neighbors
         self.layout = ObsLayout(d, self.s, max(n - 1, 0) if k is None else k)
@@ -174,7 +175,6 @@ class Sim:
         else:
             base = np.broadcast_to(np.asarray(ini.positions, dtype=np.float64), (n, d))
         self.start_base = c(np.ascontiguousarray(base)[:, :, None])  # (N, D, 1)
-        self._init_plant()
 
     def __getstate__(self) -> dict[str, Any]:  # namespaces are modules: pickle their name
         state = dict(self.__dict__)
@@ -188,18 +188,6 @@ class Sim:
     def _const(self, x: np.ndarray) -> Any:
         # a fresh writable host copy: torch warns on (and may alias) read-only numpy views
         return backend.asarray(self.xp, np.array(x, dtype=np.float64), self.dtype, self.device)
-
-    def _init_plant(self) -> None:
-        if not self.nonlinear:
-            return
-        from uuv_marl import nonlinear
-        plant = self.cfg.plant
-        self.vehicle = plant.vehicle
-        gen = np.random.default_rng(plant.model_error_seed)
-        self.nominal = (nonlinear.model_error(plant.vehicle, plant.model_error, gen)
-                        if plant.model_error > 0 else plant.vehicle)
-        self.mass_diag = np.diag(nonlinear.mass_matrix(plant.vehicle))
-        self.current = np.asarray(plant.current, dtype=np.float64)
 
     # ------------------------------------------------------------------ helpers
     def zeros(self, shape: tuple[int, ...], dtype: Any = None) -> Any:
@@ -241,9 +229,7 @@ class Sim:
         dist = tuple(term.reset(xp, ekey, j, self.dtype)
                      for j, term in zip(self.streams, self.terms, strict=True))
         zero = self.zeros((self.n, self.d, b))
-        nu, oob = zero, self.zeros((self.n, b), xp.bool)
-        if self.nonlinear:
-            nu, oob = self._nonlinear_start(p0, v0)
+        nu, oob = self.plant.start(xp, p0, v0)
         new = state._replace(p=p0, v=v0, tau=zero, v_prev=v0, t=self.zeros((b,)),
                              steps=self.zeros((b,), xp.int64), episode=episode, ekey=ekey,
                              dist=dist, nu=nu, out_of_envelope=oob,
@@ -325,9 +311,10 @@ class Sim:
         """Advance every copy by dt under physical controls τ (N, D, B) m/s^2 (within ±τ_max);
         returns the new state and its derived quantities (computed once for both).
 
-        The double integrator's exact zero-order-hold solution:
-            v(t+h) = v + h τ + ∫ω,  p(t+h) = p + h v + h²/2 τ + ∫(h - s) ω(t + s) ds
-        with the integrals from the Gauss-Legendre quadrature of the disturbance terms.
+        The disturbance integrals ∫ω and ∫(h - s) ω(t + s) ds come from the Gauss-Legendre
+        quadrature of the disturbance terms; the plant kind (:mod:`uuv_marl.core.plants`)
+        turns them and τ into the new state (the double integrator exactly, by zero-order
+        hold).
         """
         xp, dt = self.xp, self.dt
         nodes: list[Any] = [0.0, 0.0, 0.0]
@@ -338,12 +325,7 @@ class Sim:
             nodes = [a + v for a, v in zip(nodes, vals, strict=True)]
             dist.append(new)
         dv, dp = quadrature(nodes, dt)
-        nu, oob = state.nu, state.out_of_envelope
-        if self.nonlinear:
-            p, v, nu, oob = self._nonlinear_step(state, tau, dv / dt)
-        else:
-            p = state.p + dt * state.v + (0.5 * dt * dt) * tau + dp
-            v = state.v + dt * tau + dv
+        p, v, nu, oob = self.plant.step(xp, state, tau, dv, dp)
         steps = state.steps + 1
         new = state._replace(p=p, v=v, tau=tau, v_prev=state.v, steps=steps,
                              t=xp.astype(steps, self.dtype) * dt,  # no drift from additions
@@ -352,29 +334,6 @@ class Sim:
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
-
-    def _nonlinear_start(self, p0: Any, v0: Any) -> tuple[Any, Any]:
-        from uuv_marl import nonlinear
-        eta, eta_dot = np.moveaxis(p0, -1, 1), np.moveaxis(v0, -1, 1)  # (N, B, D)
-        nu = np.moveaxis(nonlinear.earth_to_body(eta, eta_dot), 1, -1)
-        return nu, ~nonlinear.pitch_ok(eta, self.cfg.plant.max_pitch)
-
-    def _nonlinear_step(self, state: State, tau: Any, omega_mean: Any) -> tuple[Any, ...]:
-        """The 5-DOF plant under the feedback-linearizing layer, RK4, τ held over dt (numpy)."""
-        from uuv_marl import nonlinear
-        plant = self.cfg.plant
-        last = lambda x: np.moveaxis(x, -1, 1)  # noqa: E731 - (N, D, B) -> (N, B, D)
-        back = lambda x: np.ascontiguousarray(np.moveaxis(x, 1, -1))  # noqa: E731
-        a = last(tau)
-        omega_bar = self.mass_diag * np.broadcast_to(last(omega_mean), a.shape)
-        eta, nu = nonlinear.rk4_step_linearized(
-            last(state.p), last(state.nu), a, self.nominal, self.vehicle, self.dt,
-            plant.substeps, omega_bar=omega_bar, nu_c_earth=self.current,
-            nu_c_hat=self.current if plant.current_known else None,
-            tau_max=self.vehicle.tau_max if plant.thruster_limits else None)
-        v = nonlinear.body_to_earth(eta, nu)
-        oob = ~nonlinear.pitch_ok(eta, plant.max_pitch)
-        return back(eta), back(v), back(nu), oob
 
     # ------------------------------------------------------------------ derived
     def _pairs(self, p: Any) -> tuple[Any, Any]:
@@ -530,7 +489,7 @@ class Sim:
     def can_terminate(self) -> bool:
         """Whether :meth:`terminated` can ever be true (the nonlinear plant's envelope, or
         ``terminate_on_collision``)."""
-        return self.nonlinear or bool(self.cfg.terminate_on_collision)
+        return self.plant.can_terminate or bool(self.cfg.terminate_on_collision)
 
     def terminated(self, state: State) -> Any:
         """(B,) bool: a vehicle left the pitch envelope, or (terminate_on_collision) a contact."""
