@@ -1,12 +1,16 @@
 #!/usr/bin/env python
-"""Learning curves of residual runs: held-out mean formation error vs timesteps (PNG).
+"""Learning curves of residual runs, and optionally the held-out comparison, in one PNG.
 
 Reads RUN_DIR/eval.csv (written by scripts/train_residual.py at every evaluation) and
 RUN_DIR/baseline.json (the baseline on the same held-out copies) of each run, and draws one
-line per run plus the baseline level and the -30 % target.
+line per run plus the baseline level and the -30 % target. With ``--eval`` (JSON files of
+scripts/eval_residual.py, one per held-out set) two more panels compare the law and each
+model on those sets: mean formation error (mean ± std over episodes) and collision events per
+1,000 episodes — the results on one page.
 
 Example:
     python scripts/plot_learning_curves.py runs/residual_ppo/seed* \\
+        --eval runs/residual_ppo/eval.json runs/residual_ppo/eval256.json \\
         --out runs/residual_ppo/curves.png
 """
 
@@ -18,6 +22,7 @@ import io
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -64,15 +69,71 @@ def read_run(run: Path) -> tuple[list[float], list[float], list[float], float | 
             [_float(r.get("collision_events"), where, "collision_events") for r in rows], base)
 
 
+def read_eval(path: Path) -> tuple[str, dict[str, dict[str, dict[str, float]]]]:
+    """(label, {policy: {score: {mean, std, n}}}) of an eval_residual JSON: the baseline
+    once, then each model by its run folder's name."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        out: dict[str, dict[str, dict[str, float]]] = {}
+        for model, both in data.items():
+            if model == "non_finite":  # strict_json's list of null (inf) entries
+                continue
+            for who, summary in (("law", both["baseline"]), (Path(model).parent.name,
+                                                              both["residual"])):
+                out.setdefault(who, {k: {"mean": summary[k]["mean"], "std": summary[k]["std"],
+                                         "n": len(summary[k]["values"])}
+                                     for k in ("mean_formation_error", "collision_events")})
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
+        raise ConfigError(str(path), "<unreadable>",
+                          f"a --json file of scripts/eval_residual.py ({err})") from None
+    if not out:
+        raise ConfigError(str(path), "{}", "at least one evaluated model")
+    n = next(iter(out.values()))["mean_formation_error"]["n"]
+    return f"{n} held-out episodes", out
+
+
+def comparison(ax_err: Any, ax_col: Any, evals: list[tuple[str, dict]]) -> None:
+    """Grouped bars: one group per held-out set, one bar per policy (the law first)."""
+    policies = list(dict.fromkeys(p for _, e in evals for p in e))
+    width = 0.8 / len(policies)
+    for j, who in enumerate(policies):
+        xs = [i + (j - (len(policies) - 1) / 2) * width for i in range(len(evals))]
+        err = [e.get(who, {}).get("mean_formation_error", {}) for _, e in evals]
+        col = [e.get(who, {}).get("collision_events", {}) for _, e in evals]
+        color = "k" if who == "law" else None
+        ax_err.bar(xs, [x.get("mean", float("nan")) for x in err], width,
+                   yerr=[x.get("std", 0.0) for x in err], capsize=2, label=who, color=color,
+                   alpha=0.6 if who == "law" else 0.9)
+        ax_col.bar(xs, [1000 * x.get("mean", float("nan")) for x in col], width, color=color,
+                   alpha=0.6 if who == "law" else 0.9)
+    for ax in (ax_err, ax_col):
+        ax.set_xticks(range(len(evals)), [label for label, _ in evals], fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+    ax_err.set_ylabel("mean formation error [m]")
+    ax_err.set_title("held-out comparison", fontsize=9)
+    ax_err.legend(fontsize=7)
+    ax_col.set_ylabel("collision events\nper 1,000 episodes")
+
+
 def run(argv: list[str] | None = None) -> int:
     p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("runs", nargs="+", type=Path, help="run folders with eval.csv")
     p.add_argument("--out", type=Path, required=True, help="PNG path")
+    p.add_argument("--eval", type=Path, nargs="+", default=[], metavar="JSON",
+                   help="eval_residual.py --json files: add the held-out comparison panels")
     args = p.parse_args(argv)
     check_output_file(args.out, "--out")
-    runs = [read_run(r) for r in args.runs]  # every run is read before anything is drawn
-    fig, (ax, axc) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
-                                  gridspec_kw={"height_ratios": [3, 1]})
+    runs = [read_run(r) for r in args.runs]  # every input is read before anything is drawn
+    evals = [read_eval(path) for path in args.eval]
+    if evals:
+        fig = plt.figure(figsize=(12, 6))
+        grid = fig.add_gridspec(2, 2, height_ratios=[3, 1], width_ratios=[3, 2])
+        ax = fig.add_subplot(grid[0, 0])
+        axc = fig.add_subplot(grid[1, 0], sharex=ax)
+        comparison(fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1]), evals)
+    else:
+        fig, (ax, axc) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
+                                      gridspec_kw={"height_ratios": [3, 1]})
     base = None
     for run_dir, (steps, err, coll, b) in zip(args.runs, runs, strict=True):
         base = b if b is not None else base
@@ -82,7 +143,8 @@ def run(argv: list[str] | None = None) -> int:
         ax.axhline(base, color="k", ls="--", label=f"baseline (paper's law) {base:.3f} m")
         ax.axhline(0.7 * base, color="g", ls=":", label="target: -30 %")
     ax.set_ylabel("mean formation error [m]\n(IAE / duration, held-out)")
-    axc.set_ylabel("collision events")
+    axc.set_ylabel("collision events\n(held-out, per eval)")
+    ax.set_title("learning curves (held-out episodes during training)", fontsize=9)
     axc.set_xlabel("timesteps (sub-env decisions)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

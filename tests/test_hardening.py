@@ -550,6 +550,21 @@ def test_eval_residual_and_plot_bad_input(tmp_path: Path, capsys: pytest.Capture
     _one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path / "c.png")],
                     "mean_formation_error")
     _one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path)], "--out")
+    # the results page: the comparison panels from eval_residual's JSON
+    (tmp_path / "run" / "eval.csv").write_text("timesteps,mean_formation_error,collision_events"
+                                               "\n1,0.9,0\n2,0.5,1\n")
+    score = {"mean": 0.5, "std": 0.1, "values": [0.4, 0.6]}
+    both = {"baseline": {"mean_formation_error": score, "collision_events": score},
+            "residual": {"mean_formation_error": score, "collision_events": score}}
+    good = tmp_path / "eval.json"
+    good.write_text(json.dumps({"run/model.zip": both, "non_finite": []}))
+    out = tmp_path / "page.png"
+    assert plot([str(tmp_path / "run"), "--eval", str(good), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"run/model.zip": {"baseline": {}}}))
+    _one_line_error(capsys, plot, [str(tmp_path / "run"), "--eval", str(bad), "--out",
+                                   str(tmp_path / "x.png")], "bad.json")
 
 
 def test_train_rllib_options_are_validated_at_parse_time(capsys: pytest.CaptureFixture) -> None:
