@@ -109,7 +109,7 @@ class ClosedLoop:
                 b = self.batch
                 return (backend.shard_copies(state, b), backend.shard_copies(obs, b),
                         backend.shard_copies(cstates, b, 0), backend.shard_copies(fresh, b))
-            return state, obs, cstates, fresh
+            return backend.commit(xp, (state, obs, cstates, fresh), self.sim.device)
 
     def score(self, seed: SeedLike, scorer: Scorer, progress: Any = None
               ) -> list[dict[str, np.ndarray]]:
@@ -125,8 +125,9 @@ class ClosedLoop:
             der = self.sim.derive(state)
             acc = scorer.init(Sample(der.e_p, der.e_v, der.e_p, der.e_p, der.e_p, der.dist,
                                      der.contact))
-            carry = (state, der, cstates, acc)
-            stale = xp.zeros((b,), dtype=xp.bool, device=self.sim.device)
+            carry, stale = backend.commit(xp, ((state, der, cstates, acc),
+                                               xp.zeros((b,), dtype=xp.bool,
+                                                        device=self.sim.device)))
             for k in range(scorer.n_samples):
                 carry = sample[k < scorer.n_samples - 1](carry, fresh if k == 0 else stale)
                 if progress is not None:

@@ -78,7 +78,7 @@ class _Compiled:
                  layout: str, compile: bool, shard: bool) -> None:
         self.xp = xp = bk.namespace(backend)
         self.backend, self.layout, self.num_envs = backend, layout, num_envs
-        self._place: Callable[[Any], Any] = lambda tree: tree
+        self._place: Callable[[Any], Any] = lambda tree: bk.commit(xp, tree, device)
         if shard:
             bk.shard_copies((), num_envs)  # refuse a batch the devices do not divide, now
             self._place = lambda tree: bk.shard_copies(tree, num_envs)

@@ -145,6 +145,18 @@ def while_loop(xp: Any, cond: Callable[[Any], Any], body: Callable[[Any], Any], 
     return val
 
 
+def commit(xp: Any, tree: Any, device: Any = None) -> Any:
+    """JAX: put every array of ``tree`` on ``device`` (default: the first device), committed,
+    as a jitted program's outputs are. A jitted step fed its own outputs then finds one
+    compiled program: arrays made from host data are uncommitted, and feeding both kinds
+    compiled the step twice (measured: the second call as slow as the first). Other
+    backends: ``tree`` unchanged."""
+    if not is_jax(xp):
+        return tree
+    import jax
+    return jax.device_put(tree, jax.devices()[0] if device is None else device)
+
+
 def shard_copies(tree: Any, batch: int, axis: int = -1) -> Any:
     """Spread the copies of every array in ``tree`` over all local JAX devices.
 
