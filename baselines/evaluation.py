@@ -20,8 +20,8 @@ import numpy as np
 from baselines.controllers import VARIANTS, FormationController, StackedPolicy
 from baselines.rollout import rollout
 from uuv_marl import metrics
-from uuv_marl.config import Config, load_config, to_dict
-from uuv_marl.errors import require
+from uuv_marl.config import Config, load_config, memory_limit, to_dict
+from uuv_marl.errors import ConfigError, require
 from uuv_marl.streaming import Scorer
 
 #: The variants the default evaluation runs, in table order.
@@ -124,6 +124,32 @@ def episode_seeds(settings: EvalSettings) -> list[int]:
     return [int(s) for s in state]
 
 
+#: the recorded series per copy and step: p, e_p, e_v, tau, omega, omega_hat (N, D) and
+#: leader_p (D,), held twice at the end (the lists and their stacked arrays)
+SERIES_COPIES = 2
+
+
+def series_bytes(cfg: Config, copies: int) -> int:
+    """Bytes the recorded rollout of :func:`evaluate` needs for ``copies`` copies."""
+    per_step = (6 * cfg.n_vehicles + 1) * cfg.n_dof * 8
+    return SERIES_COPIES * (cfg.max_cycles + 1) * copies * per_step
+
+
+def check_series_memory(cfg: Config, episodes: int, variants: int) -> None:
+    """ConfigError naming ``episodes`` when the recorded series of ``episodes`` × ``variants``
+    copies would not fit in :func:`uuv_marl.config.memory_limit` (the streamed evaluation,
+    :func:`evaluate_streamed`, needs no series)."""
+    need, limit = series_bytes(cfg, episodes * variants), memory_limit()
+    if need > limit:
+        most = int(limit // series_bytes(cfg, variants))
+        raise ConfigError("episodes", episodes,
+                          f"at most {most} for the recorded rollout of {variants} variants × "
+                          f"{cfg.max_cycles} steps (its series need about {need / 2**30:.3g} "
+                          f"GiB, the limit is {limit / 2**30:.3g} GiB); the streamed "
+                          "evaluation keeps no series (eval_baseline.py --backend numpy|jax|"
+                          "torch)")
+
+
 def evaluate(cfg: Config, variants: Sequence[str], settings: EvalSettings,
              progress: Any = None) -> tuple[dict[str, dict[str, np.ndarray]],
                                             dict[str, dict[str, np.ndarray]]]:
@@ -137,6 +163,7 @@ def evaluate(cfg: Config, variants: Sequence[str], settings: EvalSettings,
         require(v in VARIANTS, "variants", v, f"names from {sorted(VARIANTS)}")
     run_cfg = scenario(cfg, settings)
     e = settings.episodes
+    check_series_memory(run_cfg, e, len(variants))
     policies = [FormationController(run_cfg, v) for v in variants]
     stacked = StackedPolicy(policies)
     start = time.perf_counter()

@@ -31,9 +31,11 @@ from baselines.evaluation import (
     DEFAULT_VARIANTS,
     EvalSettings,
     aggregate,
+    check_series_memory,
     evaluate,
     evaluate_streamed,
     format_table,
+    scenario,
 )
 from uuv_marl.config import check_memory, load_config, to_dict
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
@@ -121,8 +123,13 @@ def run(argv: list[str] | None = None) -> int:
     if args.after >= duration:
         raise ConfigError("--after", args.after, f"a time before the end of the episode, "
                           f"{duration:g} s (max_cycles x dt)")
-    if args.backend is None:  # all variants run as one recorded batch
-        check_memory(cfg, args.episodes * len(args.variants))
+    check_memory(cfg, args.episodes * len(args.variants))  # all variants run as one batch
+    if args.backend is None:
+        try:
+            check_series_memory(scenario(cfg, EvalSettings(episodes=args.episodes)),
+                                args.episodes, len(args.variants))
+        except ConfigError as err:
+            raise ConfigError("--episodes", err.value, err.allowed) from None
     settings = EvalSettings(episodes=args.episodes, seed=args.seed, init_noise=args.init_noise,
                             current_sigma=args.current_sigma, band=args.band, after=args.after)
     with tqdm(total=cfg.max_cycles + 1, desc="rollouts", unit="step", disable=None,

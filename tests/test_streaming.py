@@ -131,3 +131,19 @@ def test_streamed_float32_close() -> None:
     for key in ("iae_formation", "final_formation_error", "min_distance", "control_effort"):
         np.testing.assert_allclose(got["smdo_apf"][key], ref["smdo_apf"][key], rtol=1e-3,
                                    err_msg=key)
+
+
+def test_recorded_evaluation_refuses_series_that_do_not_fit(monkeypatch):
+    """The recorded rollout keeps T × B × N × D series; past the memory limit it refuses,
+    naming episodes and the streamed path, before allocating anything."""
+    from uuv_marl.config import MEMORY_ENV
+
+    monkeypatch.setenv(MEMORY_ENV, "0.01")  # 10 MiB: 2 variants × 64 episodes need ~730 MiB
+    cfg = load_config("paper_3d")
+    with pytest.raises(ConfigError) as err:
+        evaluate(cfg, ["smdo_apf", "apf"], EvalSettings(episodes=64))
+    assert err.value.field == "episodes" and "--backend" in err.value.allowed
+    # the streamed evaluation needs no series: the same request runs (shortened here)
+    got, _ = evaluate_streamed(load_config("paper_3d", max_cycles=20), ["smdo_apf", "apf"],
+                               EvalSettings(episodes=64, after=0.1), traces=False)
+    assert got["apf"]["iae_formation"].shape == (64,)
