@@ -8,7 +8,8 @@ Measures, on this machine, N = 4 vehicles, 3-D (paper_3d), pre-drawn random acti
   3. the core on every backend at B in --backend-batches: JAX (jit) and torch, float32 and
      float64, the public (B, N, ·) layout and the batch-last one an on-device learner reads,
      JAX sharded over one device per core; compile/warm-up time of the first call;
-  4. closed loops: the core with the paper's controller (smdo_apf) in one compiled program;
+  4. closed loops: the core with the paper's controller (smdo_apf) in one compiled program,
+     on the paper scenario and on the randomized one of eval_baseline.py --episodes;
   5. peak memory of the numpy vector env, scaling with N, the default paper evaluation,
      SB3 PPO training throughput;
   6. optionally (--legacy PATH) the vector env of an older checkout, same timing code.
@@ -242,19 +243,28 @@ def bench_backend(name: str, batch: int, dtype: str, layout: str, quick: bool, r
 
 
 def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: int,
-                      scan: bool = False) -> dict[str, Any]:
-    """The core + smdo_apf in one program (baselines.compiled.ClosedLoop)."""
+                      scan: bool = False, randomized: bool = False) -> dict[str, Any]:
+    """The core + smdo_apf in one program (baselines.compiled.ClosedLoop); ``randomized``:
+    the scenario of ``eval_baseline.py --episodes`` (start noise and an extra per-vehicle
+    Gauss-Markov current: four counter-based normals per channel and step)."""
     from baselines.compiled import ClosedLoop
+    from baselines.evaluation import EvalSettings, scenario
     from uuv_marl.config import load_config
 
-    loop = ClosedLoop(load_config("paper_3d", max_cycles=10**9), "smdo_apf", batch, name,
-                      dtype)
+    cfg = load_config("paper_3d", max_cycles=10**9)
+    if randomized:
+        cfg = scenario(cfg, EvalSettings(episodes=2))
+    loop = ClosedLoop(cfg, "smdo_apf", batch, name, dtype)
     carry = [loop.reset(0)]
     sync = _sync_for(name) if name != "numpy" else (lambda _: None)
     t0 = time.perf_counter()
     carry[0] = loop.step(carry[0])
     sync(carry[0])
     first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    carry[0] = loop.step(carry[0])  # a second compilation would show here
+    sync(carry[0])
+    second = time.perf_counter() - t0
     if scan:
         steps = steps_for(batch, quick)
         t0 = time.perf_counter()
@@ -267,13 +277,14 @@ def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: i
             carry[0] = loop.run(carry[0], steps, scan=True)
             sync(carry[0])
             runs.append((time.perf_counter() - t0) / steps)
-        return {**rate(batch, statistics.median(runs)), "first_call_s": first}
+        return {**rate(batch, statistics.median(runs)), "first_call_s": first,
+                "second_call_s": second}
 
     def step() -> None:
         carry[0] = loop.step(carry[0])
 
     sec = timed(step, steps_for(batch, quick), repeats, lambda: sync(carry[0]))
-    return {**rate(batch, sec), "first_call_s": first}
+    return {**rate(batch, sec), "first_call_s": first, "second_call_s": second}
 
 
 def _importable(name: str) -> bool:
@@ -326,17 +337,22 @@ def closed_loop_rows(args: Any) -> list[dict[str, Any]]:
     names = ["numpy"] + [n for n in ("jax", "torch") if _importable(n)]
     print("\nClosed loop: core + smdo_apf in one program (baselines.compiled), agent-steps/s")
     rows = []
+    cases = (("float64", False, False), ("float32", False, False), ("float32", True, False),
+             ("float32", False, True))
     for b in args.backend_batches:
         for name in names:
-            for dtype, scan in (("float64", False), ("float32", False), ("float32", True)):
+            for dtype, scan, randomized in cases:
                 if name != "jax" and scan:
                     continue
                 r = isolated("bench_closed_loop", name=name, batch=b, dtype=dtype,
-                             quick=args.quick, repeats=args.repeats, scan=scan)
-                rows.append({"batch": b, "backend": name, "dtype": dtype, "scan": scan, **r})
-                print(f"  {b:>6} {name:>6} {dtype:>8} {'lax.scan' if scan else 'step':>8} "
+                             quick=args.quick, repeats=args.repeats, scan=scan,
+                             randomized=randomized)
+                rows.append({"batch": b, "backend": name, "dtype": dtype, "scan": scan,
+                             "randomized": randomized, **r})
+                kind = "lax.scan" if scan else "step, randomized" if randomized else "step"
+                print(f"  {b:>6} {name:>6} {dtype:>8} {kind:>16} "
                       f"{fmt(r['agent_steps_per_s']):>10}   first call "
-                      f"{r['first_call_s']:.2f}s", flush=True)
+                      f"{r['first_call_s']:.2f}s, second {r['second_call_s']:.3f}s", flush=True)
     return rows
 
 

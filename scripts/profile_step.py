@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Where a step's time goes: the parts of Fleet.step / observe / reward_terms, timed alone.
 
-Usage: python scripts/profile_step.py [--batch 8192] [--steps 50]
+Usage: python scripts/profile_step.py [--config paper_3d] [--batch 8192] [--steps 50]
 Prints ms per call of each part and its share of the vector env's step (see BENCHMARKS.md).
 """
 
@@ -26,10 +26,11 @@ def per_call(fn, steps: int) -> float:
 
 def run(argv: list[str] | None = None) -> int:
     p = ScriptParser(description=__doc__)
+    p.add_argument("--config", default="paper_3d", help="bundled config name or YAML path")
     p.add_argument("--batch", type=int_option(1, 2**22), default=8192)
     p.add_argument("--steps", type=int_option(1, 10**6), default=50)
     args = p.parse_args(argv)
-    vec = FormationVectorEnv("paper_3d", num_envs=args.batch, max_cycles=10**9)
+    vec = FormationVectorEnv(args.config, num_envs=args.batch, max_cycles=10**9)
     vec.reset(seed=0)
     f = vec.fleet
     act = np.random.default_rng(0).uniform(-1, 1, vec.action_space.shape)
@@ -42,7 +43,7 @@ def run(argv: list[str] | None = None) -> int:
         "reward and info terms": f.reward_terms,
         "action checks": lambda: f.check_action(act),
     }
-    print(f"B = {args.batch}: vector env step {total:.3f} ms")
+    print(f"{args.config}, B = {args.batch}: vector env step {total:.3f} ms")
     for name, fn in parts.items():
         ms = per_call(fn, args.steps)
         print(f"  {name:58s} {ms:8.3f} ms  {100 * ms / total:5.1f} %")
