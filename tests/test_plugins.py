@@ -260,3 +260,33 @@ def test_plant_registration_refuses_non_plants():
     with pytest.raises(TypeError, match="subclass of uuv_marl.core.plants.Plant"):
         from uuv_marl.plugins import register_plant
         register_plant(LAG.ThrusterLagPlant, int)
+
+
+# ------------------------------------------------------------------ graph / offset presets
+def test_graph_and_offset_presets_are_plug_ins():
+    from uuv_marl.formation import build
+    from uuv_marl.plugins import register_graph, register_offsets
+
+    def wheel(n, radius, seed):  # a hub (vehicle 0) linked to a ring of the others
+        a = np.zeros((n, n))
+        a[0, 1:] = 1.0
+        ring = np.arange(1, n)
+        a[ring, np.roll(ring, 1)] = 1.0
+        return np.maximum(a, a.T)
+
+    register_graph("wheel", wheel)
+    register_offsets("column", lambda n: np.stack([-np.arange(n, dtype=float), np.zeros(n)], 1))
+    cfg = load_config("formation_2d", n_vehicles=5,
+                      graph={"adjacency": "wheel", "leader_access": "first"},
+                      formation={"offsets": "column", "scale": 2.0})
+    f = build(cfg)
+    np.testing.assert_array_equal(f.adjacency, wheel(5, 0.0, 0))
+    np.testing.assert_array_equal(f.offsets[:, 0], -2.0 * np.arange(5))
+    register_graph("one_way", lambda n, radius, seed: np.triu(np.ones((n, n)), 1))
+    with pytest.raises(ConfigError, match="symmetric"):  # a preset is checked like a matrix
+        load_config("formation_2d", graph={"adjacency": "one_way"})
+    with pytest.raises(ValueError, match="already registered"):
+        register_graph("ring", wheel)
+    with pytest.raises(ConfigError) as err:
+        load_config("formation_2d", formation={"offsets": "spiral"})
+    assert err.value.field == "formation.offsets" and "column" in err.value.allowed

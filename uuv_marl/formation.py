@@ -2,12 +2,16 @@
 
 The checks here are the paper's Assumption 3 (at least one vehicle informed of the leader, the
 undirected graph connected) plus the shape rules (A square, symmetric, 0/1, zero diagonal; one
-offset per vehicle). Every failure raises ConfigError naming the field.
+offset per vehicle). Every failure raises ConfigError naming the field. Graph and offset
+presets are registries (:data:`GRAPHS`, :data:`OFFSETS`; ``uuv_marl.plugins.register_graph``
+/ ``register_offsets`` add one): a preset is a function, and its result is checked like an
+explicit matrix.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -22,9 +26,9 @@ PAPER_ADJACENCY = np.array(
     [[0, 0, 1, 1], [0, 0, 0, 1], [1, 0, 0, 1], [1, 1, 1, 0]], dtype=np.float64
 )
 PAPER_LEADER_ACCESS = np.array([0, 0, 1, 1], dtype=np.float64)
-GRAPH_PRESETS = ("paper", "ring", "complete", "star", "line", "random_geometric")
+GRAPH_PRESETS = ("paper", "ring", "complete", "star", "line", "random_geometric")  # built in
 ACCESS_PRESETS = ("paper", "first", "all")
-OFFSET_PRESETS = ("square", "diamond", "line", "wedge", "ring")
+OFFSET_PRESETS = ("square", "diamond", "line", "wedge", "ring")  # built in
 
 
 @dataclass(frozen=True)
@@ -59,67 +63,121 @@ def is_connected(adjacency: np.ndarray) -> bool:
     return bool(seen.all())
 
 
-def graph_preset(name: str, n: int, radius: float = 0.6, seed: int = 0) -> np.ndarray:
-    """Adjacency (n, n) of a named graph."""
+# ------------------------------------------------------------------ graph presets
+def _paper_graph(n: int, radius: float, seed: int) -> np.ndarray:
+    require(n == 4, "graph.adjacency", "paper", f"the paper graph has 4 vehicles, not {n}")
+    return PAPER_ADJACENCY.copy()
+
+
+def _complete(n: int, radius: float, seed: int) -> np.ndarray:
+    return 1.0 - np.eye(n)
+
+
+def _chain(n: int, closed: bool) -> np.ndarray:
     a = np.zeros((n, n))
     idx = np.arange(n)
-    if name == "paper":
-        require(n == 4, "graph.adjacency", "paper", f"the paper graph has 4 vehicles, not {n}")
-        return PAPER_ADJACENCY.copy()
-    if name == "complete":
-        return 1.0 - np.eye(n)
-    if name in ("ring", "line"):
-        if n > 1:
-            a[idx[:-1], idx[1:]] = 1.0
-            if name == "ring" and n > 2:
-                a[n - 1, 0] = 1.0
-        return np.maximum(a, a.T)
-    if name == "star":
-        a[0, 1:] = 1.0
-        return np.maximum(a, a.T)
-    if name == "random_geometric":
-        require(radius > 0, "graph.radius", radius, "> 0 (unit-square distance)")
-        # Below half the connectivity threshold sqrt(ln n / (π n)) of random geometric graphs a
-        # connected draw is hopeless for large n: refuse now instead of 1000 slow redraws.
-        threshold = math.sqrt(math.log(n) / (math.pi * n)) if n > 1 else 0.0
-        require(n < 8 or radius >= 0.5 * threshold, "graph.radius", radius,
-                f"a radius >= {0.5 * threshold:.3g} for {n} random points (half the "
-                f"connectivity threshold sqrt(ln N / (pi N)) = {threshold:.3g})")
-        rng = np.random.default_rng(seed)
-        for _ in range(1000):
-            q = rng.uniform(size=(n, 2))
-            dist = np.linalg.norm(q[:, None] - q[None], axis=-1)
-            a = ((dist <= radius) & ~np.eye(n, dtype=bool)).astype(np.float64)
-            if is_connected(a):
-                return a
-        raise ConfigError("graph.radius", radius,
-                          f"a radius large enough to connect {n} random points (1000 draws failed)")
-    raise ConfigError("graph.adjacency", name, f"an (N, N) 0/1 list or one of {GRAPH_PRESETS}")
+    if n > 1:
+        a[idx[:-1], idx[1:]] = 1.0
+        if closed and n > 2:
+            a[n - 1, 0] = 1.0
+    return np.maximum(a, a.T)
+
+
+def _star(n: int, radius: float, seed: int) -> np.ndarray:
+    a = np.zeros((n, n))
+    a[0, 1:] = 1.0
+    return np.maximum(a, a.T)
+
+
+def _random_geometric(n: int, radius: float, seed: int) -> np.ndarray:
+    require(radius > 0, "graph.radius", radius, "> 0 (unit-square distance)")
+    # Below half the connectivity threshold sqrt(ln n / (π n)) of random geometric graphs a
+    # connected draw is hopeless for large n: refuse now instead of 1000 slow redraws.
+    threshold = math.sqrt(math.log(n) / (math.pi * n)) if n > 1 else 0.0
+    require(n < 8 or radius >= 0.5 * threshold, "graph.radius", radius,
+            f"a radius >= {0.5 * threshold:.3g} for {n} random points (half the "
+            f"connectivity threshold sqrt(ln N / (pi N)) = {threshold:.3g})")
+    rng = np.random.default_rng(seed)
+    for _ in range(1000):
+        q = rng.uniform(size=(n, 2))
+        dist = np.linalg.norm(q[:, None] - q[None], axis=-1)
+        a = ((dist <= radius) & ~np.eye(n, dtype=bool)).astype(np.float64)
+        if is_connected(a):
+            return a
+    raise ConfigError("graph.radius", radius,
+                      f"a radius large enough to connect {n} random points (1000 draws failed)")
+
+
+#: graph preset name -> ``(n, radius, seed) -> (n, n)`` 0/1 symmetric adjacency; a preset
+#: validates its own arguments (ConfigError naming graph.*); :func:`build` checks the result
+GRAPHS: dict[str, Callable[[int, float, int], np.ndarray]] = {
+    "paper": _paper_graph,
+    "ring": lambda n, radius, seed: _chain(n, closed=True),
+    "complete": _complete,
+    "star": _star,
+    "line": lambda n, radius, seed: _chain(n, closed=False),
+    "random_geometric": _random_geometric,
+}
+
+
+def graph_preset(name: str, n: int, radius: float = 0.6, seed: int = 0) -> np.ndarray:
+    """Adjacency (n, n) of a named graph (:data:`GRAPHS`)."""
+    if name not in GRAPHS:
+        raise ConfigError("graph.adjacency", name,
+                          f"an (N, N) 0/1 list or one of {sorted(GRAPHS)}")
+    return np.asarray(GRAPHS[name](n, radius, seed), dtype=np.float64)
+
+
+# ------------------------------------------------------------------ offset presets
+def _ring(n: int) -> np.ndarray:
+    if n == 1:
+        return np.zeros((1, 2))
+    ang = 2 * np.pi * np.arange(n) / n
+    return np.stack([np.cos(ang), np.sin(ang)], axis=1)
+
+
+def _line(n: int) -> np.ndarray:
+    k = np.arange(n, dtype=np.float64)
+    return np.stack([np.zeros(n), k - (n - 1) / 2], axis=1)
+
+
+def _wedge(n: int) -> np.ndarray:  # a V behind the leader: vehicle 0 at the tip
+    k = np.arange(n, dtype=np.float64)
+    rank = np.ceil(k / 2)
+    side = np.where(k % 2 == 1, 1.0, -1.0)
+    return np.stack([-rank, side * rank], axis=1)
+
+
+def _grid(n: int, rotate: bool) -> np.ndarray:
+    k = np.arange(n, dtype=np.float64)
+    cols = int(np.ceil(np.sqrt(n)))
+    grid = np.stack([k % cols, k // cols], axis=1)
+    grid = grid - grid.mean(axis=0)
+    if rotate:
+        c = s = np.sqrt(0.5)
+        grid = grid @ np.array([[c, s], [-s, c]])
+    return grid
+
+
+#: offset preset name -> ``n -> (n, 2)`` unit-scale horizontal offsets centred on the leader
+OFFSETS: dict[str, Callable[[int], np.ndarray]] = {
+    "square": lambda n: _grid(n, rotate=False),
+    "diamond": lambda n: _grid(n, rotate=True),
+    "line": _line,
+    "wedge": _wedge,
+    "ring": _ring,
+}
 
 
 def offset_preset(name: str, n: int) -> np.ndarray:
-    """Unit-scale horizontal offsets (n, 2) of a named shape, centred on the leader."""
-    k = np.arange(n, dtype=np.float64)
-    if name == "ring":
-        if n == 1:
-            return np.zeros((1, 2))
-        ang = 2 * np.pi * k / n
-        return np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    if name == "line":
-        return np.stack([np.zeros(n), k - (n - 1) / 2], axis=1)
-    if name == "wedge":  # a V behind the leader: vehicle 0 at the tip
-        rank = np.ceil(k / 2)
-        side = np.where(k % 2 == 1, 1.0, -1.0)
-        return np.stack([-rank, side * rank], axis=1)
-    if name in ("square", "diamond"):
-        cols = int(np.ceil(np.sqrt(n)))
-        grid = np.stack([k % cols, k // cols], axis=1)
-        grid = grid - grid.mean(axis=0)
-        if name == "diamond":
-            c = s = np.sqrt(0.5)
-            grid = grid @ np.array([[c, s], [-s, c]])
-        return grid
-    raise ConfigError("formation.offsets", name, f"an explicit list or one of {OFFSET_PRESETS}")
+    """Unit-scale horizontal offsets (n, 2) of a named shape (:data:`OFFSETS`)."""
+    if name not in OFFSETS:
+        raise ConfigError("formation.offsets", name,
+                          f"an explicit list or one of {sorted(OFFSETS)}")
+    out = np.asarray(OFFSETS[name](n), dtype=np.float64)
+    require(out.shape == (n, 2) and bool(np.isfinite(out).all()), "formation.offsets", name,
+            f"a preset that gives ({n}, 2) finite offsets (got shape {out.shape})")
+    return out
 
 
 def _matrix(value: object, field: str, rows: int, cols: tuple[int, ...]) -> np.ndarray:
@@ -135,16 +193,18 @@ def build(cfg: Config) -> Formation:
     """Resolve and validate graph, leader access and offsets for ``cfg``."""
     n, d, s = cfg.n_vehicles, cfg.n_dof, cfg.n_spatial
     g = cfg.graph
-    if isinstance(g.adjacency, str):
-        adj = graph_preset(g.adjacency, n, g.radius, g.seed)
+    if isinstance(g.adjacency, str):  # a preset's result is checked like a given matrix
+        adj = _matrix(graph_preset(g.adjacency, n, g.radius, g.seed), "graph.adjacency", n,
+                      (n,))
     else:
         adj = _matrix(g.adjacency, "graph.adjacency", n, (n,))
-        require(bool(np.isin(adj, (0.0, 1.0)).all()), "graph.adjacency", g.adjacency,
-                "entries a_ij in {0, 1}")
-        require(bool((np.diag(adj) == 0).all()), "graph.adjacency", g.adjacency,
-                "a zero diagonal (a_ii = 0)")
-        require(bool((adj == adj.T).all()), "graph.adjacency", g.adjacency,
-                "a symmetric matrix (undirected graph, a_ij = a_ji)")
+    shown = g.adjacency if not isinstance(g.adjacency, str) else to_list(adj)
+    require(bool(np.isin(adj, (0.0, 1.0)).all()), "graph.adjacency", shown,
+            "entries a_ij in {0, 1}")
+    require(bool((np.diag(adj) == 0).all()), "graph.adjacency", shown,
+            "a zero diagonal (a_ii = 0)")
+    require(bool((adj == adj.T).all()), "graph.adjacency", shown,
+            "a symmetric matrix (undirected graph, a_ij = a_ji)")
     require(is_connected(adj), "graph.adjacency", to_list(adj),
             "a connected graph (Assumption 3)")
 

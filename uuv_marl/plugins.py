@@ -26,7 +26,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from uuv_marl import config
+from uuv_marl import config, formation
 from uuv_marl.core import disturbances, leaders, plants
 
 Range = tuple[float, float, str, bool]  # low, high, unit, low end open
@@ -93,6 +93,29 @@ def register_plant(config_cls: type, plant_cls: type,
                         "uuv_marl.core.plants.Plant")
     return _register("plant", config_cls, config.PLANT_KINDS, plants.PLANTS, plant_cls,
                      ranges or {})
+
+
+def _preset(kind: str, name: str, fn: Callable[..., Any], table: dict[str, Any]) -> str:
+    if not (isinstance(name, str) and name.isidentifier()):
+        raise ValueError(f"name: got {name!r}; allowed: a Python identifier")
+    if not callable(fn):
+        raise TypeError(f"fn: got {fn!r}; allowed: a function")
+    if table.get(name, fn) is not fn:
+        raise ValueError(f"{kind} preset {name!r} is already registered")
+    table[name] = fn
+    return name
+
+
+def register_graph(name: str, fn: Callable[[int, float, int], Any]) -> str:
+    """Register a graph preset ``graph.adjacency: <name>``: ``fn(n, radius, seed)`` returns
+    the (n, n) 0/1 adjacency (checked: symmetric, zero diagonal, connected)."""
+    return _preset("graph", name, fn, formation.GRAPHS)
+
+
+def register_offsets(name: str, fn: Callable[[int], Any]) -> str:
+    """Register an offset preset ``formation.offsets: <name>``: ``fn(n)`` returns (n, 2)
+    unit-scale horizontal offsets (multiplied by ``formation.scale``)."""
+    return _preset("offsets", name, fn, formation.OFFSETS)
 
 
 def load_plugin(spec: str) -> ModuleType:
