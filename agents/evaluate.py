@@ -116,7 +116,7 @@ def differences(summary: dict[str, dict[str, dict]]) -> str:
     for key in res:
         if key not in base or key == "wall_time":
             continue
-        b, r = base[key]["mean"], res[key]["mean"]
+        b, r = (d[key].get("mean", d[key].get("value")) for d in (base, res))
         rel = f"{100 * (r - b) / abs(b):+.1f}%" if np.isfinite(b) and b != 0 else "—"
         lines.append(f"  {key:24s} baseline {b:10.4f}  residual {r:10.4f}  "
                      f"diff {r - b:+10.4f}  ({rel})")

@@ -43,6 +43,13 @@ COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("terminated", "ended", "", "{:.2f}"),
     ("wall_time", "wall", "s", "{:.2f}"),
 )
+#: (key, header, unit, format) of the fleet-level safety figures (metrics.safety_summary),
+#: printed after COLUMNS; each is stored as {"value": x} (one number over the episodes)
+SAFETY_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
+    ("safety_rate", "safe", "", "{:.3f}"),
+    ("events_per_1000", "events/1k", "", "{:.1f}"),
+    ("min_distance_p5", "d_min p5", "m", "{:.3f}"),
+)
 
 
 @dataclass(frozen=True)
@@ -225,7 +232,9 @@ def evaluate_streamed(cfg: Config, variants: Sequence[str], settings: EvalSettin
 
 
 def aggregate(scores: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, dict]]:
-    """Mean, std and the per-copy values of every score (NaN where a score is absent)."""
+    """Mean, std and the per-copy values of every score (NaN where a score is absent), and
+    the fleet-level safety figures (:func:`uuv_marl.metrics.safety_summary`) as
+    ``{"value": x}``."""
     out: dict[str, dict[str, dict]] = {}
     for variant, s in scores.items():
         out[variant] = {}
@@ -237,12 +246,15 @@ def aggregate(scores: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, d
                 std = float(vals.std())
             out[variant][key] = {"mean": float(vals.mean()), "std": std,
                                  "values": vals.tolist()}
+        if "collision_events" in s and "min_distance" in s:
+            safety = metrics.safety_summary(s["collision_events"], s["min_distance"])
+            out[variant].update({k: {"value": v} for k, v in safety.items()})
     return out
 
 
 def format_table(summary: dict[str, dict[str, dict]]) -> str:
     """A fixed-width text table: one row per variant, mean (± std with several episodes)."""
-    header = ["variant"] + [f"{h} [{u}]" if u else h for _, h, u, _ in COLUMNS]
+    header = ["variant"] + [f"{h} [{u}]" if u else h for _, h, u, _ in COLUMNS + SAFETY_COLUMNS]
     rows = []
     for variant, s in summary.items():
         row = [variant]
@@ -255,6 +267,8 @@ def format_table(summary: dict[str, dict[str, dict]]) -> str:
             if n > 1 and key != "wall_time" and np.isfinite(sd):
                 cell += " ± " + fmt.format(sd)
             row.append(cell)
+        row += [fmt.format(s[key]["value"]) if key in s else "—"
+                for key, _, _, fmt in SAFETY_COLUMNS]
         rows.append(row)
     widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
     line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))

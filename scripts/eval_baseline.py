@@ -40,6 +40,7 @@ from baselines.evaluation import (
 from uuv_marl.config import check_memory, load_config, to_dict
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir, csv_value, strict_json
+from uuv_marl.metrics import SAFETY_KEYS
 from uuv_marl.plugins import load_plugin
 
 
@@ -92,7 +93,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def write_results(out: Path, summary: dict, meta: dict) -> None:
-    """results.json (everything, strict JSON) and results.csv (means and stds), atomically.
+    """results.json (everything, strict JSON) and results.csv (means and stds, then the
+    fleet-level safety figures), atomically.
 
     A non-finite score (a settling time of "never" is inf) is null in results.json, with its
     path and meaning under ``non_finite``; results.csv spells it inf / -inf / nan, the tokens
@@ -102,11 +104,13 @@ def write_results(out: Path, summary: dict, meta: dict) -> None:
                                                         indent=2))
     buf = io.StringIO()
     writer = csv.writer(buf)
-    writer.writerow(["variant"] + [f"{k}_{stat}" for k, *_ in COLUMNS for stat in ("mean", "std")])
+    writer.writerow(["variant"] + [f"{k}_{stat}" for k, *_ in COLUMNS for stat in ("mean", "std")]
+                    + list(SAFETY_KEYS))
     for variant, s in summary.items():
         row = [variant]
         for key, *_ in COLUMNS:
             row += [csv_value(s[key]["mean"]), csv_value(s[key]["std"])] if key in s else ["", ""]
+        row += [csv_value(s[key]["value"]) if key in s else "" for key in SAFETY_KEYS]
         writer.writerow(row)
     atomic_write_text(out / "results.csv", buf.getvalue())
 

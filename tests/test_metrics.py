@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from uuv_marl import metrics as m
+from uuv_marl.errors import ConfigError
 
 DT = 0.01
 
@@ -349,3 +350,33 @@ def test_shape_error_names_shapes() -> None:
     with pytest.raises(ValueError) as info:
         m.collision_events(np.zeros((3, 3), bool), np.zeros((4, 4), bool))
     assert "(3, 3)" in str(info.value) and "(4, 4)" in str(info.value)
+
+
+def test_safety_summary_closed_forms() -> None:
+    from uuv_marl.metrics import safety_summary
+
+    events = np.array([0, 0, 2, 0, 1, 0, 0, 0, 0, 0])
+    dmin = np.linspace(0.1, 1.0, 10)
+    got = safety_summary(events, dmin)
+    assert got["safety_rate"] == 0.8  # 8 of 10 episodes without an event
+    assert got["events_per_1000"] == 300.0  # 3 events in 10 episodes
+    np.testing.assert_allclose(got["min_distance_p50"], 0.55)  # the median of 0.1 .. 1.0
+    np.testing.assert_allclose(got["min_distance_p5"], 0.1 + 0.05 * 9 * 0.1)  # interpolated
+    assert got["min_distance_p1"] <= got["min_distance_p5"] <= got["min_distance_p50"]
+    with pytest.raises(ConfigError, match="collision_events"):
+        safety_summary(events, dmin[:3])
+
+
+def test_evaluation_tables_carry_the_safety_figures() -> None:
+    from baselines.evaluation import EvalSettings, aggregate, evaluate, format_table
+    from uuv_marl.config import load_config
+
+    cfg = load_config("paper_3d", max_cycles=1500)  # without the APF the fleet collides
+    scores, _ = evaluate(cfg, ["smdo_apf", "smdo"], EvalSettings(episodes=4, seed=0, after=1.0))
+    summary = aggregate(scores)
+    for v, s in summary.items():
+        events = scores[v]["collision_events"]
+        assert s["safety_rate"]["value"] == float((events == 0).mean())
+        assert s["events_per_1000"]["value"] == 1000 * float(events.mean())
+    assert summary["smdo"]["safety_rate"]["value"] < summary["smdo_apf"]["safety_rate"]["value"]
+    assert "events/1k" in format_table(summary)

@@ -419,6 +419,38 @@ def estimation_error(
     return np.sqrt(sq.mean(axis=(0, -1)))
 
 
+# --------------------------------------------------------------------------- safe-RL figures
+#: the fleet-level safety figures of :func:`safety_summary`, in table order
+SAFETY_KEYS: tuple[str, ...] = ("safety_rate", "events_per_1000", "min_distance_p1",
+                                "min_distance_p5", "min_distance_p50")
+
+
+def safety_summary(collision_events: ArrayLike, min_distance: ArrayLike) -> dict[str, float]:
+    """Safe-RL figures of E episodes from their per-episode scores (:func:`summarize`).
+
+    Args:
+        collision_events: (E,) pairs entering contact in each episode.
+        min_distance: (E,) each episode's smallest pair distance, m.
+
+    Returns:
+        ``safety_rate`` the fraction of episodes without a collision event; ``events_per_1000``
+        collision events per 1,000 episodes; ``min_distance_p1`` / ``_p5`` / ``_p50`` the
+        1st, 5th and 50th percentiles over episodes of the smallest pair distance (m, linear
+        interpolation between order statistics, numpy's default; with E < 100 the p1 is the
+        interpolated minimum region, say so when quoting it).
+    """
+    events = np.asarray(collision_events, dtype=np.float64).reshape(-1)
+    dmin = np.asarray(min_distance, dtype=np.float64).reshape(-1)
+    if events.size == 0 or events.shape != dmin.shape:
+        raise ConfigError("collision_events / min_distance shapes", (events.shape, dmin.shape),
+                          "two non-empty (E,) arrays of the same episodes")
+    p1, p5, p50 = np.percentile(dmin, [1.0, 5.0, 50.0])
+    return {"safety_rate": float((events == 0).mean()),
+            "events_per_1000": float(1000.0 * events.mean()),
+            "min_distance_p1": float(p1), "min_distance_p5": float(p5),
+            "min_distance_p50": float(p50)}
+
+
 # --------------------------------------------------------------------------- rollout summary
 
 #: The keys :func:`summarize` accepts in its ``series`` dict, with their layouts.
