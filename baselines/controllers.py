@@ -225,9 +225,7 @@ def controller_params(cfg: Config, variant: str = "smdo_apf",
     require(variant in VARIANTS, "variant", variant, f"one of {sorted(VARIANTS)}")
     cc = controller_config(cfg)
     observer, use_apf = VARIANTS[variant]
-    k = cfg.observation.max_neighbors
-    layout = layout or ObsLayout(cfg.n_dof, cfg.n_spatial,
-                                 max(cfg.n_vehicles - 1, 0) if k is None else k)
+    layout = layout or ObsLayout.of(cfg)
     tau_max = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64), (cfg.n_dof,))
     return ControllerParams(
         variant=variant, layout=layout,

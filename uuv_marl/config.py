@@ -239,12 +239,16 @@ class ObservationConfig:
     ``max_neighbors``: number of neighbour slots K (None: N - 1). With K < N - 1 the slots hold
     the linked vehicles first, then the nearest. Quantities are clipped to the Box bounds
     (``position_bound`` m for positions and position errors, ``velocity_bound`` m/s for
-    velocities), which act as the sensor range.
+    velocities), which act as the sensor range. ``relative_velocity``: each neighbour slot
+    also carries v_i − v_j (spatial) of a vehicle within the safety radius r_s, what a
+    safety filter needs (an observation change, off by default so that the default layout
+    and the models trained on it stay valid: ``ObsLayout.rel_velocity``).
     """
 
     max_neighbors: Union[None, int] = None
     position_bound: float = 1000.0
     velocity_bound: float = 100.0
+    relative_velocity: bool = False
 
 
 # --------------------------------------------------------------------------------------------

@@ -17,6 +17,9 @@ Vehicle i observes only what it may know (D degrees of freedom, S spatial dims, 
       rel_vel_error        D             (e_vi - e_vj) if a_ij = 1 else 0 (m/s)
       near                 1             1 if ‖d_ij‖ <= r_s else 0
       rel_position         S             d_ij = p_i - p_j (spatial) if near else 0 (m)
+      rel_velocity         S or 0        v_i - v_j (spatial) if near else 0 (m/s); only with
+                                         observation.relative_velocity: true (size 0
+                                         otherwise, so the default layout is unchanged)
     =====================  ==========  =================================================
 
 Slots: with K = N - 1 slot k of vehicle i holds the k-th other vehicle in index order. With a
@@ -37,8 +40,9 @@ import numpy as np
 
 
 class Field(NamedTuple):
-    """One observation field: its name, size (``"D"``, ``"S"`` or ``"1"``) and the name of its
-    bound (a key of the mapping :meth:`ObsLayout.bounds` builds; flags are in [0, 1])."""
+    """One observation field: its name, size (``"D"``, ``"S"``, ``"1"``, or ``"V"``: S when
+    the layout observes relative velocities, else 0) and the name of its bound (a key of the
+    mapping :meth:`ObsLayout.bounds` builds; flags are in [0, 1])."""
 
     name: str
     size: str
@@ -59,6 +63,7 @@ SLOT = (
     Field("rel_vel_error", "D", "rel_velocity"),
     Field("near", "1", "flag"),
     Field("rel_position", "S", "safety_radius"),
+    Field("rel_velocity", "V", "rel_velocity"),
 )
 
 
@@ -77,6 +82,7 @@ class ObsParts(NamedTuple):
     rel_vel_error: Any
     near: Any
     rel_position: Any
+    rel_velocity: Any
 
 
 assert ObsParts._fields == tuple(f.name for f in HEAD + SLOT)  # one table, one order
@@ -84,14 +90,24 @@ assert ObsParts._fields == tuple(f.name for f in HEAD + SLOT)  # one table, one 
 
 @dataclass(frozen=True)
 class ObsLayout:
-    """Sizes and offsets of the observation vector (see the module docstring)."""
+    """Sizes and offsets of the observation vector (see the module docstring).
+    ``rel_velocity``: the slots carry the relative velocity of the vehicles within r_s."""
 
     n_dof: int
     n_spatial: int
     n_slots: int
+    rel_velocity: bool = False
+
+    @classmethod
+    def of(cls, cfg: Any) -> ObsLayout:
+        """The layout of a scenario config (its ``observation`` section)."""
+        k = cfg.observation.max_neighbors
+        return cls(cfg.n_dof, cfg.n_spatial, max(cfg.n_vehicles - 1, 0) if k is None else k,
+                   bool(cfg.observation.relative_velocity))
 
     def size_of(self, field: Field) -> int:
-        return {"D": self.n_dof, "S": self.n_spatial, "1": 1}[field.size]
+        v = self.n_spatial if self.rel_velocity else 0
+        return {"D": self.n_dof, "S": self.n_spatial, "1": 1, "V": v}[field.size]
 
     def offsets(self, fields: tuple[Field, ...]) -> list[tuple[Field, int, int]]:
         """(field, start, stop) of each field within its part (head or one slot)."""
@@ -125,7 +141,8 @@ class ObsLayout:
         d, s, k = self.n_dof, self.n_spatial, self.n_slots
         if obs.shape[-1] != self.size:
             raise ValueError(f"obs: last axis has {obs.shape[-1]} entries; this layout "
-                             f"expects {self.size} (D={d}, S={s}, K={k})")
+                             f"expects {self.size} (D={d}, S={s}, K={k}, relative velocity "
+                             f"{'on' if self.rel_velocity else 'off'})")
         slots = obs[..., self.head_size:].reshape(tuple(obs.shape[:-1]) + (k, self.slot_size))
         head = [obs[..., a:b] for _, a, b in self.offsets(HEAD)]
         slot = [slots[..., a] if f.size == "1" else slots[..., a:b]

@@ -140,8 +140,7 @@ class Sim:
                              f"{backend.name_of(xp)!r}; allowed: this plant runs on "
                              f"{list(self.plant.backends)}")
         n, d = self.n, self.d
-        k = cfg.observation.max_neighbors
-        self.layout = ObsLayout(d, self.s, max(n - 1, 0) if k is None else k)
+        self.layout = ObsLayout.of(cfg)
         self.tau_max_np = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64), (d,)).copy()
         others = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.int64)
         self.others_np = others.reshape(n, max(n - 1, 0))
@@ -436,6 +435,9 @@ class Sim:
             "rel_vel_error": (e_v[:, None] - gather(e_v)) * link,
             "near": near,
             "rel_position": gather_pair(xp.reshape(der.rel, (n * n, self.s, b))) * near,
+            "rel_velocity": ((e_v[:, None, :self.s] - gather(e_v[:, :self.s])) * near
+                             if self.layout.rel_velocity else
+                             xp.zeros((n, k, 0, b), dtype=self.dtype, device=self.device)),
         }
 
     # ------------------------------------------------------------------ reward
