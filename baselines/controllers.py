@@ -46,6 +46,7 @@ from typing import Any, Union, cast
 import array_api_compat
 import numpy as np
 
+from baselines import safety
 from baselines.law import APF, Gains, avoidance, check_apf, consensus, feedforward, normalize
 from baselines.observers import (
     STATE_CLASSES,
@@ -59,7 +60,8 @@ from baselines.observers import (
     register_jax_pytrees,
     restart,
 )
-from uuv_marl.config import Config, from_mapping
+from baselines.safety import SafetyParams, safety_params
+from uuv_marl.config import Config, from_mapping, strict_params
 from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.obs import ObsLayout
@@ -127,27 +129,21 @@ class ControllerConfig:
 
     ``feedforward``: add θ_i g_l (the leader's acceleration, known to informed vehicles) to the
     law — an option beyond the paper, off in the paper configs (docs/PAPER.md §4).
-    ``observers``: the sections of the registered observers (``smdo``, ``ndo``, ``sto``, …),
-    each a mapping of that observer's parameters.
+    ``safety``: the safety filter's settings (:class:`baselines.safety.SafetyParams`), used
+    by the ``<variant>+cbf`` variants. ``observers``: the sections of the registered
+    observers (``smdo``, ``ndo``, ``sto``, …), each a mapping of that observer's parameters.
     """
 
     gains: Gains = field(default_factory=Gains)
     apf: APF = field(default_factory=APF)
     feedforward: bool = False
+    safety: Mapping[str, Any] = field(default_factory=dict)
     observers: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def observer(self, name: str) -> Any:
         """The validated parameters of observer ``name`` (ConfigError names a bad field)."""
-        cls = OBSERVERS[name]
-        given = dict(self.observers.get(name, {}))
-        allowed = [f.name for f in dataclasses.fields(cls) if f.init]
-        for key in given:
-            require(key in allowed, f"controller.{name}.{key}", given[key],
-                    f"a known key: one of {allowed}")
-        try:
-            return cls(**given)
-        except ConfigError as err:
-            raise ConfigError(f"controller.{name}.{err.field}", err.value, err.allowed) from None
+        return strict_params(OBSERVERS[name], dict(self.observers.get(name, {})),
+                             f"controller.{name}")
 
 
 def controller_config(cfg: Config) -> ControllerConfig:
@@ -169,7 +165,24 @@ def controller_config(cfg: Config) -> ControllerConfig:
         raise ConfigError(f"controller.apf.{err.field}", err.value, err.allowed) from None
     for name in OBSERVERS:
         cc.observer(name)
+    safety_params(cc.safety)
     return cc
+
+
+#: the suffix that puts the safety filter (baselines.safety) after a variant's law
+FILTER_SUFFIX = "+cbf"
+
+
+def variant_names() -> list[str]:
+    """Every variant name: the registered ones, and each with the safety filter."""
+    return sorted(VARIANTS) + sorted(v + FILTER_SUFFIX for v in VARIANTS)
+
+
+def split_variant(variant: str) -> tuple[str, bool]:
+    """(law variant, filter on) of a variant name; ConfigError naming ``variant``."""
+    base = variant[:-len(FILTER_SUFFIX)] if variant.endswith(FILTER_SUFFIX) else variant
+    require(base in VARIANTS, "variant", variant, f"one of {variant_names()}")
+    return base, base != variant
 
 
 # ----------------------------------------------------------------------------- pure API
@@ -200,6 +213,8 @@ class ControllerParams:
         collision_radius, safety_radius: r_c, r_s (m).
         dt: control step (s).
         tau_max: (D,) saturation per channel (m/s^2).
+        safety: the safety filter's parameters (``<variant>+cbf``), None without it.
+        n_spatial: S, the channels the filter acts on.
     """
 
     variant: str
@@ -213,6 +228,8 @@ class ControllerParams:
     safety_radius: float
     dt: float
     tau_max: tuple[float, ...]
+    safety: SafetyParams | None = None
+    n_spatial: int = 3
 
 
 def controller_params(cfg: Config, variant: str = "smdo_apf",
@@ -222,17 +239,22 @@ def controller_params(cfg: Config, variant: str = "smdo_apf",
     ``layout`` defaults to the one ``Fleet(cfg)`` produces. Raises ConfigError naming a bad
     field (``variant`` or ``controller.<section>.<key>``).
     """
-    require(variant in VARIANTS, "variant", variant, f"one of {sorted(VARIANTS)}")
+    base, filtered = split_variant(variant)
     cc = controller_config(cfg)
-    observer, use_apf = VARIANTS[variant]
+    observer, use_apf = VARIANTS[base]
     layout = layout or ObsLayout.of(cfg)
+    if filtered and not layout.rel_velocity:
+        raise ConfigError("observation.relative_velocity", False,
+                          f"true for variant {variant!r}: the safety filter needs the relative "
+                          "velocities of the vehicles within r_s")
     tau_max = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64), (cfg.n_dof,))
     return ControllerParams(
         variant=variant, layout=layout,
         observer=None if observer is None else cc.observer(observer),
         use_apf=use_apf, feedforward=bool(cc.feedforward), gains=cc.gains, apf=cc.apf,
         collision_radius=float(cfg.collision_radius), safety_radius=float(cfg.safety_radius),
-        dt=float(cfg.dt), tau_max=tuple(float(x) for x in tau_max))
+        dt=float(cfg.dt), tau_max=tuple(float(x) for x in tau_max),
+        safety=safety_params(cc.safety) if filtered else None, n_spatial=cfg.n_spatial)
 
 
 def init_state(params: ControllerParams, obs: Array) -> ControllerState:
@@ -288,6 +310,9 @@ def command(params: ControllerParams, state: ControllerState, obs: Array,
                               params.safety_radius, params.layout.n_dof)
     if params.feedforward:
         tau = tau + feedforward(parts)
+    if params.safety is not None:  # within ±τ_max from here on
+        tau = safety.apply(params.safety, parts, tau, reported, params.collision_radius,
+                           params.tau_max, params.n_spatial).tau
     return state, tau, reported
 
 

@@ -17,7 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from baselines.controllers import VARIANTS, FormationController, StackedPolicy
+from baselines.controllers import (
+    FILTER_SUFFIX,
+    FormationController,
+    StackedPolicy,
+    variant_names,
+)
 from baselines.rollout import rollout
 from uuv_marl import metrics
 from uuv_marl.config import Config, load_config, memory_limit, to_dict
@@ -91,6 +96,15 @@ def scenario(cfg: Config, settings: EvalSettings) -> Config:
                       "per_vehicle": True})
     initial = dict(data["initial"], noise=max(cfg.initial.noise, settings.init_noise))
     return load_config(data, disturbance=terms, initial=initial)
+
+
+def observed_for(cfg: Config, variants: Sequence[str]) -> Config:
+    """``cfg`` with ``observation.relative_velocity`` on when a variant uses the safety filter
+    (an observation-only change: the other variants read the same fields and act the same)."""
+    if not any(v.endswith(FILTER_SUFFIX) for v in variants) or \
+            cfg.observation.relative_velocity:
+        return cfg
+    return load_config(cfg, observation={"relative_velocity": True})
 
 
 def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSettings,
@@ -167,8 +181,8 @@ def evaluate(cfg: Config, variants: Sequence[str], settings: EvalSettings,
     ``wall_time`` is the variant's own controller time plus its share of the fleet's.
     """
     for v in variants:
-        require(v in VARIANTS, "variants", v, f"names from {sorted(VARIANTS)}")
-    run_cfg = scenario(cfg, settings)
+        require(v in variant_names(), "variants", v, f"names from {variant_names()}")
+    run_cfg = observed_for(scenario(cfg, settings), variants)
     e = settings.episodes
     check_series_memory(run_cfg, e, len(variants))
     policies = [FormationController(run_cfg, v) for v in variants]
@@ -206,8 +220,8 @@ def evaluate_streamed(cfg: Config, variants: Sequence[str], settings: EvalSettin
     from baselines.compiled import ClosedLoop  # the backends load only when asked for
 
     for v in variants:
-        require(v in VARIANTS, "variants", v, f"names from {sorted(VARIANTS)}")
-    run_cfg = scenario(cfg, settings)
+        require(v in variant_names(), "variants", v, f"names from {variant_names()}")
+    run_cfg = observed_for(scenario(cfg, settings), variants)
     e = settings.episodes
     start = time.perf_counter()
     loop = ClosedLoop(run_cfg, list(variants), e * len(variants), backend, dtype)

@@ -25,7 +25,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from baselines import figures
-from baselines.controllers import VARIANTS
+from baselines.controllers import variant_names
 from baselines.evaluation import (
     COLUMNS,
     DEFAULT_VARIANTS,
@@ -56,8 +56,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "components, e.g. docs/examples/eso_observer.py); repeatable")
     p.add_argument("--config", default="paper_3d", help="bundled config name or YAML path")
     p.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS),
-                   choices=sorted(VARIANTS), metavar="VARIANT",
-                   help=f"variants to run (default: all). Choices: {sorted(VARIANTS)}")
+                   choices=variant_names(), metavar="VARIANT",
+                   help=f"variants to run (default: the six without the safety filter). "
+                        f"Choices: {variant_names()}")
     p.add_argument("--episodes", "--seeds", type=int_option(1, 10**6), default=1,
                    dest="episodes",
                    help="copies run as one batch; >1 randomizes initial state and currents")

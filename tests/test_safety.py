@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from uuv_marl import load_config
 from uuv_marl.fleet import Fleet
@@ -38,3 +39,115 @@ def test_relative_velocity_is_off_by_default():
     assert base.sim.layout.size == 71  # the layout the trained models read
     on = Fleet(load_config("paper_3d", observation={"relative_velocity": True}), 1)
     assert on.sim.layout.size == 71 + 3 * 3  # K = 3 slots × S = 3
+
+
+# ------------------------------------------------------------------ the filter
+def _parts(dp, dv, s=2):
+    """ObsParts of one vehicle (B = N = 1) with the given neighbour slots (K, S)."""
+    from uuv_marl.obs import ObsLayout
+
+    k = len(dp)
+    layout = ObsLayout(3, s, k, rel_velocity=True)
+    obs = np.zeros((1, 1, layout.size))
+    parts = layout.split(obs)
+    parts.near[...] = 1.0
+    parts.rel_position[...] = np.asarray(dp, dtype=float)
+    parts.rel_velocity[...] = np.asarray(dv, dtype=float)
+    return parts
+
+
+def test_filter_solves_the_qp():
+    """Against scipy's SLSQP on random feasible problems: same minimizer (the QP is strictly
+    convex), every constraint and the box satisfied."""
+    from scipy.optimize import minimize
+
+    from baselines.safety import SafetyParams, apply, constraints
+
+    rng = np.random.default_rng(0)
+    params = SafetyParams(iterations=200, margin=0.0)
+    tau_max = (4.0, 4.0, 1.0)
+    checked = 0
+    for _ in range(40):
+        dp = rng.uniform(-0.8, 0.8, (2, 2))
+        dp *= np.maximum(0.7 / np.linalg.norm(dp, axis=1, keepdims=True), 1.0)  # beyond D_s
+        dv = rng.uniform(-0.5, 0.5, (2, 2))
+        parts = _parts(dp, dv)
+        tau = rng.uniform(-6, 6, (1, 1, 3))
+        est = np.zeros((1, 1, 3))
+        out = apply(params, parts, tau, est, 0.3, tau_max, 2)
+        n, b = constraints(params, parts, est, 0.3, tau_max, 2)
+        n, b = n[0, 0], b[0, 0]
+        ref = np.clip(tau[0, 0, :2], -4, 4)
+        target = tau[0, 0, :2]
+        cons = [{"type": "ineq", "fun": lambda u, nk=n[k], bk=b[k]: nk @ u - bk}
+                for k in range(2)]
+        sol = minimize(lambda u, t=target: np.sum((u - t) ** 2), ref, method="SLSQP",
+                       bounds=[(-4, 4)] * 2, constraints=cons, options={"ftol": 1e-12})
+        if not sol.success or out.infeasible[0, 0]:
+            continue
+        u = out.tau[0, 0]
+        assert np.all(np.abs(u[:2]) <= 4 + 1e-9) and abs(u[2]) <= 1.0
+        assert np.all(n @ u[:2] >= b - 1e-6)
+        np.testing.assert_allclose(u[:2], sol.x, atol=1e-4)
+        checked += 1
+    assert checked >= 20
+
+
+def test_filter_leaves_a_safe_command_alone_and_brakes_when_infeasible():
+    from baselines.safety import SafetyParams, apply
+
+    params = SafetyParams()
+    far_apart = _parts([[0.78, 0.0]], [[0.5, 0.0]])  # separating: nothing to do
+    tau = np.array([[[1.0, -2.0, 0.3]]])
+    out = apply(params, far_apart, tau, np.zeros_like(tau), 0.3, (4.0, 4.0, 1.0), 2)
+    np.testing.assert_array_equal(out.tau, tau)
+    assert not out.changed.any() and not out.infeasible.any()
+    # closing at 5 m/s from 0.7 m with 4 m/s^2: no admissible control keeps h >= 0
+    closing = _parts([[0.7, 0.0]], [[-5.0, 0.0]])
+    out = apply(params, closing, tau, np.zeros_like(tau), 0.3, (4.0, 4.0, 1.0), 2)
+    assert out.infeasible.all()
+    np.testing.assert_array_equal(out.tau[0, 0, :2], [4.0, 0.0])  # full braking along n
+
+
+def test_filter_config_is_strict():
+    from baselines.controllers import controller_params
+    from uuv_marl.errors import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        controller_params(load_config("paper_3d", controller={"safety": {"gamma": -1.0}}),
+                          "smdo_apf")
+    assert err.value.field == "controller.safety.gamma"
+    with pytest.raises(ConfigError) as err:
+        controller_params(load_config("paper_3d"), "smdo+cbf")
+    assert err.value.field == "observation.relative_velocity"
+    with pytest.raises(ConfigError) as err:
+        controller_params(load_config("paper_3d"), "smdo+qp")
+    assert err.value.field == "variant"
+
+
+def test_filter_replaces_the_apf_on_the_paper_run():
+    """smdo (no APF) collides on the randomized paper run; smdo+cbf keeps every pair beyond
+    D_s = 2 r_c + buffer, with the same final formation error as the paper's smdo_apf."""
+    from baselines.evaluation import EvalSettings, evaluate
+
+    cfg = load_config("paper_3d", max_cycles=1500)
+    scores, _ = evaluate(cfg, ["smdo", "smdo+cbf", "smdo_apf"],
+                         EvalSettings(episodes=4, seed=0, after=1.0))
+    assert scores["smdo"]["collision_events"].sum() > 0
+    assert scores["smdo+cbf"]["collision_events"].sum() == 0
+    assert scores["smdo+cbf"]["min_distance"].min() >= 2 * cfg.collision_radius + 0.05 - 1e-3
+    np.testing.assert_allclose(scores["smdo+cbf"]["final_formation_error"],
+                               scores["smdo_apf"]["final_formation_error"], rtol=0.05)
+
+
+@pytest.mark.parametrize("backend", ["jax", "torch"])
+def test_filter_runs_on_every_backend(backend):
+    pytest.importorskip(backend)
+    from baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
+
+    cfg = load_config("paper_3d", max_cycles=300)
+    settings = EvalSettings(episodes=2, seed=0, after=1.0, init_noise=2.0)
+    ref, _ = evaluate(cfg, ["apf+cbf"], settings)  # no sign switching: smooth to compare
+    got, _ = evaluate_streamed(cfg, ["apf+cbf"], settings, backend=backend, traces=False)
+    for key in ("iae_formation", "min_distance", "control_effort"):
+        np.testing.assert_allclose(got["apf+cbf"][key], ref["apf+cbf"][key], rtol=1e-9)

@@ -460,6 +460,18 @@ def _tagged(value: Any, kinds: dict[str, type], path: str, default: str | None =
     return from_mapping(kinds[kind], {"kind": kind, **value}, path)
 
 
+def strict_params(cls: type, given: Mapping[str, Any], path: str) -> Any:
+    """``cls(**given)`` for a parameters dataclass that validates itself: an unknown key or
+    a ConfigError from ``cls`` is re-raised naming ``<path>.<field>``."""
+    allowed = [f.name for f in dataclasses.fields(cls) if f.init]
+    for key in given:
+        require(key in allowed, f"{path}.{key}", given[key], f"a known key: one of {allowed}")
+    try:
+        return cls(**given)
+    except ConfigError as err:
+        raise ConfigError(f"{path}.{err.field}", err.value, err.allowed) from None
+
+
 def from_mapping(cls: type, data: Any, path: str = "") -> Any:
     """Build dataclass ``cls`` from a mapping, rejecting unknown keys and wrong types.
 

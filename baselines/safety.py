@@ -1,0 +1,191 @@
+"""A decentralized safety filter for double-integrator fleets: control barrier functions.
+
+Between any batched policy and the thrusters, each vehicle i replaces its command u_ref by
+
+    u = argmin ‖u − u_ref‖²  s.t.  n_ijᵀ u ≥ b_ij for every vehicle j within r_s,  |u| ≤ τ_max
+
+(the spatial channels; the angle channels are only clipped). The constraint is the
+braking-distance barrier of Wang, Ames & Egerstedt, "Safety Barrier Certificates for
+Collisions-Free Multirobot Systems" (IEEE T-RO 2017) for double integrators with bounded
+acceleration, with their equal split of responsibility between the two vehicles of a pair.
+With d = ‖p_i − p_j‖, n = (p_i − p_j)/d, ḋ = nᵀ(v_i − v_j), the pair's braking authority
+a = 2 a_v and the safe distance D_s,
+
+    h = sqrt(2 a (d − D_s)) + ḋ
+
+is ≥ 0 exactly when the pair can still stop (closing at −ḋ, decelerating at a) before d
+reaches D_s. Asking ḣ ≥ −γ h gives, for the pair's accelerations α_i, α_j,
+
+    nᵀ(α_i − α_j) ≥ c = −γ h − a ḋ / sqrt(2 a (d − D_s)) − (‖v_i − v_j‖² − ḋ²) / d,
+
+and vehicle i takes half: nᵀ α_i ≥ c / 2 (vehicle j, whose n is −n, takes the other half).
+The disturbance is unknown: α_i = u_i + ω_i with ω_i = ω̂_i + e_i, ω̂_i the vehicle's own
+observer estimate, so vehicle i enforces nᵀ u_i ≥ c/2 − nᵀ ω̂_i + δ with a robustness margin
+δ ≥ |nᵀ e_i|. **Guarantee** (continuous time): if the estimation error along every pair's
+normal stays within δ, each pair enters the sensing range with h ≥ 0 and every vehicle's
+filter problem is feasible, then h ≥ 0 holds for all time, hence d ≥ D_s: no contact when
+D_s ≥ 2 r_c. Time is discrete here (zero-order hold over dt), which ``buffer`` (D_s − 2 r_c)
+absorbs; ``tests/test_safety.py`` and BENCHMARKS.md measure what happens when the bound is
+violated (δ smaller than the estimation error).
+
+Why this form: the double integrator is the plant the paper linearizes to, and the
+braking-distance barrier is the one whose zero level set is exactly "can still stop", with
+relative degree one in u (a barrier on d alone has relative degree two). The per-vehicle QP
+has a few half-space constraints (one per neighbour in range) and a box; it is solved by
+Dykstra's alternating projections (Boyle & Dykstra 1986) with a fixed number of iterations:
+each projection is closed form, the iterates converge to the exact QP solution when the set
+is non-empty, and a fixed count runs batched over (B, N) with no data-dependent branch (so
+it jits). When the constraints and the box cannot all hold (the residual violation after the
+iterations exceeds ``tolerance``), the vehicle brakes as hard as it can along its most
+violated constraint (u = τ_max ⊙ sign(n) on the spatial channels), and the step is counted
+as infeasible.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+from uuv_marl.config import strict_params
+from uuv_marl.core.backend import array_namespace
+from uuv_marl.errors import require
+from uuv_marl.obs import ObsParts
+
+Array = Any
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """The filter's settings (the ``controller.safety`` section of a config).
+
+    Attributes:
+        gamma: class-K gain γ of ḣ ≥ −γ h (1/s), > 0.
+        buffer: D_s − 2 r_c (m), ≥ 0: the safe distance beyond contact.
+        brake_fraction: a_v = brake_fraction · min_c τ_max,c, the braking authority each
+            vehicle reserves along any direction (in (0, 1]).
+        margin: δ (m/s^2), ≥ 0, the bound assumed on the disturbance-estimation error.
+        iterations: Dykstra iterations (≥ 1).
+        tolerance: constraint violation (m/s^2) above which a step counts as infeasible.
+    """
+
+    gamma: float = 5.0
+    buffer: float = 0.05
+    brake_fraction: float = 0.5
+    margin: float = 0.2
+    iterations: int = 30
+    tolerance: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("gamma", "buffer", "brake_fraction", "margin", "tolerance"):
+            value = getattr(self, name)
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
+                math.isfinite(value)
+            require(ok, name, value, "a finite number")
+        require(self.gamma > 0, "gamma", self.gamma, "> 0 (1/s)")
+        require(self.buffer >= 0, "buffer", self.buffer, ">= 0 (m)")
+        require(0 < self.brake_fraction <= 1, "brake_fraction", self.brake_fraction,
+                "a fraction in (0, 1]")
+        require(self.margin >= 0, "margin", self.margin, ">= 0 (m/s^2)")
+        require(self.tolerance > 0, "tolerance", self.tolerance, "> 0 (m/s^2)")
+        ok = isinstance(self.iterations, int) and not isinstance(self.iterations, bool)
+        require(ok and 1 <= self.iterations <= 1000, "iterations", self.iterations,
+                "an integer in [1, 1000]")
+
+
+def safety_params(section: Mapping[str, Any] | None) -> SafetyParams:
+    """Strict parse of ``controller.safety`` (ConfigError names ``controller.safety.<key>``)."""
+    return strict_params(SafetyParams, dict(section or {}), "controller.safety")
+
+
+class Filtered(NamedTuple):
+    """The filter's output: ``tau`` (B, N, D) within ±τ_max; ``changed`` (B, N) bool, the
+    vehicles whose (saturated) command it changed; ``delta`` (B, N) ‖u − clip(u_ref)‖
+    (m/s^2), the change beyond the saturation the plant applies anyway; ``infeasible``
+    (B, N) bool, the vehicles that fell back to maximum braking."""
+
+    tau: Array
+    changed: Array
+    delta: Array
+    infeasible: Array
+
+
+def constraints(params: SafetyParams, parts: ObsParts, estimate: Array, r_c: float,
+                tau_max: tuple[float, ...], n_spatial: int) -> tuple[Array, Array]:
+    """The half-spaces nᵀu ≥ b of every slot: normals (B, N, K, S) (zero for the slots
+    outside r_s) and bounds b (B, N, K) (−inf there)."""
+    xp = array_namespace(parts.rel_position)
+    dp, dv = parts.rel_position, parts.rel_velocity  # (B, N, K, S), zero outside r_s
+    near = parts.near > 0.5
+    a_v = params.brake_fraction * min(tau_max[:n_spatial])
+    a = 2.0 * a_v
+    d_s = 2.0 * r_c + params.buffer
+    d = xp.sqrt(xp.sum(dp * dp, axis=-1))
+    safe_d = xp.where(near, d, 1.0)  # no division by 0 in the unused slots
+    n = dp / safe_d[..., None]
+    ddot = xp.sum(n * dv, axis=-1)
+    room = xp.maximum(safe_d - d_s, 1e-6)  # inside D_s: the barrier's steepest side
+    root = xp.sqrt(2.0 * a * room)
+    h = root + ddot
+    c = (-params.gamma * h - a * ddot / root
+         - (xp.sum(dv * dv, axis=-1) - ddot * ddot) / safe_d)
+    w_hat = xp.sum(n * estimate[..., None, :n_spatial], axis=-1)
+    b = 0.5 * c - w_hat + params.margin
+    return xp.where(near[..., None], n, 0.0), xp.where(near, b, -math.inf)
+
+
+def project(u_ref: Array, normals: Array, bounds: Array, high: Array, iterations: int
+            ) -> Array:
+    """Dykstra's projection of u_ref (B, N, S) onto {nᵀu ≥ b for each of K} ∩ [−high, high]."""
+    xp = array_namespace(u_ref)
+    k = normals.shape[-2]
+    u = u_ref
+    inc = [xp.zeros_like(u) for _ in range(k + 1)]
+    for _ in range(iterations):
+        for s in range(k):
+            y = u + inc[s]
+            n, b = normals[..., s, :], bounds[..., s]
+            step = xp.maximum(b - xp.sum(n * y, axis=-1), 0.0)
+            new = y + step[..., None] * n  # ‖n‖ = 1 where the slot is active, 0 elsewhere
+            inc[s] = y - new
+            u = new
+        y = u + inc[k]
+        new = xp.clip(y, -high, high)
+        inc[k] = y - new
+        u = new
+    return u
+
+
+def _traced(xp: Any) -> bool:
+    """JAX (possibly under jit): no data-dependent Python branch."""
+    return "jax" in getattr(xp, "__name__", "")
+
+
+def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_c: float,
+          tau_max: tuple[float, ...], n_spatial: int) -> Filtered:
+    """Filter commanded controls ``tau`` (B, N, D) m/s^2 (see the module docstring)."""
+    xp = array_namespace(tau)
+    s = n_spatial
+    high = xp.asarray(list(tau_max), dtype=tau.dtype)
+    u_ref = xp.clip(tau, -high, high)
+    normals, bounds = constraints(params, parts, estimate, r_c, tau_max, s)
+    slack = bounds - xp.sum(normals * u_ref[..., None, :s], axis=-1)
+    if not _traced(xp) and not bool(xp.any(slack > 0)):  # clip(τ) already safe: the answer
+        zero = xp.zeros(u_ref.shape[:-1], dtype=tau.dtype)
+        return Filtered(u_ref, zero > 0, zero, zero > 0)
+    # the QP's target is the policy's command itself; when its clipped value is safe that is
+    # the answer (the box's projection, inside the constraints), else project τ onto both
+    u_s = project(tau[..., :s], normals, bounds, high[:s], params.iterations)
+    violation = xp.max(bounds - xp.sum(normals * u_s[..., None, :], axis=-1), axis=-1) \
+        if normals.shape[-2] else xp.zeros(u_s.shape[:-1], dtype=tau.dtype)
+    infeasible = violation > params.tolerance
+    worst = xp.argmax(bounds - xp.sum(normals * u_s[..., None, :], axis=-1), axis=-1) \
+        if normals.shape[-2] else None
+    if worst is not None:
+        n_worst = xp.take_along_axis(normals, worst[..., None, None], axis=-2)[..., 0, :]
+        brake = xp.sign(n_worst) * high[:s]
+        u_s = xp.where(infeasible[..., None], brake, u_s)
+    u = xp.concat([u_s, u_ref[..., s:]], axis=-1)
+    delta = xp.sqrt(xp.sum((u - u_ref) ** 2, axis=-1))
+    return Filtered(u, delta > 1e-9, delta, infeasible)
