@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from agents.config import TrainConfig
-from baselines.controllers import FormationController
+from baselines.controllers import FILTER_SUFFIX, FormationController
 from baselines.evaluation import EvalSettings, score_policy
-from uuv_marl.config import Config
+from uuv_marl.config import Config, load_config
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet
 from uuv_marl.residual import ResidualCore, ResidualPolicy
@@ -47,8 +47,11 @@ def check_spaces(model: Any, obs_space: Any, act_space: Any, source: str) -> Non
     check_space("action", model.action_space, act_space, source)
 
 
-def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config) -> ResidualPolicy:
-    """The trained residual on top of a fresh baseline controller, deterministic actions."""
+def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
+                    safety: bool = False) -> ResidualPolicy:
+    """The trained residual on top of a fresh baseline controller, deterministic actions;
+    ``safety``: the safety filter after the residual (``run_cfg`` then observes relative
+    velocities, stripped from what the learner sees: it was trained without them)."""
     d = run_cfg.n_dof
 
     def residual_fn(obs: np.ndarray) -> np.ndarray:
@@ -56,11 +59,19 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config) -> ResidualPo
         act, _ = model.predict(obs.reshape(b * n, -1), deterministic=True)
         return act.reshape(b, n, d)
 
-    fleet = Fleet(run_cfg, 1)
     r = cfg.residual
+    view, filt = None, None
+    if safety:
+        from baselines.safety import SafetyFilter
+        filt = SafetyFilter(run_cfg)
+        view = filt.layout.without_rel_velocity
+        learner_cfg = load_config(run_cfg, observation={"relative_velocity": False})
+    else:
+        learner_cfg = run_cfg
+    fleet = Fleet(learner_cfg, 1)
     return ResidualPolicy(FormationController(run_cfg, r.variant), residual_fn, r.alpha,
                           r.augment, r.action_repeat, fleet.obs_low, fleet.obs_high, d,
-                          run_cfg.observation.velocity_bound)
+                          run_cfg.observation.velocity_bound, learner_view=view, safety=filt)
 
 
 def learner_spaces(cfg: TrainConfig, run_cfg: Config) -> tuple[Any, Any]:
@@ -97,16 +108,40 @@ def load_model(path: str | Path, cfg: TrainConfig) -> Any:
     return model
 
 
-def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None
-            ) -> dict[str, dict[str, np.ndarray]]:
-    """Scores of the baseline and the residual on the same held-out copies."""
+def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
+            safety: bool = False) -> dict[str, dict[str, np.ndarray]]:
+    """Scores of the baseline and the residual on the same held-out copies; with
+    ``safety`` also of both behind the safety filter (``baseline+cbf``, ``residual+cbf``;
+    the residual's filter figures land in :data:`FILTER_STATS`)."""
     settings = settings or cfg.settings()
     run_cfg = cfg.run_scenario()
-    return {
+    out = {
         "baseline": score(run_cfg, FormationController(run_cfg, cfg.residual.variant),
                           settings),
         "residual": score(run_cfg, residual_policy(cfg, model, run_cfg), settings),
     }
+    if safety:
+        safe_cfg = load_config(run_cfg, observation={"relative_velocity": True})
+        out["baseline+cbf"] = score(safe_cfg, FormationController(
+            safe_cfg, cfg.residual.variant + FILTER_SUFFIX), settings)
+        policy = residual_policy(cfg, model, safe_cfg, safety=True)
+        out["residual+cbf"] = score(safe_cfg, policy, settings)
+        assert policy.safety is not None
+        FILTER_STATS.clear()
+        FILTER_STATS.update(filter_figures(policy.safety.stats))
+    return out
+
+
+#: the residual+cbf filter figures of the last :func:`compare` with ``safety`` (fleet-level)
+FILTER_STATS: dict[str, float] = {}
+
+
+def filter_figures(stats: dict[str, Any]) -> dict[str, float]:
+    """Intervention rate (fraction of vehicle-steps the filter changed beyond saturation),
+    mean ‖Δu‖ per vehicle-step (m/s^2) and infeasible vehicle-steps of a SafetyFilter."""
+    steps = max(int(stats["vehicle_steps"]), 1)
+    return {"filter_rate": stats["changed"] / steps, "filter_delta": stats["delta_sum"] / steps,
+            "infeasible_steps": float(stats["infeasible"])}
 
 
 def differences(summary: dict[str, dict[str, dict]]) -> str:

@@ -48,9 +48,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from uuv_marl.config import strict_params
 from uuv_marl.core.backend import array_namespace
-from uuv_marl.errors import require
+from uuv_marl.errors import ConfigError, require
 from uuv_marl.obs import ObsParts
 
 Array = Any
@@ -189,3 +191,37 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
     u = xp.concat([u_s, u_ref[..., s:]], axis=-1)
     delta = xp.sqrt(xp.sum((u - u_ref) ** 2, axis=-1))
     return Filtered(u, delta > 1e-9, delta, infeasible)
+
+
+class SafetyFilter:
+    """The filter behind a policy's normalized actions, numpy, batched (B, N, ·):
+    ``filter(obs, action, estimate) -> action``, with ``obs`` in the layout of ``cfg``
+    (which must observe relative velocities) and ``estimate`` the vehicles' disturbance
+    estimates (zeros without an observer). Counts what it did in ``stats``: vehicle-steps,
+    changed (beyond saturation), infeasible, and the summed ‖Δu‖ (m/s^2)."""
+
+    def __init__(self, cfg: Any, params: SafetyParams | None = None) -> None:
+        from uuv_marl.obs import ObsLayout
+
+        self.layout = ObsLayout.of(cfg)
+        if not self.layout.rel_velocity:
+            raise ConfigError("observation.relative_velocity", False,
+                              "true: the safety filter needs the relative velocities of the "
+                              "vehicles within r_s")
+        self.params = params or safety_params(cfg.controller.get("safety"))
+        self.r_c, self.n_spatial = float(cfg.collision_radius), cfg.n_spatial
+        self.tau_max = tuple(float(x) for x in np.broadcast_to(
+            np.asarray(cfg.tau_max, dtype=np.float64), (cfg.n_dof,)))
+        self.stats = {"vehicle_steps": 0, "changed": 0, "infeasible": 0, "delta_sum": 0.0}
+
+    def __call__(self, obs: Any, action: Any, estimate: Any) -> Any:
+        high = np.asarray(self.tau_max)
+        out = apply(self.params, self.layout.split(np.asarray(obs, dtype=np.float64)),
+                    np.asarray(action, dtype=np.float64) * high, np.asarray(estimate),
+                    self.r_c, self.tau_max, self.n_spatial)
+        st = self.stats
+        st["vehicle_steps"] += int(out.changed.size)
+        st["changed"] += int(out.changed.sum())
+        st["infeasible"] += int(out.infeasible.sum())
+        st["delta_sum"] += float(out.delta.sum())
+        return out.tau / high

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.config import load_train_config
-from agents.evaluate import compare, differences, load_model
+from agents.evaluate import FILTER_STATS, compare, differences, load_model
 from baselines.evaluation import aggregate, format_table
 from uuv_marl.errors import ConfigError, ScriptParser, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
@@ -38,6 +38,7 @@ class Args:
     episodes: int | None
     seed: int | None
     json: Path | None
+    safety_filter: bool = False
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -52,6 +53,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
     p.add_argument("--seed", type=int_option(0, 2**64 - 1), default=None,
                    help="held-out base seed (>= 0)")
     p.add_argument("--json", type=Path, default=None, help="also write the summary here")
+    p.add_argument("--safety-filter", action="store_true",
+                   help="also evaluate both behind the safety filter (baseline+cbf, "
+                        "residual+cbf; baselines/safety.py) on the same copies")
     return Args(**vars(p.parse_args(argv)))
 
 
@@ -66,8 +70,10 @@ def evaluate_one(path: Path, args: Args) -> dict:
         raise ConfigError("--episodes", settings.episodes, "at least 32 held-out copies")
     model = load_model(path, cfg)
     # ---- the two rollouts (same copies) and the table
-    scores = compare(cfg, model, settings)
+    scores = compare(cfg, model, settings, safety=args.safety_filter)
     summary = aggregate(scores)
+    if args.safety_filter:  # fleet-level figures of the residual's filter
+        summary["residual+cbf"].update({k: {"value": v} for k, v in FILTER_STATS.items()})
     for name, s in scores.items():
         m = s["mean_formation_error"]
         summary[name]["mean_formation_error"] = {"mean": float(m.mean()), "std": float(m.std()),
@@ -76,6 +82,9 @@ def evaluate_one(path: Path, args: Args) -> dict:
           f"{settings.seed}; residual alpha={cfg.residual.alpha}, k={cfg.residual.action_repeat}"
           f", variant {cfg.residual.variant}")
     print(format_table(summary))
+    if args.safety_filter:
+        print("residual+cbf filter: " + ", ".join(f"{k} {v:.4g}"
+                                                  for k, v in FILTER_STATS.items()))
     print("residual - baseline:")
     print(differences(summary))
     return summary

@@ -151,3 +151,20 @@ def test_filter_runs_on_every_backend(backend):
     got, _ = evaluate_streamed(cfg, ["apf+cbf"], settings, backend=backend, traces=False)
     for key in ("iae_formation", "min_distance", "control_effort"):
         np.testing.assert_allclose(got["apf+cbf"][key], ref["apf+cbf"][key], rtol=1e-9)
+
+
+def test_learner_view_strips_the_relative_velocities_exactly():
+    """A model trained on the default layout reads the same numbers from a fleet that
+    observes relative velocities for its filter."""
+    plain, rich = (Fleet(crowded(observation={"relative_velocity": rv}), 2)
+                   for rv in (False, True))
+    for f in (plain, rich):
+        f.reset(seed=4)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        a = rng.uniform(-0.1, 0.1, (2, 4, 3))
+        plain.step(a)
+        rich.step(a)
+        np.testing.assert_array_equal(rich.sim.layout.without_rel_velocity(rich.observe()),
+                                      plain.observe())
+

@@ -149,6 +149,17 @@ class ObsLayout:
                 for f, a, b in self.offsets(SLOT)]
         return ObsParts(*head, *slot)
 
+    def without_rel_velocity(self, obs: Any) -> Any:
+        """Observations (..., size) of this layout in the layout without the relative
+        velocities (the default one): what a model trained without them reads (numpy)."""
+        if not self.rel_velocity:
+            return obs
+        s, k = self.n_spatial, self.n_slots
+        lead = tuple(obs.shape[:-1])
+        slots = obs[..., self.head_size:].reshape(lead + (k, self.slot_size))[..., :-s]
+        return np.concatenate([obs[..., :self.head_size], slots.reshape(lead + (-1,))],
+                              axis=-1)
+
     def bounds(self, velocity_bound: float, position_bound: float, tau_max: np.ndarray,
                safety_radius: float, acceleration_bound: float) -> tuple[np.ndarray, np.ndarray]:
         """Finite (low, high) float32 vectors of the Box.

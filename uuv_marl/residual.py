@@ -138,15 +138,20 @@ class ResidualPolicy:
     policy ``residual_fn(learner_obs (B, N, obs_dim') float32) -> (B, N, D)`` is queried every
     ``action_repeat`` calls and held in between, exactly as in the wrappers. For rollouts of
     one episode per copy (``baselines.rollout``); ``estimate`` is the base controller's.
+    ``learner_view`` maps the observation to the one the learner was trained on (e.g.
+    ``ObsLayout.without_rel_velocity``); ``safety`` filters the applied action last.
     """
 
     def __init__(self, controller: Any, residual_fn: Any, alpha: float, augment: bool,
                  action_repeat: int, obs_low: np.ndarray, obs_high: np.ndarray, n_dof: int,
-                 estimate_bound: float) -> None:
+                 estimate_bound: float, learner_view: Any = None, safety: Any = None) -> None:
         _check_options(alpha, action_repeat)
         self.core = ResidualCore(controller, float(alpha), augment, obs_low, obs_high, n_dof,
                                  estimate_bound)
         self.residual_fn, self.action_repeat = residual_fn, int(action_repeat)
+        # learner_view: obs -> what the learner was trained on; safety: a filter
+        # (obs, action, estimate) -> action after the residual (baselines.safety.SafetyFilter)
+        self.learner_view, self.safety = learner_view, safety
         self._calls = 0
         self._residual: np.ndarray | None = None
         self.estimate: np.ndarray | None = None
@@ -161,11 +166,15 @@ class ResidualPolicy:
         self.core.advance(obs)
         self.estimate = self.core.estimate
         if self._calls % self.action_repeat == 0:
-            self._residual = np.asarray(self.residual_fn(self.core.learner_obs(obs)),
+            seen = obs if self.learner_view is None else self.learner_view(obs)
+            self._residual = np.asarray(self.residual_fn(self.core.learner_obs(seen)),
                                         dtype=np.float64)
         self._calls += 1
         assert self._residual is not None  # set at the first call (_calls == 0)
-        return self.core.applied(self._residual)
+        applied = self.core.applied(self._residual)
+        if self.safety is None:
+            return applied
+        return self.safety(obs, applied, self.core.estimate)
 
 
 def accumulate_infos(acc: dict[str, np.ndarray] | None, infos: Mapping[str, np.ndarray],
