@@ -51,7 +51,8 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
                     safety: bool = False) -> ResidualPolicy:
     """The trained residual on top of a fresh baseline controller, deterministic actions;
     ``safety``: the safety filter after the residual (``run_cfg`` then observes relative
-    velocities, stripped from what the learner sees: it was trained without them)."""
+    velocities, perhaps over a larger sensing radius; the learner sees the default
+    observation it was trained on)."""
     d = run_cfg.n_dof
 
     def residual_fn(obs: np.ndarray) -> np.ndarray:
@@ -64,8 +65,13 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
     if safety:
         from baselines.safety import SafetyFilter
         filt = SafetyFilter(run_cfg)
-        view = filt.layout.without_rel_velocity
-        learner_cfg = load_config(run_cfg, observation={"relative_velocity": False})
+        r_s = run_cfg.safety_radius
+
+        def view(obs: np.ndarray) -> np.ndarray:
+            return filt.layout.without_rel_velocity(obs, r_s)
+
+        learner_cfg = load_config(run_cfg, observation={"relative_velocity": False,
+                                                        "sensing_radius": None})
     else:
         learner_cfg = run_cfg
     fleet = Fleet(learner_cfg, 1)
@@ -109,10 +115,12 @@ def load_model(path: str | Path, cfg: TrainConfig) -> Any:
 
 
 def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
-            safety: bool = False) -> dict[str, dict[str, np.ndarray]]:
+            safety: bool = False, sensing_radius: float | None = None
+            ) -> dict[str, dict[str, np.ndarray]]:
     """Scores of the baseline and the residual on the same held-out copies; with
     ``safety`` also of both behind the safety filter (``baseline+cbf``, ``residual+cbf``;
-    the residual's filter figures land in :data:`FILTER_STATS`)."""
+    the residual's filter figures land in :data:`FILTER_STATS`), whose vehicles sense the
+    others within ``sensing_radius`` (m; None: r_s) for the filter."""
     settings = settings or cfg.settings()
     run_cfg = cfg.run_scenario()
     out = {
@@ -121,7 +129,8 @@ def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
         "residual": score(run_cfg, residual_policy(cfg, model, run_cfg), settings),
     }
     if safety:
-        safe_cfg = load_config(run_cfg, observation={"relative_velocity": True})
+        safe_cfg = load_config(run_cfg, observation={"relative_velocity": True,
+                                                     "sensing_radius": sensing_radius})
         out["baseline+cbf"] = score(safe_cfg, FormationController(
             safe_cfg, cfg.residual.variant + FILTER_SUFFIX), settings)
         policy = residual_policy(cfg, model, safe_cfg, safety=True)

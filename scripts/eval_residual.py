@@ -27,7 +27,7 @@ import numpy as np
 from agents.config import load_train_config
 from agents.evaluate import FILTER_STATS, compare, differences, load_model
 from baselines.evaluation import aggregate, format_table
-from uuv_marl.errors import ConfigError, ScriptParser, int_option, script_main
+from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
 
 
@@ -39,6 +39,7 @@ class Args:
     seed: int | None
     json: Path | None
     safety_filter: bool = False
+    sensing_radius: float | None = None
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -56,6 +57,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
     p.add_argument("--safety-filter", action="store_true",
                    help="also evaluate both behind the safety filter (baseline+cbf, "
                         "residual+cbf; baselines/safety.py) on the same copies")
+    p.add_argument("--sensing-radius", type=float_option(0.0, 1e4, low_open=True), default=None,
+                   help="with --safety-filter: the vehicles see each other within this radius "
+                        "(m, >= r_s; default r_s); the learner still sees its trained view")
     return Args(**vars(p.parse_args(argv)))
 
 
@@ -70,7 +74,8 @@ def evaluate_one(path: Path, args: Args) -> dict:
         raise ConfigError("--episodes", settings.episodes, "at least 32 held-out copies")
     model = load_model(path, cfg)
     # ---- the two rollouts (same copies) and the table
-    scores = compare(cfg, model, settings, safety=args.safety_filter)
+    scores = compare(cfg, model, settings, safety=args.safety_filter,
+                     sensing_radius=args.sensing_radius)
     summary = aggregate(scores)
     if args.safety_filter:  # fleet-level figures of the residual's filter
         summary["residual+cbf"].update({k: {"value": v} for k, v in FILTER_STATS.items()})

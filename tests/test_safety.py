@@ -155,16 +155,20 @@ def test_filter_runs_on_every_backend(backend):
 
 def test_learner_view_strips_the_relative_velocities_exactly():
     """A model trained on the default layout reads the same numbers from a fleet that
-    observes relative velocities for its filter."""
-    plain, rich = (Fleet(crowded(observation={"relative_velocity": rv}), 2)
-                   for rv in (False, True))
+    observes relative velocities over a larger sensing radius for its filter."""
+    plain = Fleet(crowded(), 2)
+    rich = Fleet(crowded(observation={"relative_velocity": True, "sensing_radius": 2.0}), 2)
     for f in (plain, rich):
         f.reset(seed=4)
     rng = np.random.default_rng(1)
+    farther = 0
     for _ in range(20):
         a = rng.uniform(-0.1, 0.1, (2, 4, 3))
         plain.step(a)
         rich.step(a)
-        np.testing.assert_array_equal(rich.sim.layout.without_rel_velocity(rich.observe()),
-                                      plain.observe())
+        view = rich.sim.layout.without_rel_velocity(rich.observe(np.float64), 0.8)
+        np.testing.assert_array_equal(view, plain.observe(np.float64))
+        farther += int(rich.sim.layout.split(rich.observe(np.float64)).near.sum()
+                       - plain.sim.layout.split(plain.observe(np.float64)).near.sum())
+    assert farther > 0  # the 2 m sensing radius saw vehicles the default 0.8 m did not
 

@@ -243,12 +243,20 @@ class ObservationConfig:
     also carries v_i − v_j (spatial) of a vehicle within the safety radius r_s, what a
     safety filter needs (an observation change, off by default so that the default layout
     and the models trained on it stay valid: ``ObsLayout.rel_velocity``).
+    ``sensing_radius`` (m, >= r_s; null: r_s): the range of the slots' ``near`` flag,
+    relative position and relative velocity. A safety filter needs to see a vehicle before
+    it is too close to stop (BENCHMARKS.md); the APF still acts within r_s only.
     """
 
     max_neighbors: Union[None, int] = None
     position_bound: float = 1000.0
     velocity_bound: float = 100.0
     relative_velocity: bool = False
+    sensing_radius: Union[None, float] = None
+
+    def sensing(self, safety_radius: float) -> float:
+        """The radius within which the slots see other vehicles: sensing_radius or r_s."""
+        return safety_radius if self.sensing_radius is None else float(self.sensing_radius)
 
 
 # --------------------------------------------------------------------------------------------
@@ -733,6 +741,7 @@ RANGES: dict[str, tuple[float, float, str, bool]] = {
     "reward.*": (0.0, WEIGHT, "(a weight)", False),
     "observation.position_bound": (0.0, 1e7, "m", True),
     "observation.velocity_bound": (0.0, 1e5, "m/s", True),
+    "observation.sensing_radius": (0.0, 1e4, "m", True),
     "plant.model_error": (0.0, 0.999999, "(relative)", False),
     "plant.current": (-10.0, 10.0, "m/s", False),
     "plant.max_pitch": (0.0, 1.5, "rad", True),
@@ -893,6 +902,10 @@ def validate(cfg: Config) -> None:
                 f"{cfg.n_vehicles - 1}]")
     _in_range(obs.position_bound, "observation.position_bound")
     _in_range(obs.velocity_bound, "observation.velocity_bound")
+    if obs.sensing_radius is not None:
+        _in_range(obs.sensing_radius, "observation.sensing_radius")
+        require(obs.sensing_radius >= cfg.safety_radius, "observation.sensing_radius",
+                obs.sensing_radius, f"null or a radius >= safety_radius = {cfg.safety_radius} m")
     check_memory(cfg)  # before anything of size N x N is allocated
     ini = cfg.initial
     for name in ("spread", "noise", "min_separation"):

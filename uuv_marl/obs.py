@@ -15,7 +15,8 @@ Vehicle i observes only what it may know (D degrees of freedom, S spatial dims, 
       link                 1             a_ij
       rel_pos_error        D             (e_pi - e_pj) if a_ij = 1 else 0 (m)
       rel_vel_error        D             (e_vi - e_vj) if a_ij = 1 else 0 (m/s)
-      near                 1             1 if ‖d_ij‖ <= r_s else 0
+      near                 1             1 if ‖d_ij‖ <= r_sense else 0 (r_sense:
+                                         observation.sensing_radius, default r_s)
       rel_position         S             d_ij = p_i - p_j (spatial) if near else 0 (m)
       rel_velocity         S or 0        v_i - v_j (spatial) if near else 0 (m/s); only with
                                          observation.relative_velocity: true (size 0
@@ -62,7 +63,7 @@ SLOT = (
     Field("rel_pos_error", "D", "rel_position"),
     Field("rel_vel_error", "D", "rel_velocity"),
     Field("near", "1", "flag"),
-    Field("rel_position", "S", "safety_radius"),
+    Field("rel_position", "S", "sensing_radius"),
     Field("rel_velocity", "V", "rel_velocity"),
 )
 
@@ -149,19 +150,29 @@ class ObsLayout:
                 for f, a, b in self.offsets(SLOT)]
         return ObsParts(*head, *slot)
 
-    def without_rel_velocity(self, obs: Any) -> Any:
-        """Observations (..., size) of this layout in the layout without the relative
-        velocities (the default one): what a model trained without them reads (numpy)."""
+    def without_rel_velocity(self, obs: Any, radius: float | None = None) -> Any:
+        """Observations (..., size) of this layout as the default layout shows them: without
+        the relative velocities and, with ``radius`` (r_s when this layout senses farther),
+        with ``near`` and ``rel_position`` limited to it. What a model trained on the default
+        observation reads (numpy; bit for bit, tests/test_safety.py)."""
+        out = np.array(obs, dtype=np.asarray(obs).dtype)
+        if radius is not None:
+            parts = self.split(out)  # views into out
+            rp = parts.rel_position
+            inside = np.sqrt(np.sum(rp * rp, axis=-1)) <= radius
+            flag = np.where(inside, parts.near, 0.0)
+            parts.near[...] = flag
+            rp *= flag[..., None]
         if not self.rel_velocity:
-            return obs
+            return out
         s, k = self.n_spatial, self.n_slots
-        lead = tuple(obs.shape[:-1])
-        slots = obs[..., self.head_size:].reshape(lead + (k, self.slot_size))[..., :-s]
-        return np.concatenate([obs[..., :self.head_size], slots.reshape(lead + (-1,))],
+        lead = tuple(out.shape[:-1])
+        slots = out[..., self.head_size:].reshape(lead + (k, self.slot_size))[..., :-s]
+        return np.concatenate([out[..., :self.head_size], slots.reshape(lead + (-1,))],
                               axis=-1)
 
     def bounds(self, velocity_bound: float, position_bound: float, tau_max: np.ndarray,
-               safety_radius: float, acceleration_bound: float) -> tuple[np.ndarray, np.ndarray]:
+               sensing_radius: float, acceleration_bound: float) -> tuple[np.ndarray, np.ndarray]:
         """Finite (low, high) float32 vectors of the Box.
 
         Positions and position errors are clipped to ±position_bound, velocities, velocity
@@ -170,7 +181,7 @@ class ObsLayout:
         Flags are in [0, 1].
         """
         high_of: dict[str, Any] = {"velocity": velocity_bound, "position": position_bound,
-                   "acceleration": acceleration_bound, "safety_radius": safety_radius,
+                   "acceleration": acceleration_bound, "sensing_radius": sensing_radius,
                    "rel_position": 2 * position_bound, "rel_velocity": 2 * velocity_bound,
                    "tau_max": np.asarray(tau_max, dtype=np.float64), "flag": 1.0}
 

@@ -141,6 +141,7 @@ class Sim:
                              f"{list(self.plant.backends)}")
         n, d = self.n, self.d
         self.layout = ObsLayout.of(cfg)
+        self.sensing_radius = cfg.observation.sensing(cfg.safety_radius)
         self.tau_max_np = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64), (d,)).copy()
         others = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.int64)
         self.others_np = others.reshape(n, max(n - 1, 0))
@@ -150,7 +151,7 @@ class Sim:
         link = adj.reshape(-1)[pair]
         self.obs_low, self.obs_high = self.layout.bounds(
             cfg.observation.velocity_bound, cfg.observation.position_bound, self.tau_max_np,
-            cfg.safety_radius, cfg.observation.velocity_bound)
+            cfg.observation.sensing(cfg.safety_radius), cfg.observation.velocity_bound)
         c = self._const
         self.offsets = c(self.formation.offsets[:, :, None])  # (N, D, 1)
         self.theta = c(self.formation.leader_access[:, None, None])  # (N, 1, 1)
@@ -428,7 +429,7 @@ class Sim:
                 return xp.reshape(xp.take(x, self.slot_pair, axis=0), (n, k, x.shape[1], b))
 
         dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
-        near = xp.astype(dist <= self.cfg.safety_radius, self.dtype)
+        near = xp.astype(dist <= self.sensing_radius, self.dtype)
         return {
             "link": link,
             "rel_pos_error": (e_p[:, None] - gather(e_p)) * link,
