@@ -9,7 +9,8 @@ Measures, on this machine, N = 4 vehicles, 3-D (paper_3d), pre-drawn random acti
      float64, the public (B, N, ·) layout and the batch-last one an on-device learner reads,
      JAX sharded over one device per core; compile/warm-up time of the first call;
   4. closed loops: the core with the paper's controller (smdo_apf) in one compiled program,
-     on the paper scenario and on the randomized one of eval_baseline.py --episodes;
+     on the paper scenario and on the randomized one of eval_baseline.py --episodes, and
+     with the safety filter after the law (smdo_apf+cbf: the filter's cost);
   5. peak memory of the numpy vector env, scaling with N, the default paper evaluation,
      SB3 PPO training throughput;
   6. optionally (--legacy PATH) the vector env of an older checkout, same timing code.
@@ -243,7 +244,8 @@ def bench_backend(name: str, batch: int, dtype: str, layout: str, quick: bool, r
 
 
 def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: int,
-                      scan: bool = False, randomized: bool = False) -> dict[str, Any]:
+                      scan: bool = False, randomized: bool = False,
+                      variant: str = "smdo_apf") -> dict[str, Any]:
     """The core + smdo_apf in one program (baselines.compiled.ClosedLoop); ``randomized``:
     the scenario of ``eval_baseline.py --episodes`` (start noise and an extra per-vehicle
     Gauss-Markov current: four counter-based normals per channel and step)."""
@@ -254,7 +256,9 @@ def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: i
     cfg = load_config("paper_3d", max_cycles=10**9)
     if randomized:
         cfg = scenario(cfg, EvalSettings(episodes=2))
-    loop = ClosedLoop(cfg, "smdo_apf", batch, name, dtype)
+    if variant.endswith("+cbf"):  # the safety filter reads the relative velocities
+        cfg = load_config(cfg, observation={"relative_velocity": True})
+    loop = ClosedLoop(cfg, variant, batch, name, dtype)
     carry = [loop.reset(0)]
     sync = _sync_for(name) if name != "numpy" else (lambda _: None)
     t0 = time.perf_counter()
@@ -337,19 +341,21 @@ def closed_loop_rows(args: Any) -> list[dict[str, Any]]:
     names = ["numpy"] + [n for n in ("jax", "torch") if _importable(n)]
     print("\nClosed loop: core + smdo_apf in one program (baselines.compiled), agent-steps/s")
     rows = []
-    cases = (("float64", False, False), ("float32", False, False), ("float32", True, False),
-             ("float32", False, True))
+    cases = (("float64", False, False, "smdo_apf"), ("float32", False, False, "smdo_apf"),
+             ("float32", True, False, "smdo_apf"), ("float32", False, True, "smdo_apf"),
+             ("float32", False, False, "smdo_apf+cbf"))
     for b in args.backend_batches:
         for name in names:
-            for dtype, scan, randomized in cases:
+            for dtype, scan, randomized, variant in cases:
                 if name != "jax" and scan:
                     continue
                 r = isolated("bench_closed_loop", name=name, batch=b, dtype=dtype,
                              quick=args.quick, repeats=args.repeats, scan=scan,
-                             randomized=randomized)
+                             randomized=randomized, variant=variant)
                 rows.append({"batch": b, "backend": name, "dtype": dtype, "scan": scan,
-                             "randomized": randomized, **r})
-                kind = "lax.scan" if scan else "step, randomized" if randomized else "step"
+                             "randomized": randomized, "variant": variant, **r})
+                kind = ("lax.scan" if scan else "step, randomized" if randomized else
+                        "step, +cbf filter" if variant.endswith("+cbf") else "step")
                 print(f"  {b:>6} {name:>6} {dtype:>8} {kind:>16} "
                       f"{fmt(r['agent_steps_per_s']):>10}   first call "
                       f"{r['first_call_s']:.2f}s, second {r['second_call_s']:.3f}s", flush=True)

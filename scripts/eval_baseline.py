@@ -82,6 +82,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "recorded numpy rollout")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64",
                    help="precision of --backend (default float64)")
+    p.add_argument("--sensing-radius", type=float_option(0.0, 1e4, low_open=True), default=None,
+                   help="observation.sensing_radius (m, >= r_s): how far the vehicles see each "
+                        "other (the +cbf variants' filter; the APF acts within r_s only)")
     p.add_argument("--feedforward", action="store_true",
                    help="turn on the leader-acceleration feedforward (an option beyond the paper)")
     args = p.parse_args(argv)
@@ -122,6 +125,8 @@ def run(argv: list[str] | None = None) -> int:
     cfg = load_config(args.config)
     if args.feedforward:
         cfg = load_config(cfg, controller=dict(cfg.controller, feedforward=True))
+    if args.sensing_radius is not None:
+        cfg = load_config(cfg, observation={"sensing_radius": args.sensing_radius})
     # everything that can be refused is refused before the rollouts
     out = check_output_dir(args.out or Path("results") / cfg.name, "--out")
     duration = cfg.max_cycles * cfg.dt
