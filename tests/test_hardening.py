@@ -756,7 +756,7 @@ def test_every_bundled_config_still_loads() -> None:
     from agents.config import load_train_config
 
     for path in sorted((ROOT / "configs").glob("*.yaml")):
-        if path.name == "residual_ppo.yaml":
+        if path.name.startswith("residual_ppo"):
             load_train_config(path)
         else:
             assert isinstance(load_config(path), Config)
