@@ -173,12 +173,20 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
     u_ref = xp.clip(tau, -high, high)
     normals, bounds = constraints(params, parts, estimate, r_c, tau_max, s)
     slack = bounds - xp.sum(normals * u_ref[..., None, :s], axis=-1)
-    if not _traced(xp) and not bool(xp.any(slack > 0)):  # clip(τ) already safe: the answer
+    # the QP's target is the policy's command itself; when every clipped command is safe
+    # that is the answer (the box's projection, inside the constraints), else project τ
+    # onto both: a Python branch eagerly, lax.cond under JAX (the same arithmetic)
+    if _traced(xp):
+        import jax
+        u_s = jax.lax.cond(xp.any(slack > 0),
+                           lambda: project(tau[..., :s], normals, bounds, high[:s],
+                                           params.iterations),
+                           lambda: u_ref[..., :s])
+    elif not bool(xp.any(slack > 0)):
         zero = xp.zeros(u_ref.shape[:-1], dtype=tau.dtype)
         return Filtered(u_ref, zero > 0, zero, zero > 0)
-    # the QP's target is the policy's command itself; when its clipped value is safe that is
-    # the answer (the box's projection, inside the constraints), else project τ onto both
-    u_s = project(tau[..., :s], normals, bounds, high[:s], params.iterations)
+    else:
+        u_s = project(tau[..., :s], normals, bounds, high[:s], params.iterations)
     violation = xp.max(bounds - xp.sum(normals * u_s[..., None, :], axis=-1), axis=-1) \
         if normals.shape[-2] else xp.zeros(u_s.shape[:-1], dtype=tau.dtype)
     infeasible = violation > params.tolerance
