@@ -357,6 +357,10 @@ class FormationController:
         self.state: Any = None
         self._fresh: np.ndarray | None = None
         self.tau: np.ndarray | None = None
+        #: with the safety filter (``<variant>+cbf``): per copy (B,), summed over the calls,
+        #: the vehicles it changed, ‖Δu‖ (m/s^2) and the infeasible vehicles
+        self.filter_stats: dict[str, np.ndarray] | None = None
+        self._law = dataclasses.replace(self.pure, safety=None)
         self.estimate: np.ndarray | None = None
 
     def reset(self, batch: int, seed: int | None = None, mask: np.ndarray | None = None) -> None:
@@ -367,6 +371,7 @@ class FormationController:
         if mask is None or self._fresh is None or self._fresh.shape[0] != batch:
             self._fresh = np.ones(batch, dtype=bool)
             self.state = None
+            self.filter_stats = None
         else:
             self._fresh = self._fresh | np.asarray(mask, dtype=bool)
 
@@ -389,12 +394,34 @@ class FormationController:
             state, fresh = init_state(self.pure, obs), np.ones_like(self._fresh)
         else:
             state = self.state
-        state, tau, reported = command(self.pure, state, obs, fresh)
+        state, tau, reported = command(self._law, state, obs, fresh)
+        if self.pure.safety is not None:  # the pure command's last stage, with its counts
+            tau = self._filter(obs, tau, reported)
         self._fresh[:] = False
         self.state = None if self.observer is None else state
         self.tau = tau
         self.estimate = None if self.observer is None else reported
         return normalize(tau, self.tau_max)
+
+    def _filter(self, obs: np.ndarray, tau: np.ndarray, estimate: np.ndarray) -> np.ndarray:
+        """The safety filter after the law (as in :func:`command`), counting what it did."""
+        p = self.pure
+        assert p.safety is not None
+        out = safety.apply(p.safety, p.layout.split(obs), tau, estimate, p.collision_radius,
+                           p.tau_max, p.n_spatial)
+        b = tau.shape[0]
+        if self.filter_stats is None or self.filter_stats["calls"].shape[0] != b:
+            self.filter_stats = _filter_counts(b)
+        st = self.filter_stats
+        st["changed"] += out.changed.sum(axis=-1)
+        st["delta"] += out.delta.sum(axis=-1)
+        st["infeasible"] += out.infeasible.sum(axis=-1)
+        st["calls"] += 1
+        return out.tau
+
+
+def _filter_counts(batch: int) -> dict[str, np.ndarray]:
+    return {k: np.zeros(batch) for k in ("changed", "delta", "infeasible", "calls")}
 
 
 class StackedPolicy:

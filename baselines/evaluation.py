@@ -46,6 +46,9 @@ COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("tv_rate", "TV(τ)/s", "m/s³", "{:.1f}"),
     ("tau_peak", "max|τ|", "m/s²", "{:.1f}"),
     ("terminated", "ended", "", "{:.2f}"),
+    ("filter_rate", "filtered", "", "{:.4f}"),
+    ("filter_delta", "‖Δu‖", "m/s²", "{:.4f}"),
+    ("infeasible_steps", "infeasible", "", "{:.1f}"),
     ("wall_time", "wall", "s", "{:.2f}"),
 )
 #: (key, header, unit, format) of the fleet-level safety figures (metrics.safety_summary),
@@ -119,6 +122,18 @@ def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSetti
     scores["tau_peak"] = np.abs(series["tau"]).max(axis=(0, 2, 3))
     scores["terminated"] = np.isfinite(series["ended"]).astype(np.float64)
     return scores
+
+
+def filter_scores(policy: Any, n_vehicles: int) -> dict[str, np.ndarray]:
+    """Per-copy safety-filter scores of a ``<variant>+cbf`` controller after a rollout: the
+    fraction of vehicle-steps it changed (beyond saturation), the mean ‖Δu‖ per vehicle-step
+    (m/s^2) and the infeasible vehicle-steps (maximum braking); {} without a filter."""
+    st = getattr(policy, "filter_stats", None)
+    if not st:
+        return {}
+    steps = np.maximum(st["calls"], 1) * n_vehicles
+    return {"filter_rate": st["changed"] / steps, "filter_delta": st["delta"] / steps,
+            "infeasible_steps": st["infeasible"].copy()}
 
 
 def score_policy(cfg: Config, policy: Any, settings: EvalSettings,
@@ -197,6 +212,7 @@ def evaluate(cfg: Config, variants: Sequence[str], settings: EvalSettings,
         block = {key: (a if key == "t" else a[:, k * e:(k + 1) * e] if a.ndim > 1
                        else a[k * e:(k + 1) * e]) for key, a in series.items()}
         scores[v] = score_series(run_cfg, block, settings, policy.observer is not None)
+        scores[v].update(filter_scores(policy, run_cfg.n_vehicles))
         scores[v]["wall_time"] = np.full(e, stacked.seconds[k] + shared)
         traces[v] = {key: (a if key in ("t", "ended") else a[:, 0]) for key, a in block.items()}
     return scores, traces

@@ -136,6 +136,8 @@ def test_filter_replaces_the_apf_on_the_paper_run():
     assert scores["smdo"]["collision_events"].sum() > 0
     assert scores["smdo+cbf"]["collision_events"].sum() == 0
     assert scores["smdo+cbf"]["min_distance"].min() >= 2 * cfg.collision_radius + 0.05 - 1e-3
+    rate = scores["smdo+cbf"]["filter_rate"]  # it acted, on a small share of vehicle-steps
+    assert np.all((rate > 0) & (rate < 0.2)) and "filter_rate" not in scores["smdo"]
     np.testing.assert_allclose(scores["smdo+cbf"]["final_formation_error"],
                                scores["smdo_apf"]["final_formation_error"], rtol=0.05)
 
