@@ -118,9 +118,9 @@ def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
             safety: bool = False, sensing_radius: float | None = None
             ) -> dict[str, dict[str, np.ndarray]]:
     """Scores of the baseline and the residual on the same held-out copies; with
-    ``safety`` also of both behind the safety filter (``baseline+cbf``, ``residual+cbf``;
-    the residual's filter figures land in :data:`FILTER_STATS`), whose vehicles sense the
-    others within ``sensing_radius`` (m; None: r_s) for the filter."""
+    ``safety`` also of both behind the safety filter (``baseline+cbf``, ``residual+cbf``,
+    with the filter's scores: :func:`baselines.evaluation.score_policy`), whose vehicles
+    sense the others within ``sensing_radius`` (m; None: r_s) for the filter."""
     settings = settings or cfg.settings()
     run_cfg = cfg.run_scenario()
     out = {
@@ -135,22 +135,7 @@ def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
             safe_cfg, cfg.residual.variant + FILTER_SUFFIX), settings)
         policy = residual_policy(cfg, model, safe_cfg, safety=True)
         out["residual+cbf"] = score(safe_cfg, policy, settings)
-        assert policy.safety is not None
-        FILTER_STATS.clear()
-        FILTER_STATS.update(filter_figures(policy.safety.stats))
     return out
-
-
-#: the residual+cbf filter figures of the last :func:`compare` with ``safety`` (fleet-level)
-FILTER_STATS: dict[str, float] = {}
-
-
-def filter_figures(stats: dict[str, Any]) -> dict[str, float]:
-    """Intervention rate (fraction of vehicle-steps the filter changed beyond saturation),
-    mean ‖Δu‖ per vehicle-step (m/s^2) and infeasible vehicle-steps of a SafetyFilter."""
-    steps = max(int(stats["vehicle_steps"]), 1)
-    return {"filter_rate": stats["changed"] / steps, "filter_delta": stats["delta_sum"] / steps,
-            "infeasible_steps": float(stats["infeasible"])}
 
 
 def differences(summary: dict[str, dict[str, dict]]) -> str:

@@ -141,13 +141,12 @@ class ClosedLoop:
         """The scoring step, without (False) and with (True) the advance to the next state;
         jitted on JAX."""
         sim = self.sim
-        disturbance = sim.lumped_disturbance if sim.plant.lumped else sim.omega
 
         def sample(carry: tuple[Any, ...], fresh: Any, advance: bool) -> tuple[Any, ...]:
             state, der, cstates, acc = carry
             cstates, action, estimate = self._act(cstates, sim.observe(state, der), fresh)
             tau = sim.scale_action(action)
-            acc = scorer.update(acc, Sample(der.e_p, der.e_v, tau, disturbance(state),
+            acc = scorer.update(acc, Sample(der.e_p, der.e_v, tau, sim.scored_disturbance(state),
                                             estimate, der.dist, der.contact),
                                 sim.terminated(state))
             if advance:

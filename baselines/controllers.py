@@ -64,7 +64,7 @@ from baselines.safety import SafetyParams, safety_params
 from uuv_marl.config import Config, from_mapping, strict_params
 from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require
-from uuv_marl.obs import ObsLayout
+from uuv_marl.obs import ObsLayout, ObsParts
 
 Array = Any  # an array of any array-API namespace (numpy, jax.numpy, torch)
 
@@ -311,9 +311,17 @@ def command(params: ControllerParams, state: ControllerState, obs: Array,
     if params.feedforward:
         tau = tau + feedforward(parts)
     if params.safety is not None:  # within ±τ_max from here on
-        tau = safety.apply(params.safety, parts, tau, reported, params.collision_radius,
-                           params.tau_max, params.n_spatial).tau
+        tau = safety_stage(params, parts, tau, reported).tau
     return state, tau, reported
+
+
+def safety_stage(params: ControllerParams, parts: ObsParts, tau: Array, estimate: Array
+                 ) -> safety.Filtered:
+    """The safety filter after the law (``<variant>+cbf``): :func:`baselines.safety.apply`
+    with the scenario's radii and τ_max."""
+    assert params.safety is not None
+    return safety.apply(params.safety, parts, tau, estimate, params.collision_radius,
+                        params.tau_max, params.n_spatial)
 
 
 def act(params: ControllerParams, state: ControllerState, obs: Array,
@@ -405,23 +413,9 @@ class FormationController:
 
     def _filter(self, obs: np.ndarray, tau: np.ndarray, estimate: np.ndarray) -> np.ndarray:
         """The safety filter after the law (as in :func:`command`), counting what it did."""
-        p = self.pure
-        assert p.safety is not None
-        out = safety.apply(p.safety, p.layout.split(obs), tau, estimate, p.collision_radius,
-                           p.tau_max, p.n_spatial)
-        b = tau.shape[0]
-        if self.filter_stats is None or self.filter_stats["calls"].shape[0] != b:
-            self.filter_stats = _filter_counts(b)
-        st = self.filter_stats
-        st["changed"] += out.changed.sum(axis=-1)
-        st["delta"] += out.delta.sum(axis=-1)
-        st["infeasible"] += out.infeasible.sum(axis=-1)
-        st["calls"] += 1
+        out = safety_stage(self.pure, self.pure.layout.split(obs), tau, estimate)
+        self.filter_stats = safety.count(self.filter_stats, out)
         return out.tau
-
-
-def _filter_counts(batch: int) -> dict[str, np.ndarray]:
-    return {k: np.zeros(batch) for k in ("changed", "delta", "infeasible", "calls")}
 
 
 class StackedPolicy:

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines import safety
 from baselines.controllers import (
     FILTER_SUFFIX,
     FormationController,
@@ -101,13 +102,18 @@ def scenario(cfg: Config, settings: EvalSettings) -> Config:
     return load_config(data, disturbance=terms, initial=initial)
 
 
-def observed_for(cfg: Config, variants: Sequence[str]) -> Config:
-    """``cfg`` with ``observation.relative_velocity`` on when a variant uses the safety filter
-    (an observation-only change: the other variants read the same fields and act the same)."""
+def run_config(cfg: Config, variants: Sequence[str], settings: EvalSettings) -> Config:
+    """The scenario an evaluation of ``variants`` runs (:func:`scenario`), with
+    ``observation.relative_velocity`` on when a variant uses the safety filter (an
+    observation-only change: the other variants read the same fields and act the same);
+    ConfigError naming ``variants`` for an unknown one."""
+    for v in variants:
+        require(v in variant_names(), "variants", v, f"names from {variant_names()}")
+    run_cfg = scenario(cfg, settings)
     if not any(v.endswith(FILTER_SUFFIX) for v in variants) or \
-            cfg.observation.relative_velocity:
-        return cfg
-    return load_config(cfg, observation={"relative_velocity": True})
+            run_cfg.observation.relative_velocity:
+        return run_cfg
+    return load_config(run_cfg, observation={"relative_velocity": True})
 
 
 def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSettings,
@@ -125,15 +131,11 @@ def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSetti
 
 
 def filter_scores(policy: Any, n_vehicles: int) -> dict[str, np.ndarray]:
-    """Per-copy safety-filter scores of a ``<variant>+cbf`` controller after a rollout: the
-    fraction of vehicle-steps it changed (beyond saturation), the mean ‖Δu‖ per vehicle-step
-    (m/s^2) and the infeasible vehicle-steps (maximum braking); {} without a filter."""
+    """Per-copy safety-filter scores (:func:`baselines.safety.figures`) of a policy with a
+    ``filter_stats`` attribute (a ``+cbf`` controller, a residual behind the filter) after a
+    rollout; {} without one."""
     st = getattr(policy, "filter_stats", None)
-    if not st:
-        return {}
-    steps = np.maximum(st["calls"], 1) * n_vehicles
-    return {"filter_rate": st["changed"] / steps, "filter_delta": st["delta"] / steps,
-            "infeasible_steps": st["infeasible"].copy()}
+    return {} if not st else safety.figures(st, n_vehicles)
 
 
 def score_policy(cfg: Config, policy: Any, settings: EvalSettings,
@@ -150,6 +152,7 @@ def score_policy(cfg: Config, policy: Any, settings: EvalSettings,
     if observer is None:
         observer = getattr(policy, "estimate", None) is not None
     scores = score_series(cfg, series, settings, observer)
+    scores.update(filter_scores(policy, cfg.n_vehicles))
     scores["wall_time"] = np.full(settings.episodes, time.perf_counter() - start)
     return scores, series
 
@@ -195,9 +198,7 @@ def evaluate(cfg: Config, variants: Sequence[str], settings: EvalSettings,
     same per-copy seeds, so every variant meets the same initial states and disturbances.
     ``wall_time`` is the variant's own controller time plus its share of the fleet's.
     """
-    for v in variants:
-        require(v in variant_names(), "variants", v, f"names from {variant_names()}")
-    run_cfg = observed_for(scenario(cfg, settings), variants)
+    run_cfg = run_config(cfg, variants, settings)
     e = settings.episodes
     check_series_memory(run_cfg, e, len(variants))
     policies = [FormationController(run_cfg, v) for v in variants]
@@ -235,9 +236,7 @@ def evaluate_streamed(cfg: Config, variants: Sequence[str], settings: EvalSettin
     """
     from baselines.compiled import ClosedLoop  # the backends load only when asked for
 
-    for v in variants:
-        require(v in variant_names(), "variants", v, f"names from {variant_names()}")
-    run_cfg = observed_for(scenario(cfg, settings), variants)
+    run_cfg = run_config(cfg, variants, settings)
     e = settings.episodes
     start = time.perf_counter()
     loop = ClosedLoop(run_cfg, list(variants), e * len(variants), backend, dtype)

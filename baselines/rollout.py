@@ -25,9 +25,8 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     ``omega_hat`` (T, B, N, D) and ``leader_p`` (T, B, D), and ``ended`` (B,): the time a copy
     terminated (inf if it ran to the end). After a copy terminates its series hold their
     values at termination (the error at failure is held, so the scores penalize it).
-    ``omega`` is the configured disturbance ω(t), or the lumped disturbance
-    (:meth:`Fleet.lumped_disturbance`) for a plant that sets ``lumped`` (the 5-DOF plant:
-    :mod:`uuv_marl.core.plants`). With
+    ``omega`` is what the estimates are scored against (:meth:`Fleet.scored_disturbance`:
+    ω(t), or the lumped disturbance for a plant that sets ``lumped``). With
     ``record=False`` only the final state is returned (for benchmarks).
     """
     fleet = Fleet(cfg, batch)
@@ -38,7 +37,6 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     series: dict[str, list[np.ndarray]] = {k: [] for k in keys + ("leader_p",)}
     zero = np.zeros((batch, cfg.n_vehicles, cfg.n_dof))
     end = np.full(batch, steps, dtype=np.int64)
-    lumped = fleet.sim.plant.lumped
     for k in range(steps + 1):
         obs = fleet.observe(np.float64)
         action = policy.act(obs)
@@ -47,7 +45,7 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
             series["p"].append(fleet.p)
             series["e_p"].append(fleet.e_p)
             series["e_v"].append(fleet.e_v)
-            series["omega"].append(fleet.lumped_disturbance() if lumped else fleet.omega())
+            series["omega"].append(fleet.scored_disturbance())
             series["omega_hat"].append(zero if est is None else est)
             series["leader_p"].append(fleet.leader_p)
             series["tau"].append(np.clip(action, -1, 1) * fleet.tau_max)

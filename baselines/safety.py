@@ -51,7 +51,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from uuv_marl.config import strict_params
-from uuv_marl.core.backend import array_namespace
+from uuv_marl.core.backend import array_namespace, is_jax
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.obs import ObsParts
 
@@ -159,11 +159,6 @@ def project(u_ref: Array, normals: Array, bounds: Array, high: Array, iterations
     return u
 
 
-def _traced(xp: Any) -> bool:
-    """JAX (possibly under jit): no data-dependent Python branch."""
-    return "jax" in getattr(xp, "__name__", "")
-
-
 def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_c: float,
           tau_max: tuple[float, ...], n_spatial: int) -> Filtered:
     """Filter commanded controls ``tau`` (B, N, D) m/s^2 (see the module docstring)."""
@@ -176,7 +171,7 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
     # the QP's target is the policy's command itself; when every clipped command is safe
     # that is the answer (the box's projection, inside the constraints), else project τ
     # onto both: a Python branch eagerly, lax.cond under JAX (the same arithmetic)
-    if _traced(xp):
+    if is_jax(xp):  # possibly under jit: no data-dependent Python branch
         import jax
         u_s = jax.lax.cond(xp.any(slack > 0),
                            lambda: project(tau[..., :s], normals, bounds, high[:s],
@@ -187,26 +182,48 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
         return Filtered(u_ref, zero > 0, zero, zero > 0)
     else:
         u_s = project(tau[..., :s], normals, bounds, high[:s], params.iterations)
-    violation = xp.max(bounds - xp.sum(normals * u_s[..., None, :], axis=-1), axis=-1) \
-        if normals.shape[-2] else xp.zeros(u_s.shape[:-1], dtype=tau.dtype)
-    infeasible = violation > params.tolerance
-    worst = xp.argmax(bounds - xp.sum(normals * u_s[..., None, :], axis=-1), axis=-1) \
-        if normals.shape[-2] else None
-    if worst is not None:
+    if normals.shape[-2]:
+        residual = bounds - xp.sum(normals * u_s[..., None, :], axis=-1)  # (B, N, K)
+        infeasible = xp.max(residual, axis=-1) > params.tolerance
+        worst = xp.argmax(residual, axis=-1)
         n_worst = xp.take_along_axis(normals, worst[..., None, None], axis=-2)[..., 0, :]
-        brake = xp.sign(n_worst) * high[:s]
-        u_s = xp.where(infeasible[..., None], brake, u_s)
+        u_s = xp.where(infeasible[..., None], xp.sign(n_worst) * high[:s], u_s)
+    else:
+        infeasible = xp.zeros(u_s.shape[:-1], dtype=xp.bool)
     u = xp.concat([u_s, u_ref[..., s:]], axis=-1)
     delta = xp.sqrt(xp.sum((u - u_ref) ** 2, axis=-1))
     return Filtered(u, delta > 1e-9, delta, infeasible)
+
+
+def count(stats: dict[str, np.ndarray] | None, out: Filtered) -> dict[str, np.ndarray]:
+    """Add one call's per-copy counts of ``out`` to ``stats`` (a fresh one when None or of
+    another batch) and return it: the vehicles changed, summed ‖Δu‖, infeasible vehicles and
+    the number of calls, each (B,) numpy."""
+    b = out.tau.shape[0]
+    if stats is None or stats["calls"].shape[0] != b:
+        stats = {k: np.zeros(b) for k in ("changed", "delta", "infeasible", "calls")}
+    stats["changed"] += np.asarray(out.changed).sum(axis=-1)
+    stats["delta"] += np.asarray(out.delta).sum(axis=-1)
+    stats["infeasible"] += np.asarray(out.infeasible).sum(axis=-1)
+    stats["calls"] += 1
+    return stats
+
+
+def figures(stats: dict[str, np.ndarray], n_vehicles: int) -> dict[str, np.ndarray]:
+    """Per-copy scores from :func:`count`'s totals: ``filter_rate`` the fraction of
+    vehicle-steps changed (beyond saturation), ``filter_delta`` the mean ‖Δu‖ per
+    vehicle-step (m/s^2), ``infeasible_steps`` the vehicle-steps of maximum braking."""
+    steps = np.maximum(stats["calls"], 1) * n_vehicles
+    return {"filter_rate": stats["changed"] / steps, "filter_delta": stats["delta"] / steps,
+            "infeasible_steps": stats["infeasible"].copy()}
 
 
 class SafetyFilter:
     """The filter behind a policy's normalized actions, numpy, batched (B, N, ·):
     ``filter(obs, action, estimate) -> action``, with ``obs`` in the layout of ``cfg``
     (which must observe relative velocities) and ``estimate`` the vehicles' disturbance
-    estimates (zeros without an observer). Counts what it did in ``stats``: vehicle-steps,
-    changed (beyond saturation), infeasible, and the summed ‖Δu‖ (m/s^2)."""
+    estimates (zeros without an observer). ``filter_stats``: what it did per copy
+    (:func:`count`; None until the first call or after :meth:`reset`)."""
 
     def __init__(self, cfg: Any, params: SafetyParams | None = None) -> None:
         from uuv_marl.obs import ObsLayout
@@ -220,16 +237,16 @@ class SafetyFilter:
         self.r_c, self.n_spatial = float(cfg.collision_radius), cfg.n_spatial
         self.tau_max = tuple(float(x) for x in np.broadcast_to(
             np.asarray(cfg.tau_max, dtype=np.float64), (cfg.n_dof,)))
-        self.stats = {"vehicle_steps": 0, "changed": 0, "infeasible": 0, "delta_sum": 0.0}
+        self.filter_stats: dict[str, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        """Forget the counts (a new rollout)."""
+        self.filter_stats = None
 
     def __call__(self, obs: Any, action: Any, estimate: Any) -> Any:
         high = np.asarray(self.tau_max)
         out = apply(self.params, self.layout.split(np.asarray(obs, dtype=np.float64)),
                     np.asarray(action, dtype=np.float64) * high, np.asarray(estimate),
                     self.r_c, self.tau_max, self.n_spatial)
-        st = self.stats
-        st["vehicle_steps"] += int(out.changed.size)
-        st["changed"] += int(out.changed.sum())
-        st["infeasible"] += int(out.infeasible.sum())
-        st["delta_sum"] += float(out.delta.sum())
+        self.filter_stats = count(self.filter_stats, out)
         return out.tau / high

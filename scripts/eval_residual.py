@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.config import load_train_config
-from agents.evaluate import FILTER_STATS, compare, differences, load_model
+from agents.evaluate import compare, differences, load_model
 from baselines.evaluation import aggregate, format_table
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
@@ -77,8 +77,6 @@ def evaluate_one(path: Path, args: Args) -> dict:
     scores = compare(cfg, model, settings, safety=args.safety_filter,
                      sensing_radius=args.sensing_radius)
     summary = aggregate(scores)
-    if args.safety_filter:  # fleet-level figures of the residual's filter
-        summary["residual+cbf"].update({k: {"value": v} for k, v in FILTER_STATS.items()})
     for name, s in scores.items():
         m = s["mean_formation_error"]
         summary[name]["mean_formation_error"] = {"mean": float(m.mean()), "std": float(m.std()),
@@ -87,9 +85,6 @@ def evaluate_one(path: Path, args: Args) -> dict:
           f"{settings.seed}; residual alpha={cfg.residual.alpha}, k={cfg.residual.action_repeat}"
           f", variant {cfg.residual.variant}")
     print(format_table(summary))
-    if args.safety_filter:
-        print("residual+cbf filter: " + ", ".join(f"{k} {v:.4g}"
-                                                  for k, v in FILTER_STATS.items()))
     print("residual - baseline:")
     print(differences(summary))
     return summary

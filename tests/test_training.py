@@ -56,12 +56,13 @@ def test_train_save_reload_evaluate_resume(tmp_path: Path) -> None:
     assert set(scores) == {"baseline", "residual"}
     assert np.isfinite(scores["residual"]["mean_formation_error"]).all()
     # behind the safety filter: the learner reads the layout it was trained on
-    from agents.evaluate import FILTER_STATS
     safe = compare(cfg, loaded, EvalSettings(episodes=4, seed=123, after=0.5), safety=True)
     assert set(safe) == {"baseline", "residual", "baseline+cbf", "residual+cbf"}
     np.testing.assert_array_equal(safe["residual"]["iae_formation"],
                                   scores["residual"]["iae_formation"])
-    assert 0.0 <= FILTER_STATS["filter_rate"] <= 1.0 and FILTER_STATS["infeasible_steps"] >= 0
+    rate = safe["residual+cbf"]["filter_rate"]
+    assert np.all((rate >= 0.0) & (rate <= 1.0))
+    assert np.all(safe["residual+cbf"]["infeasible_steps"] >= 0)
     # --resume continues from the checkpoint up to a larger budget
     more = with_overrides(cfg, algorithm={"total_timesteps": 3072})
     resumed = train(more, resume=True)

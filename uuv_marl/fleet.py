@@ -223,6 +223,11 @@ class Fleet:
         (:meth:`uuv_marl.core.Sim.lumped_disturbance`)."""
         return _first(self.sim.lumped_disturbance(self.sim_state))
 
+    def scored_disturbance(self) -> np.ndarray:
+        """What an observer's estimate is scored against now, (B, N, D) m/s^2
+        (:meth:`uuv_marl.core.Sim.scored_disturbance`)."""
+        return _first(self.sim.scored_disturbance(self.sim_state))
+
     @property
     def truncated(self) -> np.ndarray:
         """(B,) bool: the episode reached max_cycles."""

@@ -156,10 +156,17 @@ class ResidualPolicy:
         self._residual: np.ndarray | None = None
         self.estimate: np.ndarray | None = None
 
+    @property
+    def filter_stats(self) -> dict[str, np.ndarray] | None:
+        """The safety filter's per-copy counts (None without a filter or before a step)."""
+        return None if self.safety is None else self.safety.filter_stats
+
     def reset(self, batch: int, seed: int | None = None, mask: np.ndarray | None = None) -> None:
         if mask is not None:
             raise ValueError("mask: ResidualPolicy resets all copies at once (mask=None)")
         self.core.controller.reset(batch, seed=seed)
+        if self.safety is not None:
+            self.safety.reset()
         self._calls = 0
 
     def act(self, obs: np.ndarray) -> np.ndarray:

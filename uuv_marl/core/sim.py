@@ -151,7 +151,7 @@ class Sim:
         link = adj.reshape(-1)[pair]
         self.obs_low, self.obs_high = self.layout.bounds(
             cfg.observation.velocity_bound, cfg.observation.position_bound, self.tau_max_np,
-            cfg.observation.sensing(cfg.safety_radius), cfg.observation.velocity_bound)
+            self.sensing_radius, cfg.observation.velocity_bound)
         c = self._const
         self.offsets = c(self.formation.offsets[:, :, None])  # (N, D, 1)
         self.theta = c(self.formation.leader_access[:, None, None])  # (N, 1, 1)
@@ -366,6 +366,11 @@ class Sim:
         with the nonlinear plant everything the linearization got wrong (model error,
         current, saturation) plus the external forces. Zero before the first step."""
         return (state.v - state.v_prev) / self.dt - state.tau
+
+    def scored_disturbance(self, state: State) -> Any:
+        """What an observer's estimate is scored against, (N, D, B) m/s^2: the lumped
+        disturbance for a plant that sets ``lumped`` (:mod:`uuv_marl.core.plants`), else ω."""
+        return self.lumped_disturbance(state) if self.plant.lumped else self.omega(state)
 
     def slot_indices(self, der: Derived) -> Any:
         """(N, K, B) int64 index j of the vehicle in each observation slot (capped K only:
