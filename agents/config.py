@@ -36,12 +36,20 @@ class EnvSection:
 
 @dataclass(frozen=True)
 class ResidualSection:
-    """τ = sat(τ_base + α τ_max a) on top of the baseline ``variant`` (see uuv_marl.residual)."""
+    """τ = sat(τ_base + α τ_max a) on top of the baseline ``variant`` (see uuv_marl.residual).
+
+    ``safety_filter``: train (and evaluate) behind the safety filter (``baselines.safety``,
+    its settings in the scenario's ``controller.safety``): the learner's action is filtered
+    before it is applied, and the vehicles sense each other within ``sensing_radius`` (m;
+    None: r_s) for the filter. The learner sees the default observation either way.
+    """
 
     alpha: float
     augment: bool
     action_repeat: int
     variant: str = "smdo_apf"
+    safety_filter: bool = False
+    sensing_radius: float | None = None
 
 
 @dataclass(frozen=True)
@@ -119,6 +127,15 @@ class TrainConfig:
     def run_scenario(self) -> Config:
         """The randomized scenario trained and evaluated on (as eval_baseline --episodes)."""
         return scenario(self.scenario(), self.settings())
+
+    def env_scenario(self) -> Config:
+        """The scenario the training env simulates: :meth:`run_scenario`, observing relative
+        velocities within ``residual.sensing_radius`` when ``residual.safety_filter``."""
+        run_cfg = self.run_scenario()
+        if not self.residual.safety_filter:
+            return run_cfg
+        return load_config(run_cfg, observation={"relative_velocity": True,
+                                                 "sensing_radius": self.residual.sensing_radius})
 
 
 def _required(cls: type, data: Any, path: str) -> None:
@@ -229,6 +246,8 @@ def validate(cfg: TrainConfig) -> None:
     require(1 <= r.action_repeat <= 10**6, "residual.action_repeat", r.action_repeat,
             "an integer in [1, 1000000]")
     require(r.variant in VARIANTS, "residual.variant", r.variant, f"one of {sorted(VARIANTS)}")
+    require(r.safety_filter or r.sensing_radius is None, "residual.sensing_radius",
+            r.sensing_radius, "null unless residual.safety_filter is true (the filter's range)")
     require(a.name in ALGORITHMS, "algorithm.name", a.name, f"one of {list(ALGORITHMS)}")
     require(1 <= a.total_timesteps <= 10**12, "algorithm.total_timesteps", a.total_timesteps,
             "an integer in [1, 10**12]")
@@ -262,6 +281,13 @@ def validate(cfg: TrainConfig) -> None:
             "an integer in [1, 1024]")
     cfg.settings()
     scenario = cfg.scenario()  # the scenario loads and validates (ConfigError names its field)
+    if r.safety_filter:
+        try:
+            cfg.env_scenario()
+        except ConfigError as err:  # name the training key, not the scenario's
+            field_name = ("residual.sensing_radius" if "sensing_radius" in err.field
+                          else err.field)
+            raise ConfigError(field_name, err.value, err.allowed) from None
     duration = scenario.max_cycles * scenario.dt
     require(e.after < duration, "eval.after", e.after,
             f"a time before the end of an episode, {duration:g} s (max_cycles x dt)")
@@ -306,4 +332,30 @@ def with_overrides(cfg: TrainConfig, **sections: Mapping[str, Any]) -> TrainConf
             data[name] = dict(data[name], **values)
         else:
             data[name] = values
+    return train_config(data)
+
+
+def with_settings(cfg: TrainConfig, settings: list[str]) -> TrainConfig:
+    """A copy with ``dotted.key=value`` settings applied (each value read as YAML, e.g.
+    ``residual.safety_filter=false``, ``env.overrides.controller.feedforward=true``), then
+    validated once. ConfigError names a malformed setting or a path that is not a mapping."""
+    import yaml
+
+    data = as_dict(cfg)
+    for setting in settings:
+        key, sep, text = setting.partition("=")
+        path = key.strip().split(".")
+        require(bool(sep) and all(path), "--set", setting, "dotted.key=value")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError("--set", setting, "a YAML value after '='") from None
+        node = data
+        for depth, name in enumerate(path[:-1]):
+            child = node.get(name, {})
+            require(isinstance(child, dict), "--set", setting,
+                    f"a key under a mapping; {'.'.join(path[:depth + 1])} is not one")
+            node[name] = dict(child)
+            node = node[name]
+        node[path[-1]] = value
     return train_config(data)

@@ -22,7 +22,7 @@ from baselines.evaluation import EvalSettings, score_policy
 from uuv_marl.config import Config, load_config
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet
-from uuv_marl.residual import ResidualCore, ResidualPolicy
+from uuv_marl.residual import ResidualCore, ResidualPolicy, learner_view
 
 
 def score(cfg: Config, policy: Any, settings: EvalSettings) -> dict[str, np.ndarray]:
@@ -61,22 +61,13 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
         return act.reshape(b, n, d)
 
     r = cfg.residual
-    view, filt = None, None
+    filt = None
     if safety:
         from baselines.safety import SafetyFilter
         filt = SafetyFilter(run_cfg)
-        r_s = run_cfg.safety_radius
-
-        def view(obs: np.ndarray) -> np.ndarray:
-            return filt.layout.without_rel_velocity(obs, r_s)
-
-        learner_cfg = load_config(run_cfg, observation={"relative_velocity": False,
-                                                        "sensing_radius": None})
-    else:
-        learner_cfg = run_cfg
-    fleet = Fleet(learner_cfg, 1)
+    view, low, high = learner_view(run_cfg)
     return ResidualPolicy(FormationController(run_cfg, r.variant), residual_fn, r.alpha,
-                          r.augment, r.action_repeat, fleet.obs_low, fleet.obs_high, d,
+                          r.augment, r.action_repeat, low, high, d,
                           run_cfg.observation.velocity_bound, learner_view=view, safety=filt)
 
 
@@ -120,8 +111,11 @@ def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
     """Scores of the baseline and the residual on the same held-out copies; with
     ``safety`` also of both behind the safety filter (``baseline+cbf``, ``residual+cbf``,
     with the filter's scores: :func:`baselines.evaluation.score_policy`), whose vehicles
-    sense the others within ``sensing_radius`` (m; None: r_s) for the filter."""
+    sense the others within ``sensing_radius`` (m; None: the training config's
+    ``residual.sensing_radius``, else r_s) for the filter."""
     settings = settings or cfg.settings()
+    if sensing_radius is None:
+        sensing_radius = cfg.residual.sensing_radius
     run_cfg = cfg.run_scenario()
     out = {
         "baseline": score(run_cfg, FormationController(run_cfg, cfg.residual.variant),

@@ -5,7 +5,8 @@ Run layout (``logging.run_dir``)::
     config.yaml            the resolved training config (every default filled in)
     scenario.yaml          the resolved, randomized scenario trained and evaluated on
     baseline.json          the baseline's held-out scores (the reference of the curves)
-    eval.csv               one row per evaluation: timesteps, wall_s, scores of the residual
+    eval.csv               one row per evaluation: timesteps, wall_s, scores of the residual,
+                           and the training run's cumulative collision events and episodes
     tb/                    TensorBoard logs (SB3's train/rollout scalars and eval/*)
     checkpoints/latest.zip the latest checkpoint (+ latest_vecnormalize.npz, latest.json)
     checkpoints/previous.* the checkpoint before it (kept in case latest.zip is damaged)
@@ -59,7 +60,11 @@ from uuv_marl.residual import ResidualVectorEnv
 from uuv_marl.vector import FormationVectorEnv
 
 EVAL_FIELDS = ("timesteps", "wall_s", "mean_formation_error", "iae_formation",
-               "final_formation_error", "collision_events", "min_distance", "control_effort")
+               "final_formation_error", "collision_events", "min_distance", "control_effort",
+               "train_collision_events", "train_episodes")
+#: the training counts (uuv_marl.residual.ResidualVectorEnv.counts) kept in eval.csv and in
+#: the checkpoints' state JSON, so a resumed run counts on from its checkpoint
+TRAIN_COUNTS = ("collision_events", "episodes", "physics_steps")
 
 
 def algorithm_class(name: str) -> type[BaseAlgorithm]:
@@ -71,14 +76,19 @@ def algorithm_class(name: str) -> type[BaseAlgorithm]:
 
 # ------------------------------------------------------------------------------- environment
 def make_env(cfg: TrainConfig, copies: int | None = None) -> VecEnv:
-    """B copies of the residual env as an SB3 VecEnv (rewards normalized if configured)."""
-    run_cfg = cfg.run_scenario()
+    """B copies of the residual env as an SB3 VecEnv (rewards normalized if configured),
+    behind the safety filter with ``residual.safety_filter``."""
+    env_cfg = cfg.env_scenario()
     b = cfg.algorithm.copies if copies is None else copies
-    check_memory(run_cfg, b)  # refuse before allocating B fleets that cannot fit
+    check_memory(env_cfg, b)  # refuse before allocating B fleets that cannot fit
     r = cfg.residual
-    vec = ResidualVectorEnv(FormationVectorEnv(run_cfg, b),
-                            FormationController(run_cfg, r.variant),
-                            alpha=r.alpha, augment=r.augment, action_repeat=r.action_repeat)
+    safety = None
+    if r.safety_filter:
+        from baselines.safety import SafetyFilter
+        safety = SafetyFilter(env_cfg)
+    vec = ResidualVectorEnv(FormationVectorEnv(env_cfg, b),
+                            FormationController(env_cfg, r.variant), alpha=r.alpha,
+                            augment=r.augment, action_repeat=r.action_repeat, safety=safety)
     env: VecEnv = BatchedVecEnv(vec)
     if cfg.algorithm.normalize_reward:
         gamma = float(cfg.algorithm.hyperparameters.get("gamma", 0.99))
@@ -166,8 +176,24 @@ def older_checkpoint_note(folder: Path) -> str:
 
 
 # ------------------------------------------------------------------------------- callbacks
+def training_counts(model: BaseAlgorithm) -> dict[str, int]:
+    """The training env's cumulative counts (:data:`TRAIN_COUNTS`)."""
+    counts = model.get_env().get_attr("counts", [0])[0]  # type: ignore[union-attr]
+    return {k: int(counts[k]) for k in TRAIN_COUNTS}
+
+
+def restore_counts(env: VecEnv, state: dict[str, Any]) -> None:
+    """Put a checkpoint's training counts back into the env (zeros for older checkpoints)."""
+    env.set_attr("counts", {k: int(state.get(f"train_{k}", 0)) for k in TRAIN_COUNTS})
+
+
 class EvalLogger(BaseCallback):
     """Every ``every`` timesteps: held-out evaluation logged to TensorBoard and eval.csv.
+
+    With ``residual.safety_filter`` the residual is evaluated behind the filter (as trained).
+    Each row also carries the training run's cumulative collision events and episodes
+    (``train/collision_events``, ``train/episodes`` in TensorBoard): the safe-exploration
+    figure of the run.
 
     ``wall_offset``: wall seconds of the earlier sessions of a resumed run (``wall_s`` is
     cumulative). At most one row per timestep count: the final evaluation is skipped when a
@@ -178,7 +204,7 @@ class EvalLogger(BaseCallback):
                  wall_offset: float = 0.0, last_at: int = -1) -> None:
         super().__init__()
         self.cfg, self.run_dir, self.every = cfg, run_dir, every
-        self.run_cfg: Config = cfg.run_scenario()
+        self.run_cfg: Config = cfg.env_scenario()
         self.next_at = 0
         self.start_wall, self.wall_offset = start_wall, wall_offset
         self.last_at = last_at
@@ -201,13 +227,18 @@ class EvalLogger(BaseCallback):
         at this timestep count)."""
         if self.model.num_timesteps <= self.last_at:
             return None
-        scores = score(self.run_cfg, residual_policy(self.cfg, self.model, self.run_cfg),
-                       self.cfg.settings())
+        policy = residual_policy(self.cfg, self.model, self.run_cfg,
+                                 safety=self.cfg.residual.safety_filter)
+        scores = score(self.run_cfg, policy, self.cfg.settings())
         row: dict[str, Any] = {"timesteps": self.model.num_timesteps,
                                "wall_s": round(self.wall(), 2)}
-        for key in EVAL_FIELDS[2:]:
+        for key in EVAL_FIELDS[2:-2]:
             row[key] = float(np.mean(scores[key]))
             self.logger.record(f"eval/{key}", row[key])
+        counts = training_counts(self.model)
+        for key in ("collision_events", "episodes"):
+            row[f"train_{key}"] = counts[key]
+            self.logger.record(f"train/{key}", counts[key])
         self.logger.dump(self.model.num_timesteps)
         append_csv(self.run_dir / "eval.csv", row)
         self.last_at = self.model.num_timesteps
@@ -268,8 +299,8 @@ class WallClockLimit(BaseCallback):
 
 def save_checkpoint(model: BaseAlgorithm, folder: Path, wall_s: float | None = None) -> None:
     """checkpoints/latest.zip, latest_vecnormalize.npz and latest.json ({"timesteps",
-    "wall_s"}), atomically; the checkpoint before becomes previous.* (a fallback should
-    latest.zip be damaged)."""
+    "wall_s", "train_<count>"}), atomically; the checkpoint before becomes previous.* (a
+    fallback should latest.zip be damaged)."""
     folder.mkdir(parents=True, exist_ok=True)
     if _intact(folder, "latest") is not None:
         for old, new in zip(_checkpoint_files(folder, "latest"),
@@ -278,20 +309,23 @@ def save_checkpoint(model: BaseAlgorithm, folder: Path, wall_s: float | None = N
                 old.replace(new)
     save_model(model, folder / "latest.zip")
     state: dict[str, Any] = {"timesteps": int(model.num_timesteps)}
+    state.update({f"train_{k}": v for k, v in training_counts(model).items()})
     if wall_s is not None:
         state["wall_s"] = round(float(wall_s), 2)
     atomic_write_text(folder / "latest.json", json.dumps(state))
 
 
 def read_csv_rows(path: Path) -> list[dict[str, str]]:
-    """The rows of eval.csv ([] when absent); ArtifactError names a file of another layout."""
+    """The rows of eval.csv ([] when absent); ArtifactError names a file of another layout.
+    A file of the older layout, without the training counts, reads with them empty."""
     if not path.is_file():
         return []
     with open(path, encoding="utf-8", newline="") as fh:
         reader = csv.DictReader(fh)
-        if reader.fieldnames is not None and tuple(reader.fieldnames) != EVAL_FIELDS:
+        names = tuple(reader.fieldnames or ())
+        if names and names not in (EVAL_FIELDS, EVAL_FIELDS[:-2]):
             raise ArtifactError(str(path), reader.fieldnames, f"the columns {list(EVAL_FIELDS)}")
-        return list(reader)
+        return [{k: row.get(k, "") for k in EVAL_FIELDS} for row in reader]
 
 
 def write_csv_rows(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -377,7 +411,7 @@ def write_run_files(cfg: TrainConfig, run_dir: Path) -> None:
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(as_dict(cfg), sort_keys=False))
     run_cfg = cfg.run_scenario()
     atomic_write_text(run_dir / "scenario.yaml",
-                      yaml.safe_dump(to_dict(run_cfg), sort_keys=False))
+                      yaml.safe_dump(to_dict(cfg.env_scenario()), sort_keys=False))
     if not (run_dir / "baseline.json").is_file():
         base = score(run_cfg, FormationController(run_cfg, cfg.residual.variant), cfg.settings())
         summary = aggregate({"baseline": base})["baseline"]
@@ -427,6 +461,7 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> Ba
     wall_offset, last_at = 0.0, -1
     if resume:
         model, state = load_checkpoint(cfg, env, run_dir, tb)
+        restore_counts(env, state)
         # rows evaluated after the checkpoint (a killed session) are re-done from it
         rows = [r for r in read_csv_rows(run_dir / "eval.csv")
                 if int(float(r["timesteps"])) <= model.num_timesteps]

@@ -7,6 +7,9 @@ Examples:
         --run-dir runs/residual_ppo/seed1
     python scripts/train_residual.py --config runs/residual_ppo/seed1/config.yaml --resume
     python scripts/train_residual.py --config configs/residual_ppo.yaml --overwrite
+    python scripts/train_residual.py --config configs/residual_ppo_safe.yaml \\
+        --set residual.safety_filter=false \\
+        --set residual.sensing_radius=null --run-dir runs/residual_ppo_safe/nofilter0
 
 A non-empty run directory is refused unless --resume (continue it) or --overwrite (replace
 the run's files). Bad input: one line ``error: ...`` on stderr and exit status 2.
@@ -23,7 +26,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from agents.config import load_train_config, with_overrides
+from agents.config import load_train_config, with_overrides, with_settings
 from agents.train import train
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.io import check_output_dir
@@ -39,6 +42,7 @@ class Args:
     seed: int | None
     run_dir: str | None
     total_timesteps: int | None
+    set: list[str]
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -54,6 +58,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
     p.add_argument("--run-dir", default=None, help="override logging.run_dir")
     p.add_argument("--total-timesteps", type=int_option(1, 10**12), default=None,
                    help="override algorithm.total_timesteps")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (dotted path, YAML value), e.g. "
+                        "residual.safety_filter=false; repeatable")
     args = p.parse_args(argv)
     if args.run_dir is not None and not args.run_dir.strip():
         p.error("argument --run-dir: got ''; allowed: a folder path")
@@ -64,6 +71,8 @@ def run(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     # ---- config: the YAML, then the command-line overrides (validated again)
     cfg = load_train_config(args.config)
+    if args.set:
+        cfg = with_settings(cfg, args.set)
     if args.seed is not None:
         cfg = with_overrides(cfg, seed=args.seed)
     if args.run_dir is not None:

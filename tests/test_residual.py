@@ -197,3 +197,48 @@ def test_supersuit_route_runs() -> None:
     model = PPO("MlpPolicy", vec, n_steps=16, batch_size=32, n_epochs=1, device="cpu")
     model.learn(64)
     assert model.num_timesteps >= 64
+
+
+# ------------------------------------------------------------- behind the safety filter
+SERIES = ("p", "e_p", "e_v", "tau", "omega", "omega_hat")
+
+
+def _paper_run(safety: bool, b: int = 3) -> tuple[ResidualVectorEnv, list[np.ndarray]]:
+    """A whole paper_3d episode of a zero residual on the law without its APF (``smdo``,
+    which collides once per episode), with or without the filter; positions per step."""
+    from baselines.safety import SafetyFilter
+
+    vec = FormationVectorEnv("paper_3d", b, observation={"relative_velocity": safety})
+    env = ResidualVectorEnv(vec, FormationController(vec.cfg, "smdo"), alpha=0.5,
+                            augment=True, action_repeat=20,
+                            safety=SafetyFilter(vec.cfg) if safety else None)
+    env.reset(seed=[1, 2, 3][:b])
+    p = [vec.fleet.p.copy()]
+    zero = np.zeros((b, vec.n_agents, vec.cfg.n_dof))
+    for _ in range(vec.cfg.max_cycles // 20):
+        env.step(zero)
+        p.append(vec.fleet.p.copy())
+    return env, p
+
+
+def test_zero_residual_behind_filter_is_the_filtered_law_and_counts_training_events() -> None:
+    from uuv_marl.metrics import summarize
+
+    plain, _ = _paper_run(safety=False)
+    cfg = plain.cfg
+    ref = rollout(cfg, FormationController(cfg, "smdo"), 3, seed=[1, 2, 3])
+    scored = summarize({k: ref[k] for k in SERIES}, cfg.dt, r_c=cfg.collision_radius,
+                       n_spatial=cfg.n_spatial)
+    # the training counts agree with the evaluation's scoring of the same episodes
+    assert plain.counts == {"collision_events": int(scored["collision_events"].sum()),
+                            "episodes": 3, "physics_steps": 3 * cfg.max_cycles}
+    assert plain.counts["collision_events"] == 3  # smdo collides once per episode
+    safe, p = _paper_run(safety=True)
+    # the learner reads the default observation (a model runs with and without the filter)
+    assert safe.single_observation_space == plain.single_observation_space
+    # a zero residual behind the filter is the law's +cbf variant, to round-off (the filter
+    # reads tau_max * clip(tau / tau_max) here, the law's tau there)
+    ref = rollout(safe.cfg, FormationController(safe.cfg, "smdo+cbf"), 3, seed=[1, 2, 3],
+                  steps=cfg.max_cycles - 20)
+    np.testing.assert_allclose(np.stack(p[:-1]), ref["p"][::20], rtol=0, atol=1e-9)
+    assert safe.counts["collision_events"] == 0 and safe.counts["episodes"] == 3

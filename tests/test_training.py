@@ -69,6 +69,41 @@ def test_train_save_reload_evaluate_resume(tmp_path: Path) -> None:
     assert resumed.num_timesteps >= 3072
 
 
+def test_training_behind_the_filter_counts_events_and_resumes(tmp_path: Path) -> None:
+    import json
+
+    from agents.train import read_csv_rows
+
+    cfg = _small(tmp_path / "safe")
+    cfg = with_overrides(cfg, residual=dict(as_dict(cfg)["residual"], safety_filter=True,
+                                            sensing_radius=2.0))
+    env = make_env(cfg)
+    vec = env.venv.env  # VecNormalize -> BatchedVecEnv -> ResidualVectorEnv
+    assert vec.safety is not None and vec.cfg.observation.relative_velocity
+    assert env.observation_space == make_env(_small(tmp_path / "x")).observation_space
+    train(cfg)
+    run = tmp_path / "safe"
+    rows = read_csv_rows(run / "eval.csv")
+    state = json.loads((run / "checkpoints" / "latest.json").read_text())
+    # cumulative, never decreasing, and the checkpoint holds the last count
+    episodes = [int(r["train_episodes"]) for r in rows]
+    assert episodes == sorted(episodes) and episodes[-1] == state["train_episodes"] > 0
+    # copy-steps: decisions per vehicle x repeat (max_cycles is a multiple of the repeat)
+    n = vec.n_agents
+    assert state["train_physics_steps"] == state["timesteps"] // n * cfg.residual.action_repeat
+    assert state["train_episodes"] == state["train_physics_steps"] // 100
+    scenario = yaml.safe_load((run / "scenario.yaml").read_text())
+    assert scenario["observation"]["sensing_radius"] == 2.0
+    # a resumed run counts on from its checkpoint
+    more = with_overrides(cfg, algorithm={"total_timesteps": 3072})
+    train(more, resume=True)
+    again = json.loads((run / "checkpoints" / "latest.json").read_text())
+    assert again["train_episodes"] > state["train_episodes"]
+    # sensing radius below r_s: the training key is named
+    with pytest.raises(ConfigError, match="residual.sensing_radius"):
+        with_overrides(cfg, residual=dict(as_dict(cfg)["residual"], sensing_radius=0.1))
+
+
 def test_same_seed_same_first_updates(tmp_path: Path) -> None:
     torch.set_num_threads(1)
     cfg = _small(tmp_path / "x", total_timesteps=512)
@@ -111,6 +146,7 @@ def test_missing_key_names_it() -> None:
     ("residual", "variant", "pid", "residual.variant"),
     ("eval", "unknown", 1, "config.eval.unknown"),
     ("env", "config", "no_such_scenario", "config"),
+    ("residual", "sensing_radius", 2.0, "residual.sensing_radius"),  # without the filter
 ])
 def test_malformed_key_names_it(section: str, key: str, value: object, field: str) -> None:
     data = _data()

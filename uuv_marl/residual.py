@@ -39,11 +39,24 @@ Action repeat ``k``
 Final observations
     At an episode end the base controller is not advanced past the end: the augmented part
     of the last observation holds the base action and estimate used on the last step.
+
+Safety filter (vector env and policy)
+    With ``safety`` (``baselines.safety.SafetyFilter``, duck-typed) the applied action is
+    ``safety(obs, clip(a_base + α·a, -1, 1), estimate)``: the filter comes last, the env
+    applies and reports (``last_control``) the filtered action, and the base controller's
+    observer reads it from there. The env then observes relative velocities (the filter
+    needs them) and the learner sees the default observation (:func:`learner_view`), so a
+    model trained behind the filter runs without it, and the other way round.
+
+Training counts (vector env)
+    ``counts``: collision events (pairs entering contact), episodes ended and physics steps
+    since construction, over every copy and every physics step (also the steps a reset copy
+    runs under the base controller alone): the safe-exploration figures of a training run.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -54,6 +67,30 @@ from uuv_marl.fleet import INFO_KEYS, Fleet
 from uuv_marl.vector import FormationVectorEnv
 
 SeedLike = int | list[int] | None
+
+
+def learner_view(cfg: Any) -> tuple[Callable[[np.ndarray], np.ndarray] | None, np.ndarray,
+                                    np.ndarray]:
+    """What a learner trained on the default observation reads in scenario ``cfg``:
+    ``(view, low, high)`` with ``view(obs)`` the conversion (None when ``cfg`` observes the
+    default layout already; otherwise relative velocities dropped and the proximity slots
+    limited to r_s, :meth:`uuv_marl.obs.ObsLayout.without_rel_velocity`) and the default
+    layout's per-vehicle bounds."""
+    from uuv_marl.config import load_config
+    from uuv_marl.obs import ObsLayout
+
+    ob = cfg.observation
+    if not ob.relative_velocity and ob.sensing_radius is None:
+        fleet = Fleet(cfg, 1)
+        return None, fleet.obs_low, fleet.obs_high
+    default = Fleet(load_config(cfg, observation={"relative_velocity": False,
+                                                  "sensing_radius": None}), 1)
+    layout, r_s = ObsLayout.of(cfg), float(cfg.safety_radius)
+
+    def view(obs: np.ndarray) -> np.ndarray:
+        return layout.without_rel_velocity(obs, r_s)
+
+    return view, default.obs_low, default.obs_high
 
 
 def residual_action(base_action: np.ndarray, residual: np.ndarray, alpha: float) -> np.ndarray:
@@ -292,30 +329,54 @@ class ResidualVectorEnv:
     over the repeat), terminated / truncated (B,) and infos with ``done`` and, where a copy
     ended, ``final_observation``. Ended copies are reset in the same call, and so are their
     controller copies (``controller.reset(B, mask=done)``).
+
+    ``safety``: a filter after the residual (module docstring); ``vec`` must then observe
+    relative velocities, and the learner sees the default observation. ``counts``: the
+    training counts (module docstring).
     """
 
     def __init__(self, vec: FormationVectorEnv, controller: Any, alpha: float = 0.25,
-                 augment: bool = False, action_repeat: int = 1) -> None:
+                 augment: bool = False, action_repeat: int = 1, safety: Any = None) -> None:
         _check_options(alpha, action_repeat)
-        self.vec, self.controller = vec, controller
+        self.vec, self.controller, self.safety = vec, controller, safety
         self.alpha, self.augment, self.action_repeat = float(alpha), augment, int(action_repeat)
         self.cfg, self.fleet = vec.cfg, vec.fleet
         self.num_envs, self.n_agents, self.agents = vec.num_envs, vec.n_agents, vec.agents
-        self.core = ResidualCore.for_fleet(vec.fleet, controller, self.alpha, augment)
+        if safety is None:
+            self.view, low, high = None, vec.fleet.obs_low, vec.fleet.obs_high
+        else:
+            self.view, low, high = learner_view(vec.cfg)
+        self.core = ResidualCore(controller, self.alpha, augment, low, high, vec.fleet.d,
+                                 vec.cfg.observation.velocity_bound)
         self.single_observation_space = self.core.space()
         self.single_action_space = vec.single_action_space
+        self.counts = {"collision_events": 0, "episodes": 0, "physics_steps": 0}
+        self._obs64 = np.zeros(0)
         self._started = False
 
-    def _fleet_obs(self) -> np.ndarray:
-        return self.fleet.observe(np.float64)
+    def _advance(self) -> None:
+        """Run the base controller on the fleet's float64 observation (kept for the filter)."""
+        self._obs64 = self.fleet.observe(np.float64)
+        self.core.advance(self._obs64)
+
+    def _learner_obs(self, obs: np.ndarray, base: np.ndarray | None = None,
+                     estimate: np.ndarray | None = None) -> np.ndarray:
+        seen = obs if self.view is None else self.view(obs)
+        return self.core.learner_obs(seen, base, estimate)
+
+    def _applied(self, residual: np.ndarray) -> np.ndarray:
+        applied = self.core.applied(residual)
+        if self.safety is None:
+            return applied
+        return self.safety(self._obs64, applied, self.core.estimate)
 
     def reset(self, seed: SeedLike = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Reset every copy (seeds as for FormationVectorEnv) and the controller."""
         obs, infos = self.vec.reset(seed=seed)
         self.controller.reset(self.num_envs)
-        self.core.advance(self._fleet_obs())
+        self._advance()
         self._started = True
-        return self.core.learner_obs(obs), infos
+        return self._learner_obs(obs), infos
 
     def step(self, residual: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                   np.ndarray, dict[str, np.ndarray]]:
@@ -333,7 +394,8 @@ class ResidualVectorEnv:
             base, est = self.core.base, self.core.estimate
             # a copy reset inside this decision runs under the base controller alone (a = 0)
             held = residual if active.all() else np.where(active[:, None, None], residual, 0.0)
-            obs, rew, te, tr, infos = self.vec.step(self.core.applied(held))
+            obs, rew, te, tr, infos = self.vec.step(self._applied(held))
+            self._count(infos)
             keep = active[:, None]
             rewards += np.where(keep, rew, 0.0)
             total = accumulate_infos(total, infos, keep)
@@ -342,13 +404,13 @@ class ResidualVectorEnv:
                 if final is None:
                     final = np.zeros(obs.shape[:2] + self.single_observation_space.shape,
                                      dtype=np.float32)
-                final[done] = self.core.learner_obs(infos["final_observation"], base, est)[done]
+                final[done] = self._learner_obs(infos["final_observation"], base, est)[done]
                 term |= te & active
                 trunc |= tr & active
             if infos["done"].any():
                 self.controller.reset(b, mask=infos["done"])
             active &= ~infos["done"]
-            self.core.advance(self._fleet_obs())
+            self._advance()
             if not active.any():
                 break
         assert total is not None  # the loop ran at least once (action_repeat >= 1)
@@ -356,7 +418,14 @@ class ResidualVectorEnv:
         out["done"] = term | trunc
         if final is not None:
             out["final_observation"] = final
-        return self.core.learner_obs(obs), rewards, term, trunc, out
+        return self._learner_obs(obs), rewards, term, trunc, out
+
+    def _count(self, infos: Mapping[str, np.ndarray]) -> None:
+        """Add one physics step to :attr:`counts` (events are the same for every vehicle)."""
+        c = self.counts
+        c["collision_events"] += int(np.asarray(infos["collision_events"])[:, 0].sum())
+        c["episodes"] += int(np.asarray(infos["done"]).sum())
+        c["physics_steps"] += self.num_envs
 
     def close(self) -> None:
         self.vec.close()

@@ -1,0 +1,64 @@
+# Safe residual PPO (issue 11): the residual on top of the best analytical law (SMDO + APF with
+# the leader-acceleration feedforward), trained and evaluated behind the safety filter
+# (baselines/safety.py): the learner's action is filtered before it is applied, so training
+# explores without the collisions of configs/residual_ppo.yaml. Reproduce (3 seeds, BENCHMARKS.md):
+#   python scripts/train_residual.py --config configs/residual_ppo_safe.yaml --seed 0 \
+#       --run-dir runs/residual_ppo_safe/seed0
+# The same run without the filter (the comparison of training-time collisions):
+#   ... --set residual.safety_filter=false --set residual.sensing_radius=null \
+#       --run-dir runs/residual_ppo_safe/nofilter0
+# Read by scripts/train_residual.py (agents/config.py: strict; every key below is required
+# unless marked optional).
+env:
+  config: challenge_current     # bundled name or YAML path (configs/challenge_current.yaml)
+  overrides:                    # optional: top-level keys / section keys of the scenario
+    reward: {proximity: 2.0}    # shaping: a hinge penalty inside r_s (as configs/residual_ppo.yaml)
+    controller:
+      feedforward: true         # the law with theta_i g_l: 0.421 m on the challenge (the best
+                                # analytical law here; the paper's law: 1.006 m)
+      safety:                   # the safety filter's settings (baselines/safety.py)
+        brake_fraction: 1.0     # each vehicle may brake with all of tau_max (default 0.5)
+        margin: 0.5             # m/s^2 of disturbance-estimation error covered (default 0.2):
+                                # the challenge's currents exceed the SMDO gain at times
+residual:
+  alpha: 0.5                    # tau = sat(tau_base + alpha * tau_max * a), a in [-1, 1]^D
+  augment: true                 # learner also sees the baseline's action and SMDO estimate
+  action_repeat: 20             # learner decides every 20 physics steps (0.2 s)
+  variant: smdo_apf             # the law under the residual (baselines.controllers.VARIANTS)
+  safety_filter: true           # filter the applied action in training and evaluation
+  sensing_radius: 2.0           # m: the filter sees vehicles within 2 m (r_s = 1 m left too
+                                # little room to brake: BENCHMARKS.md, safety filter)
+algorithm:
+  name: ppo                     # ppo | sac
+  total_timesteps: 1500000      # sub-env decisions (copies x vehicles x decisions): the
+                                # same experience with and without the filter (~14 / 9 min)
+  max_wall_minutes: 30          # budget guard: stop, evaluate and save after 30 min
+  copies: 16                    # batched fleets: 16 x 4 vehicles = 64 SB3 sub-envs
+  net_arch: [64, 64]
+  log_std_init: -1.5            # initial exploration std 0.22 (in residual units)
+  normalize_reward: true        # VecNormalize on rewards only (observations are O(1) SI)
+  hyperparameters:              # passed to stable_baselines3.PPO
+    learning_rate: 0.001
+    n_steps: 64                 # 64 x 64 sub-envs = 4096 samples per update
+    batch_size: 1024
+    n_epochs: 10
+    gamma: 0.95                 # horizon ~20 decisions = 4 s
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    max_grad_norm: 0.5
+eval:
+  episodes: 32                  # held-out copies (disjoint seed streams from training)
+  seed: 10000
+  every: 100000                 # timesteps between evaluations (learning curve points)
+  init_noise: 1.0               # as scripts/eval_baseline.py --episodes (defaults)
+  current_sigma: 0.1
+  band: 1.0
+  after: 5.0                    # s: estimation error scored after this time
+logging:
+  run_dir: runs/residual_ppo_safe/seed0
+  checkpoint_every: 100000
+  tensorboard: true
+  progress_bar: true
+seed: 0
+torch_threads: 1
