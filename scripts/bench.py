@@ -24,6 +24,7 @@ Usage: python scripts/bench.py [--quick] [--json PATH] [--skip-peers] [--skip-tr
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 import os
@@ -39,7 +40,8 @@ from typing import Any
 import numpy as np
 
 N_AGENTS = 4
-SECTIONS = ("parallel", "numpy", "backends", "closed_loop", "scaling", "eval", "train")
+SECTIONS = ("parallel", "numpy", "backends", "closed_loop", "filter", "scaling", "eval",
+            "train")
 MISSING: list[str] = []
 
 
@@ -289,6 +291,85 @@ def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: i
 
     sec = timed(step, steps_for(batch, quick), repeats, lambda: sync(carry[0]))
     return {**rate(batch, sec), "first_call_s": first, "second_call_s": second}
+
+
+#: the "crowded" start of the filter section: four vehicles on a 0.7 m square (every vehicle
+#: has two neighbours within r_s = 0.8 m), each closing on the centre at 0.5 m/s, so every
+#: vehicle's constraints are violated and the filter runs its full Dykstra iterations
+CROWDED = {"positions": [[0.35, 0.35, 0, 0, 0], [-0.35, 0.35, 0, 0, 0], [-0.35, -0.35, 0, 0, 0],
+                         [0.35, -0.35, 0, 0, 0]],
+           "velocities": [[-0.35, -0.35, 0, 0, 0], [0.35, -0.35, 0, 0, 0],
+                          [0.35, 0.35, 0, 0, 0], [-0.35, 0.35, 0, 0, 0]]}
+
+
+def bench_stage(name: str, batch: int, dtype: str, quick: bool, repeats: int,
+                crowded: bool) -> dict[str, Any]:
+    """Seconds per call of the paper's law alone (``command`` of smdo_apf: consensus, SMDO,
+    APF) and of the safety filter alone (``safety.apply`` on that command), on the same
+    (B, N, obs) observations of paper_3d: at its start (no pair within r_s) or ``crowded``."""
+    from baselines import safety
+    from baselines.compiled import ClosedLoop
+    from baselines.controllers import command, init_state
+    from uuv_marl.config import load_config
+
+    over: dict[str, Any] = {"observation": {"relative_velocity": True}}
+    if crowded:
+        over["initial"] = CROWDED
+    cfg = load_config("paper_3d", max_cycles=10**9, **over)
+    loop = ClosedLoop(cfg, "smdo_apf+cbf", batch, name, dtype)
+    _, obs, _, _ = loop.reset(0)
+    obs = loop._public(obs)
+    params = loop.params[0]
+    law = dataclasses.replace(params, safety=None)
+    state = init_state(law, obs)
+
+    def law_fn(o: Any) -> Any:
+        return command(law, state, o)[1]
+
+    def filter_fn(o: Any, tau: Any, est: Any) -> Any:
+        return safety.apply(params.safety, params.layout.split(o), tau, est,
+                            params.collision_radius, params.tau_max, params.n_spatial).tau
+
+    if name == "jax":
+        import jax
+        law_fn, filter_fn = jax.jit(law_fn), jax.jit(filter_fn)
+    tau = law_fn(obs)
+    est = tau * 0
+    sync = _sync_for(name) if name != "numpy" else (lambda _: None)
+    last: list[Any] = [None]
+    steps = steps_for(batch, quick)
+
+    def run_law() -> None:
+        last[0] = law_fn(obs)
+
+    def run_filter() -> None:
+        last[0] = filter_fn(obs, tau, est)
+
+    out = {}
+    for key, fn in (("law", run_law), ("filter", run_filter)):
+        fn()
+        sync(last[0])
+        out[f"{key}_ms"] = 1e3 * timed(fn, steps, repeats, lambda: sync(last[0]))
+    out["filter_over_law"] = out["filter_ms"] / out["law_ms"]
+    return out
+
+
+def filter_rows(args: Any) -> list[dict[str, Any]]:
+    """The filter's cost against the law's own, per backend, at the --backend-batches."""
+    names = ["numpy"] + [n for n in ("jax", "torch") if _importable(n)]
+    print("\nSafety filter alone vs the paper's law alone (smdo_apf command), float32, ms per "
+          "call\n  (start: no pair within r_s; crowded: every vehicle's constraints violated)")
+    rows = []
+    for b in args.backend_batches:
+        for name in names:
+            for crowded in (False, True):
+                r = isolated("bench_stage", name=name, batch=b, dtype="float32",
+                             quick=args.quick, repeats=args.repeats, crowded=crowded)
+                rows.append({"batch": b, "backend": name, "crowded": crowded, **r})
+                print(f"  {b:>6} {name:>6} {'crowded' if crowded else 'start':>8}  law "
+                      f"{r['law_ms']:8.3f}  filter {r['filter_ms']:8.3f}  filter/law "
+                      f"{r['filter_over_law']:.2f}x", flush=True)
+    return rows
 
 
 def _importable(name: str) -> bool:
@@ -554,6 +635,9 @@ def run(argv: list[str] | None = None) -> int:
 
     if "closed_loop" in args.sections:
         out["closed_loop"] = closed_loop_rows(args)
+
+    if "filter" in args.sections:
+        out["filter"] = filter_rows(args)
 
     if "scaling" in args.sections:
         print("\nScaling with N (numpy bare, B = 256): ms per step, agent-steps/s")

@@ -12,6 +12,10 @@ Examples:
     python scripts/eval_residual.py --model runs/residual_ppo/seed0/model.zip
     python scripts/eval_residual.py --model runs/residual_ppo/seed*/model.zip
     python scripts/eval_residual.py --model M.zip --config configs/residual_ppo.yaml --json out.json
+    python scripts/eval_residual.py --model models/residual_ppo_challenge/model.zip \\
+        --set env.overrides.n_vehicles=8 --set "env.overrides.graph={adjacency: ring}" \\
+        --set "env.overrides.formation={offsets: ring}" \\
+        --set "env.overrides.observation={max_neighbors: 3}" --safety-filter
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.config import load_train_config
+from agents.config import load_train_config, with_settings
 from agents.evaluate import compare, differences, load_model
 from baselines.evaluation import aggregate, format_table
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
@@ -40,6 +44,7 @@ class Args:
     json: Path | None
     safety_filter: bool = False
     sensing_radius: float | None = None
+    set: list[str] = dataclasses.field(default_factory=list)
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -60,6 +65,10 @@ def parse_args(argv: list[str] | None = None) -> Args:
     p.add_argument("--sensing-radius", type=float_option(0.0, 1e4, low_open=True), default=None,
                    help="with --safety-filter: the vehicles see each other within this radius "
                         "(m, >= r_s; default r_s); the learner still sees its trained view")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one key of the training config (dotted path, YAML value), "
+                        "e.g. a scenario the model was not trained on: "
+                        "env.overrides.n_vehicles=8; repeatable")
     return Args(**vars(p.parse_args(argv)))
 
 
@@ -67,6 +76,8 @@ def evaluate_one(path: Path, args: Args) -> dict:
     """Evaluate one model; returns its summary (raises ConfigError on bad input)."""
     # ---- config and model (a model from another config is a clear error)
     cfg = load_train_config(args.config or path.parent / "config.yaml")
+    if args.set:
+        cfg = with_settings(cfg, args.set)
     settings = cfg.settings()
     settings = dataclasses.replace(settings, episodes=args.episodes or settings.episodes,
                                    seed=settings.seed if args.seed is None else args.seed)

@@ -185,3 +185,21 @@ def test_eval_script_reports_mismatch(tmp_path: Path, capsys: pytest.CaptureFixt
                    "--episodes", "32"])
     assert rc == 2
     assert "another config" in capsys.readouterr().err
+
+
+def test_settings_override_dotted_keys_and_name_bad_ones() -> None:
+    from agents.config import with_settings
+
+    cfg = load_train_config(CONFIG)
+    out = with_settings(cfg, ["residual.alpha=0.25", "env.overrides.n_vehicles=8",
+                              "env.overrides.graph={adjacency: ring}",
+                              "env.overrides.formation={offsets: ring}",
+                              "env.overrides.observation={max_neighbors: 3}"])
+    assert out.residual.alpha == 0.25 and out.scenario().n_vehicles == 8
+    assert out.scenario().observation.max_neighbors == 3
+    for bad, field in (("residual.alpha", "--set"), ("residual.alpha.x=1", "--set"),
+                       ("residual.alpha=-1", "residual.alpha"),
+                       ("residual.nope=1", "config.residual.nope")):
+        with pytest.raises(ConfigError) as err:
+            with_settings(cfg, [bad])
+        assert err.value.field.startswith(field), (bad, err.value.field)
