@@ -1,0 +1,80 @@
+#!/usr/bin/env python
+"""One line per training run: budget reached, final held-out error, training collisions.
+
+Reads the last row of RUN_DIR/eval.csv (scripts/train_residual.py) and RUN_DIR/baseline.json
+of each run and prints the timesteps and wall time reached, the final held-out mean formation
+error against the baseline's, and the collision events the run caused during training with
+the episodes it ran (the safe-exploration figure: events per 1,000 training episodes). The
+last line gives the mean ± std over the runs.
+
+Example:
+    python scripts/summarize_runs.py runs/residual_ppo_safe/seed* runs/residual_ppo_safe/nofilter*
+
+Bad input (a folder without eval.csv, a run of the older layout without the training
+counts): one line ``error: ...`` on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from agents.train import read_csv_rows
+from uuv_marl.errors import ConfigError, ScriptParser, script_main
+
+#: column -> format of its cells
+COLUMNS = {"timesteps": ",.0f", "wall_s": ".0f", "error": ".4f", "baseline": ".4f",
+           "change_%": "+.1f", "train_events": ".0f", "train_episodes": ".0f",
+           "events_per_1k": ".2f"}
+
+
+def summarize_run(run: Path) -> dict[str, float]:
+    """The figures of one run folder (see the module docstring)."""
+    rows = read_csv_rows(run / "eval.csv")
+    if not rows:
+        raise ConfigError(str(run), "<no eval.csv rows>", "a run folder of "
+                          "scripts/train_residual.py with at least one evaluation")
+    last = rows[-1]
+    if last["train_episodes"] == "":
+        raise ConfigError(str(run / "eval.csv"), "<no training counts>", "a run of this version "
+                          "(eval.csv with train_collision_events, train_episodes)")
+    base_path = run / "baseline.json"
+    base = (float(json.loads(base_path.read_text(encoding="utf-8"))
+                  ["mean_formation_error"]["mean"]) if base_path.is_file() else float("nan"))
+    error, events, episodes = (float(last[k]) for k in
+                               ("mean_formation_error", "train_collision_events",
+                                "train_episodes"))
+    return {"timesteps": float(last["timesteps"]), "wall_s": float(last["wall_s"]),
+            "error": error, "baseline": base, "change_%": 100 * (error - base) / base,
+            "train_events": events, "train_episodes": episodes,
+            "events_per_1k": 1000 * events / max(episodes, 1.0)}
+
+
+def run(argv: list[str] | None = None) -> int:
+    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("runs", type=Path, nargs="+", help="run folders (RUN_DIR)")
+    args = p.parse_args(argv)
+    table = {str(r): summarize_run(r) for r in args.runs}
+    width = max(len(k) for k in table) + 2
+    print(f"{'run':<{width}}" + "".join(f"{c:>20}" for c in COLUMNS))
+    for name, row in table.items():
+        print(f"{name:<{width}}" + "".join(f"{format(row[c], f):>20}"
+                                           for c, f in COLUMNS.items()))
+    values = np.array([[row[c] for c in COLUMNS] for row in table.values()])
+    print(f"{'mean ± std':<{width}}" + "".join(
+        f"{format(m, f) + ' ± ' + format(s, f.lstrip('+')):>20}"
+        for m, s, f in zip(values.mean(0), values.std(0), COLUMNS.values(), strict=True)))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Bad input: one line ``error: ...`` and exit status 2 (see uuv_marl.errors)."""
+    return script_main(run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
