@@ -8,7 +8,8 @@ round trip. TorchRL conventions, as in ``torchrl.envs.libs.vmas.VmasEnv``:
     ("agents", "observation")     [B, N, F]  Bounded by the env's Box (sim.obs_low/obs_high)
     ("agents", "action")          [B, N, D]  Bounded(-1, 1); clipped, τ = τ_max ⊙ a
     ("agents", "reward")          [B, N, 1]
-    ("agents", "info", key)       [B, N, 1]  every key of uuv_marl.core.INFO_KEYS, at reset too
+    ("agents", "info", key)       [B, N, 1]  every key of Sim.info_keys (INFO_KEYS, + COMM_INFO_KEYS
+                                             with communication), at reset too
     done, terminated, truncated   [B, 1]     bool (all vehicles of a copy end together)
 
 The core is batch-last ((N, ·, B), :mod:`uuv_marl.core.sim`); the transposes to TorchRL's
@@ -51,7 +52,7 @@ from torchrl.data.tensor_specs import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs.common import EnvBase
 
 from uuv_marl.config import Config, load_config
-from uuv_marl.core import INFO_KEYS, Sim, State, initial_keys, namespace
+from uuv_marl.core import Sim, State, initial_keys, namespace
 from uuv_marl.core.backend import torch_compile_namespace
 from uuv_marl.fleet import SeedLike, seed_sequences
 
@@ -143,7 +144,7 @@ class FormationTorchRLEnv(EnvBase):
         dev, g = self.device, self.group
         low, high = self._bounds()
         info = Composite({k: Unbounded(shape=(n, 1), dtype=self.dtype, device=dev)
-                          for k in INFO_KEYS}, shape=(n,), device=dev)
+                          for k in self.sim.info_keys}, shape=(n,), device=dev)
         self.full_observation_spec_unbatched = Composite({g: Composite({
             "observation": Bounded(low=low, high=high, shape=(n, f), dtype=self.dtype,
                                    device=dev),
@@ -198,7 +199,8 @@ class FormationTorchRLEnv(EnvBase):
         b, n = self.num_envs, self.n_agents
         agents = {
             "observation": obs.permute(2, 0, 1).contiguous(),
-            "info": TensorDict({k: terms[k].T.unsqueeze(-1).contiguous() for k in INFO_KEYS},
+            "info": TensorDict({k: terms[k].T.unsqueeze(-1).contiguous()
+                                for k in self.sim.info_keys},
                                batch_size=(b, n), device=self.device),
         }
         if reward is not None:

@@ -4,8 +4,9 @@ Over 1,000 steps with autoresets (max_cycles 250, and contacts ending episodes w
 ``terminate_on_collision``), random actions, for the scenario features that exercise every
 code path: the paper's 3-D and 2-D scenarios, a Gauss-Markov current per vehicle (the
 counter-based noise), waves and a constant term, a capped neighbour list (slots sorted by
-distance per copy) and random starts (the rejection loop). float64 must agree to 1e-12
-relative; float32 to the tolerance stated in ``FLOAT32_RTOL`` over 200 steps.
+distance per copy), random starts (the rejection loop) and communication (Gilbert-Elliott
+loss, random delays, range-limited links, a delayed leader broadcast). float64 must agree to
+1e-12 relative; float32 to the tolerance stated in ``FLOAT32_RTOL`` over 200 steps.
 """
 
 from __future__ import annotations
@@ -29,6 +30,11 @@ SCENARIOS = {
                      {"kind": "waves", "per_vehicle": True}, {"kind": "constant", "value": 0.1}],
         initial={"spread": 1.5, "min_separation": 0.7}, terminate_on_collision=True),
     "challenge": dict(config="challenge_current"),
+    "comm": dict(  # bursty loss, random delays, range-limited links, a delayed leader
+        config="comm_bursty", initial={"noise": 2.0},
+        communication={"neighbours": {"delay": {"kind": "uniform", "min_steps": 0,
+                                                "max_steps": 6}, "range": 9.0},
+                       "leader": {"delay": {"kind": "fixed", "steps": 4}, "range": 25.0}}),
 }
 
 

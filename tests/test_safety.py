@@ -168,7 +168,7 @@ def test_learner_view_strips_the_relative_velocities_exactly():
         a = rng.uniform(-0.1, 0.1, (2, 4, 3))
         plain.step(a)
         rich.step(a)
-        view = rich.sim.layout.without_rel_velocity(rich.observe(np.float64), 0.8)
+        view = rich.sim.layout.as_default(rich.observe(np.float64), 0.8)
         np.testing.assert_array_equal(view, plain.observe(np.float64))
         farther += int(rich.sim.layout.split(rich.observe(np.float64)).near.sum()
                        - plain.sim.layout.split(plain.observe(np.float64)).near.sum())

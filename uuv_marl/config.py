@@ -260,6 +260,112 @@ class ObservationConfig:
 
 
 # --------------------------------------------------------------------------------------------
+# Communication: message loss, delay and range of the neighbour links and the leader's
+# broadcast (the simulator side is uuv_marl.core.comm). Off by default.
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class NoLoss:
+    """Every message sent on a link is delivered."""
+
+    kind: str = "none"
+
+
+@dataclass(frozen=True)
+class BernoulliLoss:
+    """Each message is lost independently with probability ``rate``."""
+
+    kind: str = "bernoulli"
+    rate: float = 0.0  # probability in [0, 1]
+
+
+@dataclass(frozen=True)
+class GilbertElliottLoss:
+    """Bursty loss: each link is a two-state Markov chain (good G, bad B), advanced once a
+    step before the message is sent: G -> B with probability ``p_gb``, B -> G with ``p_bg``;
+    a message is lost with probability ``loss_good`` in G and ``loss_bad`` in B. The chain
+    starts in its stationary law (P(B) = p_gb / (p_gb + p_bg)) at every reset."""
+
+    kind: str = "gilbert_elliott"
+    p_gb: float = 0.05  # probability per step
+    p_bg: float = 0.25  # probability per step
+    loss_good: float = 0.0  # probability
+    loss_bad: float = 1.0  # probability
+
+
+@dataclass(frozen=True)
+class NoDelay:
+    """A message sent at step k is seen at step k."""
+
+    kind: str = "none"
+
+
+@dataclass(frozen=True)
+class FixedDelay:
+    """A message sent at step k is seen at step k + ``steps``."""
+
+    kind: str = "fixed"
+    steps: int = 0
+
+
+@dataclass(frozen=True)
+class UniformDelay:
+    """A message sent at step k is seen at step k + d, d uniform on the integers
+    [``min_steps``, ``max_steps``], drawn per message; the receiver keeps the newest."""
+
+    kind: str = "uniform"
+    min_steps: int = 0
+    max_steps: int = 0
+
+
+LossConfig = Union[NoLoss, BernoulliLoss, GilbertElliottLoss]
+DelayConfig = Union[NoDelay, FixedDelay, UniformDelay]
+LOSS_KINDS: dict[str, type] = {"none": NoLoss, "bernoulli": BernoulliLoss,
+                               "gilbert_elliott": GilbertElliottLoss}
+DELAY_KINDS: dict[str, type] = {"none": NoDelay, "fixed": FixedDelay, "uniform": UniformDelay}
+MAX_DELAY_STEPS = 10_000  # the receivers' ring buffers hold max delay + 1 steps
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """One message channel: ``loss`` and ``delay`` per link, and ``range`` (m, null: no
+    limit): a link exists only while its two ends are at most ``range`` apart (the leader's
+    broadcast: vehicle to the virtual leader's position)."""
+
+    loss: LossConfig = field(default_factory=NoLoss)
+    delay: DelayConfig = field(default_factory=NoDelay)
+    range: Union[None, float] = None
+
+    @property
+    def active(self) -> bool:
+        """Whether this channel differs from perfect, instantaneous, unlimited links."""
+        return not (isinstance(self.loss, NoLoss) and isinstance(self.delay, NoDelay)
+                    and self.range is None)
+
+    @property
+    def max_delay(self) -> int:
+        """The largest delay in steps (0 without delay)."""
+        d = self.delay
+        return d.steps if isinstance(d, FixedDelay) else \
+            d.max_steps if isinstance(d, UniformDelay) else 0
+
+
+@dataclass(frozen=True)
+class CommunicationConfig:
+    """Communication of the neighbour messages (vehicle j's position and velocity, what
+    vehicle i's slot of j is computed from) and of the leader's broadcast (its position,
+    velocity and acceleration, to the vehicles with θ_i = 1). A receiver acts on the newest
+    message it has received (zero-order hold); with any of it on (``enabled``), the
+    observation carries each message's age (s)."""
+
+    neighbours: ChannelConfig = field(default_factory=ChannelConfig)
+    leader: ChannelConfig = field(default_factory=ChannelConfig)
+
+    @property
+    def enabled(self) -> bool:
+        return self.neighbours.active or self.leader.active
+
+
+# --------------------------------------------------------------------------------------------
 # Plant kinds (tagged union on ``kind``; the simulator side is uuv_marl.core.plants)
 @dataclass(frozen=True)
 class DoubleIntegratorPlant:
@@ -321,6 +427,7 @@ class Config:
     disturbance: tuple[DisturbanceTerm, ...] = (PaperDisturbance(),)
     reward: RewardConfig = field(default_factory=RewardConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
+    communication: CommunicationConfig = field(default_factory=CommunicationConfig)
     controller: Mapping[str, Any] = field(default_factory=dict)
 
     @property
@@ -338,7 +445,7 @@ class Config:
 # Strict loading
 # --------------------------------------------------------------------------------------------
 _TAGGED = {LeaderConfig: LEADER_KINDS, DisturbanceTerm: DISTURBANCE_KINDS,
-           PlantConfig: PLANT_KINDS}
+           PlantConfig: PLANT_KINDS, LossConfig: LOSS_KINDS, DelayConfig: DELAY_KINDS}
 #: the kind of a tagged section written without ``kind`` (the paper configs omit the plant)
 _DEFAULT_KIND = {PlantConfig: "double_integrator"}
 
@@ -742,6 +849,10 @@ RANGES: dict[str, tuple[float, float, str, bool]] = {
     "observation.position_bound": (0.0, 1e7, "m", True),
     "observation.velocity_bound": (0.0, 1e5, "m/s", True),
     "observation.sensing_radius": (0.0, 1e4, "m", True),
+    "communication.neighbours.loss.*": (0.0, 1.0, "(a probability)", False),
+    "communication.leader.loss.*": (0.0, 1.0, "(a probability)", False),
+    "communication.neighbours.range": (0.0, 1e7, "m", True),
+    "communication.leader.range": (0.0, 1e7, "m", True),
     "plant.model_error": (0.0, 0.999999, "(relative)", False),
     "plant.current": (-10.0, 10.0, "m/s", False),
     "plant.max_pitch": (0.0, 1.5, "rad", True),
@@ -939,6 +1050,31 @@ def validate(cfg: Config) -> None:
         require(weight >= 0, f"reward.{name}", weight, "a weight >= 0")
         _in_range(weight, f"reward.{name}")
     _validate_plant(cfg)
+    for name in ("neighbours", "leader"):
+        _validate_channel(getattr(cfg.communication, name), f"communication.{name}")
+
+
+def _validate_channel(ch: ChannelConfig, path: str) -> None:
+    """Probabilities in [0, 1], a Markov chain that has a stationary law, delays in
+    [0, MAX_DELAY_STEPS] steps with min <= max, a range > 0 m."""
+    loss = ch.loss
+    for fld in dataclasses.fields(loss):
+        if fld.name != "kind":
+            _in_range(getattr(loss, fld.name), f"{path}.loss.{fld.name}")
+    if isinstance(loss, GilbertElliottLoss):
+        require(loss.p_gb + loss.p_bg > 0, f"{path}.loss.p_bg", loss.p_bg,
+                "p_gb + p_bg > 0 (a chain that never moves has no stationary law)")
+    delay = ch.delay
+    for fld in dataclasses.fields(delay):
+        if fld.name != "kind":
+            value = getattr(delay, fld.name)
+            require(0 <= value <= MAX_DELAY_STEPS, f"{path}.delay.{fld.name}", value,
+                    f"an integer number of steps in [0, {MAX_DELAY_STEPS}]")
+    if isinstance(delay, UniformDelay):
+        require(delay.min_steps <= delay.max_steps, f"{path}.delay.max_steps",
+                delay.max_steps, f"an integer >= min_steps = {delay.min_steps}")
+    if ch.range is not None:
+        _in_range(ch.range, f"{path}.range")
 
 
 def _validate_separation(cfg: Config, offsets: Any) -> None:
@@ -1077,6 +1213,12 @@ def memory_estimate(cfg: Config, copies: int = 1) -> float:
     n = float(cfg.n_vehicles)  # float: no integer overflow in the products, ever
     k = n - 1 if cfg.observation.max_neighbors is None else float(cfg.observation.max_neighbors)
     per_copy = BYTES_PER_SLOT * n * max(k, 1.0) + BYTES_PER_PAIR * n * n + BYTES_PER_VEHICLE * n
+    comm = cfg.communication
+    if comm.enabled:  # held messages per link and the ring buffers of max delay + 1 steps
+        d = float(cfg.n_dof)
+        for ch, senders, width in ((comm.neighbours, n, 2 * d), (comm.leader, 1.0, 3 * d)):
+            h = ch.max_delay + 1.0
+            per_copy += 8.0 * (n * senders * (width + 4) + h * senders * (width + n))
     return copies * per_copy + BYTES_PER_SHARED_PAIR * n * n
 
 

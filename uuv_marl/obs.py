@@ -11,6 +11,10 @@ Vehicle i observes only what it may know (D degrees of freedom, S spatial dims, 
     leader_pos_error       D           e_pi = p_i - p_l - ε_i if θ_i = 1 else 0 (m)
     leader_vel_error       D           e_vi = v_i - v_l if θ_i = 1 else 0 (m/s)
     leader_acceleration    D           g_l (Eq. 5) if θ_i = 1 else 0 (m/s^2)
+    leader_age             1 or 0      age of the leader message i acts on if θ_i = 1
+                                       else 0 (s); only with communication enabled
+                                       (size 0 otherwise, so the default layout is
+                                       unchanged)
     K slots, each          2 + 2D + S  for the k-th other vehicle j:
       link                 1             a_ij
       rel_pos_error        D             (e_pi - e_pj) if a_ij = 1 else 0 (m)
@@ -21,6 +25,9 @@ Vehicle i observes only what it may know (D degrees of freedom, S spatial dims, 
       rel_velocity         S or 0        v_i - v_j (spatial) if near else 0 (m/s); only with
                                          observation.relative_velocity: true (size 0
                                          otherwise, so the default layout is unchanged)
+      age                  1 or 0        age of the message from j that i acts on if j is
+                                         a neighbour in the configured graph, else 0 (s);
+                                         only with communication enabled (size 0 otherwise)
     =====================  ==========  =================================================
 
 Slots: with K = N - 1 slot k of vehicle i holds the k-th other vehicle in index order. With a
@@ -41,8 +48,9 @@ import numpy as np
 
 
 class Field(NamedTuple):
-    """One observation field: its name, size (``"D"``, ``"S"``, ``"1"``, or ``"V"``: S when
-    the layout observes relative velocities, else 0) and the name of its bound (a key of the
+    """One observation field: its name, size (``"D"``, ``"S"``, ``"1"``, ``"V"``: S when
+    the layout observes relative velocities, else 0, or ``"A"``: 1 when the layout carries
+    message ages, else 0) and the name of its bound (a key of the
     mapping :meth:`ObsLayout.bounds` builds; flags are in [0, 1])."""
 
     name: str
@@ -57,6 +65,7 @@ HEAD = (
     Field("leader_pos_error", "D", "position"),
     Field("leader_vel_error", "D", "velocity"),
     Field("leader_acceleration", "D", "acceleration"),
+    Field("leader_age", "A", "age"),
 )
 SLOT = (
     Field("link", "1", "flag"),
@@ -65,12 +74,14 @@ SLOT = (
     Field("near", "1", "flag"),
     Field("rel_position", "S", "sensing_radius"),
     Field("rel_velocity", "V", "rel_velocity"),
+    Field("age", "A", "age"),
 )
 
 
 class ObsParts(NamedTuple):
     """Views into a batch of observations (..., obs_dim); slot fields are (..., K, ·), slot
-    flags (..., K); the head flag keeps its axis (..., 1). Arrays of any namespace."""
+    flags (..., K); the head flag keeps its axis (..., 1); the slots' ``age`` is (..., K, 1)
+    with message ages, (..., K, 0) without. Arrays of any namespace."""
 
     own_velocity: Any
     last_control: Any
@@ -78,12 +89,14 @@ class ObsParts(NamedTuple):
     leader_pos_error: Any
     leader_vel_error: Any
     leader_acceleration: Any
+    leader_age: Any
     link: Any
     rel_pos_error: Any
     rel_vel_error: Any
     near: Any
     rel_position: Any
     rel_velocity: Any
+    age: Any
 
 
 assert ObsParts._fields == tuple(f.name for f in HEAD + SLOT)  # one table, one order
@@ -92,23 +105,26 @@ assert ObsParts._fields == tuple(f.name for f in HEAD + SLOT)  # one table, one 
 @dataclass(frozen=True)
 class ObsLayout:
     """Sizes and offsets of the observation vector (see the module docstring).
-    ``rel_velocity``: the slots carry the relative velocity of the vehicles within r_s."""
+    ``rel_velocity``: the slots carry the relative velocity of the vehicles within r_s.
+    ``message_age``: the head and the slots carry the age of the messages (communication)."""
 
     n_dof: int
     n_spatial: int
     n_slots: int
     rel_velocity: bool = False
+    message_age: bool = False
 
     @classmethod
     def of(cls, cfg: Any) -> ObsLayout:
         """The layout of a scenario config (its ``observation`` section)."""
         k = cfg.observation.max_neighbors
         return cls(cfg.n_dof, cfg.n_spatial, max(cfg.n_vehicles - 1, 0) if k is None else k,
-                   bool(cfg.observation.relative_velocity))
+                   bool(cfg.observation.relative_velocity), cfg.communication.enabled)
 
     def size_of(self, field: Field) -> int:
         v = self.n_spatial if self.rel_velocity else 0
-        return {"D": self.n_dof, "S": self.n_spatial, "1": 1, "V": v}[field.size]
+        return {"D": self.n_dof, "S": self.n_spatial, "1": 1, "V": v,
+                "A": int(self.message_age)}[field.size]
 
     def offsets(self, fields: tuple[Field, ...]) -> list[tuple[Field, int, int]]:
         """(field, start, stop) of each field within its part (head or one slot)."""
@@ -143,18 +159,20 @@ class ObsLayout:
         if obs.shape[-1] != self.size:
             raise ValueError(f"obs: last axis has {obs.shape[-1]} entries; this layout "
                              f"expects {self.size} (D={d}, S={s}, K={k}, relative velocity "
-                             f"{'on' if self.rel_velocity else 'off'})")
+                             f"{'on' if self.rel_velocity else 'off'}, message ages "
+                             f"{'on' if self.message_age else 'off'})")
         slots = obs[..., self.head_size:].reshape(tuple(obs.shape[:-1]) + (k, self.slot_size))
         head = [obs[..., a:b] for _, a, b in self.offsets(HEAD)]
         slot = [slots[..., a] if f.size == "1" else slots[..., a:b]
                 for f, a, b in self.offsets(SLOT)]
         return ObsParts(*head, *slot)
 
-    def without_rel_velocity(self, obs: Any, radius: float | None = None) -> Any:
+    def as_default(self, obs: Any, radius: float | None = None) -> Any:
         """Observations (..., size) of this layout as the default layout shows them: without
-        the relative velocities and, with ``radius`` (r_s when this layout senses farther),
-        with ``near`` and ``rel_position`` limited to it. What a model trained on the default
-        observation reads (numpy; bit for bit, tests/test_safety.py)."""
+        the optional fields (relative velocities, message ages) and, with ``radius`` (r_s
+        when this layout senses farther), with ``near`` and ``rel_position`` limited to it.
+        What a model trained on the default observation reads (numpy; bit for bit,
+        tests/test_safety.py, tests/test_comm.py)."""
         out = np.array(obs, dtype=np.asarray(obs).dtype)
         if radius is not None:
             parts = self.split(out)  # views into out
@@ -163,31 +181,44 @@ class ObsLayout:
             flag = np.where(inside, parts.near, 0.0)
             parts.near[...] = flag
             rp *= flag[..., None]
-        if not self.rel_velocity:
+        if not (self.rel_velocity or self.message_age):
             return out
-        s, k = self.n_spatial, self.n_slots
-        lead = tuple(out.shape[:-1])
-        slots = out[..., self.head_size:].reshape(lead + (k, self.slot_size))[..., :-s]
-        return np.concatenate([out[..., :self.head_size], slots.reshape(lead + (-1,))],
-                              axis=-1)
+        return out[..., self._default_columns]
+
+    @functools.cached_property
+    def _default_columns(self) -> np.ndarray:
+        """Indices of this layout's entries that the default layout (no optional field) has."""
+        default = ObsLayout(self.n_dof, self.n_spatial, self.n_slots)
+
+        def kept(fields: tuple[Field, ...]) -> list[int]:
+            return [i for f, a, b in self.offsets(fields) if default.size_of(f)
+                    for i in range(a, b)]
+
+        slot = np.asarray(kept(SLOT), dtype=np.int64)
+        cols = [np.asarray(kept(HEAD), dtype=np.int64)]
+        cols += [self.head_size + k * self.slot_size + slot for k in range(self.n_slots)]
+        return np.concatenate(cols)
 
     def bounds(self, velocity_bound: float, position_bound: float, tau_max: np.ndarray,
-               sensing_radius: float, acceleration_bound: float) -> tuple[np.ndarray, np.ndarray]:
+               sensing_radius: float, acceleration_bound: float,
+               age_bound: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Finite (low, high) float32 vectors of the Box.
 
         Positions and position errors are clipped to ±position_bound, velocities, velocity
         errors and the leader acceleration to ±velocity_bound / ±acceleration_bound (the
         sensor range); relative errors, differences of two clipped errors, to twice that.
-        Flags are in [0, 1].
+        Flags are in [0, 1], message ages in [0, age_bound] s (the episode's length: a
+        message is never older than the episode).
         """
         high_of: dict[str, Any] = {"velocity": velocity_bound, "position": position_bound,
                    "acceleration": acceleration_bound, "sensing_radius": sensing_radius,
                    "rel_position": 2 * position_bound, "rel_velocity": 2 * velocity_bound,
-                   "tau_max": np.asarray(tau_max, dtype=np.float64), "flag": 1.0}
+                   "tau_max": np.asarray(tau_max, dtype=np.float64), "flag": 1.0,
+                   "age": age_bound}
 
         def part(fields: tuple[Field, ...]) -> tuple[np.ndarray, np.ndarray]:
             highs = [np.broadcast_to(high_of[f.bound], (self.size_of(f),)) for f in fields]
-            lows = [np.zeros(self.size_of(f)) if f.bound == "flag" else -h
+            lows = [np.zeros(self.size_of(f)) if f.bound in ("flag", "age") else -h
                     for f, h in zip(fields, highs, strict=True)]
             return np.concatenate(lows), np.concatenate(highs)
 

@@ -74,21 +74,23 @@ def learner_view(cfg: Any) -> tuple[Callable[[np.ndarray], np.ndarray] | None, n
     """What a learner trained on the default observation reads in scenario ``cfg``:
     ``(view, low, high)`` with ``view(obs)`` the conversion (None when ``cfg`` observes the
     default layout already; otherwise relative velocities dropped and the proximity slots
-    limited to r_s, :meth:`uuv_marl.obs.ObsLayout.without_rel_velocity`) and the default
+    limited to r_s, :meth:`uuv_marl.obs.ObsLayout.as_default`; message ages dropped) and the default
     layout's per-vehicle bounds."""
     from uuv_marl.config import load_config
     from uuv_marl.obs import ObsLayout
 
     ob = cfg.observation
-    if not ob.relative_velocity and ob.sensing_radius is None:
+    if not ob.relative_velocity and ob.sensing_radius is None and not cfg.communication.enabled:
         fleet = Fleet(cfg, 1)
         return None, fleet.obs_low, fleet.obs_high
+    off = {"loss": {"kind": "none"}, "delay": {"kind": "none"}, "range": None}
     default = Fleet(load_config(cfg, observation={"relative_velocity": False,
-                                                  "sensing_radius": None}), 1)
+                                                  "sensing_radius": None},
+                                communication={"neighbours": off, "leader": off}), 1)
     layout, r_s = ObsLayout.of(cfg), float(cfg.safety_radius)
 
     def view(obs: np.ndarray) -> np.ndarray:
-        return layout.without_rel_velocity(obs, r_s)
+        return layout.as_default(obs, r_s)
 
     return view, default.obs_low, default.obs_high
 
@@ -176,7 +178,7 @@ class ResidualPolicy:
     ``action_repeat`` calls and held in between, exactly as in the wrappers. For rollouts of
     one episode per copy (``baselines.rollout``); ``estimate`` is the base controller's.
     ``learner_view`` maps the observation to the one the learner was trained on (e.g.
-    ``ObsLayout.without_rel_velocity``); ``safety`` filters the applied action last.
+    ``ObsLayout.as_default``); ``safety`` filters the applied action last.
     """
 
     def __init__(self, controller: Any, residual_fn: Any, alpha: float, augment: bool,

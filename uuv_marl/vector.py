@@ -43,7 +43,7 @@ from gymnasium.vector import AutoresetMode
 from uuv_marl.config import Config, check_memory, load_config
 from uuv_marl.core import backend as bk
 from uuv_marl.core.sim import Sim, State, initial_keys
-from uuv_marl.fleet import INFO_KEYS, Fleet, SeedLike, check_action, seed_sequences
+from uuv_marl.fleet import Fleet, SeedLike, check_action, seed_sequences
 
 StepResult = tuple[Any, Any, Any, Any, dict[str, Any]]
 LAYOUTS = ("batch_first", "batch_last")
@@ -61,7 +61,7 @@ def _step_fleet(fleet: Fleet, actions: np.ndarray, obs: np.ndarray) -> StepResul
     terminated = fleet.terminated.copy()
     truncated = fleet.truncated & ~terminated
     done = terminated | truncated
-    infos: dict[str, np.ndarray] = {k: terms[k] for k in INFO_KEYS}
+    infos: dict[str, np.ndarray] = {k: terms[k] for k in fleet.sim.info_keys}
     infos["done"] = done
     fleet.observe(out=obs)
     if done.any():
@@ -104,7 +104,7 @@ class _Compiled:
             if self.layout == "batch_first":
                 action = xp.permute_dims(action, (1, 2, 0))
             out = sim.env_step(state, xp.astype(action, sim.dtype), final_obs=False)
-            infos = {k: out_(out.infos[k]) for k in INFO_KEYS}
+            infos = {k: out_(out.infos[k]) for k in sim.info_keys}
             return (out.state, out_(out.obs), out_(out.reward), out.terminated, out.truncated,
                     out.done, infos, out.last_state)
 
@@ -127,7 +127,7 @@ class _Compiled:
             der = self.sim.derive(self.state)
             terms = self.sim.reward_terms(self.state, der)
             return (self._out(self.sim.observe(self.state, der)),
-                    {k: self._out(terms[k]) for k in INFO_KEYS})
+                    {k: self._out(terms[k]) for k in self.sim.info_keys})
 
     def step(self, action: Any) -> StepResult:
         if self.state is None:
@@ -274,7 +274,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         def reset_shard(fleet: Fleet, s: np.ndarray) -> tuple[np.ndarray, dict]:
             fleet.reset(seed=list(s))
             terms = fleet.reward_terms()
-            return fleet.observe(), {k: terms[k] for k in INFO_KEYS}
+            return fleet.observe(), {k: terms[k] for k in fleet.sim.info_keys}
 
         parts = self._map(reset_shard, self._split(np.array(seqs, dtype=object)))
         return self._join([p[0] for p in parts]), self._join([p[1] for p in parts])
@@ -292,7 +292,8 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
                        dtype=np.float32)
         parts = self._map(_step_fleet, self._split(actions), self._split(obs))
         rewards, terminated, truncated = (self._join([p[i] for p in parts]) for i in (1, 2, 3))
-        infos = self._join([{k: p[4][k] for k in ("done", *INFO_KEYS)} for p in parts])
+        keys = ("done", *self._shards[0].sim.info_keys)
+        infos = self._join([{k: p[4][k] for k in keys} for p in parts])
         infos["_final_obs"] = infos["done"]
         if infos["done"].any():  # shards without an ended copy: their current observation
             infos["final_observation"] = infos["final_obs"] = self._join(

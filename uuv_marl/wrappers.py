@@ -17,7 +17,6 @@ import numpy as np
 from gymnasium import spaces
 
 from uuv_marl.config import Config
-from uuv_marl.fleet import INFO_KEYS
 
 
 class CentralizedFormationEnv(gym.Env):
@@ -42,7 +41,8 @@ class CentralizedFormationEnv(gym.Env):
         return np.concatenate([obs[a] for a in self._agents])
 
     def _info(self, infos: dict[str, dict[str, float]]) -> dict[str, float]:
-        return {k: float(np.mean([infos[a][k] for a in self._agents])) for k in INFO_KEYS}
+        keys = self._par.fleet.sim.info_keys
+        return {k: float(np.mean([infos[a][k] for a in self._agents])) for k in keys}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -6,7 +6,7 @@ See :mod:`uuv_marl.core.sim` (the step), :mod:`uuv_marl.core.backend` (namespace
 """
 
 from uuv_marl.core.backend import BACKENDS, namespace
-from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, StepOut, initial_keys
+from uuv_marl.core.sim import COMM_INFO_KEYS, INFO_KEYS, Derived, Sim, State, StepOut, initial_keys
 
-__all__ = ["BACKENDS", "INFO_KEYS", "Derived", "Sim", "State", "StepOut", "initial_keys",
-           "namespace"]
+__all__ = ["BACKENDS", "COMM_INFO_KEYS", "INFO_KEYS", "Derived", "Sim", "State", "StepOut",
+           "initial_keys", "namespace"]

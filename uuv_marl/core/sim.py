@@ -35,6 +35,7 @@ import numpy as np
 
 from uuv_marl.config import START_DRAWS, Config
 from uuv_marl.core import backend, rng
+from uuv_marl.core.comm import Comm, algebraic_connectivity
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
 from uuv_marl.core.leaders import Leader, leader_state
 from uuv_marl.core.plants import PLANTS
@@ -49,6 +50,18 @@ INFO_KEYS = (
 )
 """Per-vehicle numeric info keys, the same at reset and at every step."""
 
+COMM_INFO_KEYS = (
+    "links_up", "messages_received", "message_age", "leader_link_up", "leader_message_age",
+    "lambda2",
+)
+"""The info keys added when communication is enabled (``Sim.info_keys``): links_up the
+links of i in the current graph (configured graph within the communication range);
+messages_received the neighbour messages newer than the held ones that reached i this step;
+message_age the mean age (s) of the messages i holds from its configured neighbours;
+leader_link_up θ_i and the leader within range; leader_message_age θ_i times the age (s) of
+i's leader message; lambda2 the algebraic connectivity λ2 of the current graph (the same for
+every vehicle of a copy)."""
+
 
 
 class State(NamedTuple):
@@ -58,7 +71,10 @@ class State(NamedTuple):
     the last step. t (B,) s; steps, key, episode, ekey (B,) int64; dist: one entry per
     disturbance term (its random state or None); contact (N, N, B) bool; new_events (B,)
     int64 (pairs entering contact in the last step); nu (N, 5, B) body velocities and
-    out_of_envelope (N, B) bool of the nonlinear plant (zeros for the double integrator).
+    out_of_envelope (N, B) bool of the nonlinear plant (zeros for the double integrator);
+    comm: the communication channels' state (:class:`uuv_marl.core.comm.Comm`: the flat
+    tuple of both channels' :class:`~uuv_marl.core.comm.ChannelState`), None when
+    communication is off.
     """
 
     p: Any
@@ -75,6 +91,7 @@ class State(NamedTuple):
     new_events: Any
     nu: Any
     out_of_envelope: Any
+    comm: Any = None
 
 
 class Derived(NamedTuple):
@@ -151,7 +168,7 @@ class Sim:
         link = adj.reshape(-1)[pair]
         self.obs_low, self.obs_high = self.layout.bounds(
             cfg.observation.velocity_bound, cfg.observation.position_bound, self.tau_max_np,
-            self.sensing_radius, cfg.observation.velocity_bound)
+            self.sensing_radius, cfg.observation.velocity_bound, cfg.max_cycles * self.dt)
         c = self._const
         self.offsets = c(self.formation.offsets[:, :, None])  # (N, D, 1)
         self.theta = c(self.formation.leader_access[:, None, None])  # (N, 1, 1)
@@ -166,6 +183,14 @@ class Sim:
         self.upper = backend.asarray(xp, np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None],
                                      device=device)
         self.others_np.setflags(write=False)
+        self.comm = (Comm(cfg, adj, self.formation.leader_access, xp, self.dtype, device,
+                          self.dt) if cfg.communication.enabled else None)
+        self.info_keys = INFO_KEYS + (COMM_INFO_KEYS if self.comm else ())
+        if self.comm:
+            self.base_degree = c(np.maximum(adj.sum(axis=1), 1.0)[:, None])  # (N, 1)
+            self.adj_pairs = c(adj[:, :, None])  # (N, N, 1)
+            lap = np.diag(adj.sum(axis=1)) - adj
+            self.lambda2_fixed = float(np.linalg.eigvalsh(lap)[1]) if n > 1 else 0.0
         self.self_inf = c(np.where(np.eye(n, dtype=bool), np.inf, 0.0)[:, :, None])
         ini = cfg.initial
         if isinstance(ini.positions, str):  # the formation slots around the leader's start
@@ -234,7 +259,9 @@ class Sim:
                              steps=self.zeros((b,), xp.int64), episode=episode, ekey=ekey,
                              dist=dist, nu=nu, out_of_envelope=oob,
                              new_events=self.zeros((b,), xp.int64))
-        return new._replace(contact=self.derive(new).contact)
+        der = self.derive(new)
+        comm = None if self.comm is None else self.comm.start(ekey, p0, v0, der)
+        return new._replace(contact=der.contact, comm=comm)
 
     def reset(self, state: State, mask: Any) -> State:
         """Start the next episode of the copies where ``mask`` (B,) is True; others unchanged."""
@@ -331,6 +358,8 @@ class Sim:
                              t=xp.astype(steps, self.dtype) * dt,  # no drift from additions
                              dist=tuple(dist), nu=nu, out_of_envelope=oob)
         der = self.derive(new)
+        if self.comm is not None:
+            new = new._replace(comm=self.comm.step(state.comm, new.ekey, steps, p, v, der))
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
@@ -388,6 +417,12 @@ class Sim:
         Sources are clipped to the sensor range before they are combined, so every entry lies
         in the Box without a final clip. Layout: :mod:`uuv_marl.obs`. ``out``: a (B, N, F)
         array (numpy or torch) to write straight into, in its dtype (returned).
+
+        With communication, the leader fields come from the leader message i holds (θ_i
+        times the leader's link being up), and the slots' relative errors from the message
+        of j that i holds, ê_pj = p̂_j - p_l - ε_j and ê_vj = v̂_j - v_l: the leader's
+        state cancels in e_pi - ê_pj = p_i - ε_i - (p̂_j - ε_j), so lossless instantaneous
+        links give the observation without communication bit for bit.
         """
         xp, n, k = self.xp, self.n, self.layout.n_slots
         b = state.t.shape[0]
@@ -395,20 +430,33 @@ class Sim:
         pb, vb = ocfg.position_bound, ocfg.velocity_bound
         e_p, e_v = _clip(xp, der.e_p, pb), _clip(xp, der.e_v, vb)
         theta = self.theta
+        if self.comm is None:
+            lead_p, lead_v, lead_a = e_p, e_v, _clip(xp, der.leader_a, vb)[None]
+            age: Any = xp.zeros((n, 0, b), dtype=self.dtype, device=self.device)
+        else:
+            ld = self.comm.split(state.comm)[1]
+            msg, d = ld.held[:, 0], self.d  # (N, 3D, B): p_l, v_l, g_l as last received
+            lead_p = _clip(xp, state.p - msg[:, :d] - self.offsets, pb)
+            lead_v = _clip(xp, state.v - msg[:, d:2 * d], vb)
+            lead_a = _clip(xp, msg[:, 2 * d:], vb)
+            age = theta * self.comm.leader.age(ld, state.steps, self.dt)
+            theta = theta * xp.astype(ld.up, self.dtype)
         head = {
             "own_velocity": _clip(xp, state.v, vb),
             "last_control": _clip(xp, state.tau, self.tau_max),
             "leader_flag": theta,
-            "leader_pos_error": theta * e_p,
-            "leader_vel_error": theta * e_v,
-            "leader_acceleration": theta * _clip(xp, der.leader_a, vb)[None],
+            "leader_pos_error": theta * lead_p,
+            "leader_vel_error": theta * lead_v,
+            "leader_acceleration": theta * lead_a,
+            "leader_age": age,
         }
         slots: dict[str, Any] = {}
         if k:
-            slots = self._slot_fields(der, e_p, e_v, b)
+            slots = self._slot_fields(state, der, e_p, e_v, b)
         return self.layout.assemble(xp, head, slots, n, b, out)
 
-    def _slot_fields(self, der: Derived, e_p: Any, e_v: Any, b: int) -> dict[str, Any]:
+    def _slot_fields(self, state: State, der: Derived, e_p: Any, e_v: Any,
+                     b: int) -> dict[str, Any]:
         """The neighbour-slot fields, each (N, K, size, B) (see :mod:`uuv_marl.obs`)."""
         xp, n, k = self.xp, self.n, self.layout.n_slots
         if self.capped:
@@ -433,17 +481,34 @@ class Sim:
             def gather_pair(x: Any) -> Any:
                 return xp.reshape(xp.take(x, self.slot_pair, axis=0), (n, k, x.shape[1], b))
 
+        def pairs(x: Any) -> Any:  # (N, N, F, B) or (N, N, B) -> (N, K, F, B) at the slots
+            return gather_pair(xp.reshape(x, (n * n, -1, b)))
+
+        if self.comm is None:
+            other_p, other_v = gather(e_p), gather(e_v)
+            age = xp.zeros((n, k, 0, b), dtype=self.dtype, device=self.device)
+        else:
+            ocfg, d = self.cfg.observation, self.d
+            nb = self.comm.split(state.comm)[0]
+            held = nb.held  # (N, N, 2D, B): p_j, v_j as i last received them
+            other_p = pairs(_clip(xp, held[:, :, :d] - der.leader_p[None, None]
+                                  - self.offsets[None], ocfg.position_bound))
+            other_v = pairs(_clip(xp, held[:, :, d:] - der.leader_v[None, None],
+                                  ocfg.velocity_bound))
+            age = pairs(self.comm.neighbours.age(nb, state.steps, self.dt)) * link
+            link = pairs(xp.astype(nb.up, self.dtype))
         dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
         near = xp.astype(dist <= self.sensing_radius, self.dtype)
         return {
             "link": link,
-            "rel_pos_error": (e_p[:, None] - gather(e_p)) * link,
-            "rel_vel_error": (e_v[:, None] - gather(e_v)) * link,
+            "rel_pos_error": (e_p[:, None] - other_p) * link,
+            "rel_vel_error": (e_v[:, None] - other_v) * link,
             "near": near,
             "rel_position": gather_pair(xp.reshape(der.rel, (n * n, self.s, b))) * near,
             "rel_velocity": ((e_v[:, None, :self.s] - gather(e_v[:, :self.s])) * near
                              if self.layout.rel_velocity else
                              xp.zeros((n, k, 0, b), dtype=self.dtype, device=self.device)),
+            "age": age,
         }
 
     # ------------------------------------------------------------------ reward
@@ -485,6 +550,27 @@ class Sim:
             "reward_collision": -w.collision * coll,
             "reward_proximity": prox,
             "out_of_envelope": xp.astype(state.out_of_envelope, self.dtype),
+        } | (self._comm_terms(state) if self.comm is not None else {})
+
+    def _comm_terms(self, state: State) -> dict[str, Any]:
+        """The COMM_INFO_KEYS terms, each (N, B)."""
+        xp, comm = self.xp, self.comm
+        assert comm is not None
+        nb, ld = comm.split(state.comm)
+        ones = self.zeros((self.n, 1)) + 1.0
+        if comm.ranged:
+            lam = xp.astype(algebraic_connectivity(xp, nb.up), self.dtype)[None] * ones
+        else:
+            lam = self.lambda2_fixed * (self.zeros((self.n, state.t.shape[0])) + 1.0)
+        age = comm.neighbours.age(nb, state.steps, self.dt)
+        return {
+            "links_up": xp.sum(xp.astype(nb.up, self.dtype), axis=1),
+            "messages_received": xp.sum(xp.astype(nb.fresh, self.dtype), axis=1),
+            "message_age": xp.sum(age * self.adj_pairs, axis=1) / self.base_degree,
+            "leader_link_up": (self.theta[:, 0] * xp.astype(ld.up, self.dtype)[:, 0]),
+            "leader_message_age": self.theta[:, 0] * comm.leader.age(ld, state.steps,
+                                                                      self.dt)[:, 0],
+            "lambda2": lam,
         }
 
     @staticmethod
@@ -566,4 +652,4 @@ def initial_keys(seeds: Any) -> np.ndarray:
                     dtype=np.uint64).view(np.int64)
 
 
-__all__ = ["INFO_KEYS", "Derived", "Sim", "State", "StepOut", "initial_keys"]
+__all__ = ["COMM_INFO_KEYS", "INFO_KEYS", "Derived", "Sim", "State", "StepOut", "initial_keys"]

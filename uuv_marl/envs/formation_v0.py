@@ -79,7 +79,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
 from uuv_marl.config import Config, load_config
-from uuv_marl.fleet import INFO_KEYS, Fleet
+from uuv_marl.fleet import Fleet
 
 
 class FormationParallelEnv(ParallelEnv):
@@ -123,8 +123,9 @@ class FormationParallelEnv(ParallelEnv):
                ) -> dict[str, dict[str, float]]:
         # the core's (N, B = 1) terms side by side: one (N, keys) table, one tolist
         terms = self.fleet.reward_terms(batch_last=True) if terms is None else terms
-        table = np.concatenate([terms[k] for k in INFO_KEYS], axis=1).tolist()
-        return {a: dict(zip(INFO_KEYS, row, strict=True))
+        keys = self.fleet.sim.info_keys
+        table = np.concatenate([terms[k] for k in keys], axis=1).tolist()
+        return {a: dict(zip(keys, row, strict=True))
                 for a, row in zip(self.possible_agents, table, strict=True)}
 
     def reset(self, seed: int | None = None, options: dict | None = None

@@ -1,0 +1,216 @@
+"""Communication channels: message loss, delay and range of the links, any backend.
+
+A channel carries messages from S senders to R receivers over the links of a fixed 0/1
+matrix (R, S): the neighbour channel (senders and receivers the N vehicles, links the
+configured graph A, message = the sender's position and velocity (2D)) and the leader's
+broadcast (one sender, links θ, message = the leader's position, velocity and acceleration
+(3D)). At every step k each sender sends its message of that step on every link that exists
+(``range``: the two ends at most ``range`` m apart; else always); a message is lost
+(Bernoulli, or a Gilbert-Elliott chain per link) or delivered at step k + d (``delay``: d
+fixed, or uniform per message). A receiver acts on the newest message it has received
+(zero-order hold), so its message age (k - send step) dt grows by dt per step until a newer
+message arrives. At reset every receiver holds every sender's message of step 0 (age 0).
+
+State (:class:`ChannelState`, batch-last, part of the simulator's State so a step jits):
+the held message and its send step per link, the senders' messages of the last H = max delay
++ 1 steps (a ring buffer, slot k mod H) and, per link, the send step of the newest message
+arriving at each of the next H steps (a ring buffer, -1 none), the Gilbert-Elliott state per
+link, the links that exist now and the links that delivered a newer message this step.
+
+Randomness: counter-based draws (:mod:`uuv_marl.core.rng`) from the key
+``splitmix(ekey ^ COMM_STREAM)`` (a stream of its own: the disturbance and start draws are
+unchanged), counter ``step * DRAWS_PER_STEP + 3 c + {0: chain, 1: loss, 2: delay}`` for
+channel c (0 neighbours, 1 leader), and ``-1 - c`` for the chain's stationary start.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import array_api_compat
+import numpy as np
+
+from uuv_marl.config import (
+    BernoulliLoss,
+    ChannelConfig,
+    Config,
+    FixedDelay,
+    GilbertElliottLoss,
+    UniformDelay,
+)
+from uuv_marl.core import backend, rng
+
+COMM_STREAM = 0x636F6D6D  # "comm"
+DRAWS_PER_STEP = 8  # counters per step: 3 per channel
+
+
+class ChannelState(NamedTuple):
+    """One channel's state for B copies, R receivers, S senders, F message entries, H ring
+    slots: held (R, S, F, B) newest message received per link; stamp (R, S, B) int64 its
+    send step; hist (H, S, F, B) the messages sent at the last H steps (slot k mod H);
+    arrival (H, R, S, B) int64 send step of the newest message arriving at each of the next
+    H steps (slot k mod H, -1 none); bad (R, S, B) bool Gilbert-Elliott state (None for the
+    other loss kinds); up (R, S, B) bool the link exists now; fresh (R, S, B) bool a newer
+    message arrived at this step."""
+
+    held: Any
+    stamp: Any
+    hist: Any
+    arrival: Any
+    bad: Any
+    up: Any
+    fresh: Any
+
+
+class Channel:
+    """The pure functions of one channel (see the module docstring).
+
+    Args:
+        cfg: the channel's config section.
+        links: (R, S) 0/1 host matrix of the links that can exist.
+        index: the channel's number c in the counter layout.
+        xp, dtype, device: the simulator's namespace, floating dtype and device.
+    """
+
+    def __init__(self, cfg: ChannelConfig, links: np.ndarray, index: int, xp: Any,
+                 dtype: Any, device: Any) -> None:
+        self.cfg, self.index, self.xp, self.dtype, self.device = cfg, index, xp, dtype, device
+        self.r, self.s = links.shape
+        self.h = cfg.max_delay + 1
+        self.links = backend.asarray(xp, np.array(links[:, :, None] > 0), device=device)
+        self.slots = backend.asarray(xp, np.arange(self.h, dtype=np.int64)[:, None, None, None],
+                                     xp.int64, device)
+        self.sender = backend.asarray(xp, np.arange(self.s, dtype=np.int64)[None, :, None],
+                                      xp.int64, device)
+
+    def _uniform(self, key: Any, counter: Any) -> Any:
+        return rng.uniform(self.xp, key, counter, (self.r, self.s), self.xp.float64)
+
+    def exists(self, dist: Any) -> Any:
+        """(R, S, B) bool: the links that exist at distances ``dist`` (R, S, B) m."""
+        if self.cfg.range is None:
+            return self.xp.broadcast_to(self.links, dist.shape)
+        return self.xp.logical_and(self.links, dist <= self.cfg.range)
+
+    def start(self, key: Any, content: Any, dist: Any) -> ChannelState:
+        """Every receiver holding every sender's message ``content`` (S, F, B) of step 0."""
+        xp = self.xp
+        b = key.shape[0]
+        held = xp.broadcast_to(content[None], (self.r, *content.shape))
+        hist = xp.broadcast_to(content[None], (self.h, *content.shape))
+        stamp = xp.zeros((self.r, self.s, b), dtype=xp.int64, device=self.device)
+        arrival = xp.zeros((self.h, self.r, self.s, b), dtype=xp.int64, device=self.device) - 1
+        bad = None
+        loss = self.cfg.loss
+        if isinstance(loss, GilbertElliottLoss):  # the stationary law P(B) = p_gb/(p_gb+p_bg)
+            bad = self._uniform(key, -1 - self.index) < loss.p_gb / (loss.p_gb + loss.p_bg)
+        up = self.exists(dist)
+        return ChannelState(held, stamp, hist, arrival, bad, up, up)
+
+    def step(self, st: ChannelState, key: Any, steps: Any, content: Any,
+             dist: Any) -> ChannelState:
+        """The channel after the senders sent ``content`` (S, F, B) at step ``steps`` (B,)
+        with the ends ``dist`` (R, S, B) m apart: send, schedule, deliver, hold."""
+        xp, h = self.xp, self.h
+        base = steps * DRAWS_PER_STEP + 3 * self.index
+        up = self.exists(dist)
+        bad, loss = st.bad, self.cfg.loss
+        if isinstance(loss, GilbertElliottLoss):
+            u = self._uniform(key, base)
+            bad = xp.where(bad, u >= loss.p_bg, u < loss.p_gb)
+            u = self._uniform(key, base + 1)
+            lost = xp.where(bad, u < loss.loss_bad, u < loss.loss_good)
+            sent = xp.logical_and(up, xp.logical_not(lost))
+        elif isinstance(loss, BernoulliLoss):
+            lost = self._uniform(key, base + 1) < loss.rate
+            sent = xp.logical_and(up, xp.logical_not(lost))
+        else:
+            sent = up
+        delay = self.cfg.delay
+        if isinstance(delay, UniformDelay):
+            width = delay.max_steps - delay.min_steps + 1
+            u = xp.floor(self._uniform(key, base + 2) * width)
+            d = delay.min_steps + xp.minimum(xp.astype(u, xp.int64), width - 1)
+        else:
+            d = delay.steps if isinstance(delay, FixedDelay) else 0
+        now = steps % h  # (B,) this step's ring slot
+        here = self.slots == now  # (H, 1, 1, B)
+        hist = xp.where(here, content[None], st.hist)
+        due = xp.logical_and(self.slots == (steps + d) % h, sent[None])
+        arrival = xp.where(due, steps, st.arrival)  # pending entries were sent earlier
+        arrived = xp.max(xp.where(here, arrival, -1), axis=0)  # (R, S, B)
+        fresh = arrived > st.stamp
+        src = xp.where(fresh, arrived % h, 0) * self.s + self.sender  # flat (slot, sender)
+        flat = xp.reshape(hist, (h * self.s, hist.shape[2], hist.shape[3]))
+        idx = xp.reshape(src, (self.r * self.s, 1, src.shape[-1]))
+        got = xp.reshape(xp.take_along_axis(flat, idx, axis=0), st.held.shape)
+        held = xp.where(fresh[:, :, None], got, st.held)
+        stamp = xp.where(fresh, arrived, st.stamp)
+        arrival = xp.where(here, -1, arrival)
+        return ChannelState(held, stamp, hist, arrival, bad, up, fresh)
+
+    def age(self, st: ChannelState, steps: Any, dt: float) -> Any:
+        """(R, S, B) age (s) of the held messages at step ``steps`` (B,)."""
+        return self.xp.astype(steps - st.stamp, self.dtype) * dt
+
+
+class Comm:
+    """The neighbour channel and the leader's broadcast of a scenario (any backend).
+
+    The simulator's ``State.comm`` is the flat tuple of both channels' states (neighbours
+    first), so the partial reset and the pytree code see one level of arrays.
+    """
+
+    def __init__(self, cfg: Config, adjacency: np.ndarray, leader_access: np.ndarray, xp: Any,
+                 dtype: Any, device: Any, dt: float) -> None:
+        comm = cfg.communication
+        self.xp, self.dt, self.d, self.s = xp, dt, cfg.n_dof, cfg.n_spatial
+        self.neighbours = Channel(comm.neighbours, adjacency, 0, xp, dtype, device)
+        self.leader = Channel(comm.leader, leader_access[:, None], 1, xp, dtype, device)
+        self.ranged = comm.neighbours.range is not None
+
+    def key(self, ekey: Any) -> Any:
+        """The communication draws' key of episode keys ``ekey`` (B,)."""
+        return rng.splitmix64(self.xp, ekey ^ COMM_STREAM)
+
+    def split(self, comm: tuple[Any, ...]) -> tuple[ChannelState, ChannelState]:
+        k = len(ChannelState._fields)
+        return ChannelState(*comm[:k]), ChannelState(*comm[k:])
+
+    def _inputs(self, p: Any, v: Any, der: Any) -> tuple[Any, Any, Any, Any]:
+        xp, s = self.xp, self.s
+        lead = xp.concat([der.leader_p, der.leader_v, der.leader_a], axis=0)[None]  # (1, 3D, B)
+        gap = p[:, :s] - der.leader_p[None, :s]
+        lead_dist = xp.sqrt(xp.sum(gap * gap, axis=1))[:, None]  # (N, 1, B)
+        return xp.concat([p, v], axis=1), der.dist, lead, lead_dist
+
+    def start(self, ekey: Any, p: Any, v: Any, der: Any) -> tuple[Any, ...]:
+        """Both channels at step 0 of new episodes (positions, velocities (N, D, B))."""
+        key = self.key(ekey)
+        mine, dist, lead, lead_dist = self._inputs(p, v, der)
+        return (*self.neighbours.start(key, mine, dist), *self.leader.start(key, lead, lead_dist))
+
+    def step(self, comm: tuple[Any, ...], ekey: Any, steps: Any, p: Any, v: Any,
+             der: Any) -> tuple[Any, ...]:
+        """Both channels after the messages of step ``steps`` (B,) were sent."""
+        key = self.key(ekey)
+        nb, ld = self.split(comm)
+        mine, dist, lead, lead_dist = self._inputs(p, v, der)
+        return (*self.neighbours.step(nb, key, steps, mine, dist),
+                *self.leader.step(ld, key, steps, lead, lead_dist))
+
+
+def algebraic_connectivity(xp: Any, up: Any) -> Any:
+    """λ2 of the Laplacian L = diag(A 1) - A of the undirected graphs ``up`` (N, N, B) bool,
+    float64 (B,): 0 for a disconnected graph (and for N = 1)."""
+    n, _, b = up.shape
+    dev = array_api_compat.device(up)
+    if n < 2:
+        return xp.zeros((b,), dtype=xp.float64, device=dev)
+    a = xp.astype(up, xp.float64)
+    deg = xp.sum(a, axis=1)  # (N, B)
+    lap = xp.eye(n, dtype=xp.float64, device=dev)[:, :, None] * deg[:, None, :] - a
+    return xp.linalg.eigvalsh(xp.permute_dims(lap, (2, 0, 1)))[:, 1]
+
+
+__all__ = ["COMM_STREAM", "Channel", "ChannelState", "Comm", "algebraic_connectivity"]
