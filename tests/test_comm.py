@@ -6,6 +6,7 @@ scenario ``comm``.)"""
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -34,10 +35,10 @@ def _lost(spec, steps, r=8, s=8, b=64):
     chan, keys = _channel(spec, r, s, b)
     content = np.zeros((s, 1, b))
     dist = np.zeros((r, s, b))
-    st = chan.start(keys, content, dist)
+    st = chan.start(np, keys, content, dist)
     out = np.empty((steps, r, s, b), dtype=bool)
     for m in range(1, steps + 1):
-        st = chan.step(st, keys, np.full(b, m, dtype=np.int64), content, dist)
+        st = chan.step(np, st, keys, np.full(b, m, dtype=np.int64), content, dist)
         out[m - 1] = ~st.fresh
     return out
 
@@ -103,10 +104,10 @@ def _content_run(spec, steps=60, b=4):
     def content(m):
         return np.full((3, 1, b), float(m))
 
-    st = chan.start(keys, content(0), dist)
+    st = chan.start(np, keys, content(0), dist)
     rows = []
     for m in range(1, steps + 1):
-        st = chan.step(st, keys, np.full(b, m, dtype=np.int64), content(m), dist)
+        st = chan.step(np, st, keys, np.full(b, m, dtype=np.int64), content(m), dist)
         rows.append((m, st))
     return chan, rows
 
@@ -118,7 +119,7 @@ def test_fixed_delay_is_exact():
         seen = max(m - d, 0)  # before step d the receivers hold the step-0 message
         np.testing.assert_array_equal(st.held[:, :, 0], seen)
         np.testing.assert_array_equal(st.stamp, seen)
-        np.testing.assert_array_equal(chan.age(st, np.full(4, m), 0.01), (m - seen) * 0.01)
+        np.testing.assert_array_equal(chan.age(np, st, np.full(4, m), 0.01), (m - seen) * 0.01)
         assert st.fresh.all() == (m > d)  # the first message sent (step 1) arrives at 1 + d
 
 
@@ -170,9 +171,9 @@ def test_zero_order_hold_and_ages():
         after = sim.comm.split(st.comm)[0]
         hold = ~after.fresh[:, :, None]
         np.testing.assert_array_equal(np.where(hold, after.held, 0), np.where(hold, before.held, 0))
-        grew = nb.age(after, st.steps, sim.dt) - nb.age(before, st.steps - 1, sim.dt)
+        grew = nb.age(np, after, st.steps, sim.dt) - nb.age(np, before, st.steps - 1, sim.dt)
         np.testing.assert_allclose(grew[~after.fresh], sim.dt, rtol=1e-12)
-        np.testing.assert_array_equal(nb.age(after, st.steps, sim.dt)[after.fresh], 0.0)
+        np.testing.assert_array_equal(nb.age(np, after, st.steps, sim.dt)[after.fresh], 0.0)
 
 
 def test_leader_delay_seen_exactly():
@@ -296,6 +297,16 @@ def test_infos_and_bounds():
     assert sim.info_keys == INFO_KEYS + COMM_INFO_KEYS
     assert set(out.infos) == set(sim.info_keys)
     assert sim.obs_high[sim.layout.size - 1] == pytest.approx(cfg.max_cycles * cfg.dt)
+
+
+def test_sim_with_communication_pickles():
+    sim = Sim(load_config("comm_delay", max_cycles=50))
+    again = pickle.loads(pickle.dumps(sim))
+    keys = initial_keys(np.random.SeedSequence(1).spawn(2))
+    a, b = sim.init(keys), again.init(keys)
+    for _ in range(60):
+        a, b = sim.step(a, np.ones((4, 5, 2))), again.step(b, np.ones((4, 5, 2)))
+    np.testing.assert_array_equal(sim.observe_state(a), again.observe_state(b))
 
 
 def test_determinism_and_batch_equals_singles():

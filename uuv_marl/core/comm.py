@@ -69,12 +69,13 @@ class Channel:
         cfg: the channel's config section.
         links: (R, S) 0/1 host matrix of the links that can exist.
         index: the channel's number c in the counter layout.
-        xp, dtype, device: the simulator's namespace, floating dtype and device.
+        xp, dtype, device: the simulator's namespace (used here to build the constants; the
+            methods take it as an argument, so a channel pickles), floating dtype and device.
     """
 
     def __init__(self, cfg: ChannelConfig, links: np.ndarray, index: int, xp: Any,
                  dtype: Any, device: Any) -> None:
-        self.cfg, self.index, self.xp, self.dtype, self.device = cfg, index, xp, dtype, device
+        self.cfg, self.index, self.dtype, self.device = cfg, index, dtype, device
         self.r, self.s = links.shape
         self.h = cfg.max_delay + 1
         self.links = backend.asarray(xp, np.array(links[:, :, None] > 0), device=device)
@@ -83,18 +84,17 @@ class Channel:
         self.sender = backend.asarray(xp, np.arange(self.s, dtype=np.int64)[None, :, None],
                                       xp.int64, device)
 
-    def _uniform(self, key: Any, counter: Any) -> Any:
-        return rng.uniform(self.xp, key, counter, (self.r, self.s), self.xp.float64)
+    def _uniform(self, xp: Any, key: Any, counter: Any) -> Any:
+        return rng.uniform(xp, key, counter, (self.r, self.s), xp.float64)
 
-    def exists(self, dist: Any) -> Any:
+    def exists(self, xp: Any, dist: Any) -> Any:
         """(R, S, B) bool: the links that exist at distances ``dist`` (R, S, B) m."""
         if self.cfg.range is None:
-            return self.xp.broadcast_to(self.links, dist.shape)
-        return self.xp.logical_and(self.links, dist <= self.cfg.range)
+            return xp.broadcast_to(self.links, dist.shape)
+        return xp.logical_and(self.links, dist <= self.cfg.range)
 
-    def start(self, key: Any, content: Any, dist: Any) -> ChannelState:
+    def start(self, xp: Any, key: Any, content: Any, dist: Any) -> ChannelState:
         """Every receiver holding every sender's message ``content`` (S, F, B) of step 0."""
-        xp = self.xp
         b = key.shape[0]
         held = xp.broadcast_to(content[None], (self.r, *content.shape))
         hist = xp.broadcast_to(content[None], (self.h, *content.shape))
@@ -103,33 +103,33 @@ class Channel:
         bad = None
         loss = self.cfg.loss
         if isinstance(loss, GilbertElliottLoss):  # the stationary law P(B) = p_gb/(p_gb+p_bg)
-            bad = self._uniform(key, -1 - self.index) < loss.p_gb / (loss.p_gb + loss.p_bg)
-        up = self.exists(dist)
+            bad = self._uniform(xp, key, -1 - self.index) < loss.p_gb / (loss.p_gb + loss.p_bg)
+        up = self.exists(xp, dist)
         return ChannelState(held, stamp, hist, arrival, bad, up, up)
 
-    def step(self, st: ChannelState, key: Any, steps: Any, content: Any,
+    def step(self, xp: Any, st: ChannelState, key: Any, steps: Any, content: Any,
              dist: Any) -> ChannelState:
         """The channel after the senders sent ``content`` (S, F, B) at step ``steps`` (B,)
         with the ends ``dist`` (R, S, B) m apart: send, schedule, deliver, hold."""
-        xp, h = self.xp, self.h
+        h = self.h
         base = steps * DRAWS_PER_STEP + 3 * self.index
-        up = self.exists(dist)
+        up = self.exists(xp, dist)
         bad, loss = st.bad, self.cfg.loss
         if isinstance(loss, GilbertElliottLoss):
-            u = self._uniform(key, base)
+            u = self._uniform(xp, key, base)
             bad = xp.where(bad, u >= loss.p_bg, u < loss.p_gb)
-            u = self._uniform(key, base + 1)
+            u = self._uniform(xp, key, base + 1)
             lost = xp.where(bad, u < loss.loss_bad, u < loss.loss_good)
             sent = xp.logical_and(up, xp.logical_not(lost))
         elif isinstance(loss, BernoulliLoss):
-            lost = self._uniform(key, base + 1) < loss.rate
+            lost = self._uniform(xp, key, base + 1) < loss.rate
             sent = xp.logical_and(up, xp.logical_not(lost))
         else:
             sent = up
         delay = self.cfg.delay
         if isinstance(delay, UniformDelay):
             width = delay.max_steps - delay.min_steps + 1
-            u = xp.floor(self._uniform(key, base + 2) * width)
+            u = xp.floor(self._uniform(xp, key, base + 2) * width)
             d = delay.min_steps + xp.minimum(xp.astype(u, xp.int64), width - 1)
         else:
             d = delay.steps if isinstance(delay, FixedDelay) else 0
@@ -149,55 +149,58 @@ class Channel:
         arrival = xp.where(here, -1, arrival)
         return ChannelState(held, stamp, hist, arrival, bad, up, fresh)
 
-    def age(self, st: ChannelState, steps: Any, dt: float) -> Any:
+    def age(self, xp: Any, st: ChannelState, steps: Any, dt: float) -> Any:
         """(R, S, B) age (s) of the held messages at step ``steps`` (B,)."""
-        return self.xp.astype(steps - st.stamp, self.dtype) * dt
+        return xp.astype(steps - st.stamp, self.dtype) * dt
 
 
 class Comm:
     """The neighbour channel and the leader's broadcast of a scenario (any backend).
 
     The simulator's ``State.comm`` is the flat tuple of both channels' states (neighbours
-    first), so the partial reset and the pytree code see one level of arrays.
+    first), so the partial reset and the pytree code see one level of arrays. The methods
+    take the namespace ``xp`` as an argument (so a Comm pickles with its Sim).
     """
 
     def __init__(self, cfg: Config, adjacency: np.ndarray, leader_access: np.ndarray, xp: Any,
                  dtype: Any, device: Any, dt: float) -> None:
         comm = cfg.communication
-        self.xp, self.dt, self.d, self.s = xp, dt, cfg.n_dof, cfg.n_spatial
+        self.dt, self.d, self.s = dt, cfg.n_dof, cfg.n_spatial
         self.neighbours = Channel(comm.neighbours, adjacency, 0, xp, dtype, device)
         self.leader = Channel(comm.leader, leader_access[:, None], 1, xp, dtype, device)
         self.ranged = comm.neighbours.range is not None
 
-    def key(self, ekey: Any) -> Any:
+    @staticmethod
+    def key(xp: Any, ekey: Any) -> Any:
         """The communication draws' key of episode keys ``ekey`` (B,)."""
-        return rng.splitmix64(self.xp, ekey ^ COMM_STREAM)
+        return rng.splitmix64(xp, ekey ^ COMM_STREAM)
 
     def split(self, comm: tuple[Any, ...]) -> tuple[ChannelState, ChannelState]:
         k = len(ChannelState._fields)
         return ChannelState(*comm[:k]), ChannelState(*comm[k:])
 
-    def _inputs(self, p: Any, v: Any, der: Any) -> tuple[Any, Any, Any, Any]:
-        xp, s = self.xp, self.s
+    def _inputs(self, xp: Any, p: Any, v: Any, der: Any) -> tuple[Any, Any, Any, Any]:
+        s = self.s
         lead = xp.concat([der.leader_p, der.leader_v, der.leader_a], axis=0)[None]  # (1, 3D, B)
         gap = p[:, :s] - der.leader_p[None, :s]
         lead_dist = xp.sqrt(xp.sum(gap * gap, axis=1))[:, None]  # (N, 1, B)
         return xp.concat([p, v], axis=1), der.dist, lead, lead_dist
 
-    def start(self, ekey: Any, p: Any, v: Any, der: Any) -> tuple[Any, ...]:
+    def start(self, xp: Any, ekey: Any, p: Any, v: Any, der: Any) -> tuple[Any, ...]:
         """Both channels at step 0 of new episodes (positions, velocities (N, D, B))."""
-        key = self.key(ekey)
-        mine, dist, lead, lead_dist = self._inputs(p, v, der)
-        return (*self.neighbours.start(key, mine, dist), *self.leader.start(key, lead, lead_dist))
+        key = self.key(xp, ekey)
+        mine, dist, lead, lead_dist = self._inputs(xp, p, v, der)
+        return (*self.neighbours.start(xp, key, mine, dist),
+                *self.leader.start(xp, key, lead, lead_dist))
 
-    def step(self, comm: tuple[Any, ...], ekey: Any, steps: Any, p: Any, v: Any,
+    def step(self, xp: Any, comm: tuple[Any, ...], ekey: Any, steps: Any, p: Any, v: Any,
              der: Any) -> tuple[Any, ...]:
         """Both channels after the messages of step ``steps`` (B,) were sent."""
-        key = self.key(ekey)
+        key = self.key(xp, ekey)
         nb, ld = self.split(comm)
-        mine, dist, lead, lead_dist = self._inputs(p, v, der)
-        return (*self.neighbours.step(nb, key, steps, mine, dist),
-                *self.leader.step(ld, key, steps, lead, lead_dist))
+        mine, dist, lead, lead_dist = self._inputs(xp, p, v, der)
+        return (*self.neighbours.step(xp, nb, key, steps, mine, dist),
+                *self.leader.step(xp, ld, key, steps, lead, lead_dist))
 
 
 def algebraic_connectivity(xp: Any, up: Any) -> Any:

@@ -260,7 +260,7 @@ class Sim:
                              dist=dist, nu=nu, out_of_envelope=oob,
                              new_events=self.zeros((b,), xp.int64))
         der = self.derive(new)
-        comm = None if self.comm is None else self.comm.start(ekey, p0, v0, der)
+        comm = None if self.comm is None else self.comm.start(xp, ekey, p0, v0, der)
         return new._replace(contact=der.contact, comm=comm)
 
     def reset(self, state: State, mask: Any) -> State:
@@ -359,7 +359,7 @@ class Sim:
                              dist=tuple(dist), nu=nu, out_of_envelope=oob)
         der = self.derive(new)
         if self.comm is not None:
-            new = new._replace(comm=self.comm.step(state.comm, new.ekey, steps, p, v, der))
+            new = new._replace(comm=self.comm.step(xp, state.comm, new.ekey, steps, p, v, der))
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
@@ -439,7 +439,7 @@ class Sim:
             lead_p = _clip(xp, state.p - msg[:, :d] - self.offsets, pb)
             lead_v = _clip(xp, state.v - msg[:, d:2 * d], vb)
             lead_a = _clip(xp, msg[:, 2 * d:], vb)
-            age = theta * self.comm.leader.age(ld, state.steps, self.dt)
+            age = theta * self.comm.leader.age(xp, ld, state.steps, self.dt)
             theta = theta * xp.astype(ld.up, self.dtype)
         head = {
             "own_velocity": _clip(xp, state.v, vb),
@@ -495,7 +495,7 @@ class Sim:
                                   - self.offsets[None], ocfg.position_bound))
             other_v = pairs(_clip(xp, held[:, :, d:] - der.leader_v[None, None],
                                   ocfg.velocity_bound))
-            age = pairs(self.comm.neighbours.age(nb, state.steps, self.dt)) * link
+            age = pairs(self.comm.neighbours.age(xp, nb, state.steps, self.dt)) * link
             link = pairs(xp.astype(nb.up, self.dtype))
         dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
         near = xp.astype(dist <= self.sensing_radius, self.dtype)
@@ -562,13 +562,13 @@ class Sim:
             lam = xp.astype(algebraic_connectivity(xp, nb.up), self.dtype)[None] * ones
         else:
             lam = self.lambda2_fixed * (self.zeros((self.n, state.t.shape[0])) + 1.0)
-        age = comm.neighbours.age(nb, state.steps, self.dt)
+        age = comm.neighbours.age(xp, nb, state.steps, self.dt)
         return {
             "links_up": xp.sum(xp.astype(nb.up, self.dtype), axis=1),
             "messages_received": xp.sum(xp.astype(nb.fresh, self.dtype), axis=1),
             "message_age": xp.sum(age * self.adj_pairs, axis=1) / self.base_degree,
             "leader_link_up": (self.theta[:, 0] * xp.astype(ld.up, self.dtype)[:, 0]),
-            "leader_message_age": self.theta[:, 0] * comm.leader.age(ld, state.steps,
+            "leader_message_age": self.theta[:, 0] * comm.leader.age(xp, ld, state.steps,
                                                                       self.dt)[:, 0],
             "lambda2": lam,
         }
