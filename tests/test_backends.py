@@ -5,8 +5,8 @@ Over 1,000 steps with autoresets (max_cycles 250, and contacts ending episodes w
 code path: the paper's 3-D and 2-D scenarios, a Gauss-Markov current per vehicle (the
 counter-based noise), waves and a constant term, a capped neighbour list (slots sorted by
 distance per copy), random starts (the rejection loop) and communication (Gilbert-Elliott
-loss, random delays, range-limited links, a delayed leader broadcast). float64 must agree to
-1e-12 relative; float32 to the tolerance stated in ``FLOAT32_RTOL`` over 200 steps.
+loss, random delays, range-limited links, a delayed leader broadcast) with noisy sensors.
+float64 must agree to 1e-12 relative; float32 to the tolerance stated in ``FLOAT32_RTOL`` over 200 steps.
 """
 
 from __future__ import annotations
@@ -30,8 +30,12 @@ SCENARIOS = {
                      {"kind": "waves", "per_vehicle": True}, {"kind": "constant", "value": 0.1}],
         initial={"spread": 1.5, "min_separation": 0.7}, terminate_on_collision=True),
     "challenge": dict(config="challenge_current"),
-    "comm": dict(  # bursty loss, random delays, range-limited links, a delayed leader
-        config="comm_bursty", initial={"noise": 2.0},
+    "comm_sensing": dict(  # bursty loss, random delays, range-limited links, a delayed
+        config="comm_bursty", initial={"noise": 2.0},  # leader, every sensor noisy
+        observation={"relative_velocity": True, "sensing_radius": 3.0},
+        sensing={"position": {"noise": 0.1, "bias": 0.05, "interval": 3},
+                 "velocity": {"noise": 0.02, "bias": 0.01},
+                 "relative": {"position_noise": 0.05, "velocity_noise": 0.02}},
         communication={"neighbours": {"delay": {"kind": "uniform", "min_steps": 0,
                                                 "max_steps": 6}, "range": 9.0},
                        "leader": {"delay": {"kind": "fixed", "steps": 4}, "range": 25.0}}),

@@ -366,6 +366,63 @@ class CommunicationConfig:
 
 
 # --------------------------------------------------------------------------------------------
+# Sensing: noise and bias on what each vehicle measures (the simulator side is
+# uuv_marl.core.sensing). Off by default; scores and rewards always use the truth.
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PositionFixConfig:
+    """The vehicle's own position fix (USBL-like), on the S spatial axes: a fix every
+    ``interval`` steps (at steps 0, interval, 2 interval, ...), held in between; each fix is
+    the true position plus white noise of std ``noise`` (m) plus the vehicle's bias, drawn at
+    every reset with std ``bias`` (m) per axis and constant over the episode."""
+
+    noise: float = 0.0  # m
+    bias: float = 0.0  # m
+    interval: int = 1  # steps
+
+
+@dataclass(frozen=True)
+class VelocitySensorConfig:
+    """The vehicle's own velocity (DVL-like), on the S spatial axes, every step: the truth
+    plus white noise of std ``noise`` (m/s) plus a per-vehicle bias drawn at every reset with
+    std ``bias`` (m/s)."""
+
+    noise: float = 0.0  # m/s
+    bias: float = 0.0  # m/s
+
+
+@dataclass(frozen=True)
+class RelativeSensorConfig:
+    """The relative position d_ij and velocity v_i - v_j of the vehicles nearby (sonar-like),
+    every step: the truth plus white noise of std ``position_noise`` (m) and
+    ``velocity_noise`` (m/s) per axis, independent per ordered pair; the slots' ``near`` flag
+    is decided on the measured distance."""
+
+    position_noise: float = 0.0  # m
+    velocity_noise: float = 0.0  # m/s
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """What each vehicle measures of itself and of its neighbours. The observation (so every
+    controller and observer) sees the measurements, the neighbour messages carry the sender's
+    measured position and velocity; the scores and rewards use the truth."""
+
+    position: PositionFixConfig = field(default_factory=PositionFixConfig)
+    velocity: VelocitySensorConfig = field(default_factory=VelocitySensorConfig)
+    relative: RelativeSensorConfig = field(default_factory=RelativeSensorConfig)
+
+    @property
+    def enabled(self) -> bool:
+        p, v, r = self.position, self.velocity, self.relative
+        return bool(p.noise or p.bias or p.interval != 1 or v.noise or v.bias
+                    or r.position_noise or r.velocity_noise)
+
+
+MAX_FIX_INTERVAL = 10**6  # steps
+
+
+# --------------------------------------------------------------------------------------------
 # Plant kinds (tagged union on ``kind``; the simulator side is uuv_marl.core.plants)
 @dataclass(frozen=True)
 class DoubleIntegratorPlant:
@@ -428,6 +485,7 @@ class Config:
     reward: RewardConfig = field(default_factory=RewardConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     communication: CommunicationConfig = field(default_factory=CommunicationConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     controller: Mapping[str, Any] = field(default_factory=dict)
 
     @property
@@ -853,6 +911,12 @@ RANGES: dict[str, tuple[float, float, str, bool]] = {
     "communication.leader.loss.*": (0.0, 1.0, "(a probability)", False),
     "communication.neighbours.range": (0.0, 1e7, "m", True),
     "communication.leader.range": (0.0, 1e7, "m", True),
+    "sensing.position.noise": (0.0, 1e4, "m", False),
+    "sensing.position.bias": (0.0, 1e4, "m", False),
+    "sensing.velocity.noise": (0.0, 1e3, "m/s", False),
+    "sensing.velocity.bias": (0.0, 1e3, "m/s", False),
+    "sensing.relative.position_noise": (0.0, 1e4, "m", False),
+    "sensing.relative.velocity_noise": (0.0, 1e3, "m/s", False),
     "plant.model_error": (0.0, 0.999999, "(relative)", False),
     "plant.current": (-10.0, 10.0, "m/s", False),
     "plant.max_pitch": (0.0, 1.5, "rad", True),
@@ -1052,6 +1116,14 @@ def validate(cfg: Config) -> None:
     _validate_plant(cfg)
     for name in ("neighbours", "leader"):
         _validate_channel(getattr(cfg.communication, name), f"communication.{name}")
+    sense = cfg.sensing
+    for part in ("position", "velocity", "relative"):
+        section = getattr(sense, part)
+        for fld in dataclasses.fields(section):
+            if fld.name != "interval":
+                _in_range(getattr(section, fld.name), f"sensing.{part}.{fld.name}")
+    require(1 <= sense.position.interval <= MAX_FIX_INTERVAL, "sensing.position.interval",
+            sense.position.interval, f"an integer number of steps in [1, {MAX_FIX_INTERVAL}]")
 
 
 def _validate_channel(ch: ChannelConfig, path: str) -> None:

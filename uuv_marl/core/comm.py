@@ -179,26 +179,31 @@ class Comm:
         k = len(ChannelState._fields)
         return ChannelState(*comm[:k]), ChannelState(*comm[k:])
 
-    def _inputs(self, xp: Any, p: Any, v: Any, der: Any) -> tuple[Any, Any, Any, Any]:
+    def _inputs(self, xp: Any, p: Any, der: Any, sent: tuple[Any, Any]
+                ) -> tuple[Any, Any, Any, Any]:
         s = self.s
         lead = xp.concat([der.leader_p, der.leader_v, der.leader_a], axis=0)[None]  # (1, 3D, B)
         gap = p[:, :s] - der.leader_p[None, :s]
         lead_dist = xp.sqrt(xp.sum(gap * gap, axis=1))[:, None]  # (N, 1, B)
-        return xp.concat([p, v], axis=1), der.dist, lead, lead_dist
+        return xp.concat(sent, axis=1), der.dist, lead, lead_dist
 
-    def start(self, xp: Any, ekey: Any, p: Any, v: Any, der: Any) -> tuple[Any, ...]:
-        """Both channels at step 0 of new episodes (positions, velocities (N, D, B))."""
+    def start(self, xp: Any, ekey: Any, p: Any, der: Any,
+              sent: tuple[Any, Any]) -> tuple[Any, ...]:
+        """Both channels at step 0 of new episodes: true positions p (N, D, B) (for the
+        ranges), ``sent`` the position and velocity (N, D, B) each vehicle sends (what it
+        measures of itself)."""
         key = self.key(xp, ekey)
-        mine, dist, lead, lead_dist = self._inputs(xp, p, v, der)
+        mine, dist, lead, lead_dist = self._inputs(xp, p, der, sent)
         return (*self.neighbours.start(xp, key, mine, dist),
                 *self.leader.start(xp, key, lead, lead_dist))
 
-    def step(self, xp: Any, comm: tuple[Any, ...], ekey: Any, steps: Any, p: Any, v: Any,
-             der: Any) -> tuple[Any, ...]:
-        """Both channels after the messages of step ``steps`` (B,) were sent."""
+    def step(self, xp: Any, comm: tuple[Any, ...], ekey: Any, steps: Any, p: Any, der: Any,
+             sent: tuple[Any, Any]) -> tuple[Any, ...]:
+        """Both channels after the messages of step ``steps`` (B,) were sent (arguments as
+        :meth:`start`)."""
         key = self.key(xp, ekey)
         nb, ld = self.split(comm)
-        mine, dist, lead, lead_dist = self._inputs(xp, p, v, der)
+        mine, dist, lead, lead_dist = self._inputs(xp, p, der, sent)
         return (*self.neighbours.step(xp, nb, key, steps, mine, dist),
                 *self.leader.step(xp, ld, key, steps, lead, lead_dist))
 

@@ -39,6 +39,7 @@ from uuv_marl.core.comm import Comm, algebraic_connectivity
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
 from uuv_marl.core.leaders import Leader, leader_state
 from uuv_marl.core.plants import PLANTS
+from uuv_marl.core.sensing import Sensing
 from uuv_marl.errors import ConfigError
 from uuv_marl.formation import build
 from uuv_marl.obs import ObsLayout
@@ -74,7 +75,8 @@ class State(NamedTuple):
     out_of_envelope (N, B) bool of the nonlinear plant (zeros for the double integrator);
     comm: the communication channels' state (:class:`uuv_marl.core.comm.Comm`: the flat
     tuple of both channels' :class:`~uuv_marl.core.comm.ChannelState`), None when
-    communication is off.
+    communication is off; sense: the sensors' state (:class:`uuv_marl.core.sensing.Sensing`:
+    the held position fix (N, S, B) in a 1-tuple), None when sensing is off.
     """
 
     p: Any
@@ -92,6 +94,7 @@ class State(NamedTuple):
     nu: Any
     out_of_envelope: Any
     comm: Any = None
+    sense: Any = None
 
 
 class Derived(NamedTuple):
@@ -186,6 +189,7 @@ class Sim:
         self.comm = (Comm(cfg, adj, self.formation.leader_access, xp, self.dtype, device,
                           self.dt) if cfg.communication.enabled else None)
         self.info_keys = INFO_KEYS + (COMM_INFO_KEYS if self.comm else ())
+        self.sense = Sensing(cfg, self.dtype) if cfg.sensing.enabled else None
         if self.comm:
             self.base_degree = c(np.maximum(adj.sum(axis=1), 1.0)[:, None])  # (N, 1)
             self.adj_pairs = c(adj[:, :, None])  # (N, N, 1)
@@ -260,8 +264,11 @@ class Sim:
                              dist=dist, nu=nu, out_of_envelope=oob,
                              new_events=self.zeros((b,), xp.int64))
         der = self.derive(new)
-        comm = None if self.comm is None else self.comm.start(xp, ekey, p0, v0, der)
-        return new._replace(contact=der.contact, comm=comm)
+        sense = None if self.sense is None else self.sense.start(xp, ekey, p0)
+        new = new._replace(contact=der.contact, sense=sense)
+        if self.comm is not None:
+            new = new._replace(comm=self.comm.start(xp, ekey, p0, der, self.own(new)))
+        return new
 
     def reset(self, state: State, mask: Any) -> State:
         """Start the next episode of the copies where ``mask`` (B,) is True; others unchanged."""
@@ -358,8 +365,11 @@ class Sim:
                              t=xp.astype(steps, self.dtype) * dt,  # no drift from additions
                              dist=tuple(dist), nu=nu, out_of_envelope=oob)
         der = self.derive(new)
+        if self.sense is not None:
+            new = new._replace(sense=self.sense.step(xp, state.sense, new.ekey, steps, p))
         if self.comm is not None:
-            new = new._replace(comm=self.comm.step(xp, state.comm, new.ekey, steps, p, v, der))
+            new = new._replace(comm=self.comm.step(xp, state.comm, new.ekey, steps, p, der,
+                                                   self.own(new)))
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
@@ -401,6 +411,14 @@ class Sim:
         disturbance for a plant that sets ``lumped`` (:mod:`uuv_marl.core.plants`), else ω."""
         return self.lumped_disturbance(state) if self.plant.lumped else self.omega(state)
 
+    def own(self, state: State) -> tuple[Any, Any]:
+        """What each vehicle measures of its own position and velocity, (N, D, B) each: the
+        truth without sensing, else the held position fix and the noisy, biased velocity
+        (:mod:`uuv_marl.core.sensing`)."""
+        if self.sense is None:
+            return state.p, state.v
+        return self.sense.own(self.xp, state.sense, state.ekey, state.steps, state.p, state.v)
+
     def slot_indices(self, der: Derived) -> Any:
         """(N, K, B) int64 index j of the vehicle in each observation slot (capped K only:
         linked vehicles first, then the nearest, stable for ties)."""
@@ -423,12 +441,21 @@ class Sim:
         of j that i holds, ê_pj = p̂_j - p_l - ε_j and ê_vj = v̂_j - v_l: the leader's
         state cancels in e_pi - ê_pj = p_i - ε_i - (p̂_j - ε_j), so lossless instantaneous
         links give the observation without communication bit for bit.
+
+        With sensing, every own quantity is the vehicle's measurement (:meth:`own`: its
+        position fix and velocity sensor), the neighbour terms are the neighbours' own
+        measurements (what they send), and the proximity slots see the relative sensor.
         """
         xp, n, k = self.xp, self.n, self.layout.n_slots
         b = state.t.shape[0]
         ocfg = self.cfg.observation
         pb, vb = ocfg.position_bound, ocfg.velocity_bound
-        e_p, e_v = _clip(xp, der.e_p, pb), _clip(xp, der.e_v, vb)
+        p_own, v_own = self.own(state)
+        if self.sense is None:
+            e_p, e_v = _clip(xp, der.e_p, pb), _clip(xp, der.e_v, vb)
+        else:
+            e_p = _clip(xp, p_own - der.leader_p[None] - self.offsets, pb)
+            e_v = _clip(xp, v_own - der.leader_v[None], vb)
         theta = self.theta
         if self.comm is None:
             lead_p, lead_v, lead_a = e_p, e_v, _clip(xp, der.leader_a, vb)[None]
@@ -436,13 +463,13 @@ class Sim:
         else:
             ld = self.comm.split(state.comm)[1]
             msg, d = ld.held[:, 0], self.d  # (N, 3D, B): p_l, v_l, g_l as last received
-            lead_p = _clip(xp, state.p - msg[:, :d] - self.offsets, pb)
-            lead_v = _clip(xp, state.v - msg[:, d:2 * d], vb)
+            lead_p = _clip(xp, p_own - msg[:, :d] - self.offsets, pb)
+            lead_v = _clip(xp, v_own - msg[:, d:2 * d], vb)
             lead_a = _clip(xp, msg[:, 2 * d:], vb)
             age = theta * self.comm.leader.age(xp, ld, state.steps, self.dt)
             theta = theta * xp.astype(ld.up, self.dtype)
         head = {
-            "own_velocity": _clip(xp, state.v, vb),
+            "own_velocity": _clip(xp, v_own, vb),
             "last_control": _clip(xp, state.tau, self.tau_max),
             "leader_flag": theta,
             "leader_pos_error": theta * lead_p,
@@ -497,16 +524,26 @@ class Sim:
                                   ocfg.velocity_bound))
             age = pairs(self.comm.neighbours.age(xp, nb, state.steps, self.dt)) * link
             link = pairs(xp.astype(nb.up, self.dtype))
-        dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
+        s, rel_v = self.s, None
+        if self.sense is None:
+            dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
+            rel = gather_pair(xp.reshape(der.rel, (n * n, s, b)))
+            if self.layout.rel_velocity:
+                rel_v = e_v[:, None, :s] - gather(e_v[:, :s])
+        else:  # the relative sensor: noisy d_ij and v_i - v_j per ordered pair
+            true_v = state.v[:, None, :s] - state.v[None, :, :s]
+            rel, rel_v = (pairs(x) for x in self.sense.relative(xp, state.ekey, state.steps,
+                                                               der.rel, true_v))
+            rel_v = _clip(xp, rel_v, 2 * self.cfg.observation.velocity_bound)
+            dist = xp.sqrt(xp.sum(rel * rel, axis=2))[:, :, None]
         near = xp.astype(dist <= self.sensing_radius, self.dtype)
         return {
             "link": link,
             "rel_pos_error": (e_p[:, None] - other_p) * link,
             "rel_vel_error": (e_v[:, None] - other_v) * link,
             "near": near,
-            "rel_position": gather_pair(xp.reshape(der.rel, (n * n, self.s, b))) * near,
-            "rel_velocity": ((e_v[:, None, :self.s] - gather(e_v[:, :self.s])) * near
-                             if self.layout.rel_velocity else
+            "rel_position": rel * near,
+            "rel_velocity": (rel_v * near if self.layout.rel_velocity else
                              xp.zeros((n, k, 0, b), dtype=self.dtype, device=self.device)),
             "age": age,
         }

@@ -1,0 +1,95 @@
+"""Sensing: what each vehicle measures of itself and of the vehicles nearby, any backend.
+
+Three sensors (``config.SensingConfig``), on the S spatial axes (attitude and its rates are
+measured exactly):
+
+- own position fix (USBL-like): at steps 0, I, 2I, ... (I = ``interval``) the fix is the true
+  position plus white noise (std ``noise``) plus the vehicle's bias (std ``bias``, drawn at
+  reset, constant over the episode); between fixes the last fix is held. Kept in the
+  simulator's ``State.sense`` (a 1-tuple: the fix (N, S, B)), since it depends on a past
+  position.
+- own velocity (DVL-like): the truth plus white noise plus the vehicle's bias, every step.
+- relative position d_ij and velocity v_i - v_j (sonar-like): the truth plus white noise per
+  ordered pair, every step.
+
+Every draw is a pure function of (episode key, step, index) (:mod:`uuv_marl.core.rng`) with the
+key ``splitmix(ekey ^ SENSE_STREAM)`` (a stream of its own), counters ``step *
+DRAWS_PER_STEP + {0: fix, 1: velocity, 2: relative position, 3: relative velocity}`` and
+``-1`` / ``-2`` for the position / velocity biases: the measurements of a state are the same
+however often it is observed, and the other random numbers are unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import array_api_compat
+
+from uuv_marl.config import Config
+from uuv_marl.core import rng
+
+SENSE_STREAM = 0x73656E73  # "sens"
+DRAWS_PER_STEP = 4
+
+
+class Sensing:
+    """The pure functions of a scenario's sensors (see the module docstring); the namespace
+    ``xp`` is an argument of every method, so a Sensing pickles with its Sim."""
+
+    def __init__(self, cfg: Config, dtype: Any) -> None:
+        self.cfg, self.dtype = cfg.sensing, dtype
+        self.n, self.s = cfg.n_vehicles, cfg.n_spatial
+
+    @staticmethod
+    def key(xp: Any, ekey: Any) -> Any:
+        """The sensing draws' key of episode keys ``ekey`` (B,)."""
+        return rng.splitmix64(xp, ekey ^ SENSE_STREAM)
+
+    def _add(self, xp: Any, x: Any, key: Any, terms: tuple[tuple[Any, float], ...]) -> Any:
+        """x (*shape, B) plus std * standard normals of each (counter, std) with std > 0 (no
+        draw, and x itself, where std = 0)."""
+        shape = tuple(x.shape[:-1])
+        for counter, std in terms:
+            if std:
+                x = x + std * rng.normal(xp, key, counter, shape, self.dtype)
+        return x
+
+    def _fix(self, xp: Any, key: Any, steps: Any, p: Any) -> Any:
+        """A fix (N, S, B) of the true positions p (N, D, B) taken at step ``steps``."""
+        pos = self.cfg.position
+        return self._add(xp, p[:, :self.s], key,
+                         ((-1, pos.bias), (steps * DRAWS_PER_STEP, pos.noise)))
+
+    def start(self, xp: Any, ekey: Any, p: Any) -> tuple[Any]:
+        """The sensors' state at step 0 of new episodes: the first fix."""
+        steps = xp.zeros(ekey.shape, dtype=xp.int64, device=array_api_compat.device(ekey))
+        return (self._fix(xp, self.key(xp, ekey), steps, p),)
+
+    def step(self, xp: Any, sense: tuple[Any, ...], ekey: Any, steps: Any,
+             p: Any) -> tuple[Any]:
+        """The sensors' state at step ``steps`` (B,) (positions p (N, D, B)): a new fix where
+        ``steps`` is a multiple of ``interval``, else the held one."""
+        fresh = self._fix(xp, self.key(xp, ekey), steps, p)
+        interval = self.cfg.position.interval
+        if interval == 1:
+            return (fresh,)
+        return (xp.where(steps % interval == 0, fresh, sense[0]),)
+
+    def own(self, xp: Any, sense: tuple[Any, ...], ekey: Any, steps: Any, p: Any,
+            v: Any) -> tuple[Any, Any]:
+        """Measured own position and velocity (N, D, B) at step ``steps`` (true p, v)."""
+        key, vel, s = self.key(xp, ekey), self.cfg.velocity, self.s
+        v_s = self._add(xp, v[:, :s], key, ((-2, vel.bias),
+                                            (steps * DRAWS_PER_STEP + 1, vel.noise)))
+        return (xp.concat([sense[0], p[:, s:]], axis=1),
+                xp.concat([v_s, v[:, s:]], axis=1))
+
+    def relative(self, xp: Any, ekey: Any, steps: Any, rel: Any, rel_v: Any) -> tuple[Any, Any]:
+        """Measured relative positions and velocities (N, N, S, B) from the true ones."""
+        key, r = self.key(xp, ekey), self.cfg.relative
+        base = steps * DRAWS_PER_STEP
+        return (self._add(xp, rel, key, ((base + 2, r.position_noise),)),
+                self._add(xp, rel_v, key, ((base + 3, r.velocity_noise),)))
+
+
+__all__ = ["DRAWS_PER_STEP", "SENSE_STREAM", "Sensing"]
