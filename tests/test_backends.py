@@ -6,7 +6,8 @@ code path: the paper's 3-D and 2-D scenarios, a Gauss-Markov current per vehicle
 counter-based noise), waves and a constant term, a capped neighbour list (slots sorted by
 distance per copy), random starts (the rejection loop) and communication (Gilbert-Elliott
 loss, random delays, range-limited links, a delayed leader broadcast) with noisy sensors.
-float64 must agree to 1e-12 relative; float32 to the tolerance stated in ``FLOAT32_RTOL`` over 200 steps.
+float64 must agree to 1e-12 relative; float32 to the tolerance stated in ``FLOAT32_RTOL``
+over 200 steps.
 """
 
 from __future__ import annotations

@@ -250,12 +250,21 @@ def test_law_uses_current_graph():
             np.testing.assert_allclose(got, want, atol=1e-9)
 
 
-def test_lossless_links_equal_no_communication_bit_for_bit():
+CAPPED = dict(n_vehicles=6, observation={"max_neighbors": 2},
+              initial={"spread": 1.5, "min_separation": 0.7})
+
+
+@pytest.mark.parametrize("name,extra,sizes", [("paper_3d", {}, (71, 75)),
+                                              ("formation_3d", CAPPED, (56, 59))])
+def test_lossless_links_equal_no_communication_bit_for_bit(name, extra, sizes):
     """Communication switched on but perfect (0 loss, 0 delay, a range nobody leaves): the
-    observation without its age columns, the rewards and the states equal the default run."""
-    on = _cfg(neighbours={"loss": {"kind": "bernoulli", "rate": 0.0}, "range": 1e6},
-              leader={"delay": {"kind": "fixed", "steps": 0}})
-    off = _cfg()
+    observation without its age columns, the rewards and the states equal the default run
+    (all slots, and a capped neighbour list)."""
+    perfect = {"neighbours": {"loss": {"kind": "bernoulli", "rate": 0.0}, "range": 1e6},
+               "leader": {"delay": {"kind": "fixed", "steps": 0}}}
+    on = load_config(name, max_cycles=400, communication=perfect, **extra)
+    off = load_config(name, max_cycles=400, **extra)
+    n, d = on.n_vehicles, on.n_dof
     runs = []
     for cfg in (on, off):
         sim = Sim(cfg)
@@ -263,12 +272,12 @@ def test_lossless_links_equal_no_communication_bit_for_bit():
         rng = np.random.default_rng(0)
         rows = []
         for _ in range(450):  # crosses an episode end (max_cycles 400)
-            out = sim.env_step(st, rng.uniform(-1, 1, (4, 5, 3)))
+            out = sim.env_step(st, rng.uniform(-1, 1, (n, d, 3)))
             st = out.state
             obs = sim.layout.as_default(np.moveaxis(out.obs, -1, 0))
             rows.append((obs, out.reward, st.p))
         runs.append(rows)
-    assert Sim(off).layout.size == 71 and Sim(on).layout.size == 71 + 1 + 3
+    assert (Sim(off).layout.size, Sim(on).layout.size) == sizes
     for x, y in zip(runs[0], runs[1], strict=True):
         for u, v in zip(x, y, strict=True):
             np.testing.assert_array_equal(u, v)
@@ -374,3 +383,28 @@ def test_bad_input_names_the_field(comm, field):
         load_config("paper_3d", communication=comm)
     assert err.value.field == field
     assert field in str(err.value)
+
+
+def test_learner_view_drops_the_ages():
+    """A model trained on the default observation reads a communication scenario through
+    residual.learner_view: the same fields without the message ages, the default bounds."""
+    from uuv_marl.fleet import Fleet
+    from uuv_marl.obs import ObsLayout
+    from uuv_marl.residual import learner_view
+
+    cfg = load_config("comm_delay")
+    view, low, high = learner_view(cfg)
+    fleet = Fleet(cfg, 2)
+    fleet.reset(seed=0)
+    for _ in range(80):
+        fleet.step(np.full((2, 4, 5), 0.3))
+    obs = fleet.observe(np.float64)
+    seen = view(obs)
+    default = ObsLayout(5, 3, 3)
+    assert seen.shape == (2, 4, default.size) == (2, 4, low.shape[0])
+    full, mine = fleet.layout.split(obs), default.split(seen)
+    for name in mine._fields:
+        if name not in ("leader_age", "age"):
+            np.testing.assert_array_equal(getattr(mine, name), getattr(full, name))
+    assert full.age.max() > 0 and mine.age.shape[-1] == 0
+    np.testing.assert_array_equal(low, Fleet(load_config("paper_3d"), 1).obs_low)

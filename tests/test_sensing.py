@@ -40,9 +40,9 @@ def _check_normal(x, std):
 
 def test_position_fix_noise_is_white_with_its_std():
     sigma = 0.3
-    sim, st = _sim(b=100, position={"noise": sigma})
+    sim, st0 = _sim(b=100, position={"noise": sigma})
     errs = []
-    for st, _ in _drive(sim, st, 40):
+    for st, _ in _drive(sim, st0, 40):
         errs.append(sim.own(st)[0][:, :3] - st.p[:, :3])
     errs = np.stack(errs)  # (T, N, S, B)
     _check_normal(errs, sigma)
@@ -53,9 +53,9 @@ def test_position_fix_noise_is_white_with_its_std():
 
 def test_biases_constant_per_episode_and_redrawn_at_reset():
     sb, vb = 0.2, 0.05
-    sim, st = _sim(b=200, position={"bias": sb}, velocity={"bias": vb})
+    sim, st0 = _sim(b=200, position={"bias": sb}, velocity={"bias": vb})
     first = None
-    for st, _ in _drive(sim, st, 20):
+    for st, _ in _drive(sim, st0, 20):
         p_m, v_m = sim.own(st)
         bias = (p_m - st.p)[:, :3], (v_m - st.v)[:, :3]
         if first is None:
@@ -71,9 +71,9 @@ def test_biases_constant_per_episode_and_redrawn_at_reset():
 
 def test_fix_is_held_between_fixes():
     k = 7
-    sim, st = _sim(b=3, position={"interval": k})
-    truth = {0: st.p.copy()}
-    for st, _ in _drive(sim, st, 40):
+    sim, st0 = _sim(b=3, position={"interval": k})
+    truth = {0: st0.p.copy()}
+    for st, _ in _drive(sim, st0, 40):
         step = int(st.steps[0])
         truth[step] = st.p.copy()
         np.testing.assert_array_equal(sim.own(st)[0][:, :3], truth[step - step % k][:, :3])
@@ -87,9 +87,9 @@ def test_velocity_and_relative_sensor_statistics():
                       sensing={"velocity": {"noise": sv},
                                "relative": {"position_noise": sp, "velocity_noise": srv}})
     sim = Sim(cfg)
-    st = sim.init(initial_keys(np.random.SeedSequence(5).spawn(50)))
+    st0 = sim.init(initial_keys(np.random.SeedSequence(5).spawn(50)))
     dv, dp, drv = [], [], []
-    for st, der in _drive(sim, st, 30):
+    for st, der in _drive(sim, st0, 30):
         parts = sim.layout.split(np.moveaxis(sim.observe(st, der), -1, 0))
         v = np.moveaxis(st.v, -1, 0)  # (B, N, D)
         dv.append(parts.own_velocity[..., :3] - v[..., :3])
@@ -115,10 +115,10 @@ def test_observation_uses_measurements_and_messages_carry_them():
                                "velocity": {"noise": 0.02}},
                       communication={"neighbours": {"range": 1e6}})
     sim = Sim(cfg)
-    st = sim.init(initial_keys(np.random.SeedSequence(6).spawn(2)))
+    st0 = sim.init(initial_keys(np.random.SeedSequence(6).spawn(2)))
     off = sim.formation.offsets[:, :, None]
     theta = sim.formation.leader_access[:, None, None]
-    for st, der in _drive(sim, st, 20):
+    for st, der in _drive(sim, st0, 20):
         parts = sim.layout.split(np.moveaxis(sim.observe(st, der), -1, 0))
         p_m, v_m = sim.own(st)
         e_pm = p_m - der.leader_p[None] - off
