@@ -123,6 +123,20 @@ def test_fixed_delay_is_exact():
         assert st.fresh.all() == (m > d)  # the first message sent (step 1) arrives at 1 + d
 
 
+def test_fixed_delay_shifts_the_lossy_arrivals_exactly():
+    """Loss is decided at the send step, so with a fixed delay d the receivers hold at step m
+    exactly what they held at step m - d without delay (ring buffers vs the direct path)."""
+    loss = {"kind": "gilbert_elliott", "p_gb": 0.2, "p_bg": 0.3, "loss_good": 0.1}
+    d = 5
+    _, now = _content_run({"loss": loss}, steps=200)
+    _, late = _content_run({"loss": loss, "delay": {"kind": "fixed", "steps": d}}, steps=200)
+    for (m, st), (_, early) in zip(late[d:], now, strict=False):
+        np.testing.assert_array_equal(st.stamp, early.stamp, err_msg=f"step {m}")
+        np.testing.assert_array_equal(st.held, early.held)
+        np.testing.assert_array_equal(st.fresh, early.fresh)
+    assert 0 < np.mean([st.fresh.mean() for _, st in now]) < 1
+
+
 def test_uniform_delay_within_bounds_and_newest_kept():
     chan, rows = _content_run({"delay": {"kind": "uniform", "min_steps": 2, "max_steps": 6}},
                               steps=300)

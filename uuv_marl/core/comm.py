@@ -49,9 +49,9 @@ class ChannelState(NamedTuple):
     slots: held (R, S, F, B) newest message received per link; stamp (R, S, B) int64 its
     send step; hist (H, S, F, B) the messages sent at the last H steps (slot k mod H);
     arrival (H, R, S, B) int64 send step of the newest message arriving at each of the next
-    H steps (slot k mod H, -1 none); bad (R, S, B) bool Gilbert-Elliott state (None for the
-    other loss kinds); up (R, S, B) bool the link exists now; fresh (R, S, B) bool a newer
-    message arrived at this step."""
+    H steps (slot k mod H, -1 none), both None without delay (H = 1); bad (R, S, B) bool
+    Gilbert-Elliott state (None for the other loss kinds); up (R, S, B) bool the link exists
+    now; fresh (R, S, B) bool a newer message arrived at this step."""
 
     held: Any
     stamp: Any
@@ -97,9 +97,12 @@ class Channel:
         """Every receiver holding every sender's message ``content`` (S, F, B) of step 0."""
         b = key.shape[0]
         held = xp.broadcast_to(content[None], (self.r, *content.shape))
-        hist = xp.broadcast_to(content[None], (self.h, *content.shape))
         stamp = xp.zeros((self.r, self.s, b), dtype=xp.int64, device=self.device)
-        arrival = xp.zeros((self.h, self.r, self.s, b), dtype=xp.int64, device=self.device) - 1
+        hist = arrival = None  # no ring buffers without delay: a sent message arrives now
+        if self.h > 1:
+            hist = xp.broadcast_to(content[None], (self.h, *content.shape))
+            arrival = xp.zeros((self.h, self.r, self.s, b), dtype=xp.int64,
+                               device=self.device) - 1
         bad = None
         loss = self.cfg.loss
         if isinstance(loss, GilbertElliottLoss):  # the stationary law P(B) = p_gb/(p_gb+p_bg)
@@ -126,6 +129,10 @@ class Channel:
             sent = xp.logical_and(up, xp.logical_not(lost))
         else:
             sent = up
+        if h == 1:  # the ring buffers below with one slot, in short
+            held = xp.where(sent[:, :, None], content[None], st.held)
+            return ChannelState(held, xp.where(sent, steps, st.stamp), None, None, bad, up,
+                                sent)
         delay = self.cfg.delay
         if isinstance(delay, UniformDelay):
             width = delay.max_steps - delay.min_steps + 1
