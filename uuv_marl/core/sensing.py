@@ -84,12 +84,16 @@ class Sensing:
         return (xp.concat([sense[0], p[:, s:]], axis=1),
                 xp.concat([v_s, v[:, s:]], axis=1))
 
-    def relative(self, xp: Any, ekey: Any, steps: Any, rel: Any, rel_v: Any) -> tuple[Any, Any]:
-        """Measured relative positions and velocities (N, N, S, B) from the true ones."""
+    def relative(self, xp: Any, ekey: Any, steps: Any, rel: Any,
+                 rel_v: Any = None) -> tuple[Any, Any]:
+        """Measured relative positions and velocities (N, N, S, B) from the true ones
+        (``rel_v`` None: not measured, None returned)."""
         key, r = self.key(xp, ekey), self.cfg.relative
         base = steps * DRAWS_PER_STEP
-        return (self._add(xp, rel, key, ((base + 2, r.position_noise),)),
-                self._add(xp, rel_v, key, ((base + 3, r.velocity_noise),)))
+        rel = self._add(xp, rel, key, ((base + 2, r.position_noise),))
+        if rel_v is None:
+            return rel, None
+        return rel, self._add(xp, rel_v, key, ((base + 3, r.velocity_noise),))
 
 
 __all__ = ["DRAWS_PER_STEP", "SENSE_STREAM", "Sensing"]

@@ -531,10 +531,12 @@ class Sim:
             if self.layout.rel_velocity:
                 rel_v = e_v[:, None, :s] - gather(e_v[:, :s])
         else:  # the relative sensor: noisy d_ij and v_i - v_j per ordered pair
-            true_v = state.v[:, None, :s] - state.v[None, :, :s]
-            rel, rel_v = (pairs(x) for x in self.sense.relative(xp, state.ekey, state.steps,
-                                                               der.rel, true_v))
-            rel_v = _clip(xp, rel_v, 2 * self.cfg.observation.velocity_bound)
+            true_v = (state.v[:, None, :s] - state.v[None, :, :s]
+                      if self.layout.rel_velocity else None)
+            rel, rel_v = self.sense.relative(xp, state.ekey, state.steps, der.rel, true_v)
+            rel = pairs(rel)
+            if rel_v is not None:
+                rel_v = _clip(xp, pairs(rel_v), 2 * self.cfg.observation.velocity_bound)
             dist = xp.sqrt(xp.sum(rel * rel, axis=2))[:, :, None]
         near = xp.astype(dist <= self.sensing_radius, self.dtype)
         return {
@@ -594,17 +596,17 @@ class Sim:
         xp, comm = self.xp, self.comm
         assert comm is not None
         nb, ld = comm.split(state.comm)
-        ones = self.zeros((self.n, 1)) + 1.0
-        if comm.ranged:
-            lam = xp.astype(algebraic_connectivity(xp, nb.up), self.dtype)[None] * ones
+        if comm.ranged:  # (N, B): the same for every vehicle of a copy
+            lam = xp.astype(algebraic_connectivity(xp, nb.up), self.dtype)[None] \
+                + self.zeros((self.n, 1))
         else:
-            lam = self.lambda2_fixed * (self.zeros((self.n, state.t.shape[0])) + 1.0)
+            lam = self.zeros((self.n, state.t.shape[0])) + self.lambda2_fixed
         age = comm.neighbours.age(xp, nb, state.steps, self.dt)
         return {
             "links_up": xp.sum(xp.astype(nb.up, self.dtype), axis=1),
             "messages_received": xp.sum(xp.astype(nb.fresh, self.dtype), axis=1),
             "message_age": xp.sum(age * self.adj_pairs, axis=1) / self.base_degree,
-            "leader_link_up": (self.theta[:, 0] * xp.astype(ld.up, self.dtype)[:, 0]),
+            "leader_link_up": self.theta[:, 0] * xp.astype(ld.up, self.dtype)[:, 0],
             "leader_message_age": self.theta[:, 0] * comm.leader.age(xp, ld, state.steps,
                                                                       self.dt)[:, 0],
             "lambda2": lam,
