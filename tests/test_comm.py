@@ -239,6 +239,10 @@ def test_range_links_and_lambda2():
     assert algebraic_connectivity(np, path)[0] == pytest.approx(2 - 2 * math.cos(math.pi / 4))
     full = ~np.eye(5, dtype=bool)[:, :, None]
     assert algebraic_connectivity(np, full)[0] == pytest.approx(5.0)
+    split = np.zeros((6, 6, 1), dtype=bool)  # two triangles: disconnected, λ2 = 0 exactly
+    split[:3, :3] = split[3:, 3:] = ~np.eye(3, dtype=bool)[:, :, None]
+    assert algebraic_connectivity(np, split)[0] >= 0.0
+    assert algebraic_connectivity(np, split)[0] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_law_uses_current_graph():

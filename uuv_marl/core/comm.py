@@ -217,7 +217,8 @@ class Comm:
 
 def algebraic_connectivity(xp: Any, up: Any) -> Any:
     """λ2 of the Laplacian L = diag(A 1) - A of the undirected graphs ``up`` (N, N, B) bool,
-    float64 (B,): 0 for a disconnected graph (and for N = 1)."""
+    float64 (B,): 0 for a disconnected graph (and for N = 1; the rounding of the
+    eigensolver's zero is clipped to 0, never negative)."""
     n, _, b = up.shape
     dev = array_api_compat.device(up)
     if n < 2:
@@ -225,7 +226,7 @@ def algebraic_connectivity(xp: Any, up: Any) -> Any:
     a = xp.astype(up, xp.float64)
     deg = xp.sum(a, axis=1)  # (N, B)
     lap = xp.eye(n, dtype=xp.float64, device=dev)[:, :, None] * deg[:, None, :] - a
-    return xp.linalg.eigvalsh(xp.permute_dims(lap, (2, 0, 1)))[:, 1]
+    return xp.maximum(xp.linalg.eigvalsh(xp.permute_dims(lap, (2, 0, 1)))[:, 1], 0.0)
 
 
 __all__ = ["COMM_STREAM", "Channel", "ChannelState", "Comm", "algebraic_connectivity"]
