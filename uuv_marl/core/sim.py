@@ -35,9 +35,11 @@ import numpy as np
 
 from uuv_marl.config import START_DRAWS, Config
 from uuv_marl.core import backend, rng
+from uuv_marl.core.comm import Comm, algebraic_connectivity
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
 from uuv_marl.core.leaders import Leader, leader_state
 from uuv_marl.core.plants import PLANTS
+from uuv_marl.core.sensing import Sensing
 from uuv_marl.errors import ConfigError
 from uuv_marl.formation import build
 from uuv_marl.obs import ObsLayout
@@ -49,6 +51,18 @@ INFO_KEYS = (
 )
 """Per-vehicle numeric info keys, the same at reset and at every step."""
 
+COMM_INFO_KEYS = (
+    "links_up", "messages_received", "message_age", "leader_link_up", "leader_message_age",
+    "lambda2",
+)
+"""The info keys added when communication is enabled (``Sim.info_keys``): links_up the
+links of i in the current graph (configured graph within the communication range);
+messages_received the neighbour messages newer than the held ones that reached i this step;
+message_age the mean age (s) of the messages i holds from its configured neighbours;
+leader_link_up θ_i and the leader within range; leader_message_age θ_i times the age (s) of
+i's leader message; lambda2 the algebraic connectivity λ2 of the current graph (the same for
+every vehicle of a copy)."""
+
 
 
 class State(NamedTuple):
@@ -58,7 +72,11 @@ class State(NamedTuple):
     the last step. t (B,) s; steps, key, episode, ekey (B,) int64; dist: one entry per
     disturbance term (its random state or None); contact (N, N, B) bool; new_events (B,)
     int64 (pairs entering contact in the last step); nu (N, 5, B) body velocities and
-    out_of_envelope (N, B) bool of the nonlinear plant (zeros for the double integrator).
+    out_of_envelope (N, B) bool of the nonlinear plant (zeros for the double integrator);
+    comm: the communication channels' state (:class:`uuv_marl.core.comm.Comm`: the flat
+    tuple of both channels' :class:`~uuv_marl.core.comm.ChannelState`), None when
+    communication is off; sense: the sensors' state (:class:`uuv_marl.core.sensing.Sensing`:
+    the held position fix (N, S, B) in a 1-tuple), None when sensing is off.
     """
 
     p: Any
@@ -75,6 +93,8 @@ class State(NamedTuple):
     new_events: Any
     nu: Any
     out_of_envelope: Any
+    comm: Any = None
+    sense: Any = None
 
 
 class Derived(NamedTuple):
@@ -151,7 +171,7 @@ class Sim:
         link = adj.reshape(-1)[pair]
         self.obs_low, self.obs_high = self.layout.bounds(
             cfg.observation.velocity_bound, cfg.observation.position_bound, self.tau_max_np,
-            self.sensing_radius, cfg.observation.velocity_bound)
+            self.sensing_radius, cfg.observation.velocity_bound, cfg.max_cycles * self.dt)
         c = self._const
         self.offsets = c(self.formation.offsets[:, :, None])  # (N, D, 1)
         self.theta = c(self.formation.leader_access[:, None, None])  # (N, 1, 1)
@@ -166,6 +186,15 @@ class Sim:
         self.upper = backend.asarray(xp, np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None],
                                      device=device)
         self.others_np.setflags(write=False)
+        self.comm = (Comm(cfg, adj, self.formation.leader_access, xp, self.dtype, device,
+                          self.dt) if cfg.communication.enabled else None)
+        self.info_keys = INFO_KEYS + (COMM_INFO_KEYS if self.comm else ())
+        self.sense = Sensing(cfg, self.dtype) if cfg.sensing.enabled else None
+        if self.comm:
+            self.base_degree = c(np.maximum(adj.sum(axis=1), 1.0)[:, None])  # (N, 1)
+            self.adj_pairs = c(adj[:, :, None])  # (N, N, 1)
+            lap = np.diag(adj.sum(axis=1)) - adj
+            self.lambda2_fixed = float(np.linalg.eigvalsh(lap)[1]) if n > 1 else 0.0
         self.self_inf = c(np.where(np.eye(n, dtype=bool), np.inf, 0.0)[:, :, None])
         ini = cfg.initial
         if isinstance(ini.positions, str):  # the formation slots around the leader's start
@@ -234,7 +263,12 @@ class Sim:
                              steps=self.zeros((b,), xp.int64), episode=episode, ekey=ekey,
                              dist=dist, nu=nu, out_of_envelope=oob,
                              new_events=self.zeros((b,), xp.int64))
-        return new._replace(contact=self.derive(new).contact)
+        der = self.derive(new)
+        sense = None if self.sense is None else self.sense.start(xp, ekey, p0)
+        new = new._replace(contact=der.contact, sense=sense)
+        if self.comm is not None:
+            new = new._replace(comm=self.comm.start(xp, ekey, p0, der, self.own(new)))
+        return new
 
     def reset(self, state: State, mask: Any) -> State:
         """Start the next episode of the copies where ``mask`` (B,) is True; others unchanged."""
@@ -331,6 +365,11 @@ class Sim:
                              t=xp.astype(steps, self.dtype) * dt,  # no drift from additions
                              dist=tuple(dist), nu=nu, out_of_envelope=oob)
         der = self.derive(new)
+        if self.sense is not None:
+            new = new._replace(sense=self.sense.step(xp, state.sense, new.ekey, steps, p))
+        if self.comm is not None:
+            new = new._replace(comm=self.comm.step(xp, state.comm, new.ekey, steps, p, der,
+                                                   self.own(new)))
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
@@ -372,6 +411,14 @@ class Sim:
         disturbance for a plant that sets ``lumped`` (:mod:`uuv_marl.core.plants`), else ω."""
         return self.lumped_disturbance(state) if self.plant.lumped else self.omega(state)
 
+    def own(self, state: State) -> tuple[Any, Any]:
+        """What each vehicle measures of its own position and velocity, (N, D, B) each: the
+        truth without sensing, else the held position fix and the noisy, biased velocity
+        (:mod:`uuv_marl.core.sensing`)."""
+        if self.sense is None:
+            return state.p, state.v
+        return self.sense.own(self.xp, state.sense, state.ekey, state.steps, state.p, state.v)
+
     def slot_indices(self, der: Derived) -> Any:
         """(N, K, B) int64 index j of the vehicle in each observation slot (capped K only:
         linked vehicles first, then the nearest, stable for ties)."""
@@ -388,27 +435,55 @@ class Sim:
         Sources are clipped to the sensor range before they are combined, so every entry lies
         in the Box without a final clip. Layout: :mod:`uuv_marl.obs`. ``out``: a (B, N, F)
         array (numpy or torch) to write straight into, in its dtype (returned).
+
+        With communication, the leader fields come from the leader message i holds (θ_i
+        times the leader's link being up), and the slots' relative errors from the message
+        of j that i holds, ê_pj = p̂_j - p_l - ε_j and ê_vj = v̂_j - v_l: the leader's
+        state cancels in e_pi - ê_pj = p_i - ε_i - (p̂_j - ε_j), so lossless instantaneous
+        links give the observation without communication bit for bit.
+
+        With sensing, every own quantity is the vehicle's measurement (:meth:`own`: its
+        position fix and velocity sensor), the neighbour terms are the neighbours' own
+        measurements (what they send), and the proximity slots see the relative sensor.
         """
         xp, n, k = self.xp, self.n, self.layout.n_slots
         b = state.t.shape[0]
         ocfg = self.cfg.observation
         pb, vb = ocfg.position_bound, ocfg.velocity_bound
-        e_p, e_v = _clip(xp, der.e_p, pb), _clip(xp, der.e_v, vb)
+        p_own, v_own = self.own(state)
+        if self.sense is None:
+            e_p, e_v = _clip(xp, der.e_p, pb), _clip(xp, der.e_v, vb)
+        else:
+            e_p = _clip(xp, p_own - der.leader_p[None] - self.offsets, pb)
+            e_v = _clip(xp, v_own - der.leader_v[None], vb)
         theta = self.theta
+        if self.comm is None:
+            lead_p, lead_v, lead_a = e_p, e_v, _clip(xp, der.leader_a, vb)[None]
+            age: Any = xp.zeros((n, 0, b), dtype=self.dtype, device=self.device)
+        else:
+            ld = self.comm.split(state.comm)[1]
+            msg, d = ld.held[:, 0], self.d  # (N, 3D, B): p_l, v_l, g_l as last received
+            lead_p = _clip(xp, p_own - msg[:, :d] - self.offsets, pb)
+            lead_v = _clip(xp, v_own - msg[:, d:2 * d], vb)
+            lead_a = _clip(xp, msg[:, 2 * d:], vb)
+            age = theta * self.comm.leader.age(xp, ld, state.steps, self.dt)
+            theta = theta * xp.astype(ld.up, self.dtype)
         head = {
-            "own_velocity": _clip(xp, state.v, vb),
+            "own_velocity": _clip(xp, v_own, vb),
             "last_control": _clip(xp, state.tau, self.tau_max),
             "leader_flag": theta,
-            "leader_pos_error": theta * e_p,
-            "leader_vel_error": theta * e_v,
-            "leader_acceleration": theta * _clip(xp, der.leader_a, vb)[None],
+            "leader_pos_error": theta * lead_p,
+            "leader_vel_error": theta * lead_v,
+            "leader_acceleration": theta * lead_a,
+            "leader_age": age,
         }
         slots: dict[str, Any] = {}
         if k:
-            slots = self._slot_fields(der, e_p, e_v, b)
+            slots = self._slot_fields(state, der, e_p, e_v, b)
         return self.layout.assemble(xp, head, slots, n, b, out)
 
-    def _slot_fields(self, der: Derived, e_p: Any, e_v: Any, b: int) -> dict[str, Any]:
+    def _slot_fields(self, state: State, der: Derived, e_p: Any, e_v: Any,
+                     b: int) -> dict[str, Any]:
         """The neighbour-slot fields, each (N, K, size, B) (see :mod:`uuv_marl.obs`)."""
         xp, n, k = self.xp, self.n, self.layout.n_slots
         if self.capped:
@@ -433,17 +508,46 @@ class Sim:
             def gather_pair(x: Any) -> Any:
                 return xp.reshape(xp.take(x, self.slot_pair, axis=0), (n, k, x.shape[1], b))
 
-        dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
+        def pairs(x: Any) -> Any:  # (N, N, F, B) or (N, N, B) -> (N, K, F, B) at the slots
+            return gather_pair(xp.reshape(x, (n * n, -1, b)))
+
+        if self.comm is None:
+            other_p, other_v = gather(e_p), gather(e_v)
+            age = xp.zeros((n, k, 0, b), dtype=self.dtype, device=self.device)
+        else:
+            ocfg, d = self.cfg.observation, self.d
+            nb = self.comm.split(state.comm)[0]
+            held = nb.held  # (N, N, 2D, B): p_j, v_j as i last received them
+            other_p = pairs(_clip(xp, held[:, :, :d] - der.leader_p[None, None]
+                                  - self.offsets[None], ocfg.position_bound))
+            other_v = pairs(_clip(xp, held[:, :, d:] - der.leader_v[None, None],
+                                  ocfg.velocity_bound))
+            age = pairs(self.comm.neighbours.age(xp, nb, state.steps, self.dt)) * link
+            link = pairs(xp.astype(nb.up, self.dtype))
+        s, rel_v = self.s, None
+        if self.sense is None:
+            dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
+            rel = gather_pair(xp.reshape(der.rel, (n * n, s, b)))
+            if self.layout.rel_velocity:
+                rel_v = e_v[:, None, :s] - gather(e_v[:, :s])
+        else:  # the relative sensor: noisy d_ij and v_i - v_j per ordered pair
+            true_v = (state.v[:, None, :s] - state.v[None, :, :s]
+                      if self.layout.rel_velocity else None)
+            rel, rel_v = self.sense.relative(xp, state.ekey, state.steps, der.rel, true_v)
+            rel = pairs(rel)
+            if rel_v is not None:
+                rel_v = _clip(xp, pairs(rel_v), 2 * self.cfg.observation.velocity_bound)
+            dist = xp.sqrt(xp.sum(rel * rel, axis=2))[:, :, None]
         near = xp.astype(dist <= self.sensing_radius, self.dtype)
         return {
             "link": link,
-            "rel_pos_error": (e_p[:, None] - gather(e_p)) * link,
-            "rel_vel_error": (e_v[:, None] - gather(e_v)) * link,
+            "rel_pos_error": (e_p[:, None] - other_p) * link,
+            "rel_vel_error": (e_v[:, None] - other_v) * link,
             "near": near,
-            "rel_position": gather_pair(xp.reshape(der.rel, (n * n, self.s, b))) * near,
-            "rel_velocity": ((e_v[:, None, :self.s] - gather(e_v[:, :self.s])) * near
-                             if self.layout.rel_velocity else
+            "rel_position": rel * near,
+            "rel_velocity": (rel_v * near if self.layout.rel_velocity else
                              xp.zeros((n, k, 0, b), dtype=self.dtype, device=self.device)),
+            "age": age,
         }
 
     # ------------------------------------------------------------------ reward
@@ -485,6 +589,27 @@ class Sim:
             "reward_collision": -w.collision * coll,
             "reward_proximity": prox,
             "out_of_envelope": xp.astype(state.out_of_envelope, self.dtype),
+        } | (self._comm_terms(state) if self.comm is not None else {})
+
+    def _comm_terms(self, state: State) -> dict[str, Any]:
+        """The COMM_INFO_KEYS terms, each (N, B)."""
+        xp, comm = self.xp, self.comm
+        assert comm is not None
+        nb, ld = comm.split(state.comm)
+        if comm.ranged:  # (N, B): the same for every vehicle of a copy
+            lam = xp.astype(algebraic_connectivity(xp, nb.up), self.dtype)[None] \
+                + self.zeros((self.n, 1))
+        else:
+            lam = self.zeros((self.n, state.t.shape[0])) + self.lambda2_fixed
+        age = comm.neighbours.age(xp, nb, state.steps, self.dt)
+        return {
+            "links_up": xp.sum(xp.astype(nb.up, self.dtype), axis=1),
+            "messages_received": xp.sum(xp.astype(nb.fresh, self.dtype), axis=1),
+            "message_age": xp.sum(age * self.adj_pairs, axis=1) / self.base_degree,
+            "leader_link_up": self.theta[:, 0] * xp.astype(ld.up, self.dtype)[:, 0],
+            "leader_message_age": self.theta[:, 0] * comm.leader.age(xp, ld, state.steps,
+                                                                      self.dt)[:, 0],
+            "lambda2": lam,
         }
 
     @staticmethod
@@ -566,4 +691,4 @@ def initial_keys(seeds: Any) -> np.ndarray:
                     dtype=np.uint64).view(np.int64)
 
 
-__all__ = ["INFO_KEYS", "Derived", "Sim", "State", "StepOut", "initial_keys"]
+__all__ = ["COMM_INFO_KEYS", "INFO_KEYS", "Derived", "Sim", "State", "StepOut", "initial_keys"]
