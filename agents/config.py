@@ -24,6 +24,11 @@ from uuv_marl.config import Config, check_memory, from_mapping, load_config, rea
 from uuv_marl.errors import ConfigError, require
 
 ALGORITHMS = ("ppo", "sac")
+TRAINERS = ("sb3", "jax")
+#: the PPO hyperparameters trainer jax implements (agents.jax_ppo.DEFAULTS, SB3's names)
+JAX_HYPERPARAMETERS = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma",
+                       "gae_lambda", "clip_range", "normalize_advantage", "ent_coef", "vf_coef",
+                       "max_grad_norm")
 
 
 @dataclass(frozen=True)
@@ -102,8 +107,26 @@ class LoggingSection:
 
 
 @dataclass(frozen=True)
+class JaxSection:
+    """Settings of ``trainer: jax`` (:mod:`agents.jax_train`) beyond the algorithm section.
+
+    ``dtype``: the floating type of physics and base controller in training (``float32``,
+    the fast one, or ``float64``); the learner is float32 and the held-out evaluation runs the
+    numpy float64 path either way.
+    """
+
+    dtype: str = "float32"
+
+
+@dataclass(frozen=True)
 class TrainConfig:
-    """The whole training YAML (see the module docstring)."""
+    """The whole training YAML (see the module docstring).
+
+    ``trainer``: ``sb3`` (Stable-Baselines3 over the batched numpy env, :mod:`agents.train`)
+    or ``jax`` (PPO compiled end to end with the env on JAX, :mod:`agents.jax_train`: the
+    algorithm section's PPO hyperparameters mean the same, ``algorithm.copies`` is typically
+    hundreds to thousands).
+    """
 
     env: EnvSection
     residual: ResidualSection
@@ -112,6 +135,8 @@ class TrainConfig:
     logging: LoggingSection
     seed: int
     torch_threads: int = 1
+    trainer: str = "sb3"
+    jax: JaxSection = field(default_factory=JaxSection)
 
     def scenario(self) -> Config:
         """The base scenario config (before evaluation randomization)."""
@@ -258,12 +283,19 @@ def validate(cfg: TrainConfig) -> None:
     require(1 <= len(a.net_arch) <= 64 and all(1 <= h <= 65536 for h in a.net_arch),
             "algorithm.net_arch", a.net_arch, "a list of 1 to 64 layer widths in [1, 65536]")
     _finite(a.log_std_init, "algorithm.log_std_init", -20.0, 5.0, "(log of a std)")
-    allowed = sorted(set(inspect.signature(_algorithm_class(a.name).__init__).parameters)
-                     - {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
-                        "verbose", "device", "_init_setup_model"})
+    require(cfg.trainer in TRAINERS, "trainer", cfg.trainer, f"one of {list(TRAINERS)}")
+    if cfg.trainer == "jax":
+        _validate_jax(cfg)
+        allowed = sorted(JAX_HYPERPARAMETERS)
+    else:
+        allowed = sorted(set(inspect.signature(_algorithm_class(a.name).__init__).parameters)
+                         - {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
+                            "verbose", "device", "_init_setup_model"})
     for key in a.hyperparameters:
+        what = "a PPO hyperparameter of trainer jax" if cfg.trainer == "jax" else \
+            f"a {a.name.upper()} argument"
         require(key in allowed, f"algorithm.hyperparameters.{key}", a.hyperparameters[key],
-                f"a {a.name.upper()} argument: one of {allowed}")
+                f"{what}: one of {allowed}")
         _check_hyperparameter(key, a.hyperparameters[key])
     require(1 <= e.episodes <= 10**6, "eval.episodes", e.episodes, "an integer in [1, 1000000]")
     require(0 <= e.seed <= 2**64 - 1, "eval.seed", e.seed, "an integer in [0, 2**64 - 1]")
@@ -299,7 +331,23 @@ def validate(cfg: TrainConfig) -> None:
                 f"n_steps x copies x n_vehicles = n_steps x {n_envs} > 1")
         require(hp.get("batch_size", 64) > 1, "algorithm.hyperparameters.batch_size",
                 hp.get("batch_size", 64), "an integer > 1 (PPO normalizes advantages)")
+        if cfg.trainer == "jax":
+            samples = n_steps * n_envs
+            require(samples % hp.get("batch_size", 64) == 0,
+                    "algorithm.hyperparameters.batch_size", hp.get("batch_size", 64),
+                    f"a divisor of n_steps x copies x n_vehicles = {samples} (trainer jax "
+                    "splits every rollout into equal minibatches)")
     check_memory(cfg.run_scenario(), max(a.copies, e.episodes))  # the biggest batch we run
+
+
+def _validate_jax(cfg: TrainConfig) -> None:
+    """What ``trainer: jax`` supports (PPO, no safety filter yet) and its own section."""
+    require(cfg.algorithm.name == "ppo", "algorithm.name", cfg.algorithm.name,
+            "ppo with trainer jax (SAC runs with trainer sb3)")
+    require(not cfg.residual.safety_filter, "residual.safety_filter", True,
+            "false with trainer jax (training behind the filter runs with trainer sb3)")
+    require(cfg.jax.dtype in ("float32", "float64"), "jax.dtype", cfg.jax.dtype,
+            "float32 or float64")
 
 
 def train_config(data: Mapping[str, Any], **overrides: Any) -> TrainConfig:

@@ -24,6 +24,9 @@ from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet
 from uuv_marl.residual import ResidualCore, ResidualPolicy, learner_view
 
+#: what --model accepts (error messages)
+MODEL_FILES = "an existing model file: SB3 .zip or the JAX trainer's .npz"
+
 
 def score(cfg: Config, policy: Any, settings: EvalSettings) -> dict[str, np.ndarray]:
     """Per-copy scores (B,) of ``policy`` on ``cfg``: :func:`baselines.evaluation.score_policy`."""
@@ -82,19 +85,26 @@ def learner_spaces(cfg: TrainConfig, run_cfg: Config) -> tuple[Any, Any]:
 
 
 def load_model(path: str | Path, cfg: TrainConfig) -> Any:
-    """Load an SB3 model and check it fits ``cfg`` (ConfigError otherwise).
+    """Load a trained model and check it fits ``cfg`` (ConfigError otherwise): an SB3 .zip,
+    or the JAX trainer's .npz (:mod:`agents.jax_policy`, checked against the config's spaces).
 
     Nothing in the zip is unpickled (:func:`agents.sb3_adapter.load_sb3`): the policy class,
     spaces and schedules come from ``cfg``; the stored spaces are compared with the config's
     through an allow-list reader, and the weights (tensors only) must have this config's shape.
     """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("--model", str(path), MODEL_FILES)
+    obs_space, act_space = learner_spaces(cfg, cfg.run_scenario())
+    if path.suffix == ".npz":  # the JAX trainer's policy: flat arrays + JSON, no pickle
+        from agents.jax_policy import load_policy
+
+        policy = load_policy(path)
+        check_spaces(policy, obs_space, act_space, f"model {path.name}")
+        return policy
     from agents.sb3_adapter import load_sb3, read_model_data, stored_space
     from agents.train import algorithm_class, known_objects
 
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("--model", str(path), "an existing SB3 .zip model file")
-    obs_space, act_space = learner_spaces(cfg, cfg.run_scenario())
     data = read_model_data(path)
     for name, mine in (("observation", obs_space), ("action", act_space)):
         theirs = stored_space(data, f"{name}_space")

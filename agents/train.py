@@ -150,29 +150,56 @@ def restore_normalizer(env: VecEnv, path: Path) -> None:
                             f"{path.name} (the run normalizes rewards)")
 
 
-def _checkpoint_files(folder: Path, stem: str) -> list[Path]:
+def checkpoint_ext(cfg: TrainConfig) -> str:
+    """The checkpoint's main file type: ``.zip`` (SB3) or ``.npz`` (trainer jax)."""
+    return ".npz" if cfg.trainer == "jax" else ".zip"
+
+
+def _checkpoint_files(folder: Path, stem: str, ext: str = ".zip") -> list[Path]:
+    if ext == ".npz":
+        return [folder / f"{stem}.npz", folder / f"{stem}.json"]
     return [folder / f"{stem}.zip", folder / f"{stem}{'_vecnormalize.npz'}",
             folder / f"{stem}.json"]
 
 
-def _intact(folder: Path, stem: str) -> int | None:
-    """The timesteps of checkpoint ``stem`` when its zip and JSON read back, else None."""
+def _read_npz(path: Path) -> None:
+    with np.load(path, allow_pickle=False) as data:
+        for name in data.files:
+            data[name]  # noqa: B018  # every member decompresses (CRC checked)
+
+
+def _intact(folder: Path, stem: str, ext: str = ".zip") -> int | None:
+    """The timesteps of checkpoint ``stem`` when its model file and JSON read back, else
+    None."""
     try:
-        read_model_data(folder / f"{stem}.zip")
+        if ext == ".npz":
+            _read_npz(folder / f"{stem}.npz")
+        else:
+            read_model_data(folder / f"{stem}.zip")
         state = json.loads((folder / f"{stem}.json").read_text(encoding="utf-8"))
         return int(state["timesteps"])
-    except (ConfigError, OSError, ValueError, KeyError, TypeError):
+    except (ConfigError, OSError, ValueError, KeyError, TypeError, EOFError):
         return None
 
 
-def older_checkpoint_note(folder: Path) -> str:
+def older_checkpoint_note(folder: Path, ext: str = ".zip") -> str:
     """Whether checkpoints/previous.* can replace a damaged latest.* (for error messages)."""
-    steps = _intact(folder, "previous")
+    steps = _intact(folder, "previous", ext)
     if steps is None:
         return "no older checkpoint is usable (start again with --overwrite)"
-    return (f"the older checkpoint {folder / 'previous.zip'} ({steps} timesteps) is intact: "
-            "rename previous.zip, previous_vecnormalize.npz and previous.json to latest.* "
-            "to resume from it")
+    names = ", ".join(p.name for p in _checkpoint_files(folder, "previous", ext))
+    return (f"the older checkpoint {folder / ('previous' + ext)} ({steps} timesteps) is "
+            f"intact: rename {names} to latest.* to resume from it")
+
+
+def rotate_checkpoint(folder: Path, ext: str = ".zip") -> None:
+    """Before writing latest.*: an intact latest.* becomes previous.* (the fallback)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if _intact(folder, "latest", ext) is not None:
+        for old, new in zip(_checkpoint_files(folder, "latest", ext),
+                            _checkpoint_files(folder, "previous", ext), strict=True):
+            if old.is_file():
+                old.replace(new)
 
 
 # ------------------------------------------------------------------------------- callbacks
@@ -185,6 +212,37 @@ def training_counts(model: BaseAlgorithm) -> dict[str, int]:
 def restore_counts(env: VecEnv, state: dict[str, Any]) -> None:
     """Put a checkpoint's training counts back into the env (zeros for older checkpoints)."""
     env.set_attr("counts", {k: int(state.get(f"train_{k}", 0)) for k in TRAIN_COUNTS})
+
+
+#: eval.csv columns logged as TensorBoard scalars, and their tags
+ROW_SCALARS = {**{k: f"eval/{k}" for k in EVAL_FIELDS[2:-2]},
+               "train_collision_events": "train/collision_events",
+               "train_episodes": "train/episodes"}
+
+
+def eval_row(cfg: TrainConfig, run_cfg: Config, model: Any, timesteps: int, wall_s: float,
+             counts: dict[str, int]) -> dict[str, Any]:
+    """One eval.csv row: the held-out scores of ``model`` (anything with SB3's ``predict``)
+    as the residual on ``run_cfg`` (behind the filter with ``residual.safety_filter``), and
+    the training counts."""
+    policy = residual_policy(cfg, model, run_cfg, safety=cfg.residual.safety_filter)
+    scores = score(run_cfg, policy, cfg.settings())
+    row: dict[str, Any] = {"timesteps": int(timesteps), "wall_s": round(wall_s, 2)}
+    for key in EVAL_FIELDS[2:-2]:
+        row[key] = float(np.mean(scores[key]))
+    for key in ("collision_events", "episodes"):
+        row[f"train_{key}"] = int(counts[key])
+    return row
+
+
+def resume_rows(run_dir: Path, timesteps: int, state: dict[str, Any]) -> tuple[int, float]:
+    """On resume: drop the eval.csv rows after the checkpoint (a killed session re-does them);
+    returns (timesteps of the last row kept or -1, the earlier sessions' wall seconds)."""
+    rows = [r for r in read_csv_rows(run_dir / "eval.csv")
+            if int(float(r["timesteps"])) <= timesteps]
+    write_csv_rows(run_dir / "eval.csv", rows)
+    last_at = int(float(rows[-1]["timesteps"])) if rows else -1
+    return last_at, float(state.get("wall_s", float(rows[-1]["wall_s"]) if rows else 0.0))
 
 
 class EvalLogger(BaseCallback):
@@ -227,18 +285,10 @@ class EvalLogger(BaseCallback):
         at this timestep count)."""
         if self.model.num_timesteps <= self.last_at:
             return None
-        policy = residual_policy(self.cfg, self.model, self.run_cfg,
-                                 safety=self.cfg.residual.safety_filter)
-        scores = score(self.run_cfg, policy, self.cfg.settings())
-        row: dict[str, Any] = {"timesteps": self.model.num_timesteps,
-                               "wall_s": round(self.wall(), 2)}
-        for key in EVAL_FIELDS[2:-2]:
-            row[key] = float(np.mean(scores[key]))
-            self.logger.record(f"eval/{key}", row[key])
-        counts = training_counts(self.model)
-        for key in ("collision_events", "episodes"):
-            row[f"train_{key}"] = counts[key]
-            self.logger.record(f"train/{key}", counts[key])
+        row = eval_row(self.cfg, self.run_cfg, self.model, self.model.num_timesteps,
+                       self.wall(), training_counts(self.model))
+        for key, tag in ROW_SCALARS.items():
+            self.logger.record(tag, row[key])
         self.logger.dump(self.model.num_timesteps)
         append_csv(self.run_dir / "eval.csv", row)
         self.last_at = self.model.num_timesteps
@@ -301,12 +351,7 @@ def save_checkpoint(model: BaseAlgorithm, folder: Path, wall_s: float | None = N
     """checkpoints/latest.zip, latest_vecnormalize.npz and latest.json ({"timesteps",
     "wall_s", "train_<count>"}), atomically; the checkpoint before becomes previous.* (a
     fallback should latest.zip be damaged)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    if _intact(folder, "latest") is not None:
-        for old, new in zip(_checkpoint_files(folder, "latest"),
-                            _checkpoint_files(folder, "previous"), strict=True):
-            if old.is_file():
-                old.replace(new)
+    rotate_checkpoint(folder)
     save_model(model, folder / "latest.zip")
     state: dict[str, Any] = {"timesteps": int(model.num_timesteps)}
     state.update({f"train_{k}": v for k, v in training_counts(model).items()})
@@ -348,7 +393,8 @@ def append_csv(path: Path, row: dict[str, Any]) -> None:
 
 # ------------------------------------------------------------------------------- training
 RUN_FILES = ("config.yaml", "scenario.yaml", "baseline.json", "eval.csv", "model.zip",
-             "model_vecnormalize.npz", "model_vecnormalize.pkl", "checkpoints", "tb")
+             "model_vecnormalize.npz", "model_vecnormalize.pkl", "model.npz", "model.json",
+             "checkpoints", "tb")
 #: keys that may change when a run is resumed: the budget and how it is logged
 RESUMABLE = {("algorithm", "total_timesteps"), ("algorithm", "max_wall_minutes"),
              ("logging", "checkpoint_every"), ("logging", "tensorboard"),
@@ -364,6 +410,18 @@ def _differences(old: Any, new: Any, path: tuple[str, ...] = ()) -> list[tuple[s
     return [] if old == new else [path]
 
 
+def _saved_config(path: Path) -> dict[str, Any]:
+    """A run's config.yaml with the defaults of keys added since it was written filled in
+    (a run saved before ``trainer`` existed resumes); as written if it does not parse."""
+    from uuv_marl.config import from_mapping, read_yaml
+
+    data = read_yaml(path)
+    try:
+        return as_dict(from_mapping(TrainConfig, data, "config"))
+    except (ConfigError, TypeError, ValueError):
+        return data
+
+
 def prepare_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
     """Enforce "one run per directory" (see the module docstring); ConfigError otherwise."""
     if resume and overwrite:
@@ -372,17 +430,16 @@ def prepare_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bo
         raise ConfigError("logging.run_dir", str(run_dir), "a directory; this is a file")
     contents = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
     if resume:
-        latest = run_dir / "checkpoints" / "latest.zip"
+        ext = checkpoint_ext(cfg)
+        latest = run_dir / "checkpoints" / f"latest{ext}"
         if not latest.is_file():
             raise ArtifactError(str(latest), "<missing>",
                                 "a checkpoint to resume from; "
-                                f"{older_checkpoint_note(latest.parent)}; or start without "
-                                "--resume")
+                                f"{older_checkpoint_note(latest.parent, ext)}; or start "
+                                "without --resume")
         saved = run_dir / "config.yaml"
         if saved.is_file():
-            from uuv_marl.config import read_yaml
-
-            changed = [p for p in _differences(read_yaml(saved), as_dict(cfg))
+            changed = [p for p in _differences(_saved_config(saved), as_dict(cfg))
                        if p not in RESUMABLE]
             if changed:
                 names = ", ".join(".".join(p) for p in changed[:6])
@@ -462,12 +519,7 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> Ba
     if resume:
         model, state = load_checkpoint(cfg, env, run_dir, tb)
         restore_counts(env, state)
-        # rows evaluated after the checkpoint (a killed session) are re-done from it
-        rows = [r for r in read_csv_rows(run_dir / "eval.csv")
-                if int(float(r["timesteps"])) <= model.num_timesteps]
-        write_csv_rows(run_dir / "eval.csv", rows)
-        last_at = int(float(rows[-1]["timesteps"])) if rows else -1
-        wall_offset = float(state.get("wall_s", float(rows[-1]["wall_s"]) if rows else 0.0))
+        last_at, wall_offset = resume_rows(run_dir, model.num_timesteps, state)
     else:
         model = make_model(cfg, env, tb)
     write_run_files(cfg, run_dir)

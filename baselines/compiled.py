@@ -60,7 +60,7 @@ class ClosedLoop:
     def _public(self, obs: Any) -> Any:
         return self.xp.permute_dims(obs, (2, 0, 1))  # (N, F, B) -> (B, N, F)
 
-    def _act(self, cstates: tuple[Any, ...], obs: Any, fresh: Any
+    def control(self, cstates: tuple[Any, ...], obs: Any, fresh: Any
              ) -> tuple[tuple, Any, Any]:
         """Every variant on its block of copies: new controller states, actions and the
         observers' disturbance estimates, both (N, D, B)."""
@@ -85,7 +85,7 @@ class ClosedLoop:
 
         def step(carry: tuple[Any, ...]) -> tuple[Any, ...]:
             state, obs, cstates, fresh = carry
-            cstates, action, _ = self._act(cstates, obs, fresh)
+            cstates, action, _ = self.control(cstates, obs, fresh)
             out = sim.env_step(state, action, final_obs=False)
             return out.state, out.obs, cstates, out.done
 
@@ -94,17 +94,25 @@ class ClosedLoop:
             return jax.jit(step, donate_argnums=(0,))
         return step
 
+    def start(self, keys: Any) -> tuple[Any, ...]:
+        """The initial carry of the copies keyed by ``keys`` ((B,) int64,
+        :func:`uuv_marl.core.initial_keys`): pure, so a caller may ``jax.jit`` it (the same
+        values as eagerly, and seconds faster at large B)."""
+        xp, e = self.xp, self.block
+        state = self.sim.init(keys)
+        obs = self.sim.observe_state(state)
+        pub = self._public(obs)
+        cstates = tuple(init_state(p, pub[k * e:(k + 1) * e]) for k, p in enumerate(self.params))
+        fresh = xp.ones((self.batch,), dtype=xp.bool, device=self.sim.device)
+        return state, obs, cstates, fresh
+
     def reset(self, seed: SeedLike = 0) -> tuple[Any, ...]:
         """The initial carry (state, obs, controller states, fresh) for ``seed`` (an int or
         one per copy, as :meth:`uuv_marl.fleet.Fleet.reset` takes it)."""
-        xp, e = self.xp, self.block
+        xp = self.xp
         with backend.x64(xp):
-            state = self.sim.init(initial_keys(seed_sequences(seed, self.batch)))
-            obs = self.sim.observe_state(state)
-            pub = self._public(obs)
-            cstates = tuple(init_state(p, pub[k * e:(k + 1) * e])
-                            for k, p in enumerate(self.params))
-            fresh = xp.ones((self.batch,), dtype=xp.bool, device=self.sim.device)
+            state, obs, cstates, fresh = self.start(initial_keys(seed_sequences(seed,
+                                                                                self.batch)))
             if self.shard:  # the core is batch-last, the controllers batch-first
                 b = self.batch
                 return (backend.shard_copies(state, b), backend.shard_copies(obs, b),
@@ -144,7 +152,7 @@ class ClosedLoop:
 
         def sample(carry: tuple[Any, ...], fresh: Any, advance: bool) -> tuple[Any, ...]:
             state, der, cstates, acc = carry
-            cstates, action, estimate = self._act(cstates, sim.observe(state, der), fresh)
+            cstates, action, estimate = self.control(cstates, sim.observe(state, der), fresh)
             tau = sim.scale_action(action)
             acc = scorer.update(acc, Sample(der.e_p, der.e_v, tau, sim.scored_disturbance(state),
                                             estimate, der.dist, der.contact),

@@ -12,6 +12,7 @@ Examples:
     python scripts/eval_residual.py --model runs/residual_ppo/seed0/model.zip
     python scripts/eval_residual.py --model runs/residual_ppo/seed*/model.zip
     python scripts/eval_residual.py --model M.zip --config configs/residual_ppo.yaml --json out.json
+    python scripts/eval_residual.py --model runs/residual_ppo_jax/seed0/model.npz
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.config import load_train_config
-from agents.evaluate import compare, differences, load_model
+from agents.evaluate import MODEL_FILES, compare, differences, load_model
 from baselines.evaluation import aggregate, format_table
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
@@ -45,8 +46,8 @@ class Args:
 def parse_args(argv: list[str] | None = None) -> Args:
     p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--model", type=Path, nargs="+", required=True,
-                   help="SB3 model .zip file(s); load only models you trust or made "
-                        "(docs/SECURITY.md)")
+                   help="model file(s): SB3 .zip or JAX-trainer .npz; load only models you "
+                        "trust or made (docs/SECURITY.md)")
     p.add_argument("--config", type=Path, default=None,
                    help="training YAML (default: config.yaml next to each model)")
     p.add_argument("--episodes", type=int_option(32, 10**6), default=None,
@@ -95,7 +96,7 @@ def run(argv: list[str] | None = None) -> int:
     # refused before the first (long) evaluation: a missing model, config or --json place
     for path in args.model:
         if not path.is_file():
-            raise ConfigError("--model", str(path), "an existing SB3 .zip model file")
+            raise ConfigError("--model", str(path), MODEL_FILES)
         cfg_path = args.config or path.parent / "config.yaml"
         if not cfg_path.is_file():
             raise ConfigError("--config", str(cfg_path), "an existing training YAML (default: "

@@ -1,12 +1,18 @@
 #!/usr/bin/env python
 """Train a residual policy on top of the paper's law (PPO, or SAC) from one YAML file.
 
+``trainer: sb3`` (default) trains with Stable-Baselines3 over the batched numpy env;
+``trainer: jax`` compiles env, rollout, GAE and PPO update into one JAX program
+(configs/residual_ppo_jax.yaml).
+
 Examples:
     python scripts/train_residual.py --config configs/residual_ppo.yaml
     python scripts/train_residual.py --config configs/residual_ppo.yaml --seed 1 \\
         --run-dir runs/residual_ppo/seed1
     python scripts/train_residual.py --config runs/residual_ppo/seed1/config.yaml --resume
     python scripts/train_residual.py --config configs/residual_ppo.yaml --overwrite
+    python scripts/train_residual.py --config configs/residual_ppo_jax.yaml --seed 1 \\
+        --run-dir runs/residual_ppo_jax/seed1
     python scripts/train_residual.py --config configs/residual_ppo_safe.yaml \\
         --set residual.safety_filter=false \\
         --set residual.sensing_radius=null --run-dir runs/residual_ppo_safe/nofilter0
@@ -15,8 +21,9 @@ A non-empty run directory is refused unless --resume (continue it) or --overwrit
 the run's files). Bad input: one line ``error: ...`` on stderr and exit status 2.
 
 Writes into ``logging.run_dir``: config.yaml (resolved), scenario.yaml, baseline.json,
-eval.csv, tb/ (TensorBoard), checkpoints/latest.zip and the final model.zip.
-Evaluate with ``python scripts/eval_residual.py --model RUN_DIR/model.zip``.
+eval.csv, tb/ (TensorBoard), checkpoints/latest.zip and the final model.zip (trainer jax:
+checkpoints/latest.npz and model.npz + model.json).
+Evaluate with ``python scripts/eval_residual.py --model RUN_DIR/model.zip`` (or model.npz).
 """
 
 from __future__ import annotations
@@ -25,9 +32,9 @@ import argparse
 import sys
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from agents.config import load_train_config, with_overrides, with_settings
-from agents.train import train
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.io import check_output_dir
 
@@ -82,9 +89,18 @@ def run(argv: list[str] | None = None) -> int:
     check_output_dir(cfg.logging.run_dir, "logging.run_dir")  # before minutes of training
     # ---- train
     start = time.perf_counter()
-    model = train(cfg, resume=args.resume, overwrite=args.overwrite)
-    print(f"trained {cfg.algorithm.name.upper()} for {model.num_timesteps} steps in "
-          f"{time.perf_counter() - start:.0f} s; model: {cfg.logging.run_dir}/model.zip")
+    if cfg.trainer == "jax":  # PPO compiled with the env on JAX (agents/jax_train.py)
+        from agents.jax_train import train_jax
+
+        model: Any = train_jax(cfg, resume=args.resume, overwrite=args.overwrite)
+        name = "model.npz"
+    else:
+        from agents.train import train
+
+        model = train(cfg, resume=args.resume, overwrite=args.overwrite)
+        name = "model.zip"
+    print(f"trained {cfg.algorithm.name.upper()} ({cfg.trainer}) for {model.num_timesteps} "
+          f"steps in {time.perf_counter() - start:.0f} s; model: {cfg.logging.run_dir}/{name}")
     return 0
 
 

@@ -1,0 +1,308 @@
+"""A compact PPO compiled end to end on JAX (PureJaxRL style) for the residual env.
+
+One ``jax.jit`` program per PPO iteration: ``n_steps`` decisions of every copy
+(:class:`agents.jax_env.ResidualJaxEnv`, physics and base controller included) under the
+Gaussian policy, reward normalization, generalized advantage estimation and ``n_epochs``
+passes of clipped-surrogate updates over shuffled minibatches; no host round trip inside.
+
+The algorithm is the one of Stable-Baselines3's ``PPO`` with ``MlpPolicy`` (so the training
+YAML's hyperparameters mean the same): every vehicle of every copy is one sample sharing the
+policy; separate tanh MLPs for the policy mean and the value (``net_arch`` hidden layers,
+orthogonal initialization with gains √2 / 0.01 / 1), a state-independent log-std
+(``log_std_init``); actions sampled unclipped (the env clips them); the reward scaled by the
+running std of the discounted return (``normalize_reward``, VecNormalize's ``norm_reward``,
+clipped to ±10); a truncated episode bootstraps with γ·V(final observation); advantages
+normalized per minibatch (``normalize_advantage``); loss = clipped surrogate + ``vf_coef`` ×
+MSE(value, return) − ``ent_coef`` × entropy; gradients clipped to ``max_grad_norm`` in global
+norm; Adam (ε = 1e-5, as SB3) at a constant ``learning_rate``.
+
+Parameters are float32; the learner runs inside the env's x64 context, so every array here
+is created with an explicit dtype.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+from agents.jax_env import EnvCarry, ResidualJaxEnv
+
+#: PPO hyperparameters of the training YAML the JAX trainer implements, with SB3's defaults
+DEFAULTS: dict[str, Any] = {
+    "learning_rate": 3e-4, "n_steps": 2048, "batch_size": 64, "n_epochs": 10, "gamma": 0.99,
+    "gae_lambda": 0.95, "clip_range": 0.2, "normalize_advantage": True, "ent_coef": 0.0,
+    "vf_coef": 0.5, "max_grad_norm": 0.5,
+}
+RETURN_CLIP = 10.0  # VecNormalize's clip_reward
+EPS = 1e-8  # VecNormalize's epsilon
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """The resolved hyperparameters (SB3 names, :data:`DEFAULTS` filled in)."""
+
+    learning_rate: float
+    n_steps: int
+    batch_size: int
+    n_epochs: int
+    gamma: float
+    gae_lambda: float
+    clip_range: float
+    normalize_advantage: bool
+    ent_coef: float
+    vf_coef: float
+    max_grad_norm: float
+    net_arch: tuple[int, ...]
+    log_std_init: float
+    normalize_reward: bool
+
+    @classmethod
+    def of(cls, hyperparameters: Mapping[str, Any], net_arch: Sequence[int],
+           log_std_init: float, normalize_reward: bool) -> PPOSettings:
+        hp = dict(DEFAULTS, **hyperparameters)
+        return cls(net_arch=tuple(net_arch), log_std_init=float(log_std_init),
+                   normalize_reward=bool(normalize_reward), **hp)
+
+
+class TrainState(NamedTuple):
+    """Everything a PPO iteration carries (a pytree; saved whole in checkpoints).
+
+    params: the network (:func:`init_params`); adam_m, adam_v: Adam moments like params;
+    adam_t () int32 updates done; rms (3,) float64 count, mean, var of the discounted return;
+    ret (B·N,) float64 the running discounted return; env: the copies; key: the PRNG key
+    (raw uint32 (2,)).
+    """
+
+    params: dict[str, Any]
+    adam_m: dict[str, Any]
+    adam_v: dict[str, Any]
+    adam_t: Any
+    rms: Any
+    ret: Any
+    env: EnvCarry
+    key: Any
+
+
+# ---------------------------------------------------------------------------- network
+def layer_names(prefix: str, depth: int) -> list[str]:
+    return [f"{prefix}{i}" for i in range(depth)]
+
+
+def init_params(key: Any, obs_size: int, n_dof: int, s: PPOSettings) -> dict[str, Any]:
+    """Policy-mean and value MLPs: ``{pi0_w, pi0_b, ..., vf0_w, ..., log_std}`` float32,
+    weights (in, out), orthogonal init (SB3's gains)."""
+    import jax
+    import jax.numpy as jnp
+
+    params: dict[str, Any] = {}
+    keys = iter(jax.random.split(key, 2 * (len(s.net_arch) + 1)))
+    for net, out_size, out_gain in (("pi", n_dof, 0.01), ("vf", 1, 1.0)):
+        sizes = (obs_size, *s.net_arch, out_size)
+        for i in range(len(sizes) - 1):
+            gain = math.sqrt(2.0) if i < len(sizes) - 2 else out_gain
+            init = jax.nn.initializers.orthogonal(gain)
+            params[f"{net}{i}_w"] = init(next(keys), (sizes[i], sizes[i + 1]), jnp.float32)
+            params[f"{net}{i}_b"] = jnp.zeros((sizes[i + 1],), jnp.float32)
+    params["log_std"] = jnp.full((n_dof,), s.log_std_init, jnp.float32)
+    return params
+
+
+def mlp(xp: Any, params: Mapping[str, Any], net: str, x: Any) -> Any:
+    """The tanh MLP ``net`` ("pi" or "vf") on rows x (M, F), any namespace (numpy for the
+    saved policy, jax.numpy in training)."""
+    depth = sum(1 for k in params if k.startswith(net) and k.endswith("_w"))
+    for i in range(depth):
+        x = x @ params[f"{net}{i}_w"] + params[f"{net}{i}_b"]
+        if i < depth - 1:
+            x = xp.tanh(x)
+    return x
+
+
+def forward(params: Mapping[str, Any], x: Any) -> tuple[Any, Any]:
+    """(mean (M, D), value (M,)) of observation rows x (M, F) float32."""
+    import jax.numpy as jnp
+
+    return mlp(jnp, params, "pi", x), mlp(jnp, params, "vf", x)[:, 0]
+
+
+def log_prob(mean: Any, log_std: Any, action: Any) -> Any:
+    import jax.numpy as jnp
+
+    z = (action - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z * z - log_std - 0.5 * math.log(2.0 * math.pi), axis=-1)
+
+
+# ---------------------------------------------------------------------------- learner
+class PPO:
+    """The compiled learner for ``env`` (module docstring).
+
+    ``init(seed)`` makes a :class:`TrainState`; ``iteration(state)`` (one jitted program)
+    returns the next state and a dict of scalar metrics; ``samples`` decisions × vehicles per
+    iteration (the timesteps SB3 counts).
+    """
+
+    def __init__(self, env: ResidualJaxEnv, settings: PPOSettings, seed: int) -> None:
+        import jax
+
+        self.env, self.s, self.seed = env, settings, int(seed)
+        self.rows = env.batch * env.n_agents
+        self.samples = settings.n_steps * self.rows
+        if self.samples % settings.batch_size:
+            raise ValueError(f"batch_size: got {settings.batch_size}; allowed: a divisor of "
+                             f"n_steps x copies x n_vehicles = {self.samples}")
+        self.iteration = jax.jit(self._iteration, donate_argnums=(0,))
+
+    def init(self) -> TrainState:
+        """The state at the start of training for ``seed`` (env copies seeded by it too)."""
+        import jax
+        import jax.numpy as jnp
+
+        from uuv_marl.core import backend
+        with backend.x64(self.env.xp):
+            key, sub = jax.random.split(jax.random.PRNGKey(self.seed))
+            params = init_params(sub, self.env.obs_size, self.env.n_dof, self.s)
+            def zeros() -> dict[str, Any]:  # two trees: the state is donated buffer by buffer
+                return jax.tree_util.tree_map(jnp.zeros_like, params)
+
+            state = TrainState(params, zeros(), zeros(), jnp.zeros((), jnp.int32),
+                               jnp.array([1e-4, 0.0, 1.0], jnp.float64),
+                               jnp.zeros((self.rows,), jnp.float64), self.env.reset(self.seed),
+                               key)
+            # one buffer per leaf (the core shares some, e.g. zeros): iteration donates them
+            return jax.tree_util.tree_map(jnp.copy, backend.commit(self.env.xp, state))
+
+    # ------------------------------------------------------------------ rollout
+    def _normalize(self, rms: Any, ret: Any, reward: Any, done: Any) -> tuple[Any, Any, Any]:
+        """VecNormalize's reward scaling: update the return statistics, scale, clip."""
+        import jax.numpy as jnp
+
+        ret = ret * self.s.gamma + reward
+        count, mean, var = rms[0], rms[1], rms[2]
+        b_mean, b_var, b_count = jnp.mean(ret), jnp.var(ret), ret.shape[0]
+        delta, total = b_mean - mean, count + b_count
+        new_mean = mean + delta * b_count / total
+        m2 = var * count + b_var * b_count + delta ** 2 * count * b_count / total
+        rms = jnp.stack([total, new_mean, m2 / total])
+        scaled = jnp.clip(reward / jnp.sqrt(rms[2] + EPS), -RETURN_CLIP, RETURN_CLIP)
+        return rms, jnp.where(done, 0.0, ret), scaled
+
+    def _rollout(self, st: TrainState) -> tuple[TrainState, tuple[Any, ...], Any]:
+        import jax
+        import jax.numpy as jnp
+
+        env, s, d = self.env, self.s, self.env.n_dof
+        rows = self.rows
+
+        def decision(c: tuple[Any, ...], _: Any) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+            carry, rms, ret, key = c
+            key, sub = jax.random.split(key)
+            obs = env.observe(carry).reshape(rows, -1)
+            mean, value = forward(st.params, obs)
+            std = jnp.exp(st.params["log_std"])
+            action = mean + std * jax.random.normal(sub, mean.shape, jnp.float32)
+            logp = log_prob(mean, st.params["log_std"], action)
+            carry, out = env.decide(carry, action.reshape(env.batch, env.n_agents, d))
+            reward = out.reward.reshape(rows).astype(jnp.float64)
+            done = jnp.repeat(out.done, env.n_agents)
+            if s.normalize_reward:
+                rms, ret, reward = self._normalize(rms, ret, reward, done)
+            trunc = jnp.repeat(out.truncated, env.n_agents)
+            final_value = forward(st.params, out.final_obs.reshape(rows, -1))[1]
+            reward = reward.astype(jnp.float32) + jnp.where(trunc, s.gamma * final_value, 0.0)
+            raw = out.reward.mean()
+            return (carry, rms, ret, key), (obs, action, logp, value, reward, done, raw)
+
+        (carry, rms, ret, key), batch = jax.lax.scan(
+            decision, (st.env, st.rms, st.ret, st.key), None, length=s.n_steps)
+        last_value = forward(st.params, env.observe(carry).reshape(rows, -1))[1]
+        return st._replace(env=carry, rms=rms, ret=ret, key=key), batch, last_value
+
+    def _gae(self, value: Any, reward: Any, done: Any, last_value: Any) -> tuple[Any, Any]:
+        """Advantages and returns (T, M) as SB3's RolloutBuffer.compute_returns_and_advantage."""
+        import jax
+        import jax.numpy as jnp
+
+        s = self.s
+        nxt_values = jnp.concatenate([value[1:], last_value[None]], axis=0)
+
+        def back(adv: Any, x: tuple[Any, ...]) -> tuple[Any, Any]:
+            r, v, v_next, dn = x
+            live = 1.0 - dn.astype(jnp.float32)
+            delta = r + s.gamma * v_next * live - v
+            adv = delta + s.gamma * s.gae_lambda * live * adv
+            return adv, adv
+
+        _, adv = jax.lax.scan(back, jnp.zeros_like(last_value),
+                              (reward, value, nxt_values, done), reverse=True)
+        return adv, adv + value
+
+    # ------------------------------------------------------------------ update
+    def _loss(self, params: dict[str, Any], mb: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
+        import jax.numpy as jnp
+
+        s = self.s
+        obs, action, old_logp, adv, ret = mb
+        mean, value = forward(params, obs)
+        logp = log_prob(mean, params["log_std"], action)
+        if s.normalize_advantage:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        ratio = jnp.exp(logp - old_logp)
+        pg = -jnp.mean(jnp.minimum(adv * ratio,
+                                   adv * jnp.clip(ratio, 1 - s.clip_range, 1 + s.clip_range)))
+        vf = jnp.mean((ret - value) ** 2)
+        entropy = jnp.sum(params["log_std"]) + 0.5 * mean.shape[-1] * (1 + math.log(2 * math.pi))
+        loss = pg + s.vf_coef * vf - s.ent_coef * entropy
+        log_ratio = logp - old_logp
+        metrics = {"policy_gradient_loss": pg, "value_loss": vf, "entropy": entropy,
+                   "approx_kl": jnp.mean(ratio - 1 - log_ratio),
+                   "clip_fraction": jnp.mean((jnp.abs(ratio - 1) > s.clip_range
+                                              ).astype(jnp.float32))}
+        return loss, metrics
+
+    def _adam(self, st: TrainState, grads: dict[str, Any]) -> TrainState:
+        import jax
+        import jax.numpy as jnp
+
+        s, tree = self.s, jax.tree_util.tree_map
+        norm = jnp.sqrt(sum(jnp.sum(g * g) for g in jax.tree_util.tree_leaves(grads)))
+        grads = tree(lambda g: g * jnp.minimum(1.0, s.max_grad_norm / (norm + 1e-6)), grads)
+        t = st.adam_t + 1
+        b1, b2 = 0.9, 0.999
+        m = tree(lambda m, g: b1 * m + (1 - b1) * g, st.adam_m, grads)
+        v = tree(lambda v, g: b2 * v + (1 - b2) * g * g, st.adam_v, grads)
+        tf = t.astype(jnp.float32)
+        step = s.learning_rate * jnp.sqrt(1 - b2 ** tf) / (1 - b1 ** tf)
+        params = tree(lambda p, m, v: p - step * m / (jnp.sqrt(v) + 1e-5 * jnp.sqrt(1 - b2 ** tf)),
+                      st.params, m, v)
+        return st._replace(params=params, adam_m=m, adam_v=v, adam_t=t)
+
+    def _iteration(self, st: TrainState) -> tuple[TrainState, dict[str, Any]]:
+        import jax
+        import jax.numpy as jnp
+
+        s = self.s
+        st, (obs, action, logp, value, reward, done, raw), last_value = self._rollout(st)
+        adv, ret = self._gae(value, reward, done, last_value)
+        flat = tuple(x.reshape((self.samples,) + x.shape[2:])
+                     for x in (obs, action, logp, adv, ret))
+        n_mb = self.samples // s.batch_size
+        grad = jax.grad(self._loss, has_aux=True)
+
+        def minibatch(st: TrainState, idx: Any) -> tuple[TrainState, dict[str, Any]]:
+            grads, metrics = grad(st.params, tuple(x[idx] for x in flat))
+            return self._adam(st, grads), metrics
+
+        def epoch(st: TrainState, _: Any) -> tuple[TrainState, dict[str, Any]]:
+            key, sub = jax.random.split(st.key)
+            perm = jax.random.permutation(sub, self.samples).reshape(n_mb, s.batch_size)
+            return jax.lax.scan(minibatch, st._replace(key=key), perm)
+
+        st, metrics = jax.lax.scan(epoch, st, None, length=s.n_epochs)
+        out = {k: jnp.mean(v) for k, v in metrics.items()}
+        var_y = jnp.var(ret)
+        out["explained_variance"] = 1 - jnp.var(ret - value) / jnp.where(var_y > 0, var_y, 1.0)
+        out["std"] = jnp.mean(jnp.exp(st.params["log_std"]))
+        out["reward_per_decision"] = jnp.mean(raw)
+        return st, out

@@ -1,0 +1,227 @@
+"""``trainer: jax``: residual PPO compiled end to end on JAX, with the SB3 trainer's run files.
+
+The env (:mod:`agents.jax_env`) and the learner (:mod:`agents.jax_ppo`) run as one jitted
+program per PPO iteration; the host only loops over iterations, evaluates, checkpoints and
+logs. The run directory is the SB3 trainer's (:mod:`agents.train`)::
+
+    config.yaml, scenario.yaml, baseline.json, eval.csv   as with trainer sb3 (same columns)
+    tb/run_1/              TensorBoard scalars (train/*, eval/*, time/*) if a writer exists
+    checkpoints/latest.npz the whole training state (parameters, Adam moments, reward
+                           statistics, every copy's simulator and controller state, PRNG key)
+                           as flat arrays, + latest.json; previous.* the one before
+    model.npz, model.json  the final policy (:mod:`agents.jax_policy`)
+
+Nothing is pickled. ``--resume`` continues from checkpoints/latest.npz exactly where it
+stopped: a run resumed after an iteration has the parameters of the uninterrupted run, bit
+for bit. The held-out evaluation is the SB3 trainer's (:func:`agents.train.eval_row`, the
+numpy float64 rollouts of ``baselines.evaluation``) with the policy's mean action as the
+residual, so the numbers compare with SB3 runs.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from agents.config import TrainConfig
+from agents.evaluate import learner_spaces
+from agents.jax_env import COUNTS, ResidualJaxEnv
+from agents.jax_policy import NumpyPolicy, save_policy
+from agents.jax_ppo import PPO, PPOSettings, TrainState
+from agents.train import (
+    ROW_SCALARS,
+    append_csv,
+    eval_row,
+    older_checkpoint_note,
+    prepare_run_dir,
+    resume_rows,
+    rotate_checkpoint,
+    write_run_files,
+)
+from uuv_marl.core import backend
+from uuv_marl.errors import ArtifactError
+from uuv_marl.io import atomic_write_bytes, atomic_write_text
+
+
+@dataclass
+class JaxRun:
+    """What :func:`train_jax` returns: the final policy and the timesteps trained."""
+
+    policy: NumpyPolicy
+    num_timesteps: int
+    state: TrainState
+
+
+def make_learner(cfg: TrainConfig, copies: int | None = None) -> PPO:
+    """The env copies and the compiled PPO of ``cfg`` (seeded with ``cfg.seed``)."""
+    r, a = cfg.residual, cfg.algorithm
+    env = ResidualJaxEnv(cfg.env_scenario(), r.variant, r.alpha, r.augment, r.action_repeat,
+                         a.copies if copies is None else copies, cfg.jax.dtype)
+    settings = PPOSettings.of(a.hyperparameters, a.net_arch, a.log_std_init,
+                              a.normalize_reward)
+    return PPO(env, settings, cfg.seed)
+
+
+# ------------------------------------------------------------------------------- checkpoints
+def counts_of(state: TrainState) -> dict[str, int]:
+    """The training counts (collision events, episodes, physics steps) of ``state``."""
+    values = np.asarray(state.env.counts)
+    return {k: int(values[i]) for i, k in enumerate(COUNTS)}
+
+
+def save_checkpoint(state: TrainState, folder: Path, timesteps: int, wall_s: float) -> None:
+    """checkpoints/latest.npz (every leaf of ``state``) + latest.json, atomically; an intact
+    latest.* becomes previous.*."""
+    import jax
+
+    rotate_checkpoint(folder, ".npz")
+    leaves = jax.tree_util.tree_leaves(state)
+    buf = io.BytesIO()
+    arrays: dict[str, Any] = {f"leaf{i:04d}": np.asarray(x) for i, x in enumerate(leaves)}
+    np.savez(buf, **arrays)
+    atomic_write_bytes(folder / "latest.npz", buf.getvalue())
+    meta: dict[str, Any] = {"timesteps": int(timesteps), "wall_s": round(float(wall_s), 2)}
+    meta.update({f"train_{k}": v for k, v in counts_of(state).items()})
+    atomic_write_text(folder / "latest.json", json.dumps(meta))
+
+
+def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
+                    ) -> tuple[TrainState, dict[str, Any]]:
+    """The state saved in checkpoints/latest.npz, checked leaf by leaf against ``template``
+    (shapes and dtypes of this config) and against latest.json's timesteps."""
+    import jax
+
+    path = folder / "latest.npz"
+    leaves, treedef = jax.tree_util.tree_flatten(template)
+    try:
+        meta = json.loads((folder / "latest.json").read_text(encoding="utf-8"))
+        steps = int(meta["timesteps"])
+        with np.load(path, allow_pickle=False) as data:
+            saved = [data[f"leaf{i:04d}"] for i in range(len(leaves))]
+            extra = len(data.files) - len(leaves)
+    except (OSError, ValueError, KeyError, TypeError, EOFError) as err:
+        raise ArtifactError(str(path), "<unreadable>", f"a checkpoint of trainer jax ({err}); "
+                            f"{older_checkpoint_note(folder, '.npz')}") from None
+    for i, (old, new) in enumerate(zip(saved, leaves, strict=True)):
+        if old.shape != tuple(new.shape) or old.dtype != np.dtype(new.dtype) or extra:
+            raise ArtifactError(str(path), f"array {i}: {old.shape} {old.dtype}",
+                                f"the training state of this config ({tuple(new.shape)} "
+                                f"{np.dtype(new.dtype)}): the checkpoint is of another config "
+                                "(copies, network, scenario)")
+    state = backend.commit(ppo.env.xp, jax.tree_util.tree_unflatten(treedef, saved))
+    per_iteration = ppo.s.n_epochs * (ppo.samples // ppo.s.batch_size)
+    if int(np.asarray(state.adam_t)) * ppo.samples != steps * per_iteration:
+        raise ArtifactError(str(folder / "latest.json"), steps,
+                            f"the timesteps of latest.npz ({int(np.asarray(state.adam_t))} "
+                            f"updates); {older_checkpoint_note(folder, '.npz')}")
+    return state, meta
+
+
+def host_params(state: TrainState) -> dict[str, np.ndarray]:
+    return {k: np.asarray(v) for k, v in state.params.items()}
+
+
+# ------------------------------------------------------------------------------- logging
+class Scalars:
+    """TensorBoard scalars under tb/run_1 when a writer is installed (torch's or
+    tensorboardX), else nothing (said once)."""
+
+    def __init__(self, folder: Path | None) -> None:
+        self.writer: Any = None
+        if folder is None:
+            return
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            try:
+                from tensorboardX import SummaryWriter  # type: ignore[no-redef]
+            except ImportError:
+                print("note: no TensorBoard writer installed (tensorboard or tensorboardX); "
+                      "eval.csv still has every evaluation")
+                return
+        self.writer = SummaryWriter(str(folder / "run_1"))
+
+    def log(self, values: dict[str, float], step: int) -> None:
+        if self.writer is not None:
+            for tag, value in values.items():
+                self.writer.add_scalar(tag, float(value), step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+# ------------------------------------------------------------------------------- training
+def train_jax(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> JaxRun:
+    """Train per ``cfg`` (``trainer: jax``); ``resume`` / ``overwrite`` as
+    :func:`agents.train.train`."""
+    run_dir = Path(cfg.logging.run_dir)
+    prepare_run_dir(cfg, run_dir, resume, overwrite)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    start = time.time()
+    ppo = make_learner(cfg)
+    run_cfg = cfg.env_scenario()
+    obs_space = learner_spaces(cfg, run_cfg)[0]
+    folder = run_dir / "checkpoints"
+    with backend.x64(ppo.env.xp):
+        state = ppo.init()
+        timesteps, wall_offset, last_at = 0, 0.0, -1
+        if resume:
+            state, meta = load_checkpoint(ppo, state, folder)
+            timesteps = int(meta["timesteps"])
+            last_at, wall_offset = resume_rows(run_dir, timesteps, meta)
+        write_run_files(cfg, run_dir)
+        scalars = Scalars(run_dir / "tb" if cfg.logging.tensorboard else None)
+        a, lg = cfg.algorithm, cfg.logging
+
+        def wall() -> float:
+            return wall_offset + time.time() - start
+
+        def evaluate() -> None:
+            nonlocal last_at
+            if timesteps <= last_at:
+                return
+            policy = NumpyPolicy(host_params(state), obs_space.low, obs_space.high, timesteps)
+            row = eval_row(cfg, run_cfg, policy, timesteps, wall(), counts_of(state))
+            scalars.log({tag: row[key] for key, tag in ROW_SCALARS.items()}, timesteps)
+            append_csv(run_dir / "eval.csv", row)
+            last_at = timesteps
+
+        def due(every: int) -> int:
+            return (timesteps // every + 1) * every if every else 0
+
+        next_eval, next_ckpt = due(cfg.eval.every), due(lg.checkpoint_every)
+        limit = None if a.max_wall_minutes is None else 60.0 * a.max_wall_minutes
+        bar = tqdm(total=a.total_timesteps, initial=timesteps, unit="step", desc="train jax",
+                   disable=not lg.progress_bar or None, smoothing=0.05)
+        physics = ppo.samples * cfg.residual.action_repeat
+        while timesteps < a.total_timesteps and (limit is None or time.time() - start < limit):
+            t0 = time.perf_counter()
+            state, metrics = ppo.iteration(state)
+            metrics = {f"train/{k}": float(v) for k, v in metrics.items()}  # waits for it
+            sec = time.perf_counter() - t0
+            timesteps += ppo.samples
+            bar.update(ppo.samples)
+            metrics["time/physics_agent_steps_per_s"] = physics / sec
+            scalars.log(metrics, timesteps)
+            if cfg.eval.every and timesteps >= next_eval:
+                evaluate()
+                next_eval = due(cfg.eval.every)
+            if lg.checkpoint_every and timesteps >= next_ckpt:
+                save_checkpoint(state, folder, timesteps, wall())
+                next_ckpt = due(lg.checkpoint_every)
+        bar.close()
+        evaluate()
+        policy = NumpyPolicy(host_params(state), obs_space.low, obs_space.high, timesteps)
+        save_policy(run_dir / "model.npz", policy.params, obs_space.low, obs_space.high,
+                    timesteps, a.net_arch)
+        save_checkpoint(state, folder, timesteps, wall())
+        scalars.close()
+    return JaxRun(policy, timesteps, state)

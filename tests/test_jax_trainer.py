@@ -1,0 +1,167 @@
+"""trainer: jax (agents.jax_env / jax_ppo / jax_train / jax_policy), kept short.
+
+- a zero residual is the compiled closed loop of the law, bit for bit, across an autoreset;
+- a nonzero residual gives the decisions of the numpy ResidualVectorEnv (held residual,
+  summed rewards, augmented observation, final observation at an episode end);
+- a tiny run writes the run directory, the saved policy evaluates through the SB3 path,
+  a resumed run has the uninterrupted run's parameters bit for bit, the same seed the same
+  parameters and another seed others;
+- config errors name the field.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+jax = pytest.importorskip("jax")
+
+from agents.config import load_train_config, with_overrides  # noqa: E402
+from agents.evaluate import compare, load_model  # noqa: E402
+from agents.jax_env import ResidualJaxEnv  # noqa: E402
+from agents.jax_train import train_jax  # noqa: E402
+from agents.train import EVAL_FIELDS, read_csv_rows  # noqa: E402
+from baselines.compiled import ClosedLoop  # noqa: E402
+from baselines.controllers import FormationController  # noqa: E402
+from baselines.evaluation import EvalSettings  # noqa: E402
+from uuv_marl import load_config  # noqa: E402
+from uuv_marl.core import backend  # noqa: E402
+from uuv_marl.errors import ArtifactError, ConfigError  # noqa: E402
+from uuv_marl.residual import ResidualVectorEnv  # noqa: E402
+from uuv_marl.vector import FormationVectorEnv  # noqa: E402
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "residual_ppo_jax.yaml"
+
+
+def _leaves(tree: object) -> list[np.ndarray]:
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_zero_residual_is_the_closed_loop_bit_for_bit(dtype: str) -> None:
+    cfg = load_config("challenge_current", max_cycles=10)  # an autoreset inside decision 2
+    env = ResidualJaxEnv(cfg, "smdo_apf", alpha=0.5, augment=True, action_repeat=4, batch=4,
+                         dtype=dtype)
+    loop = ClosedLoop(cfg, "smdo_apf", batch=4, backend_name="jax", dtype=dtype)
+    with backend.x64(env.xp):
+        carry = env.reset(7)
+        zero = jax.numpy.zeros((4, cfg.n_vehicles, cfg.n_dof), jax.numpy.float32)
+        decide = jax.jit(env.decide)
+        for _ in range(3):
+            carry, out = decide(carry, zero)
+        ref = loop.run(loop.reset(7), 12)
+    for got, want in zip(_leaves(carry.state), _leaves(ref[0]), strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(np.asarray(carry.state.episode), 1)  # it crossed a reset
+    assert np.asarray(carry.counts)[1:].tolist() == [4, 48]  # episodes, physics steps
+
+
+def test_decisions_equal_the_numpy_residual_env() -> None:
+    """Same residual on both: rewards summed over the repeat, the augmented observation and
+    the final observation of an ended episode (ndo_apf: smooth, so the backends agree)."""
+    cfg = load_config("challenge_current", max_cycles=8)
+    b, n, d, k = 3, cfg.n_vehicles, cfg.n_dof, 4
+    env = ResidualJaxEnv(cfg, "ndo_apf", 0.5, True, k, b, "float64")
+    ref = ResidualVectorEnv(FormationVectorEnv(cfg, b), FormationController(cfg, "ndo_apf"),
+                            alpha=0.5, augment=True, action_repeat=k)
+    rng = np.random.default_rng(0)
+    with backend.x64(env.xp):
+        carry = env.reset(11)
+        obs_ref, _ = ref.reset(seed=11)
+        np.testing.assert_allclose(np.asarray(env.observe(carry)), obs_ref, atol=1e-5)
+        decide = jax.jit(env.decide)
+        for step in range(3):
+            residual = rng.uniform(-1.5, 1.5, (b, n, d)).astype(np.float32)
+            carry, out = decide(carry, residual)
+            obs_ref, rew_ref, _, trunc_ref, info = ref.step(residual)
+            np.testing.assert_allclose(np.asarray(out.reward), rew_ref, rtol=1e-9, atol=1e-9)
+            np.testing.assert_array_equal(np.asarray(out.truncated), trunc_ref)
+            np.testing.assert_allclose(np.asarray(env.observe(carry)), obs_ref, atol=1e-5)
+            if step == 1:  # max_cycles 8 = 2 decisions: every copy ended here
+                assert trunc_ref.all()
+                np.testing.assert_allclose(np.asarray(out.final_obs),
+                                           info["final_observation"], atol=1e-5)
+
+
+def _tiny(run_dir: Path, total: int, seed: int = 0) -> object:
+    cfg = load_train_config(CONFIG)
+    return with_overrides(
+        cfg, seed=seed,
+        env={"config": "challenge_current", "overrides": {"max_cycles": 100}},
+        algorithm={"total_timesteps": total, "copies": 4, "max_wall_minutes": None,
+                   "hyperparameters": dict(cfg.algorithm.hyperparameters, n_steps=5,
+                                           batch_size=40, n_epochs=2)},
+        eval={"episodes": 4, "every": 80, "after": 0.5},
+        logging={"run_dir": str(run_dir), "checkpoint_every": 80, "progress_bar": False,
+                 "tensorboard": False})
+
+
+def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path) -> None:
+    # samples per iteration: 5 decisions x 4 copies x 4 vehicles = 80
+    straight = train_jax(_tiny(tmp_path / "a", 160))
+    run = tmp_path / "a"
+    for name in ("config.yaml", "scenario.yaml", "baseline.json", "eval.csv", "model.npz",
+                 "model.json", "checkpoints/latest.npz", "checkpoints/latest.json",
+                 "checkpoints/previous.npz"):
+        assert (run / name).is_file(), name
+    assert not list(run.rglob("*.tmp"))
+    rows = read_csv_rows(run / "eval.csv")
+    assert [int(r["timesteps"]) for r in rows] == [80, 160]
+    assert tuple(rows[0]) == EVAL_FIELDS
+    assert json.loads((run / "checkpoints/latest.json").read_text())["train_physics_steps"] \
+        == 2 * 5 * 4 * 20
+    assert load_train_config(run / "config.yaml") == _tiny(run, 160)
+    # the saved policy evaluates through the SB3 trainer's path, and beats nothing by luck:
+    # its residual differs from zero, so its scores differ from the baseline's
+    cfg = _tiny(run, 160)
+    policy = load_model(run / "model.npz", cfg)
+    scores = compare(cfg, policy, EvalSettings(episodes=4, seed=5, after=0.5))
+    assert np.isfinite(scores["residual"]["mean_formation_error"]).all()
+    assert not np.array_equal(scores["residual"]["iae_formation"],
+                              scores["baseline"]["iae_formation"])
+    # half the budget, then --resume: the same parameters, bit for bit
+    train_jax(_tiny(tmp_path / "b", 80))
+    resumed = train_jax(_tiny(tmp_path / "b", 160), resume=True)
+    assert resumed.num_timesteps == 160
+    for key, value in straight.policy.params.items():
+        np.testing.assert_array_equal(resumed.policy.params[key], value, err_msg=key)
+    assert [r["timesteps"] for r in read_csv_rows(tmp_path / "b" / "eval.csv")] == ["80", "160"]
+    other = train_jax(_tiny(tmp_path / "c", 80, seed=1))
+    assert not np.array_equal(other.policy.params["pi0_w"], straight.policy.params["pi0_w"])
+    # a damaged checkpoint is named, with the older one offered
+    (tmp_path / "b" / "checkpoints" / "latest.npz").write_bytes(b"not an npz")
+    with pytest.raises(ArtifactError, match="latest.npz.*previous.npz"):
+        train_jax(_tiny(tmp_path / "b", 240), resume=True)
+
+
+@pytest.mark.parametrize(("setting", "field"), [
+    ({"trainer": "tf"}, "trainer"),
+    ({"jax": {"dtype": "float16"}}, "jax.dtype"),
+    ({"jax": {"dtype": "float32", "devices": 2}}, "config.jax.devices"),
+    ({"algorithm": {"name": "sac"}}, "algorithm.name"),
+    ({"algorithm": {"hyperparameters": {"use_sde": True}}}, "algorithm.hyperparameters.use_sde"),
+    ({"algorithm": {"hyperparameters": {"n_steps": 16, "batch_size": 3000}}},
+     "algorithm.hyperparameters.batch_size"),
+    ({"residual": {"safety_filter": True}}, "residual.safety_filter"),
+])
+def test_config_errors_name_the_field(setting: dict, field: str) -> None:
+    cfg = load_train_config(CONFIG)
+    with pytest.raises(ConfigError) as info:
+        with_overrides(cfg, **setting)
+    assert info.value.field == field
+
+
+def test_a_model_of_another_config_is_refused(tmp_path: Path) -> None:
+    from agents.jax_policy import save_policy
+
+    cfg = load_train_config(CONFIG)
+    params = {"pi0_w": np.zeros((7, 2)), "pi0_b": np.zeros(2), "log_std": np.zeros(3)}
+    save_policy(tmp_path / "m.npz", params, np.zeros(7), np.ones(7), 0, (2,))
+    with pytest.raises(ConfigError, match="observation space"):
+        load_model(tmp_path / "m.npz", cfg)
+    (tmp_path / "m.json").write_text("{}")
+    with pytest.raises(ArtifactError, match="m.json"):
+        load_model(tmp_path / "m.npz", cfg)
