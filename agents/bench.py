@@ -1,4 +1,5 @@
-"""Training throughput of SB3 PPO through the batched adapter (for scripts/bench.py)."""
+"""Training throughput (for scripts/bench.py): SB3 PPO through the batched adapter, and the
+JAX trainer's compiled PPO iteration (env + learner in one program)."""
 
 from __future__ import annotations
 
@@ -31,3 +32,35 @@ def ppo_steps_per_second(total_timesteps: int = 16384, config: str = "configs/re
             "physics_agent_steps_per_s": total_timesteps * repeat / sec,
             "describe": f"{copies} copies × {env.num_envs // copies} vehicles, action_repeat "
                         f"{repeat}, {total_timesteps} decisions in {sec:.1f} s"}
+
+
+def jax_ppo_steps_per_second(iterations: int = 5, config: str = "configs/residual_ppo_jax.yaml",
+                             copies: int | None = None) -> dict[str, Any]:
+    """Vehicle decisions per second of the JAX trainer's PPO iterations (env, base controller,
+    rollout, GAE and update: :meth:`agents.jax_ppo.PPO.iteration`), after the compiling first
+    iteration; no evaluation, checkpoints or logging. physics agent-steps/s = decisions/s ×
+    action_repeat, as for :func:`ppo_steps_per_second`."""
+    from agents.jax_train import make_learner
+    from uuv_marl.core import backend
+
+    cfg = load_train_config(config)
+    start = time.perf_counter()
+    ppo = make_learner(cfg, copies)
+    with backend.x64(ppo.env.xp):
+        state = ppo.init()
+        state, metrics = ppo.iteration(state)
+        float(metrics["value_loss"])  # waits for the first (compiling) iteration
+        first = time.perf_counter() - start
+        t0 = time.perf_counter()
+        for _ in range(iterations):
+            state, metrics = ppo.iteration(state)
+        float(metrics["value_loss"])
+        sec = time.perf_counter() - t0
+    steps, repeat = iterations * ppo.samples, cfg.residual.action_repeat
+    a = cfg.algorithm
+    return {"steps_per_s": steps / sec, "physics_agent_steps_per_s": steps * repeat / sec,
+            "first_iteration_s": first,
+            "describe": f"{ppo.env.batch} copies × {ppo.env.n_agents} vehicles, action_repeat "
+                        f"{repeat}, n_steps {a.hyperparameters.get('n_steps')}, "
+                        f"{cfg.jax.dtype}, {steps} decisions in {sec:.1f} s after a first "
+                        f"iteration (compile) of {first:.1f} s"}

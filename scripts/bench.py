@@ -12,7 +12,8 @@ Measures, on this machine, N = 4 vehicles, 3-D (paper_3d), pre-drawn random acti
      on the paper scenario and on the randomized one of eval_baseline.py --episodes, and
      with the safety filter after the law (smdo_apf+cbf: the filter's cost);
   5. peak memory of the numpy vector env, scaling with N, the default paper evaluation,
-     SB3 PPO training throughput;
+     training throughput: SB3 PPO through the batched adapter and the JAX trainer's compiled
+     PPO iteration (configs/residual_ppo.yaml / residual_ppo_jax.yaml, both on the challenge);
   6. optionally (--legacy PATH) the vector env of an older checkout, same timing code.
 
 Every rate is the median of --repeats timed runs after a warm-up. A missing peer (mpe2, VMAS,
@@ -428,6 +429,21 @@ def bench_train(quick: bool) -> dict[str, float] | None:
     return ppo_steps_per_second(total_timesteps=4096 if quick else 16384)
 
 
+def jax_train_rates(iterations: int) -> dict[str, Any]:
+    """The JAX trainer's throughput (run by :func:`bench_train_jax` in its own process)."""
+    from agents.bench import jax_ppo_steps_per_second
+
+    return jax_ppo_steps_per_second(iterations=iterations)
+
+
+def bench_train_jax(quick: bool) -> dict[str, Any] | None:
+    try:
+        return isolated("jax_train_rates", iterations=2 if quick else 5)
+    except RuntimeError as err:
+        missing("JAX trainer", str(err))
+        return None
+
+
 # ------------------------------------------------------------------ report
 def fmt(x: float) -> str:
     for div, unit in ((1e6, "M"), (1e3, "k")):
@@ -481,7 +497,8 @@ def run(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int_option(1, 100), default=3)
     p.add_argument("--json", default=None, help="also write all numbers to this JSON file")
     p.add_argument("--skip-peers", action="store_true", help="do not run mpe2 / VMAS")
-    p.add_argument("--skip-train", action="store_true", help="do not time SB3 PPO training")
+    p.add_argument("--skip-train", action="store_true",
+                   help="do not time training (SB3 PPO and the JAX trainer)")
     p.add_argument("--batches", type=int_option(1, 2**22), nargs="+",
                    default=[1, 64, 1024, 8192])
     p.add_argument("--backend-batches", type=int_option(1, 2**22), nargs="+",
@@ -578,6 +595,15 @@ def run(argv: list[str] | None = None) -> int:
             print(f"SB3 PPO through the batched adapter: {fmt(tr['steps_per_s'])} "
                   f"decisions/s = {fmt(tr['physics_agent_steps_per_s'])} physics agent-steps/s "
                   f"({tr['describe']})")
+        jx = bench_train_jax(args.quick)
+        out["jax_ppo"] = jx
+        if jx:
+            sb3 = tr["physics_agent_steps_per_s"] if tr else None
+            print(f"JAX trainer (configs/residual_ppo_jax.yaml), env + learner compiled: "
+                  f"{fmt(jx['steps_per_s'])} decisions/s = "
+                  f"{fmt(jx['physics_agent_steps_per_s'])} physics agent-steps/s "
+                  f"({jx['describe']}); ratio to SB3 "
+                  f"{ratio(jx['physics_agent_steps_per_s'], sb3)}")
     summary(out, max(args.backend_batches))
     out["missing"] = MISSING
     if MISSING:
