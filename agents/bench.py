@@ -35,15 +35,16 @@ def ppo_steps_per_second(total_timesteps: int = 16384, config: str = "configs/re
 
 
 def jax_ppo_steps_per_second(iterations: int = 5, config: str = "configs/residual_ppo_jax.yaml",
-                             copies: int | None = None) -> dict[str, Any]:
+                             copies: int | None = None, devices: int = 1) -> dict[str, Any]:
     """Vehicle decisions per second of the JAX trainer's PPO iterations (env, base controller,
     rollout, GAE and update: :meth:`agents.jax_ppo.PPO.iteration`), after the compiling first
     iteration; no evaluation, checkpoints or logging. physics agent-steps/s = decisions/s ×
-    action_repeat, as for :func:`ppo_steps_per_second`."""
+    action_repeat, as for :func:`ppo_steps_per_second`. ``devices`` > 1 needs as many JAX
+    devices in this process (``XLA_FLAGS=--xla_force_host_platform_device_count``)."""
     from agents.jax_train import make_learner
     from uuv_marl.core import backend
 
-    cfg = load_train_config(config)
+    cfg = with_overrides(load_train_config(config), jax={"devices": devices})
     start = time.perf_counter()
     ppo = make_learner(cfg, copies)
     with backend.x64(ppo.env.xp):
@@ -62,5 +63,5 @@ def jax_ppo_steps_per_second(iterations: int = 5, config: str = "configs/residua
             "first_iteration_s": first,
             "describe": f"{ppo.env.batch} copies × {ppo.env.n_agents} vehicles, action_repeat "
                         f"{repeat}, n_steps {a.hyperparameters.get('n_steps')}, "
-                        f"{cfg.jax.dtype}, {steps} decisions in {sec:.1f} s after a first "
-                        f"iteration (compile) of {first:.1f} s"}
+                        f"{cfg.jax.dtype}, {devices} device(s), {steps} decisions in "
+                        f"{sec:.1f} s after a first iteration (compile) of {first:.1f} s"}

@@ -112,10 +112,14 @@ class JaxSection:
 
     ``dtype``: the floating type of physics and base controller in training (``float32``,
     the fast one, or ``float64``); the learner is float32 and the held-out evaluation runs the
-    numpy float64 path either way.
+    numpy float64 path either way. ``devices``: spread the copies over this many JAX devices
+    (on a CPU: XLA host devices, one per core; ``scripts/train_residual.py`` sets
+    ``XLA_FLAGS=--xla_force_host_platform_device_count`` for it); ``algorithm.copies`` must be
+    a multiple of it. 1 (default): one device.
     """
 
     dtype: str = "float32"
+    devices: int = 1
 
 
 @dataclass(frozen=True)
@@ -348,6 +352,10 @@ def _validate_jax(cfg: TrainConfig) -> None:
             "false with trainer jax (training behind the filter runs with trainer sb3)")
     require(cfg.jax.dtype in ("float32", "float64"), "jax.dtype", cfg.jax.dtype,
             "float32 or float64")
+    require(1 <= cfg.jax.devices <= 4096, "jax.devices", cfg.jax.devices,
+            "an integer in [1, 4096]")
+    require(cfg.algorithm.copies % cfg.jax.devices == 0, "algorithm.copies",
+            cfg.algorithm.copies, f"a multiple of jax.devices = {cfg.jax.devices}")
 
 
 def train_config(data: Mapping[str, Any], **overrides: Any) -> TrainConfig:

@@ -27,6 +27,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from agents.jax_env import EnvCarry, ResidualJaxEnv
 
 #: PPO hyperparameters of the training YAML the JAX trainer implements, with SB3's defaults
@@ -143,7 +145,8 @@ class PPO:
     iteration (the timesteps SB3 counts).
     """
 
-    def __init__(self, env: ResidualJaxEnv, settings: PPOSettings, seed: int) -> None:
+    def __init__(self, env: ResidualJaxEnv, settings: PPOSettings, seed: int,
+                 devices: int = 1) -> None:
         import jax
 
         self.env, self.s, self.seed = env, settings, int(seed)
@@ -152,7 +155,46 @@ class PPO:
         if self.samples % settings.batch_size:
             raise ValueError(f"batch_size: got {settings.batch_size}; allowed: a divisor of "
                              f"n_steps x copies x n_vehicles = {self.samples}")
+        self.devices = int(devices)
+        if self.devices > len(jax.devices()):
+            raise ValueError(f"devices: got {devices}; allowed: at most the "
+                             f"{len(jax.devices())} JAX devices of this process (on a CPU set "
+                             f"XLA_FLAGS=--xla_force_host_platform_device_count={devices} "
+                             "before JAX starts; scripts/train_residual.py does)")
+        if env.batch % self.devices:
+            raise ValueError(f"devices: got {devices}; allowed: a divisor of the {env.batch} "
+                             "copies")
         self.iteration = jax.jit(self._iteration, donate_argnums=(0,))
+
+    def place(self, state: TrainState) -> TrainState:
+        """Put ``state`` on the devices: with ``devices`` > 1 the copies (and their rows of
+        the return statistics) split over them, everything else replicated; else committed to
+        the first device. One buffer per leaf (the iteration donates them)."""
+        import jax
+        import jax.numpy as jnp
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        from uuv_marl.core import backend
+        if self.devices == 1:
+            return jax.tree_util.tree_map(jnp.copy, backend.commit(self.env.xp, state))
+        mesh = Mesh(np.array(jax.devices()[:self.devices]), ("copies",))
+
+        def put(x: Any, axis: int | None) -> Any:
+            spec: list[str | None] = [None] * np.ndim(x)
+            if axis is not None:
+                spec[axis] = "copies"
+            return jax.device_put(jnp.array(x, copy=True), NamedSharding(mesh,
+                                                                         PartitionSpec(*spec)))
+
+        def tree(t: Any, axis: int | None) -> Any:
+            return jax.tree_util.tree_map(lambda x: put(x, axis), t)
+
+        env = state.env
+        env = EnvCarry(tree(env.state, -1), put(env.obs, -1), tree(env.cstates, 0),
+                       put(env.base, -1), put(env.est, -1), put(env.counts, None))
+        return TrainState(tree(state.params, None), tree(state.adam_m, None),
+                          tree(state.adam_v, None), put(state.adam_t, None),
+                          put(state.rms, None), put(state.ret, 0), env, put(state.key, None))
 
     def init(self) -> TrainState:
         """The state at the start of training for ``seed`` (env copies seeded by it too)."""
@@ -170,8 +212,7 @@ class PPO:
                                jnp.array([1e-4, 0.0, 1.0], jnp.float64),
                                jnp.zeros((self.rows,), jnp.float64), self.env.reset(self.seed),
                                key)
-            # one buffer per leaf (the core shares some, e.g. zeros): iteration donates them
-            return jax.tree_util.tree_map(jnp.copy, backend.commit(self.env.xp, state))
+            return self.place(state)
 
     # ------------------------------------------------------------------ rollout
     def _normalize(self, rms: Any, ret: Any, reward: Any, done: Any) -> tuple[Any, Any, Any]:

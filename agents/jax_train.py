@@ -46,7 +46,7 @@ from agents.train import (
     write_run_files,
 )
 from uuv_marl.core import backend
-from uuv_marl.errors import ArtifactError
+from uuv_marl.errors import ArtifactError, ConfigError
 from uuv_marl.io import atomic_write_bytes, atomic_write_text
 
 
@@ -61,12 +61,20 @@ class JaxRun:
 
 def make_learner(cfg: TrainConfig, copies: int | None = None) -> PPO:
     """The env copies and the compiled PPO of ``cfg`` (seeded with ``cfg.seed``)."""
+    import jax
+
     r, a = cfg.residual, cfg.algorithm
+    if cfg.jax.devices > len(jax.devices()):
+        raise ConfigError("jax.devices", cfg.jax.devices,
+                          f"at most the {len(jax.devices())} JAX devices of this process; on a "
+                          "CPU set XLA_FLAGS=--xla_force_host_platform_device_count="
+                          f"{cfg.jax.devices} before JAX starts (scripts/train_residual.py "
+                          "does)")
     env = ResidualJaxEnv(cfg.env_scenario(), r.variant, r.alpha, r.augment, r.action_repeat,
                          a.copies if copies is None else copies, cfg.jax.dtype)
     settings = PPOSettings.of(a.hyperparameters, a.net_arch, a.log_std_init,
                               a.normalize_reward)
-    return PPO(env, settings, cfg.seed)
+    return PPO(env, settings, cfg.seed, cfg.jax.devices)
 
 
 # ------------------------------------------------------------------------------- checkpoints
@@ -115,7 +123,7 @@ def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
                                 f"the training state of this config ({tuple(new.shape)} "
                                 f"{np.dtype(new.dtype)}): the checkpoint is of another config "
                                 "(copies, network, scenario)")
-    state = backend.commit(ppo.env.xp, jax.tree_util.tree_unflatten(treedef, saved))
+    state = ppo.place(jax.tree_util.tree_unflatten(treedef, saved))
     per_iteration = ppo.s.n_epochs * (ppo.samples // ppo.s.batch_size)
     if int(np.asarray(state.adam_t)) * ppo.samples != steps * per_iteration:
         raise ArtifactError(str(folder / "latest.json"), steps,

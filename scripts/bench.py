@@ -374,7 +374,8 @@ def isolated(func: str, pythonpath: str | None = None, **kwargs: Any) -> Any:
     """
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps([func, kwargs])]
     env = dict(os.environ)
-    if kwargs.get("shard"):  # one XLA host device per core (only here: it slowed the others)
+    if kwargs.get("shard") or kwargs.get("devices", 1) > 1:  # one XLA host device per core
+        # (only here: it slowed the others)
         env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
     if pythonpath is not None:
         env["PYTHONPATH"] = os.path.abspath(pythonpath)
@@ -429,18 +430,18 @@ def bench_train(quick: bool) -> dict[str, float] | None:
     return ppo_steps_per_second(total_timesteps=4096 if quick else 16384)
 
 
-def jax_train_rates(iterations: int) -> dict[str, Any]:
+def jax_train_rates(iterations: int, devices: int = 1) -> dict[str, Any]:
     """The JAX trainer's throughput (run by :func:`bench_train_jax` in its own process)."""
     from agents.bench import jax_ppo_steps_per_second
 
-    return jax_ppo_steps_per_second(iterations=iterations)
+    return jax_ppo_steps_per_second(iterations=iterations, devices=devices)
 
 
-def bench_train_jax(quick: bool) -> dict[str, Any] | None:
+def bench_train_jax(quick: bool, devices: int) -> dict[str, Any] | None:
     try:
-        return isolated("jax_train_rates", iterations=2 if quick else 5)
+        return isolated("jax_train_rates", iterations=2 if quick else 5, devices=devices)
     except RuntimeError as err:
-        missing("JAX trainer", str(err))
+        missing(f"JAX trainer on {devices} device(s)", str(err))
         return None
 
 
@@ -595,15 +596,17 @@ def run(argv: list[str] | None = None) -> int:
             print(f"SB3 PPO through the batched adapter: {fmt(tr['steps_per_s'])} "
                   f"decisions/s = {fmt(tr['physics_agent_steps_per_s'])} physics agent-steps/s "
                   f"({tr['describe']})")
-        jx = bench_train_jax(args.quick)
-        out["jax_ppo"] = jx
-        if jx:
-            sb3 = tr["physics_agent_steps_per_s"] if tr else None
-            print(f"JAX trainer (configs/residual_ppo_jax.yaml), env + learner compiled: "
-                  f"{fmt(jx['steps_per_s'])} decisions/s = "
-                  f"{fmt(jx['physics_agent_steps_per_s'])} physics agent-steps/s "
-                  f"({jx['describe']}); ratio to SB3 "
-                  f"{ratio(jx['physics_agent_steps_per_s'], sb3)}")
+        out["jax_ppo"] = []
+        for devices in sorted({1, min(2, os.cpu_count() or 1)}):
+            jx = bench_train_jax(args.quick, devices)
+            out["jax_ppo"].append(jx)
+            if jx:
+                sb3 = tr["physics_agent_steps_per_s"] if tr else None
+                print(f"JAX trainer (configs/residual_ppo_jax.yaml), env + learner compiled: "
+                      f"{fmt(jx['steps_per_s'])} decisions/s = "
+                      f"{fmt(jx['physics_agent_steps_per_s'])} physics agent-steps/s "
+                      f"({jx['describe']}); ratio to SB3 "
+                      f"{ratio(jx['physics_agent_steps_per_s'], sb3)}")
     summary(out, max(args.backend_batches))
     out["missing"] = MISSING
     if MISSING:

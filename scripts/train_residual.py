@@ -29,6 +29,7 @@ Evaluate with ``python scripts/eval_residual.py --model RUN_DIR/model.zip`` (or 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -87,6 +88,9 @@ def run(argv: list[str] | None = None) -> int:
     if args.total_timesteps is not None:
         cfg = with_overrides(cfg, algorithm={"total_timesteps": args.total_timesteps})
     check_output_dir(cfg.logging.run_dir, "logging.run_dir")  # before minutes of training
+    if cfg.trainer == "jax" and cfg.jax.devices > 1:  # before JAX starts: one device per core
+        flag = f"--xla_force_host_platform_device_count={cfg.jax.devices}"
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()
     # ---- train
     start = time.perf_counter()
     if cfg.trainer == "jax":  # PPO compiled with the env on JAX (agents/jax_train.py)

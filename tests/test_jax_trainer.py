@@ -140,7 +140,8 @@ def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("setting", "field"), [
     ({"trainer": "tf"}, "trainer"),
     ({"jax": {"dtype": "float16"}}, "jax.dtype"),
-    ({"jax": {"dtype": "float32", "devices": 2}}, "config.jax.devices"),
+    ({"jax": {"dtype": "float32", "platform": "gpu"}}, "config.jax.platform"),
+    ({"jax": {"devices": 0}}, "jax.devices"),
     ({"algorithm": {"name": "sac"}}, "algorithm.name"),
     ({"algorithm": {"hyperparameters": {"use_sde": True}}}, "algorithm.hyperparameters.use_sde"),
     ({"algorithm": {"hyperparameters": {"n_steps": 16, "batch_size": 3000}}},
@@ -152,6 +153,19 @@ def test_config_errors_name_the_field(setting: dict, field: str) -> None:
     with pytest.raises(ConfigError) as info:
         with_overrides(cfg, **setting)
     assert info.value.field == field
+
+
+def test_more_devices_than_the_process_has_is_refused() -> None:
+    from agents.jax_train import make_learner
+
+    cfg = with_overrides(load_train_config(CONFIG), jax={"devices": len(jax.devices()) + 1},
+                         algorithm={"copies": 64 * (len(jax.devices()) + 1)})
+    with pytest.raises(ConfigError, match="xla_force_host_platform_device_count") as info:
+        make_learner(cfg)
+    assert info.value.field == "jax.devices"
+    with pytest.raises(ConfigError) as info:
+        with_overrides(cfg, algorithm={"copies": 64 * (len(jax.devices()) + 1) + 1})
+    assert info.value.field == "algorithm.copies"
 
 
 def test_a_model_of_another_config_is_refused(tmp_path: Path) -> None:
