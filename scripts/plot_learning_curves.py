@@ -12,6 +12,8 @@ Example:
     python scripts/plot_learning_curves.py runs/residual_ppo/seed* \\
         --eval runs/residual_ppo/eval.json runs/residual_ppo/eval256.json \\
         --out runs/residual_ppo/curves.png
+    python scripts/plot_learning_curves.py runs/residual_ppo/seed0 runs/residual_ppo_jax/seed* \\
+        --x wall_s --out runs/curves_wall.png
 """
 
 from __future__ import annotations
@@ -41,8 +43,10 @@ def _float(text: str | None, where: str, column: str) -> float:
         raise ConfigError(where, text, f"a number in column {column}") from None
 
 
-def read_run(run: Path) -> tuple[list[float], list[float], list[float], float | None]:
-    """(timesteps, mean formation error, collision events, baseline error) of one run."""
+def read_run(run: Path, x: str = "timesteps"
+             ) -> tuple[list[float], list[float], list[float], float | None]:
+    """(x: timesteps or wall_s, mean formation error, collision events, baseline error) of
+    one run."""
     path = run / "eval.csv"
     if not path.is_file():
         raise ConfigError(str(run), "<no eval.csv>", "a run folder of scripts/train_residual.py "
@@ -64,7 +68,7 @@ def read_run(run: Path) -> tuple[list[float], list[float], list[float], float | 
                               f"a baseline.json of scripts/train_residual.py ({err})") from None
         base = float(value) if isinstance(value, (int, float)) else None
     where = str(path)
-    return ([_float(r.get("timesteps"), where, "timesteps") for r in rows],
+    return ([_float(r.get(x), where, x) for r in rows],
             [_float(r.get("mean_formation_error"), where, "mean_formation_error") for r in rows],
             [_float(r.get("collision_events"), where, "collision_events") for r in rows], base)
 
@@ -121,9 +125,12 @@ def run(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True, help="PNG path")
     p.add_argument("--eval", type=Path, nargs="+", default=[], metavar="JSON",
                    help="eval_residual.py --json files: add the held-out comparison panels")
+    p.add_argument("--x", choices=["timesteps", "wall_s"], default="timesteps",
+                   help="the curves' x axis: sub-env decisions (default) or training wall "
+                        "seconds (to compare trainers, e.g. sb3 and jax)")
     args = p.parse_args(argv)
     check_output_file(args.out, "--out")
-    runs = [read_run(r) for r in args.runs]  # every input is read before anything is drawn
+    runs = [read_run(r, args.x) for r in args.runs]  # every input is read before anything is drawn
     evals = [read_eval(path) for path in args.eval]
     if evals:
         fig = plt.figure(figsize=(12, 6))
@@ -135,9 +142,12 @@ def run(argv: list[str] | None = None) -> int:
         fig, (ax, axc) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
                                       gridspec_kw={"height_ratios": [3, 1]})
     base = None
-    for run_dir, (steps, err, coll, b) in zip(args.runs, runs, strict=True):
+    names = [r.name for r in args.runs]
+    if len(set(names)) < len(names):  # e.g. seed0 of two trainers: name the parent folder too
+        names = [f"{r.parent.name}/{r.name}" for r in args.runs]
+    for name, (steps, err, coll, b) in zip(names, runs, strict=True):
         base = b if b is not None else base
-        ax.plot(steps, err, marker="o", ms=3, label=run_dir.name)
+        ax.plot(steps, err, marker="o", ms=3, label=name)
         axc.plot(steps, coll, marker="o", ms=3)
     if base is not None:
         ax.axhline(base, color="k", ls="--", label=f"baseline (paper's law) {base:.3f} m")
@@ -145,7 +155,8 @@ def run(argv: list[str] | None = None) -> int:
     ax.set_ylabel("mean formation error [m]\n(IAE / duration, held-out)")
     axc.set_ylabel("collision events\n(held-out, per eval)")
     ax.set_title("learning curves (held-out episodes during training)", fontsize=9)
-    axc.set_xlabel("timesteps (sub-env decisions)")
+    axc.set_xlabel("timesteps (sub-env decisions)" if args.x == "timesteps"
+                   else "training wall time [s] (evaluations and compilation included)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     axc.grid(alpha=0.3)
