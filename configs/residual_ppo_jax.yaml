@@ -19,15 +19,16 @@ algorithm:
   name: ppo                     # the JAX trainer implements PPO only
   total_timesteps: 200000000    # vehicle decisions; the wall guard below ends the run
   max_wall_minutes: 3           # budget guard: stop, evaluate and save after 3 min
-  copies: 512                   # fleets stepped at once: 512 x 4 = 2048 samples per decision
+  copies: 256                   # fleets stepped at once: 256 x 4 = 1024 samples per decision
   net_arch: [64, 64]
   log_std_init: -1.5
   normalize_reward: true
   hyperparameters:              # SB3's names and meanings (agents/jax_ppo.py)
     learning_rate: 0.001
-    n_steps: 16                 # 16 x 2048 = 32768 samples per update
-    batch_size: 8192            # 4 minibatches
-    n_epochs: 4
+    n_steps: 16                 # 16 x 1024 = 16384 samples per update
+    batch_size: 2048            # 8 minibatches
+    n_epochs: 10                # 80 gradient steps per update (512 copies, 4 epochs of 8192:
+                                # no gain within 3 min, BENCHMARKS.md)
     gamma: 0.95
     gae_lambda: 0.95
     clip_range: 0.2
@@ -36,7 +37,7 @@ algorithm:
 eval:
   episodes: 32                  # the held-out set of configs/residual_ppo.yaml
   seed: 10000
-  every: 2000000
+  every: 1000000
   init_noise: 1.0
   current_sigma: 0.1
   band: 1.0
