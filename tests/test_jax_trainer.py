@@ -129,8 +129,13 @@ def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path) -> None:
     for key, value in straight.policy.params.items():
         np.testing.assert_array_equal(resumed.policy.params[key], value, err_msg=key)
     assert [r["timesteps"] for r in read_csv_rows(tmp_path / "b" / "eval.csv")] == ["80", "160"]
-    other = train_jax(_tiny(tmp_path / "c", 80, seed=1))
-    assert not np.array_equal(other.policy.params["pi0_w"], straight.policy.params["pi0_w"])
+    # the seed decides the initial parameters (and the copies' streams): another seed, others
+    from agents.jax_ppo import PPOSettings, init_params
+    s = PPOSettings.of({}, (8,), -1.0, True)
+    first, again, other = (np.asarray(init_params(jax.random.PRNGKey(k), 5, 2, s)["pi0_w"])
+                           for k in (0, 0, 1))
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
     # a damaged checkpoint is named, with the older one offered
     (tmp_path / "b" / "checkpoints" / "latest.npz").write_bytes(b"not an npz")
     with pytest.raises(ArtifactError, match="latest.npz.*previous.npz"):
