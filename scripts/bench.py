@@ -12,7 +12,8 @@ Measures, on this machine, N = 4 vehicles, 3-D (paper_3d), pre-drawn random acti
      on the paper scenario and on the randomized one of eval_baseline.py --episodes, and
      with the safety filter after the law (smdo_apf+cbf: the filter's cost);
   5. peak memory of the numpy vector env, scaling with N, the default paper evaluation,
-     SB3 PPO training throughput;
+     training throughput: SB3 PPO through the batched adapter and the JAX trainer's compiled
+     PPO iteration (configs/residual_ppo.yaml / residual_ppo_jax.yaml, both on the challenge);
   6. optionally (--legacy PATH) the vector env of an older checkout, same timing code.
 
 Every rate is the median of --repeats timed runs after a warm-up. A missing peer (mpe2, VMAS,
@@ -454,7 +455,8 @@ def isolated(func: str, pythonpath: str | None = None, **kwargs: Any) -> Any:
     """
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps([func, kwargs])]
     env = dict(os.environ)
-    if kwargs.get("shard"):  # one XLA host device per core (only here: it slowed the others)
+    if kwargs.get("shard") or kwargs.get("devices", 1) > 1:  # one XLA host device per core
+        # (only here: it slowed the others)
         env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
     if pythonpath is not None:
         env["PYTHONPATH"] = os.path.abspath(pythonpath)
@@ -507,6 +509,21 @@ def bench_train(quick: bool) -> dict[str, float] | None:
         missing("SB3 PPO", "the rl extra is not installed")
         return None
     return ppo_steps_per_second(total_timesteps=4096 if quick else 16384)
+
+
+def jax_train_rates(iterations: int, devices: int = 1) -> dict[str, Any]:
+    """The JAX trainer's throughput (run by :func:`bench_train_jax` in its own process)."""
+    from agents.bench import jax_ppo_steps_per_second
+
+    return jax_ppo_steps_per_second(iterations=iterations, devices=devices)
+
+
+def bench_train_jax(quick: bool, devices: int) -> dict[str, Any] | None:
+    try:
+        return isolated("jax_train_rates", iterations=2 if quick else 5, devices=devices)
+    except RuntimeError as err:
+        missing(f"JAX trainer on {devices} device(s)", str(err))
+        return None
 
 
 # ------------------------------------------------------------------ report
@@ -562,7 +579,8 @@ def run(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int_option(1, 100), default=3)
     p.add_argument("--json", default=None, help="also write all numbers to this JSON file")
     p.add_argument("--skip-peers", action="store_true", help="do not run mpe2 / VMAS")
-    p.add_argument("--skip-train", action="store_true", help="do not time SB3 PPO training")
+    p.add_argument("--skip-train", action="store_true",
+                   help="do not time training (SB3 PPO and the JAX trainer)")
     p.add_argument("--batches", type=int_option(1, 2**22), nargs="+",
                    default=[1, 64, 1024, 8192])
     p.add_argument("--backend-batches", type=int_option(1, 2**22), nargs="+",
@@ -662,6 +680,17 @@ def run(argv: list[str] | None = None) -> int:
             print(f"SB3 PPO through the batched adapter: {fmt(tr['steps_per_s'])} "
                   f"decisions/s = {fmt(tr['physics_agent_steps_per_s'])} physics agent-steps/s "
                   f"({tr['describe']})")
+        out["jax_ppo"] = []
+        for devices in sorted({1, min(2, os.cpu_count() or 1)}):
+            jx = bench_train_jax(args.quick, devices)
+            out["jax_ppo"].append(jx)
+            if jx:
+                sb3 = tr["physics_agent_steps_per_s"] if tr else None
+                print(f"JAX trainer (configs/residual_ppo_jax.yaml), env + learner compiled: "
+                      f"{fmt(jx['steps_per_s'])} decisions/s = "
+                      f"{fmt(jx['physics_agent_steps_per_s'])} physics agent-steps/s "
+                      f"({jx['describe']}); ratio to SB3 "
+                      f"{ratio(jx['physics_agent_steps_per_s'], sb3)}")
     summary(out, max(args.backend_batches))
     out["missing"] = MISSING
     if MISSING:
