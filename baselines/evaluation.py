@@ -26,9 +26,10 @@ from baselines.controllers import (
 )
 from baselines.rollout import rollout
 from uuv_marl import metrics
-from uuv_marl.config import Config, load_config, memory_limit, to_dict
+from uuv_marl.config import Config, load_config, memory_limit
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.streaming import Scorer
+from uuv_marl.tasks import held_out_seeds, randomize
 
 #: The variants the default evaluation runs, in table order.
 DEFAULT_VARIANTS: tuple[str, ...] = ("smdo_apf", "smdo", "ndo_apf", "sto_apf", "apf", "none")
@@ -90,30 +91,28 @@ class EvalSettings:
 
 
 def scenario(cfg: Config, settings: EvalSettings) -> Config:
-    """The config to run: ``cfg`` itself for one episode, randomized for several."""
+    """The config to run: ``cfg`` itself for one episode, randomized for several
+    (:func:`uuv_marl.tasks.randomize`)."""
     if settings.episodes == 1:
         return cfg
-    data = to_dict(cfg)
-    terms = list(data["disturbance"])
-    if settings.current_sigma > 0:
-        terms.append({"kind": "gauss_markov", "sigma": settings.current_sigma, "tau_c": 10.0,
-                      "per_vehicle": True})
-    initial = dict(data["initial"], noise=max(cfg.initial.noise, settings.init_noise))
-    return load_config(data, disturbance=terms, initial=initial)
+    return randomize(cfg, settings.init_noise, settings.current_sigma)
 
 
 def run_config(cfg: Config, variants: Sequence[str], settings: EvalSettings) -> Config:
-    """The scenario an evaluation of ``variants`` runs (:func:`scenario`), with
-    ``observation.relative_velocity`` on when a variant uses the safety filter (an
-    observation-only change: the other variants read the same fields and act the same);
-    ConfigError naming ``variants`` for an unknown one."""
+    """The scenario an evaluation of ``variants`` runs (:func:`scenario`, then
+    :func:`observing_for`)."""
+    return observing_for(scenario(cfg, settings), variants)
+
+
+def observing_for(cfg: Config, variants: Sequence[str]) -> Config:
+    """``cfg`` with ``observation.relative_velocity`` on when a variant uses the safety
+    filter (an observation-only change: the other variants read the same fields and act the
+    same); ConfigError naming ``variants`` for an unknown one."""
     for v in variants:
         require(v in variant_names(), "variants", v, f"names from {variant_names()}")
-    run_cfg = scenario(cfg, settings)
-    if not any(v.endswith(FILTER_SUFFIX) for v in variants) or \
-            run_cfg.observation.relative_velocity:
-        return run_cfg
-    return load_config(run_cfg, observation={"relative_velocity": True})
+    if not any(v.endswith(FILTER_SUFFIX) for v in variants) or cfg.observation.relative_velocity:
+        return cfg
+    return load_config(cfg, observation={"relative_velocity": True})
 
 
 def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSettings,
@@ -158,9 +157,9 @@ def score_policy(cfg: Config, policy: Any, settings: EvalSettings,
 
 
 def episode_seeds(settings: EvalSettings) -> list[int]:
-    """The per-copy seeds of an evaluation: the same for every policy compared."""
-    state = np.random.SeedSequence(settings.seed).generate_state(settings.episodes)
-    return [int(s) for s in state]
+    """The per-copy seeds of an evaluation: the same for every policy compared
+    (:func:`uuv_marl.tasks.held_out_seeds`)."""
+    return held_out_seeds(settings.seed, settings.episodes)
 
 
 #: the recorded series per copy and step: p, e_p, e_v, tau, omega, omega_hat (N, D) and

@@ -7,7 +7,10 @@ Importing the package registers the environments:
 - Gymnasium: ``gymnasium.make("uuv_marl/Formation-v0")`` (a centralized single-agent view:
   joint observation and action, team reward), or
   ``gymnasium.make("uuv_marl:uuv_marl/Formation-v0")``
-  from a fresh interpreter (Gymnasium imports the module before the id).
+  from a fresh interpreter (Gymnasium imports the module before the id);
+- the benchmark tasks (:mod:`uuv_marl.tasks`), each under its versioned id with all three
+  (``gymnasium.make("uuv_marl/PaperFormation3D-v0")``, ``pettingzoo.make("parallel",
+  "uuv_marl/Fleet16-v0")``).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from uuv_marl.envs import formation_v0
 from uuv_marl.fleet import Fleet
 from uuv_marl.obs import ObsLayout
 
-__all__ = ["Config", "Fleet", "ObsLayout", "formation_v0", "load_config", "ENV_ID"]
+__all__ = ["Config", "Fleet", "ObsLayout", "formation_v0", "load_config", "tasks", "ENV_ID"]
 __version__ = "0.1.0"
 
 ENV_ID = "uuv_marl/Formation-v0"
@@ -36,3 +39,5 @@ def _register() -> None:
 
 
 _register()
+
+from uuv_marl import tasks  # noqa: E402  (registers the benchmark tasks and their ids)

@@ -1,0 +1,209 @@
+"""Score policies on the benchmark tasks (:mod:`uuv_marl.tasks`): the leaderboard engine of
+``scripts/benchmark.py``.
+
+Each task runs as one batch of its ``episodes`` held-out copies through
+:func:`baselines.evaluation.score_policy` (the evaluation's rollout and scores,
+:func:`uuv_marl.metrics.summarize` and :func:`uuv_marl.metrics.safety_summary`), so a
+leaderboard number is the number ``eval_baseline.py`` would print for the same scenario and
+seeds. A policy is given as a builder ``build(cfg) -> (run_cfg, policy)``: ``cfg`` is the
+task's scenario, ``run_cfg`` what the policy runs on (the ``+cbf`` variants observe relative
+velocities, an observation-only change), ``policy`` any batched policy (``reset(batch,
+seed=None, mask=None)``, ``act(obs (B, N, obs_dim)) -> (B, N, D)`` in [-1, 1]). A builder
+raises :class:`NotApplicable` for a task the policy cannot run (a learned model trained on
+other spaces); the row then says why.
+
+One leaderboard row per (policy, task), with the metrics of :data:`uuv_marl.tasks.METRICS`:
+``mean_formation_error`` (IAE of the fleet-mean formation error / duration, m, mean over
+episodes), ``settling_time`` (median over episodes of the time the fleet-mean error enters
+the task's band for good, s; inf: never), ``safety_rate`` (share of episodes without a
+collision event), ``events_per_1000`` (collision events per 1,000 episodes),
+``min_distance_p5`` (5th percentile over episodes of the smallest pair distance, m),
+``control_effort`` (∫‖τ‖² dt, mean over vehicles and episodes, m²/s³), ``tv_rate``
+(chattering: total variation of τ per second, m/s³) and ``terminated`` (share of episodes
+that ended early).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from baselines.controllers import FormationController, variant_names
+from baselines.evaluation import EvalSettings, check_series_memory, observing_for, score_policy
+from uuv_marl import metrics
+from uuv_marl.config import Config
+from uuv_marl.errors import require
+from uuv_marl.tasks import METRICS, Task
+
+Builder = Callable[[Config], tuple[Config, Any]]
+Row = dict[str, Any]
+
+#: the markdown formats of the metrics
+FORMATS: dict[str, str] = {
+    "mean_formation_error": "{:.3f}", "settling_time": "{:.2f}", "safety_rate": "{:.3f}",
+    "events_per_1000": "{:.1f}", "min_distance_p5": "{:.3f}", "control_effort": "{:.0f}",
+    "tv_rate": "{:.1f}", "terminated": "{:.2f}",
+}
+#: the reading block of a markdown leaderboard, kept when the file is rewritten
+READING = ("<!-- reading -->", "<!-- /reading -->")
+
+
+class NotApplicable(Exception):
+    """A policy cannot run a task (its message says why)."""
+
+
+def variant_builder(variant: str) -> Builder:
+    """The builder of a baseline variant (:data:`baselines.controllers.VARIANTS`, with
+    ``+cbf``); ConfigError naming ``variants`` for an unknown one."""
+    require(variant in variant_names(), "variants", variant, f"one of {variant_names()}")
+
+    def build(cfg: Config) -> tuple[Config, Any]:
+        run_cfg = observing_for(cfg, [variant])
+        return run_cfg, FormationController(run_cfg, variant)
+
+    return build
+
+
+def settings(task: Task) -> EvalSettings:
+    """The evaluation settings of a task (its held-out seeds, band and estimation window)."""
+    return EvalSettings(episodes=task.episodes, seed=task.seed, init_noise=task.init_noise,
+                        current_sigma=task.current_sigma, band=task.band, after=task.after)
+
+
+def row_of(scores: Mapping[str, np.ndarray]) -> Row:
+    """The leaderboard metrics of one task's per-episode scores (see the module docstring)."""
+    row: Row = {}
+    for key in ("mean_formation_error", "control_effort", "tv_rate", "terminated"):
+        vals = np.asarray(scores[key], dtype=np.float64)
+        row[key] = float(vals.mean())
+        row[key + "_std"] = float(vals.std())
+    row["settling_time"] = float(np.median(scores["settling_time"]))
+    row["settled"] = float(np.isfinite(scores["settling_time"]).mean())
+    safety = metrics.safety_summary(scores["collision_events"], scores["min_distance"])
+    row.update({k: safety[k] for k in ("safety_rate", "events_per_1000", "min_distance_p5")})
+    return row
+
+
+def run_task(task: Task, build: Builder) -> Row:
+    """One leaderboard row: ``build``'s policy on the task's episodes (one batch), with
+    ``episodes`` and ``wall_time`` (s, building included); ``{"skipped": reason}`` when the
+    builder raises :class:`NotApplicable`."""
+    start = time.perf_counter()
+    cfg = task.scenario()
+    try:
+        run_cfg, policy = build(cfg)
+    except NotApplicable as why:
+        return {"skipped": str(why)}
+    check_series_memory(run_cfg, task.episodes, 1)
+    scores, _ = score_policy(run_cfg, policy, settings(task))
+    return {**row_of(scores), "episodes": task.episodes,
+            "wall_time": time.perf_counter() - start}
+
+
+def run_suite(tasks: Sequence[Task], policies: Mapping[str, Builder],
+              report: Callable[[str, Task, Row], None] | None = None
+              ) -> dict[str, dict[str, Row]]:
+    """``{policy: {task short id: row}}`` for every policy on every task, in order;
+    ``report(policy, task, row)`` after each row."""
+    out: dict[str, dict[str, Row]] = {}
+    for name, build in policies.items():
+        out[name] = {}
+        for task in tasks:
+            row = run_task(task, build)
+            out[name][task.short_id] = row
+            if report is not None:
+                report(name, task, row)
+    return out
+
+
+def leaderboard(tasks: Sequence[Task], results: Mapping[str, Mapping[str, Row]],
+                command: str) -> dict[str, Any]:
+    """The JSON document of a suite run: the command, each task's definition and the rows."""
+    return {
+        "command": command,
+        "metrics": {k: {"header": h, "unit": u, "better": b} for k, (h, u, b) in METRICS.items()},
+        "tasks": {t.short_id: {"id": t.id, "config": t.config, "overrides": dict(t.overrides),
+                               "horizon": t.horizon, "seconds": t.horizon * t.scenario().dt,
+                               "episodes": t.episodes, "seed": t.seed,
+                               "init_noise": t.init_noise, "current_sigma": t.current_sigma,
+                               "band": t.band, "rank": list(t.rank), "doc": t.doc}
+                  for t in tasks},
+        "results": {p: dict(rows) for p, rows in results.items()},
+    }
+
+
+def ranked(task: Task, rows: Mapping[str, Row]) -> list[str]:
+    """The policies that ran ``task``, best first by ``task.rank`` (ties keep input order)."""
+    def key(name: str) -> tuple[float, ...]:
+        r = rows[name]
+        return tuple(r[m] if METRICS[m][2] == "min" else -r[m] for m in task.rank)
+
+    return sorted((p for p in rows if "skipped" not in rows[p]), key=key)
+
+
+def _cell(key: str, row: Row) -> str:
+    value = row[key]
+    return FORMATS[key].format(value) if np.isfinite(value) else "never"
+
+
+def _header() -> list[str]:
+    return [f"{h} [{u}]" if u else h for h, u, _ in METRICS.values()]
+
+
+def _table(head: list[str], body: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + \
+        ["| " + " | ".join(r) + " |" for r in body]
+
+
+def to_markdown(doc: Mapping[str, Any], tasks: Sequence[Task], reading: str = "") -> str:
+    """A markdown leaderboard: the command, the tasks, then one table per policy (one row
+    per task) when there is one policy, else an overview (mean formation error / safety
+    rate, policies x tasks) and one table per task (policies ranked by the task's
+    ``rank``). ``reading``: text kept between the :data:`READING` markers."""
+    results = doc["results"]
+    names = list(results)
+    lines = ["# Leaderboard", "", "Produced by", "", "```bash", doc["command"], "```", "",
+             READING[0], reading.strip("\n"), READING[1], "", "## Tasks", ""]
+    lines += _table(["task", "scenario", "episodes", "horizon [s]", "ranked by", "what makes "
+                     "it hard"],
+                    [[f"`{t.id}`", f"`{t.config}`" + (" + overrides" if t.overrides else ""),
+                      str(t.episodes), f"{doc['tasks'][t.short_id]['seconds']:g}",
+                      ", ".join(t.rank), t.doc] for t in tasks])
+    if len(names) == 1:
+        rows = results[names[0]]
+        lines += ["", f"## `{names[0]}`", ""]
+        lines += _table(["task"] + _header(),
+                        [[t.short_id] + (["skipped: " + rows[t.short_id]["skipped"]]
+                                         + [""] * (len(METRICS) - 1)
+                                         if "skipped" in rows[t.short_id]
+                                         else [_cell(k, rows[t.short_id]) for k in METRICS])
+                         for t in tasks])
+        return "\n".join(lines) + "\n"
+    lines += ["", "## Overview: mean formation error [m] / safety rate", ""]
+    lines += _table(["policy"] + [t.short_id for t in tasks],
+                    [[f"`{p}`"] + ["—" if "skipped" in results[p][t.short_id] else
+                                   f"{_cell('mean_formation_error', results[p][t.short_id])}"
+                                   f" / {_cell('safety_rate', results[p][t.short_id])}"
+                                   for t in tasks] for p in names])
+    for t in tasks:
+        rows = {p: results[p][t.short_id] for p in names}
+        lines += ["", f"## {t.short_id}", "", f"Ranked by {', '.join(t.rank)}.", ""]
+        lines += _table(["policy"] + _header(),
+                        [[f"`{p}`"] + [_cell(k, rows[p]) for k in METRICS]
+                         for p in ranked(t, rows)])
+        skipped = [p for p in names if "skipped" in rows[p]]
+        if skipped:
+            lines += [""] + [f"Not run: `{p}` ({rows[p]['skipped']})." for p in skipped]
+    return "\n".join(lines) + "\n"
+
+
+def reading_of(text: str) -> str:
+    """The text between the :data:`READING` markers of an existing leaderboard ("" if
+    none)."""
+    start, end = text.find(READING[0]), text.find(READING[1])
+    if start < 0 or end < start:
+        return ""
+    return text[start + len(READING[0]):end].strip("\n")

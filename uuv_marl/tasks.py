@@ -1,0 +1,327 @@
+"""Named, versioned benchmark tasks: a scenario, a held-out seed set, a horizon and the metrics
+that rank it (the suite behind ``scripts/benchmark.py`` and docs/LEADERBOARD.md).
+
+A :class:`Task` is data: a bundled config name plus overrides (validated through
+:func:`uuv_marl.config.load_config` when it is registered), the episode count and horizon
+(steps), the randomization every episode gets (Gaussian initial-position noise of
+``init_noise`` m and an extra per-vehicle Gauss-Markov current of stationary std
+``current_sigma`` m/s², correlation time 10 s: the randomization of ``eval_baseline.py
+--episodes``), the held-out seed set (episode ``i`` is seeded with
+``held_out_seeds(seed, episodes)[i]``, 32-bit words of ``SeedSequence(seed)``, all >= 2**16:
+disjoint from the small integer seeds training copies use, ``agents.config.EvalSection``), and
+``rank``: the leaderboard metrics (:data:`METRICS`) that order policies on it.
+
+Every registered task also gets Gymnasium and PettingZoo ids (``uuv_marl/<Name>-v<version>``)
+that build its scenario, randomization included::
+
+    gymnasium.make("uuv_marl/PaperFormation3D-v0")                 # centralized view
+    pettingzoo.make("parallel", "uuv_marl/Fleet16-v0")            # one agent per vehicle
+    env.reset(seed=get_task("Fleet16-v0").seeds()[i])              # the suite's episode i
+
+``register_task(Task(...))`` adds one (a user's task is scored by ``scripts/benchmark.py
+--tasks <Name>-v0`` like the built-in ones once the module that registers it is imported,
+``--plugin``); ``get_task`` finds one by ``Name-vK``, ``uuv_marl/Name-vK`` or ``Name`` (its
+latest version); ``make_task(name, episodes=2, horizon=50)`` is a reduced copy, not
+registered; ``task_ids()`` lists them.
+
+Pending, once the scenario feature exists in the core (each is then one more registry entry:
+a config override and a docstring): 30 % Bernoulli message loss, bursty (Gilbert-Elliott)
+loss, 0.5 s message delay, noisy navigation (USBL / DVL noise and bias), an obstacle field,
+a 16-vehicle fleet on a range-limited (time-varying) graph, heterogeneous fleets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from uuv_marl.config import Config, load_config, to_dict
+from uuv_marl.errors import ConfigError, require
+
+#: leaderboard metric key -> (header, unit, better: "min" | "max"); the columns of
+#: ``scripts/benchmark.py``, and what a task's ``rank`` may name
+METRICS: dict[str, tuple[str, str, str]] = {
+    "mean_formation_error": ("formation error", "m", "min"),
+    "settling_time": ("settling (median)", "s", "min"),
+    "safety_rate": ("safety rate", "", "max"),
+    "events_per_1000": ("collisions / 1k ep.", "", "min"),
+    "min_distance_p5": ("d_min p5", "m", "max"),
+    "control_effort": ("effort ∫‖τ‖²", "m²/s³", "min"),
+    "tv_rate": ("chattering TV(τ)/s", "m/s³", "min"),
+    "terminated": ("ended early", "", "min"),
+}
+#: held-out seeds are at least this: training copies use small integer seeds
+MIN_HELD_OUT_SEED = 2**16
+_NAME = re.compile(r"[A-Z][A-Za-z0-9]*")
+_ID = re.compile(r"(?:uuv_marl/)?([A-Z][A-Za-z0-9]*)(?:-v(\d+))?")
+
+
+def held_out_seeds(seed: int, episodes: int) -> list[int]:
+    """The per-episode seeds of an evaluation: the first ``episodes`` 32-bit words of
+    ``SeedSequence(seed)`` (``baselines.evaluation.episode_seeds``)."""
+    state = np.random.SeedSequence(seed).generate_state(episodes)
+    return [int(s) for s in state]
+
+
+def randomize(cfg: Config, init_noise: float, current_sigma: float) -> Config:
+    """``cfg`` with Gaussian initial-position noise of at least ``init_noise`` m and, if
+    ``current_sigma`` > 0, an extra per-vehicle Gauss-Markov current (stationary std
+    ``current_sigma`` m/s², correlation time 10 s) after its disturbance terms."""
+    data = to_dict(cfg)
+    terms = list(data["disturbance"])
+    if current_sigma > 0:
+        terms.append({"kind": "gauss_markov", "sigma": current_sigma, "tau_c": 10.0,
+                      "per_vehicle": True})
+    initial = dict(data["initial"], noise=max(cfg.initial.noise, init_noise))
+    return load_config(data, disturbance=terms, initial=initial)
+
+
+@dataclass(frozen=True)
+class Task:
+    """One benchmark task (see the module docstring).
+
+    Args:
+        name: CamelCase identifier; the id is ``uuv_marl/<name>-v<version>``.
+        version: bumped whenever anything that changes the scores changes.
+        config: bundled config name or YAML path.
+        doc: what the task is and what makes it hard.
+        overrides: keyword overrides of ``config`` (:func:`uuv_marl.config.load_config`).
+        horizon: episode length in steps (the config's ``max_cycles``).
+        episodes: held-out episodes scored, run as one batch.
+        seed: base seed of the held-out set (:func:`held_out_seeds`).
+        init_noise: initial-position noise, m (std).
+        current_sigma: extra Gauss-Markov current, m/s² (stationary std).
+        band: settling band on the fleet-mean formation error, m.
+        after: the observers' estimation error is scored after this time, s.
+        rank: (metric, ...) from :data:`METRICS`, compared in order (ties go to the next).
+    """
+
+    name: str
+    version: int
+    config: str
+    doc: str
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    horizon: int = 3000
+    episodes: int = 32
+    seed: int = 0
+    init_noise: float = 1.0
+    current_sigma: float = 0.1
+    band: float = 1.0
+    after: float = 5.0
+    rank: tuple[str, ...] = ("safety_rate", "mean_formation_error")
+
+    def __post_init__(self) -> None:
+        require(isinstance(self.name, str) and _NAME.fullmatch(self.name) is not None,
+                "task.name", self.name, "a CamelCase identifier ([A-Z][A-Za-z0-9]*)")
+        for key, low in (("version", 0), ("horizon", 1), ("episodes", 1), ("seed", 0)):
+            value = getattr(self, key)
+            require(isinstance(value, int) and not isinstance(value, bool) and value >= low,
+                    f"task.{key}", value, f"an integer >= {low}")
+        for key in ("init_noise", "current_sigma", "band", "after"):
+            value = getattr(self, key)
+            require(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
+                    f"task.{key}", value, "a finite number >= 0")
+        require(self.band > 0, "task.band", self.band, "> 0 (m)")
+        require(isinstance(self.doc, str) and self.doc.strip() != "", "task.doc", self.doc,
+                "a non-empty description of what makes the task hard")
+        require(isinstance(self.overrides, Mapping), "task.overrides", self.overrides,
+                "a mapping of config overrides")
+        require(isinstance(self.rank, tuple) and len(self.rank) > 0
+                and all(m in METRICS for m in self.rank), "task.rank", self.rank,
+                f"a non-empty tuple of metrics from {sorted(METRICS)}")
+
+    @property
+    def id(self) -> str:
+        """The versioned id, ``uuv_marl/<name>-v<version>``."""
+        return f"uuv_marl/{self.name}-v{self.version}"
+
+    @property
+    def short_id(self) -> str:
+        """``<name>-v<version>``."""
+        return f"{self.name}-v{self.version}"
+
+    def scenario(self, **overrides: Any) -> Config:
+        """The validated config every episode runs (randomization included); ``overrides``
+        on top of the task's."""
+        base = load_config(self.config, **{**dict(self.overrides), "max_cycles": self.horizon})
+        cfg = randomize(base, self.init_noise, self.current_sigma)
+        return load_config(cfg, **overrides) if overrides else cfg
+
+    def seeds(self) -> list[int]:
+        """The held-out per-episode seeds (episode ``i`` is a single run seeded with
+        ``[seeds()[i]]``: ``env.reset(seed=seeds()[i])`` replays it)."""
+        return held_out_seeds(self.seed, self.episodes)
+
+
+#: the registry: short id (``Name-vK``) -> Task
+TASKS: dict[str, Task] = {}
+
+
+def _check_seeds(task: Task) -> None:
+    low = min(task.seeds())
+    require(low >= MIN_HELD_OUT_SEED, "task.seed", task.seed,
+            f"a base seed whose held-out words are all >= {MIN_HELD_OUT_SEED} (this one "
+            f"gives {low}, a seed training copies may use)")
+
+
+def register_task(task: Task) -> Task:
+    """Register ``task`` (its scenario is loaded once now: a bad override is a ConfigError
+    here) and its Gymnasium / PettingZoo ids. Re-registering an equal task is a no-op; a
+    different task under a taken id is a ValueError (bump ``version``)."""
+    if not isinstance(task, Task):
+        raise TypeError(f"task: got {task!r}; allowed: a uuv_marl.tasks.Task")
+    old = TASKS.get(task.short_id)
+    if old is not None:
+        if old == task:
+            return old
+        raise ValueError(f"task {task.id!r} is already registered with other settings; "
+                         "bump its version")
+    task.scenario()
+    _check_seeds(task)
+    TASKS[task.short_id] = task
+    _register_ids(task)
+    return task
+
+
+def _register_ids(task: Task) -> None:
+    import gymnasium
+    import pettingzoo
+
+    kwargs = {"task": task.short_id}
+    if task.id not in gymnasium.registry:
+        gymnasium.register(task.id, entry_point="uuv_marl.tasks:gym_env", kwargs=kwargs)
+    for kind, registry, entry in (("parallel", pettingzoo.parallel_registry, "parallel_env"),
+                                  ("aec", pettingzoo.aec_registry, "aec_env")):
+        if task.id not in registry:
+            pettingzoo.register(kind, task.id, f"uuv_marl.tasks:{entry}",
+                                kwargs=kwargs)
+
+
+def task_ids() -> list[str]:
+    """The registered tasks' short ids (``Name-vK``), in registration order."""
+    return list(TASKS)
+
+
+def get_task(name: str) -> Task:
+    """The registered task ``Name-vK``, ``uuv_marl/Name-vK`` or ``Name`` (latest version);
+    ConfigError naming ``task`` otherwise."""
+    match = _ID.fullmatch(name) if isinstance(name, str) else None
+    if match is not None:
+        base, version = match.groups()
+        if version is not None and f"{base}-v{int(version)}" in TASKS:
+            return TASKS[f"{base}-v{int(version)}"]
+        if version is None:
+            found = [t for t in TASKS.values() if t.name == base]
+            if found:
+                return max(found, key=lambda t: t.version)
+    raise ConfigError("task", name, f"one of {task_ids()} (or a name without -vK: the "
+                      "latest version)")
+
+
+def make_task(name: str | Task, **changes: Any) -> Task:
+    """A copy of a task with ``changes`` (e.g. ``episodes=2, horizon=50`` for a quick run),
+    validated, not registered; ConfigError naming an unknown field."""
+    task = name if isinstance(name, Task) else get_task(name)
+    known = {f.name for f in dataclasses.fields(Task)}
+    for key in changes:
+        require(key in known, "task field", key, f"one of {sorted(known)}")
+    out = dataclasses.replace(task, **changes)
+    out.scenario()
+    return out
+
+
+# ---------------------------------------------------------------------- env entry points
+def parallel_env(task: str, render_mode: str | None = None, **overrides: Any) -> Any:
+    """The PettingZoo parallel env of a task's scenario (``overrides`` on top)."""
+    from uuv_marl.envs.formation_v0 import FormationParallelEnv
+
+    return FormationParallelEnv(get_task(task).scenario(**overrides), render_mode=render_mode)
+
+
+def aec_env(task: str, render_mode: str | None = None, **overrides: Any) -> Any:
+    """The PettingZoo AEC env of a task's scenario."""
+    from pettingzoo.utils import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(task, render_mode, **overrides))
+
+
+def gym_env(task: str, render_mode: str | None = None, **overrides: Any) -> Any:
+    """The centralized Gymnasium env of a task's scenario."""
+    from uuv_marl.wrappers import CentralizedFormationEnv
+
+    return CentralizedFormationEnv(get_task(task).scenario(**overrides),
+                                   render_mode=render_mode)
+
+
+# ---------------------------------------------------------------------- the built-in tasks
+def _gauss_markov(sigma: float) -> list[dict[str, Any]]:
+    return [{"kind": "paper"}, {"kind": "gauss_markov", "sigma": sigma, "tau_c": 10.0,
+                                "per_vehicle": True}]
+
+
+_LAWNMOWER = {"kind": "lawnmower", "start": [0.0, 0.0, 0.0], "speed": 1.0, "amplitude": 6.0,
+              "period": 12.0}
+
+BUILTIN: tuple[Task, ...] = (
+    Task("PaperFormation3D", 0, "paper_3d", seed=1401, episodes=64, doc=(
+        "The paper's 3-D run (configs/paper_3d.yaml: 4 UUVs, the helix leader, the paper's "
+        "graph with 2 informed vehicles, the paper's disturbance), randomized. Hard only in "
+        "the transient: the start is 10 m from the slots, pairs cross at 4-6 s (without the "
+        "APF they collide), and the law has no leader-acceleration term (a 0.48 m floor).")),
+    Task("PaperFormation2D", 0, "paper_2d", seed=1402, episodes=64, doc=(
+        "The paper's scenario in the plane (configs/paper_2d.yaml: x, y, psi; the helix's "
+        "circle). The same difficulties as PaperFormation3D.")),
+    Task("ChallengeCurrent", 0, "challenge_current", horizon=2000, seed=1403, episodes=64,
+         doc=("configs/challenge_current.yaml: a lawnmower leader (|g_l| = 1.64 m/s², which "
+              "the law ignores), tau_max = 4 m/s² (saturates at the turns) and a Gauss-Markov "
+              "current of std 1.0 m/s² that exceeds the SMDO gain K = 1.1 about 27 % of the "
+              "time. The task the shipped residual was trained for.")),
+    Task("ChallengeCurrentStrong", 0, "challenge_current", horizon=2000, seed=1404,
+         episodes=64, overrides={"disturbance": _gauss_markov(1.5)}, doc=(
+             "ChallengeCurrent with the current's std raised to 1.5 m/s²: beyond the SMDO "
+             "gain about half of the time, and current + g_l + the law exceed tau_max = 4 "
+             "often enough that some vehicles are swept off and never recover (the error "
+             "spread over episodes is as large as its mean).")),
+    Task("CurrentBeyondGain", 0, "paper_3d", seed=1405, episodes=64,
+         overrides={"disturbance": _gauss_markov(3.0)}, doc=(
+             "The paper's 3-D run with a per-vehicle Gauss-Markov current of std 3 m/s² "
+             "(correlation 10 s), nearly three times the SMDO's switching gain K = 1.1, and "
+             "no saturation (tau_max 60): the sliding mode loses its guarantee most of the "
+             "time. Separates the observers: the linear NDO has no gain to exceed.")),
+    Task("Saturation", 0, "paper_3d", seed=1406, episodes=64, overrides={"tau_max": 1.5},
+         doc=("The paper's 3-D run with tau_max = 1.5 m/s² per channel, a twentieth of the "
+              "law's 30 m/s² peak: the transient is saturated for seconds, vehicles cannot "
+              "brake in time and the bounded APF, clipped like everything else, no longer "
+              "prevents every contact.")),
+    Task("ManoeuvringLeader", 0, "paper_3d", seed=1407, episodes=64,
+         overrides={"leader": _LAWNMOWER}, doc=(
+             "The paper's 3-D run behind a lawnmower leader (1 m/s along x, +-6 m sweeps of "
+             "period 12 s: |g_l| = 1.64 m/s² all the time). The paper's law has no "
+             "leader-acceleration term and only 2 of 4 vehicles receive the leader, so every "
+             "vehicle lags its moving slot by about g_l / c1 and nothing settles into the "
+             "1 m band; an observer does not help (g_l is not a disturbance).")),
+    Task("Fleet16", 0, "formation_3d", seed=1408, episodes=32,
+         overrides={"n_vehicles": 16, "formation": {"offsets": "square", "scale": 1.5},
+                    "graph": {"adjacency": "random_geometric", "radius": 0.6, "seed": 0,
+                              "leader_access": "first"}}, doc=(
+             "16 UUVs in a 4x4 grid (1.5 m spacing) from random starts 8 m around their "
+             "slots, on a fixed random geometric graph (preset random_geometric, radius 0.6, "
+             "seed 0) where only vehicle 0 receives the leader: the leader's state must "
+             "travel several hops, so the fleet is still far from formation after 30 s, and "
+             "16 crossing vehicles make contacts frequent without collision avoidance.")),
+    Task("NonlinearBlueROV2", 0, "nonlinear_3d", seed=1409, episodes=32, doc=(
+        "configs/nonlinear_3d.yaml: the 5-DOF nonlinear BlueROV2 Heavy behind a feedback "
+        "linearization through a nominal model with +-20 % parameter error, an unknown "
+        "current acting through the relative velocity and thruster limits: what the observer "
+        "must cancel is everything the linearization gets wrong. Without an observer the "
+        "pitch leaves its +-1.2 rad envelope and the episode ends (error held).")),
+)
+
+for _task in BUILTIN:
+    register_task(_task)
