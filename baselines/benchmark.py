@@ -166,7 +166,8 @@ def to_markdown(doc: Mapping[str, Any], tasks: Sequence[Task], reading: str = ""
     results = doc["results"]
     names = list(results)
     lines = ["# Leaderboard", "", "Produced by", "", "```bash", doc["command"], "```", "",
-             READING[0], reading.strip("\n"), READING[1], "", "## Tasks", ""]
+             READING[0]] + ([reading.strip("\n")] if reading.strip() else []) + \
+        [READING[1], "", "## Tasks", ""]
     lines += _table(["task", "scenario", "episodes", "horizon [s]", "ranked by", "what makes "
                      "it hard"],
                     [[f"`{t.id}`", f"`{t.config}`" + (" + overrides" if t.overrides else ""),

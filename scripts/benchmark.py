@@ -24,54 +24,32 @@ Examples:
 from __future__ import annotations
 
 import argparse
-import importlib
 import shlex
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from baselines.benchmark import (
-    Builder,
-    NotApplicable,
-    leaderboard,
-    reading_of,
-    run_suite,
-    to_markdown,
-    variant_builder,
-)
-from baselines.controllers import variant_names
-from uuv_marl.config import Config
-from uuv_marl.errors import ConfigError, ScriptParser, int_option, script_main
+from agents.policy_spec import builder, policy_parser
+from baselines.benchmark import leaderboard, reading_of, run_suite, to_markdown
+from uuv_marl.errors import int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir, check_output_file, strict_json
-from uuv_marl.plugins import load_plugin
 from uuv_marl.tasks import Task, get_task, make_task, task_ids
-
-POLICY_HELP = (f"a variant from {variant_names()}, the path of a residual model .zip, or "
-               "module:callable (a factory (cfg) -> batched policy)")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    pre = argparse.ArgumentParser(add_help=False)  # plug-ins first: tasks, variants
-    pre.add_argument("--plugin", action="append", default=[])
-    for spec in pre.parse_known_args(argv)[0].plugin:
-        load_plugin(spec)
-    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--plugin", action="append", default=[], metavar="MODULE_OR_FILE",
-                   help="import a plug-in first (registers tasks, variants, kinds)")
-    p.add_argument("--policy", nargs="+", default=None, metavar="POLICY", help=POLICY_HELP)
+    p = policy_parser(__doc__, argv, many=True)
     p.add_argument("--tasks", nargs="+", default=None, metavar="TASK",
                    help="task ids (Name-vK or Name; default: every registered task)")
     p.add_argument("--out", type=Path, default=Path("results/benchmark"),
                    help="folder for leaderboard.json (and leaderboard.md)")
     p.add_argument("--markdown", type=Path, default=None,
                    help="write the markdown here instead of OUT/leaderboard.md")
-    p.add_argument("--model-config", type=Path, default=None,
-                   help="training YAML of a .zip policy (default: config.yaml next to it)")
     p.add_argument("--episodes", type=int_option(1, 10**6), default=None,
                    help="override every task's episode count (a quick, non-standard run)")
     p.add_argument("--horizon", type=int_option(1, 10**9), default=None,
-                   help="override every task's horizon in steps (a quick, non-standard run)")
+                   help="override every task's horizon in steps (a quick, non-standard run; "
+                        "the estimation error is then scored over at most the second half)")
     p.add_argument("--list", action="store_true", help="list the tasks and exit")
     args = p.parse_args(argv)
     if args.policy is None and not args.list:
@@ -79,67 +57,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
-def model_builder(path: Path, config: Path | None) -> Builder:
-    """The builder of a trained residual (agents.evaluate): runs a task whose learner spaces
-    equal the model's, NotApplicable otherwise."""
-    if not path.is_file():
-        raise ConfigError("--policy", str(path), "an existing SB3 .zip model file")
-    cfg_path = config or path.parent / "config.yaml"
-    if not cfg_path.is_file():
-        raise ConfigError("--model-config", str(cfg_path), "an existing training YAML "
-                          "(default: config.yaml next to the model)")
-    from agents.config import load_train_config
-    from agents.evaluate import check_spaces, learner_spaces, load_model, residual_policy
-
-    train_cfg = load_train_config(cfg_path)
-    model = load_model(path, train_cfg)
-
-    def build(cfg: Config) -> tuple[Config, Any]:
-        try:
-            check_spaces(model, *learner_spaces(train_cfg, cfg), f"model {path.name}")
-        except ConfigError as err:
-            raise NotApplicable(f"trained on {train_cfg.scenario().name}; {err}") from None
-        return cfg, residual_policy(train_cfg, model, cfg)
-
-    return build
-
-
-def factory_builder(spec: str) -> Builder:
-    """The builder of ``module:callable`` (called with the task's Config)."""
-    module_name, _, attr = spec.partition(":")
-    try:
-        factory = getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError) as err:
-        raise ConfigError("--policy", spec, f"an importable module:callable ({err})") from None
-    if not callable(factory):
-        raise ConfigError("--policy", spec, "module:callable naming a callable")
-
-    def build(cfg: Config) -> tuple[Config, Any]:
-        policy = factory(cfg)
-        for method in ("reset", "act"):
-            if not callable(getattr(policy, method, None)):
-                raise ConfigError("--policy", spec, f"a factory whose policy has {method}()")
-        return cfg, policy
-
-    return build
-
-
-def builder(spec: str, model_config: Path | None) -> Builder:
-    """A --policy value's builder (ConfigError naming --policy for a bad one)."""
-    if spec in variant_names():
-        return variant_builder(spec)
-    if spec.endswith(".zip"):
-        return model_builder(Path(spec), model_config)
-    if ":" in spec and all(part.isidentifier() for part in spec.split(":")[0].split(".")):
-        return factory_builder(spec)
-    raise ConfigError("--policy", spec, POLICY_HELP)
-
-
 def chosen_tasks(args: argparse.Namespace) -> list[Task]:
     tasks = [get_task(name) for name in (args.tasks or task_ids())]
-    changes = {k: v for k, v in (("episodes", args.episodes), ("horizon", args.horizon))
-               if v is not None}
-    return [make_task(t, **changes) for t in tasks] if changes else tasks
+    if args.episodes is None and args.horizon is None:
+        return tasks
+    out = []
+    for t in tasks:
+        changes: dict[str, Any] = {} if args.episodes is None else {"episodes": args.episodes}
+        if args.horizon is not None:
+            half = 0.5 * args.horizon * t.scenario().dt
+            changes.update(horizon=args.horizon, after=min(t.after, half))
+        out.append(make_task(t, **changes))
+    return out
 
 
 def run(argv: list[str] | None = None) -> int:

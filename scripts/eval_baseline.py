@@ -41,15 +41,11 @@ from uuv_marl.config import check_memory, load_config, to_dict
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir, csv_value, strict_json
 from uuv_marl.metrics import SAFETY_KEYS
-from uuv_marl.plugins import load_plugin
+from uuv_marl.plugins import load_plugins_of
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    # plug-ins first: they may register variants that --variants then accepts
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--plugin", action="append", default=[])
-    for spec in pre.parse_known_args(argv)[0].plugin:
-        load_plugin(spec)
+    load_plugins_of(argv)  # first: they may register variants that --variants then accepts
     p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--plugin", action="append", default=[], metavar="MODULE_OR_FILE",
                    help="import a plug-in first (a module name or a .py file that registers "

@@ -118,6 +118,16 @@ def register_offsets(name: str, fn: Callable[[int], Any]) -> str:
     return _preset("offsets", name, fn, formation.OFFSETS)
 
 
+def load_plugins_of(argv: list[str] | None) -> list[ModuleType]:
+    """Import every ``--plugin`` of a command line (``sys.argv[1:]`` when None) before the
+    rest is parsed, so that the kinds, variants and tasks they register are accepted."""
+    import argparse
+
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--plugin", action="append", default=[])
+    return [load_plugin(spec) for spec in pre.parse_known_args(argv)[0].plugin]
+
+
 def load_plugin(spec: str) -> ModuleType:
     """Import a plug-in module (which registers its kinds on import): a dotted module name
     (``my_pkg.my_observer``) or the path of a ``.py`` file, imported under its file name so

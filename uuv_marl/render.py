@@ -10,6 +10,8 @@ What a frame shows
 ------------------
 - each vehicle ``uuv_i`` as a coloured dot (one colour per vehicle) with its label and trail;
 - the leader as a black star with a dashed grey trail;
+- the communication links given to :meth:`Renderer.update` as grey lines between vehicles, and
+  a dotted line from each vehicle that receives the leader to the leader;
 - around each vehicle, the safety radius ``r_s`` (dashed circle) and the collision radius ``r_c``
   (solid circle). In 3-D both are drawn as circles in the horizontal (x-y) plane at the
   vehicle's depth rather than as wireframe spheres, which would cost far more to draw and clutter
@@ -42,7 +44,7 @@ from matplotlib.figure import Figure
 
 from uuv_marl.errors import ConfigError
 
-__all__ = ["Renderer", "display_available"]
+__all__ = ["Renderer", "display_available", "show_fleet"]
 
 _DPI = 100.0
 _CIRCLE_POINTS = 48
@@ -83,6 +85,24 @@ def _circle_xy(radius: float) -> np.ndarray:
     """``(K, 2)`` points of a closed circle of ``radius`` metres around the origin."""
     angles = np.linspace(0.0, 2.0 * np.pi, _CIRCLE_POINTS)
     return radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+
+
+def show_fleet(renderer: Renderer, fleet: Any, copy: int = 0) -> dict[str, Any]:
+    """Record copy ``copy`` of a :class:`uuv_marl.fleet.Fleet` in ``renderer`` (positions,
+    leader, the graph's links and the informed vehicles) and return the keyword arguments of
+    its frame (``time`` and ``in_collision``) for :meth:`Renderer.rgb_array` / ``human``."""
+    s, form = renderer.S, fleet.formation
+    renderer.update(fleet.p[copy, :, :s], fleet.leader_p[copy, :s], links=form.adjacency,
+                    informed=form.leader_access)
+    return {"time": float(fleet.t[copy]), "in_collision": fleet.contact[copy].any(axis=1)}
+
+
+def _segments(a: np.ndarray, b: np.ndarray, s: int) -> np.ndarray:
+    """Line segments a_k -> b_k (``(K, S)`` each) as one ``(3K + 1, S)`` polyline broken by
+    NaN rows (one NaN row when K = 0: nothing drawn)."""
+    out = np.full((3 * len(a) + 1, s), np.nan)
+    out[0:-1:3], out[1:-1:3] = a, b
+    return out
 
 
 class Renderer:
@@ -132,6 +152,8 @@ class Renderer:
         self._leader_trail: deque[np.ndarray] = deque(maxlen=self.trail_length)
         self._positions: np.ndarray | None = None
         self._leader: np.ndarray | None = None
+        self._links: np.ndarray | None = None  # (N, N) bool, upper triangle drawn
+        self._informed: np.ndarray | None = None  # (N,) bool
         self._fig: Figure | None = None
         self._canvas: FigureCanvasAgg | None = None
         self._ax: Any = None
@@ -149,12 +171,16 @@ class Renderer:
         self._positions = None
         self._leader = None
 
-    def update(self, positions: np.ndarray, leader: np.ndarray) -> None:
+    def update(self, positions: np.ndarray, leader: np.ndarray, links: np.ndarray | None = None,
+               informed: np.ndarray | None = None) -> None:
         """Record the current state and append it to the trails.
 
         Args:
             positions: ``(N, S)`` vehicle positions in metres, finite, ``N >= 1``.
             leader: ``(S,)`` leader position in metres, finite.
+            links: ``(N, N)`` the communication links up now (nonzero: linked; drawn for
+                i < j), or None (none drawn).
+            informed: ``(N,)`` the vehicles that receive the leader now (nonzero), or None.
 
         Raises:
             ValueError: a shape is wrong, a value is not finite, or ``N`` changed without
@@ -176,10 +202,20 @@ class Renderer:
             raise ConfigError("positions", f"shape {pos.shape}",
                               f"the same N as before ({self._positions.shape[0]}); "
                               "call reset() to change the number of vehicles")
+        n = pos.shape[0]
+        self._links = None if links is None else self._flags(links, (n, n), "links")
+        self._informed = None if informed is None else self._flags(informed, (n,), "informed")
         self._positions = pos
         self._leader = lead
         self._trail.append(pos)
         self._leader_trail.append(lead)
+
+    @staticmethod
+    def _flags(value: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
+        arr = np.asarray(value)
+        if arr.shape != shape or not np.all(np.isfinite(arr.astype(np.float64))):
+            raise ConfigError(name, f"shape {arr.shape}", f"shape {shape} of finite flags")
+        return arr != 0
 
     @property
     def trail(self) -> tuple[np.ndarray, np.ndarray]:
@@ -240,6 +276,8 @@ class Renderer:
             art["markers"].append(line(color=colour, marker="o", ms=7, ls="none",
                                        label=f"uuv_{i}" if n <= 10 else None))
             art["labels"].append(ax.text(*zeros, f"  uuv_{i}", fontsize=7, color=colour, **clip))
+        art["links"] = line(color="0.55", lw=0.8, alpha=0.8)
+        art["leader_links"] = line(color=_LEADER_COLOUR, lw=0.6, ls=":", alpha=0.5)
         art["leader_trail"] = line(color="0.4", lw=1.0, ls=":")
         art["leader"] = line(color=_LEADER_COLOUR, marker="*", ms=14, ls="none", label="leader")
         ax.legend(loc="upper left", fontsize=7, ncol=2 if n > 5 else 1, framealpha=0.6)
@@ -272,6 +310,17 @@ class Renderer:
         half_x, half_y = half * max(ratio, 1.0), half * max(1.0 / ratio, 1.0)
         ax.set_xlim(centre[0] - half_x, centre[0] + half_x)
         ax.set_ylim(centre[1] - half_y, centre[1] + half_y)
+
+    def _link_segments(self, pos: np.ndarray, lead: np.ndarray) -> np.ndarray:
+        """Each link i < j as a segment p_i -> p_j (:func:`_segments`)."""
+        links = np.zeros((len(pos),) * 2, bool) if self._links is None else self._links
+        i, j = np.nonzero(np.triu(links, 1))
+        return _segments(pos[i], pos[j], self.S)
+
+    def _leader_segments(self, pos: np.ndarray, lead: np.ndarray) -> np.ndarray:
+        """A segment from each informed vehicle to the leader."""
+        ends = pos[np.zeros(len(pos), bool) if self._informed is None else self._informed]
+        return _segments(ends, np.broadcast_to(lead, ends.shape), self.S)
 
     def _validate_collision(self, in_collision: np.ndarray | None, n: int) -> np.ndarray:
         """``(N,)`` bool collision flags (all False when ``None``)."""
@@ -340,6 +389,8 @@ class Renderer:
                 coll.set_facecolor((1.0, 0.0, 0.0, 0.35))
                 coll.set_edgecolor(_COLLISION_COLOUR if hit else colour)
                 coll.set_linewidth(2.5 if hit else 1.2)
+        self._set_line(art["links"], self._link_segments(pos, lead))
+        self._set_line(art["leader_links"], self._leader_segments(pos, lead))
         self._set_line(art["leader_trail"], leader_trail if len(leader_trail) else lead[None])
         self._set_line(art["leader"], lead[None])
         self._set_limits(pos, lead)

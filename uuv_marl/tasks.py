@@ -163,7 +163,13 @@ class Task:
 TASKS: dict[str, Task] = {}
 
 
-def _check_seeds(task: Task) -> None:
+def _check(task: Task) -> None:
+    """What needs the scenario: it loads, ``after`` lies inside the episode, the held-out
+    seeds are large."""
+    cfg = task.scenario()
+    seconds = task.horizon * cfg.dt
+    require(task.after < seconds, "task.after", task.after,
+            f"a time (s) before the end of the {seconds:g} s episode")
     low = min(task.seeds())
     require(low >= MIN_HELD_OUT_SEED, "task.seed", task.seed,
             f"a base seed whose held-out words are all >= {MIN_HELD_OUT_SEED} (this one "
@@ -182,8 +188,7 @@ def register_task(task: Task) -> Task:
             return old
         raise ValueError(f"task {task.id!r} is already registered with other settings; "
                          "bump its version")
-    task.scenario()
-    _check_seeds(task)
+    _check(task)
     TASKS[task.short_id] = task
     _register_ids(task)
     return task
@@ -232,7 +237,7 @@ def make_task(name: str | Task, **changes: Any) -> Task:
     for key in changes:
         require(key in known, "task field", key, f"one of {sorted(known)}")
     out = dataclasses.replace(task, **changes)
-    out.scenario()
+    _check(out)
     return out
 
 

@@ -106,6 +106,7 @@ class FormationParallelEnv(ParallelEnv):
         low, high = self.fleet.state_bounds()
         self.state_space = spaces.Box(low, high, dtype=np.float32)
         self._renderer: Any = None  # uuv_marl.render.Renderer, made on the first render
+        self._frame: dict[str, Any] = {}  # the last recorded state's time and contacts
         self._needs_reset = True
 
     # PettingZoo wants the same object back every call: the dicts above hold one Box each
@@ -190,13 +191,12 @@ class FormationParallelEnv(ParallelEnv):
     def _record_frame(self) -> None:
         if self.render_mode is None:
             return
-        if self._renderer is None:
-            from uuv_marl.render import Renderer  # matplotlib only when rendering
+        from uuv_marl.render import Renderer, show_fleet  # matplotlib only when rendering
 
+        if self._renderer is None:
             self._renderer = Renderer(self.cfg.dim, self.cfg.collision_radius,
                                       self.cfg.safety_radius)
-        s = self.cfg.n_spatial
-        self._renderer.update(self.fleet.p[0, :, :s], self.fleet.leader_p[0, :s])
+        self._frame = show_fleet(self._renderer, self.fleet)
 
     def render(self, *args: Any) -> np.ndarray | None:
         """rgb_array: an (H, W, 3) uint8 frame; human: a window, or a warning when headless.
@@ -213,11 +213,9 @@ class FormationParallelEnv(ParallelEnv):
             return None
         if self._renderer is None:
             raise RuntimeError("render() called before reset()")
-        collide = self.fleet.contact[0].any(axis=1)
-        time = float(self.fleet.t[0])
         if self.render_mode == "rgb_array":
-            return self._renderer.rgb_array(time=time, in_collision=collide)
-        self._renderer.human(time=time, in_collision=collide)
+            return self._renderer.rgb_array(**self._frame)
+        self._renderer.human(**self._frame)
         return None
 
     def close(self) -> None:

@@ -1,0 +1,101 @@
+"""A policy named on a command line: a baseline variant, a trained residual model .zip, or
+``module:callable`` (``scripts/benchmark.py`` and ``scripts/record.py`` ``--policy``).
+
+:func:`builder` turns the name into a :data:`baselines.benchmark.Builder`, ``build(cfg) ->
+(run_cfg, policy)`` for a task's scenario ``cfg``; a bad name is a ConfigError naming
+``--policy`` before anything runs. A residual model is loaded once (nothing unpickled:
+:func:`agents.evaluate.load_model`) and runs on a task only if its learner spaces equal the
+model's (:class:`baselines.benchmark.NotApplicable` otherwise). ``module:callable`` is a
+factory called with the task's Config that returns a batched policy (``reset(batch,
+seed=None, mask=None)``, ``act(obs (B, N, obs_dim)) -> (B, N, D)`` in [-1, 1]); importing the
+module runs its code (docs/SECURITY.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+from typing import Any
+
+from baselines.benchmark import Builder, NotApplicable, variant_builder
+from baselines.controllers import variant_names
+from uuv_marl.config import Config
+from uuv_marl.errors import ConfigError, ScriptParser
+from uuv_marl.plugins import load_plugins_of
+
+POLICY_HELP = (f"a variant from {variant_names()}, the path of a residual model .zip, or "
+               "module:callable (a factory (cfg) -> batched policy)")
+
+
+def policy_parser(description: str | None, argv: list[str] | None,
+                  many: bool = False) -> ScriptParser:
+    """The parser of a script that takes ``--policy`` (several with ``many``), with
+    ``--model-config`` and ``--plugin`` (imported now, before the rest is parsed, so that
+    the tasks and variants it registers are accepted)."""
+    load_plugins_of(argv)
+    p = ScriptParser(description=description, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE_OR_FILE",
+                   help="import a plug-in first (registers tasks, variants, kinds)")
+    p.add_argument("--policy", nargs="+" if many else None, default=None, metavar="POLICY",
+                   required=not many, help=POLICY_HELP)
+    p.add_argument("--model-config", type=Path, default=None,
+                   help="training YAML of a .zip policy (default: config.yaml next to it)")
+    return p
+
+
+def model_builder(path: Path, config: Path | None) -> Builder:
+    """The builder of a trained residual (agents.evaluate): runs a task whose learner spaces
+    equal the model's, NotApplicable otherwise."""
+    if not path.is_file():
+        raise ConfigError("--policy", str(path), "an existing SB3 .zip model file")
+    cfg_path = config or path.parent / "config.yaml"
+    if not cfg_path.is_file():
+        raise ConfigError("--model-config", str(cfg_path), "an existing training YAML "
+                          "(default: config.yaml next to the model)")
+    from agents.config import load_train_config  # torch and SB3 only for a model
+    from agents.evaluate import check_spaces, learner_spaces, load_model, residual_policy
+
+    train_cfg = load_train_config(cfg_path)
+    model = load_model(path, train_cfg)
+
+    def build(cfg: Config) -> tuple[Config, Any]:
+        try:
+            check_spaces(model, *learner_spaces(train_cfg, cfg), f"model {path.name}")
+        except ConfigError:
+            raise NotApplicable(f"its spaces differ from the model's, trained on "
+                                f"{train_cfg.scenario().name}") from None
+        return cfg, residual_policy(train_cfg, model, cfg)
+
+    return build
+
+
+def factory_builder(spec: str) -> Builder:
+    """The builder of ``module:callable`` (called with the task's Config)."""
+    module_name, _, attr = spec.partition(":")
+    try:
+        factory = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as err:
+        raise ConfigError("--policy", spec, f"an importable module:callable ({err})") from None
+    if not callable(factory):
+        raise ConfigError("--policy", spec, "module:callable naming a callable")
+
+    def build(cfg: Config) -> tuple[Config, Any]:
+        policy = factory(cfg)
+        for method in ("reset", "act"):
+            if not callable(getattr(policy, method, None)):
+                raise ConfigError("--policy", spec, f"a factory whose policy has {method}()")
+        return cfg, policy
+
+    return build
+
+
+def builder(spec: str, model_config: Path | None = None) -> Builder:
+    """A --policy value's builder (ConfigError naming --policy for a bad one)."""
+    if spec in variant_names():
+        return variant_builder(spec)
+    if spec.endswith(".zip"):
+        return model_builder(Path(spec), model_config)
+    if ":" in spec and all(part.isidentifier() for part in spec.split(":")[0].split(".")):
+        return factory_builder(spec)
+    raise ConfigError("--policy", spec, POLICY_HELP)
