@@ -157,3 +157,13 @@ def test_script_bad_input(argv: list[str], match: str, tmp_path: Path, capsys: A
     assert script().main(argv + ["--out", str(tmp_path / "r.gif")]) == 2
     assert capsys.readouterr().err.startswith(match)
     assert not (tmp_path / "r.gif").exists()
+
+
+def test_mp4_with_the_video_extra(tmp_path: Path) -> None:
+    iio = pytest.importorskip("imageio")
+    pytest.importorskip("imageio_ffmpeg")
+    cfg = load_config("paper_2d", max_cycles=20)
+    frames = record(cfg, FormationController(cfg), seed=1, every=2, width=96, height=64)
+    path = write_video(tmp_path / "run.mp4", frames)
+    reader = iio.get_reader(path)
+    assert reader.count_frames() == len(frames) and reader.get_meta_data()["fps"] == RENDER_FPS
