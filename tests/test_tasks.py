@@ -88,6 +88,7 @@ def test_make_task_is_a_validated_unregistered_copy() -> None:
     ("episodes", 0, "task.episodes"), ("horizon", 0, "task.horizon"),
     ("init_noise", float("nan"), "task.init_noise"), ("band", 0.0, "task.band"),
     ("rank", ("speed",), "task.rank"), ("doc", " ", "task.doc"),
+    ("overrides", {"max_cycles": 10}, "task.overrides"), ("seed", -1, "task.seed"),
 ])
 def test_bad_task_fields_are_named(field: str, value: object, match: str) -> None:
     kwargs = {"name": "Bad", "version": 0, "config": "paper_2d", "doc": "d", field: value}

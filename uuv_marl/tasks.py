@@ -130,8 +130,9 @@ class Task:
         require(self.band > 0, "task.band", self.band, "> 0 (m)")
         require(isinstance(self.doc, str) and self.doc.strip() != "", "task.doc", self.doc,
                 "a non-empty description of what makes the task hard")
-        require(isinstance(self.overrides, Mapping), "task.overrides", self.overrides,
-                "a mapping of config overrides")
+        require(isinstance(self.overrides, Mapping) and "max_cycles" not in self.overrides,
+                "task.overrides", self.overrides,
+                "a mapping of config overrides without max_cycles (the horizon sets it)")
         require(isinstance(self.rank, tuple) and len(self.rank) > 0
                 and all(m in METRICS for m in self.rank), "task.rank", self.rank,
                 f"a non-empty tuple of metrics from {sorted(METRICS)}")
