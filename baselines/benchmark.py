@@ -20,7 +20,8 @@ collision event), ``events_per_1000`` (collision events per 1,000 episodes),
 ``min_distance_p5`` (5th percentile over episodes of the smallest pair distance, m),
 ``control_effort`` (∫‖τ‖² dt, mean over vehicles and episodes, m²/s³), ``tv_rate``
 (chattering: total variation of τ per second, m/s³) and ``terminated`` (share of episodes
-that ended early).
+that ended early). Rows of a policy behind the safety filter also carry its figures
+(:data:`FILTER_KEYS`) in the JSON.
 """
 
 from __future__ import annotations
@@ -47,6 +48,9 @@ FORMATS: dict[str, str] = {
     "events_per_1000": "{:.1f}", "min_distance_p5": "{:.3f}", "control_effort": "{:.0f}",
     "tv_rate": "{:.1f}", "terminated": "{:.2f}",
 }
+#: the safety filter's per-episode figures (baselines.safety.figures), in the JSON rows of a
+#: policy that has them: share of vehicle-steps changed, mean ‖Δu‖, infeasible vehicle-steps
+FILTER_KEYS = ("filter_rate", "filter_delta", "infeasible_steps")
 #: the reading block of a markdown leaderboard, kept when the file is rewritten
 READING = ("<!-- reading -->", "<!-- /reading -->")
 
@@ -84,6 +88,9 @@ def row_of(scores: Mapping[str, np.ndarray]) -> Row:
     row["settled"] = float(np.isfinite(scores["settling_time"]).mean())
     safety = metrics.safety_summary(scores["collision_events"], scores["min_distance"])
     row.update({k: safety[k] for k in ("safety_rate", "events_per_1000", "min_distance_p5")})
+    for key in FILTER_KEYS:  # a policy behind the safety filter: what the filter did
+        if key in scores:
+            row[key] = float(np.mean(scores[key]))
     return row
 
 

@@ -81,9 +81,12 @@ def test_same_seeds_same_numbers_and_other_seeds_other_numbers() -> None:
 
 
 def test_filter_variant_runs_with_relative_velocities() -> None:
-    cfg, policy = variant_builder("smdo+cbf")(make_task("PaperFormation2D-v0", **TINY)
-                                               .scenario())
+    task = make_task("PaperFormation2D-v0", **TINY)
+    cfg, policy = variant_builder("smdo+cbf")(task.scenario())
     assert cfg.observation.relative_velocity and policy.variant == "smdo+cbf"
+    row = run_task(task, variant_builder("smdo+cbf"))
+    assert 0 <= row["filter_rate"] <= 1 and row["infeasible_steps"] >= 0
+    assert "filter_rate" not in run_task(task, variant_builder("smdo"))
 
 
 def test_ranked_follows_the_tasks_rank() -> None:

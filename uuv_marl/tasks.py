@@ -325,8 +325,11 @@ BUILTIN: tuple[Task, ...] = (
         "configs/nonlinear_3d.yaml: the 5-DOF nonlinear BlueROV2 Heavy behind a feedback "
         "linearization through a nominal model with +-20 % parameter error, an unknown "
         "current acting through the relative velocity and thruster limits: what the observer "
-        "must cancel is everything the linearization gets wrong. Without an observer the "
-        "pitch leaves its +-1.2 rad envelope and the episode ends (error held).")),
+        "must cancel is everything the linearization gets wrong. The unperturbed run "
+        "(eval_baseline.py --config nonlinear_3d) keeps the pitch inside its +-1.2 rad "
+        "envelope with an observer, but only just: the task's 1 m start noise and small "
+        "current push about half of the episodes out of it even with one (the episode ends, "
+        "its error held), every one without.")),
 )
 
 for _task in BUILTIN:
