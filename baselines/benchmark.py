@@ -26,6 +26,7 @@ that ended early). Rows of a policy behind the safety filter also carry its figu
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -33,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from baselines.controllers import FormationController, variant_names
-from baselines.evaluation import EvalSettings, check_series_memory, observing_for, score_policy
+from baselines.evaluation import check_series_memory, observing_for, score_policy
 from uuv_marl import metrics
 from uuv_marl.config import Config
 from uuv_marl.errors import require
@@ -71,12 +72,6 @@ def variant_builder(variant: str) -> Builder:
     return build
 
 
-def settings(task: Task) -> EvalSettings:
-    """The evaluation settings of a task (its held-out seeds, band and estimation window)."""
-    return EvalSettings(episodes=task.episodes, seed=task.seed, init_noise=task.init_noise,
-                        current_sigma=task.current_sigma, band=task.band, after=task.after)
-
-
 def row_of(scores: Mapping[str, np.ndarray]) -> Row:
     """The leaderboard metrics of one task's per-episode scores (see the module docstring)."""
     row: Row = {}
@@ -105,7 +100,7 @@ def run_task(task: Task, build: Builder) -> Row:
     except NotApplicable as why:
         return {"skipped": str(why)}
     check_series_memory(run_cfg, task.episodes, 1)
-    scores, _ = score_policy(run_cfg, policy, settings(task))
+    scores, _ = score_policy(run_cfg, policy, task.settings)
     return {**row_of(scores), "episodes": task.episodes,
             "wall_time": time.perf_counter() - start}
 
@@ -134,9 +129,8 @@ def leaderboard(tasks: Sequence[Task], results: Mapping[str, Mapping[str, Row]],
         "metrics": {k: {"header": h, "unit": u, "better": b} for k, (h, u, b) in METRICS.items()},
         "tasks": {t.short_id: {"id": t.id, "config": t.config, "overrides": dict(t.overrides),
                                "horizon": t.horizon, "seconds": t.horizon * t.scenario().dt,
-                               "episodes": t.episodes, "seed": t.seed,
-                               "init_noise": t.init_noise, "current_sigma": t.current_sigma,
-                               "band": t.band, "rank": list(t.rank), "doc": t.doc}
+                               **dataclasses.asdict(t.settings), "rank": list(t.rank),
+                               "doc": t.doc}
                   for t in tasks},
         "results": {p: dict(rows) for p, rows in results.items()},
     }

@@ -9,10 +9,8 @@ disturbance, seeded per copy. All scores come from :func:`uuv_marl.metrics.summa
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,7 +27,9 @@ from uuv_marl import metrics
 from uuv_marl.config import Config, load_config, memory_limit
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.streaming import Scorer
-from uuv_marl.tasks import held_out_seeds, randomize
+from uuv_marl.tasks import EvalSettings, held_out_seeds, randomize
+
+__all__ = ["EvalSettings", "evaluate", "evaluate_streamed", "score_policy", "scenario"]
 
 #: The variants the default evaluation runs, in table order.
 DEFAULT_VARIANTS: tuple[str, ...] = ("smdo_apf", "smdo", "ndo_apf", "sto_apf", "apf", "none")
@@ -60,34 +60,6 @@ SAFETY_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("events_per_1000", "events/1k", "", "{:.1f}"),
     ("min_distance_p5", "d_min p5", "m", "{:.3f}"),
 )
-
-
-@dataclass(frozen=True)
-class EvalSettings:
-    """What an evaluation scores and how (see the module docstring).
-
-    band: settling band on the fleet-mean formation error (m); after: start of the
-    estimation-error window (s), after the observers' transient.
-    """
-
-    episodes: int = 1
-    seed: int = 0
-    init_noise: float = 1.0
-    current_sigma: float = 0.1
-    band: float = 1.0
-    after: float = 5.0
-
-    def __post_init__(self) -> None:
-        require(self.episodes >= 1, "episodes", self.episodes, "an integer >= 1")
-        require(self.seed >= 0, "seed", self.seed, "an integer >= 0")
-        # finite first: a NaN fails every comparison below, inf would pass them
-        for name in ("init_noise", "current_sigma", "band", "after"):
-            value = getattr(self, name)
-            require(math.isfinite(value), name, value, "a finite number")
-        require(self.band > 0, "band", self.band, "> 0 (m)")
-        require(self.after >= 0, "after", self.after, ">= 0 (s)")
-        require(self.init_noise >= 0, "init_noise", self.init_noise, ">= 0 (m)")
-        require(self.current_sigma >= 0, "current_sigma", self.current_sigma, ">= 0 (m/s^2)")
 
 
 def scenario(cfg: Config, settings: EvalSettings) -> Config:

@@ -66,7 +66,7 @@ def chosen_tasks(args: argparse.Namespace) -> list[Task]:
         changes: dict[str, Any] = {} if args.episodes is None else {"episodes": args.episodes}
         if args.horizon is not None:
             half = 0.5 * args.horizon * t.scenario().dt
-            changes.update(horizon=args.horizon, after=min(t.after, half))
+            changes.update(horizon=args.horizon, after=min(t.settings.after, half))
         out.append(make_task(t, **changes))
     return out
 

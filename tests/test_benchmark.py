@@ -18,7 +18,6 @@ from baselines.benchmark import (
     ranked,
     reading_of,
     run_task,
-    settings,
     to_markdown,
     variant_builder,
 )
@@ -61,7 +60,7 @@ def test_row_is_the_evaluations_scores() -> None:
     task = make_task("PaperFormation2D-v0", **TINY)
     row = run_task(task, variant_builder("smdo_apf"))
     cfg, policy = variant_builder("smdo_apf")(task.scenario())
-    scores, _ = score_policy(cfg, policy, settings(task))
+    scores, _ = score_policy(cfg, policy, task.settings)
     assert row["mean_formation_error"] == scores["mean_formation_error"].mean()
     assert row["tv_rate"] == scores["tv_rate"].mean()
     assert row["settling_time"] == np.median(scores["settling_time"])
@@ -76,7 +75,7 @@ def test_same_seeds_same_numbers_and_other_seeds_other_numbers() -> None:
     a = run_task(task, variant_builder("ndo_apf"))
     b = run_task(task, variant_builder("ndo_apf"))
     assert strip_wall(a) == strip_wall(b)
-    c = run_task(make_task(task, seed=task.seed + 1), variant_builder("ndo_apf"))
+    c = run_task(make_task(task, seed=task.settings.seed + 1), variant_builder("ndo_apf"))
     assert c["mean_formation_error"] != a["mean_formation_error"]
 
 

@@ -10,7 +10,6 @@ import numpy as np
 import pettingzoo
 import pytest
 
-from baselines.benchmark import settings
 from baselines.evaluation import EvalSettings, episode_seeds, scenario
 from uuv_marl import tasks
 from uuv_marl.config import load_config, to_dict
@@ -38,9 +37,9 @@ def test_builtin_tasks_are_registered_with_their_scenarios() -> None:
         assert cfg.max_cycles == t.horizon
         assert len(t.doc) > 80  # says what makes it hard
         # the randomization: at least init_noise of start noise, the extra current last
-        assert cfg.initial.noise >= t.init_noise
+        assert cfg.initial.noise >= t.settings.init_noise
         last = to_dict(cfg)["disturbance"][-1]
-        assert last["kind"] == "gauss_markov" and last["sigma"] == t.current_sigma
+        assert last["kind"] == "gauss_markov" and last["sigma"] == t.settings.current_sigma
     assert get_task("Fleet16-v0").scenario().n_vehicles == 16
     assert get_task("NonlinearBlueROV2-v0").scenario().plant.kind == "nonlinear_5dof"
     assert np.all(np.asarray(get_task("Saturation-v0").scenario().tau_max) == 1.5)
@@ -57,7 +56,7 @@ def test_held_out_seeds_are_the_evaluations_and_disjoint_from_training() -> None
     for name in BUILTIN:
         t = get_task(name)
         seeds = t.seeds()
-        assert seeds == episode_seeds(settings(t)) == t.seeds()  # deterministic
+        assert seeds == episode_seeds(t.settings) == t.seeds()  # deterministic
         assert len(set(seeds)) == t.episodes
         # training copies are seeded with small integers (agents.config.EvalSection)
         assert min(seeds) >= MIN_HELD_OUT_SEED
@@ -79,21 +78,27 @@ def test_make_task_is_a_validated_unregistered_copy() -> None:
     assert TASKS["PaperFormation2D-v0"].episodes == 64  # the registered one unchanged
     with pytest.raises(ConfigError, match="task field: got 'epsiodes'"):
         make_task("PaperFormation2D", epsiodes=2)
-    with pytest.raises(ConfigError, match="task.after: got 5.0"):
+    with pytest.raises(ConfigError, match="^after: got 5.0"):
         make_task("PaperFormation2D", horizon=50)  # 0.5 s episode, estimation after 5 s
 
 
 @pytest.mark.parametrize("field, value, match", [
     ("name", "lowercase", "task.name"), ("version", -1, "task.version"),
-    ("episodes", 0, "task.episodes"), ("horizon", 0, "task.horizon"),
-    ("init_noise", float("nan"), "task.init_noise"), ("band", 0.0, "task.band"),
+    ("horizon", 0, "task.horizon"), ("settings", {"episodes": 2}, "task.settings"),
     ("rank", ("speed",), "task.rank"), ("doc", " ", "task.doc"),
-    ("overrides", {"max_cycles": 10}, "task.overrides"), ("seed", -1, "task.seed"),
+    ("overrides", {"max_cycles": 10}, "task.overrides"),
 ])
 def test_bad_task_fields_are_named(field: str, value: object, match: str) -> None:
     kwargs = {"name": "Bad", "version": 0, "config": "paper_2d", "doc": "d", field: value}
     with pytest.raises(ConfigError, match=f"^{match}: got"):
         Task(**kwargs)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("field, value", [("episodes", 0), ("seed", -1),
+                                          ("init_noise", float("nan")), ("band", 0.0)])
+def test_bad_settings_are_named(field: str, value: object) -> None:
+    with pytest.raises(ConfigError, match=f"^{field}: got"):
+        make_task("PaperFormation2D", **{field: value})
 
 
 def test_bad_override_is_refused_at_registration() -> None:
@@ -105,7 +110,8 @@ def test_bad_override_is_refused_at_registration() -> None:
 @pytest.fixture
 def user_task() -> Iterator[Task]:
     t = Task("UserRing8", 0, "formation_2d", doc="8 vehicles on a ring, a user's task",
-             overrides={"n_vehicles": 8}, horizon=200, episodes=4, seed=77, after=1.0)
+             overrides={"n_vehicles": 8}, horizon=200,
+             settings=EvalSettings(episodes=4, seed=77, after=1.0))
     yield t
     TASKS.pop(t.short_id, None)
     gymnasium.registry.pop(t.id, None)
@@ -120,7 +126,7 @@ def test_user_registration_and_version_guard(user_task: Task) -> None:
     env = gymnasium.make(user_task.id)
     assert env.unwrapped.cfg.n_vehicles == 8
     with pytest.raises(ValueError, match="bump its version"):
-        register_task(Task(**{**user_task.__dict__, "episodes": 5}))
+        register_task(make_task(user_task, episodes=5))
     with pytest.raises(TypeError):
         register_task("UserRing8")  # type: ignore[arg-type]
 

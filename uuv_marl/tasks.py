@@ -83,6 +83,37 @@ def randomize(cfg: Config, init_noise: float, current_sigma: float) -> Config:
 
 
 @dataclass(frozen=True)
+class EvalSettings:
+    """What an evaluation scores and how: ``episodes`` copies seeded with
+    :func:`held_out_seeds` of ``seed``, randomized (:func:`randomize`: ``init_noise`` m,
+    ``current_sigma`` m/s^2) when there are several (``baselines.evaluation.scenario``) and
+    always in a task.
+
+    band: settling band on the fleet-mean formation error (m); after: start of the
+    estimation-error window (s), after the observers' transient.
+    """
+
+    episodes: int = 1
+    seed: int = 0
+    init_noise: float = 1.0
+    current_sigma: float = 0.1
+    band: float = 1.0
+    after: float = 5.0
+
+    def __post_init__(self) -> None:
+        require(self.episodes >= 1, "episodes", self.episodes, "an integer >= 1")
+        require(self.seed >= 0, "seed", self.seed, "an integer >= 0")
+        # finite first: a NaN fails every comparison below, inf would pass them
+        for name in ("init_noise", "current_sigma", "band", "after"):
+            value = getattr(self, name)
+            require(math.isfinite(value), name, value, "a finite number")
+        require(self.band > 0, "band", self.band, "> 0 (m)")
+        require(self.after >= 0, "after", self.after, ">= 0 (s)")
+        require(self.init_noise >= 0, "init_noise", self.init_noise, ">= 0 (m)")
+        require(self.current_sigma >= 0, "current_sigma", self.current_sigma, ">= 0 (m/s^2)")
+
+
+@dataclass(frozen=True)
 class Task:
     """One benchmark task (see the module docstring).
 
@@ -93,12 +124,9 @@ class Task:
         doc: what the task is and what makes it hard.
         overrides: keyword overrides of ``config`` (:func:`uuv_marl.config.load_config`).
         horizon: episode length in steps (the config's ``max_cycles``).
-        episodes: held-out episodes scored, run as one batch.
-        seed: base seed of the held-out set (:func:`held_out_seeds`).
-        init_noise: initial-position noise, m (std).
-        current_sigma: extra Gauss-Markov current, m/s² (stationary std).
-        band: settling band on the fleet-mean formation error, m.
-        after: the observers' estimation error is scored after this time, s.
+        settings: the held-out episodes (``episodes``, run as one batch, seeded from
+            ``seed``), the randomization (``init_noise`` m, ``current_sigma`` m/s²), the
+            settling ``band`` (m) and the estimation window's start ``after`` (s).
         rank: (metric, ...) from :data:`METRICS`, compared in order (ties go to the next).
     """
 
@@ -108,26 +136,18 @@ class Task:
     doc: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
     horizon: int = 3000
-    episodes: int = 32
-    seed: int = 0
-    init_noise: float = 1.0
-    current_sigma: float = 0.1
-    band: float = 1.0
-    after: float = 5.0
+    settings: EvalSettings = EvalSettings(episodes=32)
     rank: tuple[str, ...] = ("safety_rate", "mean_formation_error")
 
     def __post_init__(self) -> None:
         require(isinstance(self.name, str) and _NAME.fullmatch(self.name) is not None,
                 "task.name", self.name, "a CamelCase identifier ([A-Z][A-Za-z0-9]*)")
-        for key, low in (("version", 0), ("horizon", 1), ("episodes", 1), ("seed", 0)):
+        for key, low in (("version", 0), ("horizon", 1)):
             value = getattr(self, key)
             require(isinstance(value, int) and not isinstance(value, bool) and value >= low,
                     f"task.{key}", value, f"an integer >= {low}")
-        for key in ("init_noise", "current_sigma", "band", "after"):
-            value = getattr(self, key)
-            require(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
-                    f"task.{key}", value, "a finite number >= 0")
-        require(self.band > 0, "task.band", self.band, "> 0 (m)")
+        require(isinstance(self.settings, EvalSettings), "task.settings", self.settings,
+                "an EvalSettings")
         require(isinstance(self.doc, str) and self.doc.strip() != "", "task.doc", self.doc,
                 "a non-empty description of what makes the task hard")
         require(isinstance(self.overrides, Mapping) and "max_cycles" not in self.overrides,
@@ -136,6 +156,11 @@ class Task:
         require(isinstance(self.rank, tuple) and len(self.rank) > 0
                 and all(m in METRICS for m in self.rank), "task.rank", self.rank,
                 f"a non-empty tuple of metrics from {sorted(METRICS)}")
+
+    @property
+    def episodes(self) -> int:
+        """The held-out episodes scored (``settings.episodes``)."""
+        return self.settings.episodes
 
     @property
     def id(self) -> str:
@@ -151,13 +176,13 @@ class Task:
         """The validated config every episode runs (randomization included); ``overrides``
         on top of the task's."""
         base = load_config(self.config, **{**dict(self.overrides), "max_cycles": self.horizon})
-        cfg = randomize(base, self.init_noise, self.current_sigma)
+        cfg = randomize(base, self.settings.init_noise, self.settings.current_sigma)
         return load_config(cfg, **overrides) if overrides else cfg
 
     def seeds(self) -> list[int]:
         """The held-out per-episode seeds (episode ``i`` is a single run seeded with
         ``[seeds()[i]]``: ``env.reset(seed=seeds()[i])`` replays it)."""
-        return held_out_seeds(self.seed, self.episodes)
+        return held_out_seeds(self.settings.seed, self.settings.episodes)
 
 
 #: the registry: short id (``Name-vK``) -> Task
@@ -169,10 +194,11 @@ def _check(task: Task) -> None:
     seeds are large."""
     cfg = task.scenario()
     seconds = task.horizon * cfg.dt
-    require(task.after < seconds, "task.after", task.after,
-            f"a time (s) before the end of the {seconds:g} s episode")
+    after = task.settings.after
+    require(after < seconds, "after", after, f"a time (s) before the end of the {seconds:g} s "
+            "episode")
     low = min(task.seeds())
-    require(low >= MIN_HELD_OUT_SEED, "task.seed", task.seed,
+    require(low >= MIN_HELD_OUT_SEED, "seed", task.settings.seed,
             f"a base seed whose held-out words are all >= {MIN_HELD_OUT_SEED} (this one "
             f"gives {low}, a seed training copies may use)")
 
@@ -231,13 +257,19 @@ def get_task(name: str) -> Task:
 
 
 def make_task(name: str | Task, **changes: Any) -> Task:
-    """A copy of a task with ``changes`` (e.g. ``episodes=2, horizon=50`` for a quick run),
-    validated, not registered; ConfigError naming an unknown field."""
+    """A copy of a task with ``changes`` of its fields or of its settings' (e.g.
+    ``episodes=2, horizon=50, after=0.1`` for a quick run), validated, not registered;
+    ConfigError naming an unknown field."""
     task = name if isinstance(name, Task) else get_task(name)
-    known = {f.name for f in dataclasses.fields(Task)}
+    own = {f.name for f in dataclasses.fields(Task)}
+    evaluation = {f.name for f in dataclasses.fields(EvalSettings)}
     for key in changes:
-        require(key in known, "task field", key, f"one of {sorted(known)}")
-    out = dataclasses.replace(task, **changes)
+        require(key in own | evaluation, "task field", key, f"one of {sorted(own | evaluation)}")
+    mine = {k: v for k, v in changes.items() if k in own}
+    theirs = {k: v for k, v in changes.items() if k in evaluation}
+    if theirs:
+        mine["settings"] = dataclasses.replace(mine.get("settings", task.settings), **theirs)
+    out = dataclasses.replace(task, **mine)
     _check(out)
     return out
 
@@ -275,44 +307,46 @@ _LAWNMOWER = {"kind": "lawnmower", "start": [0.0, 0.0, 0.0], "speed": 1.0, "ampl
               "period": 12.0}
 
 BUILTIN: tuple[Task, ...] = (
-    Task("PaperFormation3D", 0, "paper_3d", seed=1401, episodes=64, doc=(
+    Task("PaperFormation3D", 0, "paper_3d", settings=EvalSettings(episodes=64, seed=1401), doc=(
         "The paper's 3-D run (configs/paper_3d.yaml: 4 UUVs, the helix leader, the paper's "
         "graph with 2 informed vehicles, the paper's disturbance), randomized. Hard only in "
         "the transient: the start is 10 m from the slots, pairs cross at 4-6 s (without the "
         "APF they collide), and the law has no leader-acceleration term (a 0.48 m floor).")),
-    Task("PaperFormation2D", 0, "paper_2d", seed=1402, episodes=64, doc=(
+    Task("PaperFormation2D", 0, "paper_2d", settings=EvalSettings(episodes=64, seed=1402), doc=(
         "The paper's scenario in the plane (configs/paper_2d.yaml: x, y, psi; the helix's "
         "circle). The same difficulties as PaperFormation3D.")),
-    Task("ChallengeCurrent", 0, "challenge_current", horizon=2000, seed=1403, episodes=64,
-         doc=("configs/challenge_current.yaml: a lawnmower leader (|g_l| = 1.64 m/s², which "
+    Task("ChallengeCurrent", 0, "challenge_current", horizon=2000,
+         settings=EvalSettings(episodes=64, seed=1403), doc=(
+              "configs/challenge_current.yaml: a lawnmower leader (|g_l| = 1.64 m/s², which "
               "the law ignores), tau_max = 4 m/s² (saturates at the turns) and a Gauss-Markov "
               "current of std 1.0 m/s² that exceeds the SMDO gain K = 1.1 about 27 % of the "
               "time. The task the shipped residual was trained for.")),
-    Task("ChallengeCurrentStrong", 0, "challenge_current", horizon=2000, seed=1404,
-         episodes=64, overrides={"disturbance": _gauss_markov(1.5)}, doc=(
+    Task("ChallengeCurrentStrong", 0, "challenge_current", horizon=2000, settings=EvalSettings(
+             episodes=64, seed=1404), overrides={"disturbance": _gauss_markov(1.5)}, doc=(
              "ChallengeCurrent with the current's std raised to 1.5 m/s²: beyond the SMDO "
              "gain about half of the time, and current + g_l + the law exceed tau_max = 4 "
              "often enough that some vehicles are swept off and never recover (the error "
              "spread over episodes is as large as its mean).")),
-    Task("CurrentBeyondGain", 0, "paper_3d", seed=1405, episodes=64,
+    Task("CurrentBeyondGain", 0, "paper_3d", settings=EvalSettings(episodes=64, seed=1405),
          overrides={"disturbance": _gauss_markov(3.0)}, doc=(
              "The paper's 3-D run with a per-vehicle Gauss-Markov current of std 3 m/s² "
              "(correlation 10 s), nearly three times the SMDO's switching gain K = 1.1, and "
              "no saturation (tau_max 60): the sliding mode loses its guarantee most of the "
              "time. Separates the observers: the linear NDO has no gain to exceed.")),
-    Task("Saturation", 0, "paper_3d", seed=1406, episodes=64, overrides={"tau_max": 1.5},
-         doc=("The paper's 3-D run with tau_max = 1.5 m/s² per channel, a twentieth of the "
+    Task("Saturation", 0, "paper_3d", settings=EvalSettings(episodes=64, seed=1406),
+         overrides={"tau_max": 1.5}, doc=(
+              "The paper's 3-D run with tau_max = 1.5 m/s² per channel, a twentieth of the "
               "law's 30 m/s² peak: the transient is saturated for seconds, vehicles cannot "
               "brake in time and the bounded APF, clipped like everything else, no longer "
               "prevents every contact.")),
-    Task("ManoeuvringLeader", 0, "paper_3d", seed=1407, episodes=64,
+    Task("ManoeuvringLeader", 0, "paper_3d", settings=EvalSettings(episodes=64, seed=1407),
          overrides={"leader": _LAWNMOWER}, doc=(
              "The paper's 3-D run behind a lawnmower leader (1 m/s along x, +-6 m sweeps of "
              "period 12 s: |g_l| = 1.64 m/s² all the time). The paper's law has no "
              "leader-acceleration term and only 2 of 4 vehicles receive the leader, so every "
              "vehicle lags its moving slot by about g_l / c1 and nothing settles into the "
              "1 m band; an observer does not help (g_l is not a disturbance).")),
-    Task("Fleet16", 0, "formation_3d", seed=1408, episodes=32,
+    Task("Fleet16", 0, "formation_3d", settings=EvalSettings(episodes=32, seed=1408),
          overrides={"n_vehicles": 16, "formation": {"offsets": "square", "scale": 1.5},
                     "graph": {"adjacency": "random_geometric", "radius": 0.6, "seed": 0,
                               "leader_access": "first"}}, doc=(
@@ -321,15 +355,16 @@ BUILTIN: tuple[Task, ...] = (
              "seed 0) where only vehicle 0 receives the leader: the leader's state must "
              "travel several hops, so the fleet is still far from formation after 30 s, and "
              "16 crossing vehicles make contacts frequent without collision avoidance.")),
-    Task("NonlinearBlueROV2", 0, "nonlinear_3d", seed=1409, episodes=32, doc=(
-        "configs/nonlinear_3d.yaml: the 5-DOF nonlinear BlueROV2 Heavy behind a feedback "
-        "linearization through a nominal model with +-20 % parameter error, an unknown "
-        "current acting through the relative velocity and thruster limits: what the observer "
-        "must cancel is everything the linearization gets wrong. The unperturbed run "
-        "(eval_baseline.py --config nonlinear_3d) keeps the pitch inside its +-1.2 rad "
-        "envelope with an observer, but only just: the task's 1 m start noise and small "
-        "current push about half of the episodes out of it even with one (the episode ends, "
-        "its error held), every one without.")),
+    Task("NonlinearBlueROV2", 0, "nonlinear_3d", settings=EvalSettings(episodes=32, seed=1409),
+         doc=(
+             "configs/nonlinear_3d.yaml: the 5-DOF nonlinear BlueROV2 Heavy behind a feedback "
+             "linearization through a nominal model with +-20 % parameter error, an unknown "
+             "current acting through the relative velocity and thruster limits: what the observer "
+             "must cancel is everything the linearization gets wrong. The unperturbed run "
+             "(eval_baseline.py --config nonlinear_3d) keeps the pitch inside its +-1.2 rad "
+             "envelope with an observer, but only just: the task's 1 m start noise and small "
+             "current push about half of the episodes out of it even with one (the episode ends, "
+             "its error held), every one without.")),
 )
 
 for _task in BUILTIN:
