@@ -9,10 +9,8 @@ disturbance, seeded per copy. All scores come from :func:`uuv_marl.metrics.summa
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -26,9 +24,12 @@ from baselines.controllers import (
 )
 from baselines.rollout import rollout
 from uuv_marl import metrics
-from uuv_marl.config import Config, load_config, memory_limit, to_dict
+from uuv_marl.config import Config, load_config, memory_limit
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.streaming import Scorer
+from uuv_marl.tasks import EvalSettings, held_out_seeds, randomize
+
+__all__ = ["EvalSettings", "evaluate", "evaluate_streamed", "score_policy", "scenario"]
 
 #: The variants the default evaluation runs, in table order.
 DEFAULT_VARIANTS: tuple[str, ...] = ("smdo_apf", "smdo", "ndo_apf", "sto_apf", "apf", "none")
@@ -61,59 +62,29 @@ SAFETY_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
 )
 
 
-@dataclass(frozen=True)
-class EvalSettings:
-    """What an evaluation scores and how (see the module docstring).
-
-    band: settling band on the fleet-mean formation error (m); after: start of the
-    estimation-error window (s), after the observers' transient.
-    """
-
-    episodes: int = 1
-    seed: int = 0
-    init_noise: float = 1.0
-    current_sigma: float = 0.1
-    band: float = 1.0
-    after: float = 5.0
-
-    def __post_init__(self) -> None:
-        require(self.episodes >= 1, "episodes", self.episodes, "an integer >= 1")
-        require(self.seed >= 0, "seed", self.seed, "an integer >= 0")
-        # finite first: a NaN fails every comparison below, inf would pass them
-        for name in ("init_noise", "current_sigma", "band", "after"):
-            value = getattr(self, name)
-            require(math.isfinite(value), name, value, "a finite number")
-        require(self.band > 0, "band", self.band, "> 0 (m)")
-        require(self.after >= 0, "after", self.after, ">= 0 (s)")
-        require(self.init_noise >= 0, "init_noise", self.init_noise, ">= 0 (m)")
-        require(self.current_sigma >= 0, "current_sigma", self.current_sigma, ">= 0 (m/s^2)")
-
-
 def scenario(cfg: Config, settings: EvalSettings) -> Config:
-    """The config to run: ``cfg`` itself for one episode, randomized for several."""
+    """The config to run: ``cfg`` itself for one episode, randomized for several
+    (:func:`uuv_marl.tasks.randomize`)."""
     if settings.episodes == 1:
         return cfg
-    data = to_dict(cfg)
-    terms = list(data["disturbance"])
-    if settings.current_sigma > 0:
-        terms.append({"kind": "gauss_markov", "sigma": settings.current_sigma, "tau_c": 10.0,
-                      "per_vehicle": True})
-    initial = dict(data["initial"], noise=max(cfg.initial.noise, settings.init_noise))
-    return load_config(data, disturbance=terms, initial=initial)
+    return randomize(cfg, settings.init_noise, settings.current_sigma)
 
 
 def run_config(cfg: Config, variants: Sequence[str], settings: EvalSettings) -> Config:
-    """The scenario an evaluation of ``variants`` runs (:func:`scenario`), with
-    ``observation.relative_velocity`` on when a variant uses the safety filter (an
-    observation-only change: the other variants read the same fields and act the same);
-    ConfigError naming ``variants`` for an unknown one."""
+    """The scenario an evaluation of ``variants`` runs (:func:`scenario`, then
+    :func:`observing_for`)."""
+    return observing_for(scenario(cfg, settings), variants)
+
+
+def observing_for(cfg: Config, variants: Sequence[str]) -> Config:
+    """``cfg`` with ``observation.relative_velocity`` on when a variant uses the safety
+    filter (an observation-only change: the other variants read the same fields and act the
+    same); ConfigError naming ``variants`` for an unknown one."""
     for v in variants:
         require(v in variant_names(), "variants", v, f"names from {variant_names()}")
-    run_cfg = scenario(cfg, settings)
-    if not any(v.endswith(FILTER_SUFFIX) for v in variants) or \
-            run_cfg.observation.relative_velocity:
-        return run_cfg
-    return load_config(run_cfg, observation={"relative_velocity": True})
+    if not any(v.endswith(FILTER_SUFFIX) for v in variants) or cfg.observation.relative_velocity:
+        return cfg
+    return load_config(cfg, observation={"relative_velocity": True})
 
 
 def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSettings,
@@ -158,9 +129,9 @@ def score_policy(cfg: Config, policy: Any, settings: EvalSettings,
 
 
 def episode_seeds(settings: EvalSettings) -> list[int]:
-    """The per-copy seeds of an evaluation: the same for every policy compared."""
-    state = np.random.SeedSequence(settings.seed).generate_state(settings.episodes)
-    return [int(s) for s in state]
+    """The per-copy seeds of an evaluation: the same for every policy compared
+    (:func:`uuv_marl.tasks.held_out_seeds`)."""
+    return held_out_seeds(settings.seed, settings.episodes)
 
 
 #: the recorded series per copy and step: p, e_p, e_v, tau, omega, omega_hat (N, D) and

@@ -1,0 +1,118 @@
+#!/usr/bin/env python
+"""Score policies on the benchmark suite (uuv_marl.tasks) and write a leaderboard.
+
+Every task (or those given with --tasks) runs as one batch of its held-out episodes; one row
+per task with mean formation error, settling time, safety rate, collision events per 1,000
+episodes, min separation p5, control effort and chattering (baselines/benchmark.py). Writes
+DIR/leaderboard.json and the markdown (DIR/leaderboard.md, or --markdown FILE: a reading
+between the <!-- reading --> markers of an existing FILE is kept), atomically, and prints the
+markdown.
+
+A --policy is a baseline variant (smdo_apf, ndo_apf+cbf, ...), the path of a trained
+residual model .zip (with its training config.yaml next to it, or --model-config), or
+module:callable, a factory called with the task's Config that returns a batched policy
+(reset(batch, seed=None, mask=None), act(obs (B, N, obs_dim)) -> (B, N, D) in [-1, 1]).
+
+Examples:
+    python scripts/benchmark.py --policy smdo_apf
+    python scripts/benchmark.py --policy ndo_apf models/residual_ppo_challenge/model.zip \\
+        --tasks ChallengeCurrent-v0 PaperFormation2D-v0
+    python scripts/benchmark.py --policy my_pkg.policies:make --plugin my_pkg.tasks
+    python scripts/benchmark.py --list
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from agents.policy_spec import builder, policy_parser
+from baselines.benchmark import leaderboard, reading_of, run_suite, to_markdown
+from uuv_marl.errors import int_option, script_main
+from uuv_marl.io import atomic_write_text, check_output_dir, check_output_file, strict_json
+from uuv_marl.tasks import Task, get_task, make_task, task_ids
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = policy_parser(__doc__, argv, many=True)
+    p.add_argument("--tasks", nargs="+", default=None, metavar="TASK",
+                   help="task ids (Name-vK or Name; default: every registered task)")
+    p.add_argument("--out", type=Path, default=Path("results/benchmark"),
+                   help="folder for leaderboard.json (and leaderboard.md)")
+    p.add_argument("--markdown", type=Path, default=None,
+                   help="write the markdown here instead of OUT/leaderboard.md")
+    p.add_argument("--episodes", type=int_option(1, 10**6), default=None,
+                   help="override every task's episode count (a quick, non-standard run)")
+    p.add_argument("--horizon", type=int_option(1, 10**9), default=None,
+                   help="override every task's horizon in steps (a quick, non-standard run; "
+                        "the estimation error is then scored over at most the second half)")
+    p.add_argument("--list", action="store_true", help="list the tasks and exit")
+    args = p.parse_args(argv)
+    if args.policy is None and not args.list:
+        p.error("the following arguments are required: --policy")
+    return args
+
+
+def chosen_tasks(args: argparse.Namespace) -> list[Task]:
+    tasks = [get_task(name) for name in (args.tasks or task_ids())]
+    if args.episodes is None and args.horizon is None:
+        return tasks
+    out = []
+    for t in tasks:
+        changes: dict[str, Any] = {} if args.episodes is None else {"episodes": args.episodes}
+        if args.horizon is not None:
+            half = 0.5 * args.horizon * t.scenario().dt
+            changes.update(horizon=args.horizon, after=min(t.settings.after, half))
+        out.append(make_task(t, **changes))
+    return out
+
+
+def run(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    tasks = chosen_tasks(args)
+    if args.list:
+        for t in tasks:
+            print(f"{t.id}  ({t.config}, {t.episodes} episodes x {t.horizon} steps)\n"
+                  f"    {t.doc}")
+        return 0
+    out = check_output_dir(args.out, "--out")
+    md_path = check_output_file(args.markdown or out / "leaderboard.md", "--markdown")
+    policies = {spec: builder(spec, args.model_config) for spec in args.policy}
+    command = "python scripts/benchmark.py " + " ".join(
+        shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    start = time.perf_counter()
+
+    def report(name: str, task: Task, row: dict) -> None:
+        if "skipped" in row:
+            print(f"{name:24s} {task.short_id:28s} skipped: {row['skipped']}", flush=True)
+            return
+        print(f"{name:24s} {task.short_id:28s} e_p {row['mean_formation_error']:.3f} m  "
+              f"safe {row['safety_rate']:.3f}  {row['wall_time']:.1f} s", flush=True)
+
+    results = run_suite(tasks, policies, report)
+    wall = time.perf_counter() - start
+    doc = leaderboard(tasks, results, command)
+    doc["wall_time"] = wall
+    reading = reading_of(md_path.read_text(encoding="utf-8")) if md_path.is_file() else ""
+    markdown = to_markdown(doc, tasks, reading)
+    out.mkdir(parents=True, exist_ok=True)
+    md_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "leaderboard.json", strict_json(doc, indent=1))
+    atomic_write_text(md_path, markdown)
+    print(markdown)
+    print(f"wall time {wall:.1f} s for {len(policies)} policies x {len(tasks)} tasks; wrote "
+          f"{out / 'leaderboard.json'} and {md_path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Bad input: one line ``error: ...`` and exit status 2 (see uuv_marl.errors)."""
+    return script_main(run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
