@@ -25,9 +25,7 @@ latest version); ``make_task(name, episodes=2, horizon=50)`` is a reduced copy, 
 registered; ``task_ids()`` lists them.
 
 Pending, once the scenario feature exists in the core (each is then one more registry entry:
-a config override and a docstring): 30 % Bernoulli message loss, bursty (Gilbert-Elliott)
-loss, 0.5 s message delay, noisy navigation (USBL / DVL noise and bias), an obstacle field,
-a 16-vehicle fleet on a range-limited (time-varying) graph, heterogeneous fleets.
+a config override and a docstring): an obstacle field, heterogeneous fleets.
 """
 
 from __future__ import annotations
@@ -365,6 +363,43 @@ BUILTIN: tuple[Task, ...] = (
              "envelope with an observer, but only just: the task's 1 m start noise and small "
              "current push about half of the episodes out of it even with one (the episode ends, "
              "its error held), every one without.")),
+    Task("MessageLoss30", 0, "comm_loss30", settings=EvalSettings(episodes=64, seed=1410),
+         doc=(
+             "configs/comm_loss30.yaml: the paper's 3-D run where every neighbour message and "
+             "the leader's broadcast is lost with probability 0.3 (independent, Bernoulli); "
+             "receivers act on the newest message they got (zero-order hold). At dt = 0.01 s a "
+             "held message is on average dt p / (1 - p) = 4.3 ms old, so this is the mild "
+             "case: it measures how gracefully a policy uses stale neighbour states.")),
+    Task("BurstyLoss", 0, "comm_bursty", settings=EvalSettings(episodes=64, seed=1411), doc=(
+        "configs/comm_bursty.yaml: Gilbert-Elliott loss on every link (good -> bad 0.05, "
+        "bad -> good 0.2 per step, everything lost in the bad state): 20 % stationary loss in "
+        "bursts of 5 steps on average, the acoustic channel's fading. Longer holds than "
+        "MessageLoss30 at a lower loss rate.")),
+    Task("MessageDelay", 0, "comm_delay", settings=EvalSettings(episodes=64, seed=1412), doc=(
+        "configs/comm_delay.yaml: every neighbour message and the leader's broadcast arrives "
+        "0.5 s (50 steps) late. The paper's law compares its own present state with "
+        "neighbours' and the leader's states of 0.5 s ago while the fleet moves at about "
+        "2 m/s, and has no delay compensation: it never settles (final error about 11x the "
+        "undelayed run's).")),
+    Task("NoisyNavigation", 0, "noisy_nav", settings=EvalSettings(episodes=64, seed=1413),
+         doc=(
+             "configs/noisy_nav.yaml: every vehicle measures its own position with a USBL-like "
+             "fix (0.1 m noise, 0.05 m bias per episode, a fix every 10 steps held in between), "
+             "its velocity with a DVL-like sensor (0.02 m/s noise, 0.01 m/s bias) and the others "
+             "with noisy relative sensing; controllers and observers consume the measurements, "
+             "the scores use the truth. The velocity noise enters every disturbance estimate.")),
+    Task("Fleet16RangeLimited", 0, "formation_3d", settings=EvalSettings(episodes=32, seed=1414),
+         overrides={"n_vehicles": 16, "formation": {"offsets": "square", "scale": 1.5},
+                    "graph": {"adjacency": "complete", "leader_access": "first"},
+                    "communication": {"neighbours": {"range": 4.0,
+                                                     "loss": {"kind": "bernoulli",
+                                                              "rate": 0.3}}}}, doc=(
+             "Fleet16's 4x4 grid (1.5 m spacing), but a link exists only while two vehicles "
+             "are within 4 m of each other (a time-varying graph; infos report lambda2) and "
+             "each neighbour message is lost with probability 0.3; only vehicle 0 receives "
+             "the leader. From random starts 8 m around the slots the graph starts "
+             "fragmented: the leader's state reaches only the vehicles connected to vehicle "
+             "0, and a fragment that never meets them has nothing to follow.")),
 )
 
 for _task in BUILTIN:
