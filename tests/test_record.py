@@ -102,6 +102,36 @@ def test_links_and_the_leaders_lines_are_drawn() -> None:
     r.close()
 
 
+def test_dropped_links_are_the_messages_that_did_not_arrive() -> None:
+    from uuv_marl.render import show_fleet
+
+    cfg = load_config("comm_loss30")
+    fleet = Fleet(cfg, 2)
+    fleet.reset(seed=3)
+    ctrl = FormationController(cfg)
+    ctrl.reset(2)
+    r = Renderer(3, cfg.collision_radius, cfg.safety_radius, 160, 120, trail_length=0)
+    adjacency = fleet.formation.adjacency != 0
+    seen_drop = False
+    for _ in range(5):
+        fleet.step(ctrl.act(fleet.observe(np.float64)))
+        show_fleet(r, fleet, copy=1)
+        nb, _ = fleet.sim.comm.split(fleet.sim_state.comm)
+        fresh = np.asarray(nb.fresh)[..., 1]
+        np.testing.assert_array_equal(r._dropped, adjacency & ~fresh)
+        np.testing.assert_array_equal(r._links, adjacency & fresh)
+        seen_drop |= bool(r._dropped.any())
+    assert seen_drop  # 30 % loss on 8 directed links drops some within 5 steps
+    lost = r.rgb_array()
+    r.update(fleet.p[1, :, :3], fleet.leader_p[1, :3], links=adjacency)
+    assert not np.array_equal(lost, r.rgb_array())  # the dashed red links are drawn
+    r.close()
+    fleet = Fleet(load_config("paper_3d"), 1)  # no communication model: nothing dropped
+    fleet.reset(seed=0)
+    show_fleet(r, fleet)
+    assert r._dropped is None
+
+
 def test_env_frames_show_the_graph() -> None:
     from uuv_marl.envs.formation_v0 import parallel_env
 

@@ -92,8 +92,14 @@ def show_fleet(renderer: Renderer, fleet: Any, copy: int = 0) -> dict[str, Any]:
     leader, the graph's links and the informed vehicles) and return the keyword arguments of
     its frame (``time`` and ``in_collision``) for :meth:`Renderer.rgb_array` / ``human``."""
     s, form = renderer.S, fleet.formation
-    renderer.update(fleet.p[copy, :, :s], fleet.leader_p[copy, :s], links=form.adjacency,
-                    informed=form.leader_access)
+    links, dropped = form.adjacency != 0, None
+    comm = fleet.sim.comm
+    if comm is not None:  # a configured link whose message did not arrive this step: dropped
+        nb, _ = comm.split(fleet.sim_state.comm)
+        fresh = np.asarray(nb.fresh)[..., copy] & np.asarray(nb.up)[..., copy]
+        links, dropped = links & fresh, links & ~fresh
+    renderer.update(fleet.p[copy, :, :s], fleet.leader_p[copy, :s], links=links,
+                    informed=form.leader_access, dropped=dropped)
     return {"time": float(fleet.t[copy]), "in_collision": fleet.contact[copy].any(axis=1)}
 
 
@@ -154,6 +160,7 @@ class Renderer:
         self._leader: np.ndarray | None = None
         self._links: np.ndarray | None = None  # (N, N) bool, upper triangle drawn
         self._informed: np.ndarray | None = None  # (N,) bool
+        self._dropped: np.ndarray | None = None  # (N, N) bool, drawn for i < j
         self._fig: Figure | None = None
         self._canvas: FigureCanvasAgg | None = None
         self._ax: Any = None
@@ -172,7 +179,7 @@ class Renderer:
         self._leader = None
 
     def update(self, positions: np.ndarray, leader: np.ndarray, links: np.ndarray | None = None,
-               informed: np.ndarray | None = None) -> None:
+               informed: np.ndarray | None = None, dropped: np.ndarray | None = None) -> None:
         """Record the current state and append it to the trails.
 
         Args:
@@ -181,6 +188,9 @@ class Renderer:
             links: ``(N, N)`` the communication links up now (nonzero: linked; drawn for
                 i < j), or None (none drawn).
             informed: ``(N,)`` the vehicles that receive the leader now (nonzero), or None.
+            dropped: ``(N, N)`` links of the graph whose message was lost, late or out of
+                range at this step (drawn dashed red, i < j where either direction dropped),
+                or None.
 
         Raises:
             ValueError: a shape is wrong, a value is not finite, or ``N`` changed without
@@ -205,6 +215,7 @@ class Renderer:
         n = pos.shape[0]
         self._links = None if links is None else self._flags(links, (n, n), "links")
         self._informed = None if informed is None else self._flags(informed, (n,), "informed")
+        self._dropped = None if dropped is None else self._flags(dropped, (n, n), "dropped")
         self._positions = pos
         self._leader = lead
         self._trail.append(pos)
@@ -278,6 +289,7 @@ class Renderer:
             art["labels"].append(ax.text(*zeros, f"  uuv_{i}", fontsize=7, color=colour, **clip))
         art["links"] = line(color="0.55", lw=0.8, alpha=0.8)
         art["leader_links"] = line(color=_LEADER_COLOUR, lw=0.6, ls=":", alpha=0.5)
+        art["dropped"] = line(color=_COLLISION_COLOUR, lw=0.8, ls="--", alpha=0.6)
         art["leader_trail"] = line(color="0.4", lw=1.0, ls=":")
         art["leader"] = line(color=_LEADER_COLOUR, marker="*", ms=14, ls="none", label="leader")
         ax.legend(loc="upper left", fontsize=7, ncol=2 if n > 5 else 1, framealpha=0.6)
@@ -311,10 +323,11 @@ class Renderer:
         ax.set_xlim(centre[0] - half_x, centre[0] + half_x)
         ax.set_ylim(centre[1] - half_y, centre[1] + half_y)
 
-    def _link_segments(self, pos: np.ndarray, lead: np.ndarray) -> np.ndarray:
-        """Each link i < j as a segment p_i -> p_j (:func:`_segments`)."""
-        links = np.zeros((len(pos),) * 2, bool) if self._links is None else self._links
-        i, j = np.nonzero(np.triu(links, 1))
+    def _link_segments(self, pos: np.ndarray, flags: np.ndarray | None) -> np.ndarray:
+        """Each flagged pair i < j (either direction) as a segment p_i -> p_j
+        (:func:`_segments`)."""
+        pairs = np.zeros((len(pos),) * 2, bool) if flags is None else flags | flags.T
+        i, j = np.nonzero(np.triu(pairs, 1))
         return _segments(pos[i], pos[j], self.S)
 
     def _leader_segments(self, pos: np.ndarray, lead: np.ndarray) -> np.ndarray:
@@ -389,7 +402,8 @@ class Renderer:
                 coll.set_facecolor((1.0, 0.0, 0.0, 0.35))
                 coll.set_edgecolor(_COLLISION_COLOUR if hit else colour)
                 coll.set_linewidth(2.5 if hit else 1.2)
-        self._set_line(art["links"], self._link_segments(pos, lead))
+        self._set_line(art["links"], self._link_segments(pos, self._links))
+        self._set_line(art["dropped"], self._link_segments(pos, self._dropped))
         self._set_line(art["leader_links"], self._leader_segments(pos, lead))
         self._set_line(art["leader_trail"], leader_trail if len(leader_trail) else lead[None])
         self._set_line(art["leader"], lead[None])
