@@ -146,9 +146,11 @@ class TrainConfig:
         """The base scenario config (before evaluation randomization)."""
         return load_config(self.env.config, **dict(self.env.overrides))
 
-    def settings(self) -> EvalSettings:
-        """The evaluation settings (held-out seeds, randomization)."""
-        return EvalSettings(episodes=self.eval.episodes, seed=self.eval.seed,
+    def settings(self, episodes: int | None = None, seed: int | None = None) -> EvalSettings:
+        """The evaluation settings (held-out seeds, randomization); ``episodes`` / ``seed``
+        replace the config's ``eval.episodes`` / ``eval.seed`` when given."""
+        return EvalSettings(episodes=self.eval.episodes if episodes is None else episodes,
+                            seed=self.eval.seed if seed is None else seed,
                             init_noise=self.eval.init_noise,
                             current_sigma=self.eval.current_sigma, band=self.eval.band,
                             after=self.eval.after)

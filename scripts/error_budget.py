@@ -18,7 +18,6 @@ and the rest, each with the share of vehicle-steps it covers. Bad input: one lin
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from dataclasses import dataclass
 
@@ -54,10 +53,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
 def run(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     cfg = load_train_config(args.config)
-    settings = cfg.settings()
-    settings = dataclasses.replace(
-        settings, episodes=args.episodes or settings.episodes,
-        seed=settings.seed if args.seed is None else args.seed)
+    settings = cfg.settings(args.episodes, args.seed)
     env_cfg = cfg.env_scenario()
     variant = cfg.residual.variant + (FILTER_SUFFIX if cfg.residual.safety_filter else "")
     policies = {variant: FormationController(env_cfg, variant)}

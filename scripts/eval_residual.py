@@ -79,9 +79,7 @@ def evaluate_one(path: Path, args: Args) -> dict:
     cfg = load_train_config(args.config or path.parent / "config.yaml")
     if args.set:
         cfg = with_settings(cfg, args.set)
-    settings = cfg.settings()
-    settings = dataclasses.replace(settings, episodes=args.episodes or settings.episodes,
-                                   seed=settings.seed if args.seed is None else args.seed)
+    settings = cfg.settings(args.episodes, args.seed)
     if settings.episodes < 32:
         raise ConfigError("--episodes", settings.episodes, "at least 32 held-out copies")
     model = load_model(path, cfg)
