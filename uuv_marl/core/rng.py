@@ -73,6 +73,41 @@ def uniform(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], dtype: Any 
     return xp.reshape(u, tuple(shape) + (key.shape[0],))
 
 
+#: Taylor coefficients of cos and sin on |x| <= pi/4 (truncation below 1e-20)
+_COS = tuple((-1) ** k / math.factorial(2 * k) for k in range(10))
+_SIN = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(10))
+
+
+def _horner(x2: Any, coefs: tuple[float, ...]) -> Any:
+    acc = x2 * coefs[-1] + coefs[-2]
+    for c in coefs[-3::-1]:
+        acc = acc * x2 + c
+    return acc
+
+
+def cos_2pi(xp: Any, u: Any) -> Any:
+    """cos(2πu) of float64 u in [0, 1).
+
+    numpy and torch call their own cosine. On JAX, XLA's CPU float64 cosine is a scalar libm
+    call per element, which made the Box-Muller cosine most of the cost of a challenge step
+    (``scripts/profile_train.py``); there it is an octant reduction u = q/4 + r
+    (exact, |r| <= 1/8) and Taylor polynomials of cos and sin on |2πr| <= π/4, which XLA
+    vectorizes (4x faster there). It agrees with libm's cos(2πu) to 2e-15 (tests/test_rng.py;
+    near the zeros the exact reduction makes it the more accurate one), so JAX normals agree
+    with numpy's to about 1e-14, no longer bit for bit; a JAX run still repeats itself bit for
+    bit.
+    """
+    if not array_api_compat.is_jax_namespace(xp):
+        return xp.cos((2.0 * math.pi) * u)
+    q = xp.round(u * 4.0)
+    x = (2.0 * math.pi) * (u - q * 0.25)
+    x2 = x * x
+    c, s = _horner(x2, _COS), x * _horner(x2, _SIN)
+    quadrant = xp.astype(q, xp.int64) % 4
+    return xp.where(quadrant == 0, c, xp.where(quadrant == 1, -s,
+                                               xp.where(quadrant == 2, -c, s)))
+
+
 def normals(xp: Any, key: Any, counters: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
     """Standard normals ``(K, *shape, B)`` for K counters (K, B) at once: slice k equals
     ``normal(xp, key, counters[k], shape)`` bit for bit (one pass instead of K)."""
@@ -83,7 +118,7 @@ def normals(xp: Any, key: Any, counters: Any, shape: tuple[int, ...], dtype: Any
     bits = xp.reshape(bits, (k, size, 2, b))
     u1 = 1.0 - _unit(xp, bits[:, :, 0, :], xp.float64)  # (0, 1]
     u2 = _unit(xp, bits[:, :, 1, :], xp.float64)
-    z = xp.sqrt(-2.0 * xp.log(u1)) * xp.cos((2.0 * math.pi) * u2)
+    z = xp.sqrt(-2.0 * xp.log(u1)) * cos_2pi(xp, u2)
     return xp.reshape(xp.astype(z, dtype), (k, *shape, b))
 
 
