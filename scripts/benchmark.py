@@ -18,6 +18,8 @@ Examples:
     python scripts/benchmark.py --policy ndo_apf models/residual_ppo_challenge/model.zip \\
         --tasks ChallengeCurrent-v0 PaperFormation2D-v0
     python scripts/benchmark.py --policy my_pkg.policies:make --plugin my_pkg.tasks
+    python scripts/benchmark.py --policy smdo_apf ndo_apf --tasks ObstacleField --update \\
+        --out docs/leaderboard --markdown docs/LEADERBOARD.md   # add one task's rows
     python scripts/benchmark.py --list
 """
 
@@ -32,8 +34,14 @@ from typing import Any
 
 from agents.policy_spec import builder, policy_parser
 from baselines.benchmark import leaderboard, reading_of, run_suite, to_markdown
-from uuv_marl.errors import int_option, script_main
-from uuv_marl.io import atomic_write_text, check_output_dir, check_output_file, strict_json
+from uuv_marl.errors import ConfigError, int_option, require, script_main
+from uuv_marl.io import (
+    atomic_write_text,
+    check_output_dir,
+    check_output_file,
+    from_strict_json,
+    strict_json,
+)
 from uuv_marl.tasks import Task, get_task, make_task, task_ids
 
 
@@ -50,6 +58,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--horizon", type=int_option(1, 10**9), default=None,
                    help="override every task's horizon in steps (a quick, non-standard run; "
                         "the estimation error is then scored over at most the second half)")
+    p.add_argument("--update", action="store_true",
+                   help="add (or replace) the rows of these tasks in an existing "
+                        "OUT/leaderboard.json run with the same policies, keeping its other "
+                        "rows; the markdown names the first command and each update")
     p.add_argument("--list", action="store_true", help="list the tasks and exit")
     args = p.parse_args(argv)
     if args.policy is None and not args.list:
@@ -69,6 +81,36 @@ def chosen_tasks(args: argparse.Namespace) -> list[Task]:
             changes.update(horizon=args.horizon, after=min(t.settings.after, half))
         out.append(make_task(t, **changes))
     return out
+
+
+def earlier_run(path: Path, policies: list[str]) -> dict[str, Any]:
+    """The leaderboard JSON that ``--update`` extends; ConfigError unless it exists and was
+    run with exactly ``policies``."""
+    if not path.is_file():
+        raise ConfigError("--update", str(path), "an existing leaderboard.json in --out")
+    doc = from_strict_json(path.read_text(encoding="utf-8"))
+    require(sorted(doc["results"]) == sorted(policies), "--policy", " ".join(policies),
+            f"the policies of {path}: {' '.join(doc['results'])}")
+    return doc
+
+
+def updated(previous: dict[str, Any], tasks: list[Task], results: dict[str, dict],
+            command: str, wall: float) -> tuple[list[Task], dict[str, Any]]:
+    """``previous`` with the rows of ``tasks`` added or replaced: every task in registry
+    order, the first run's command and wall time, and this update appended to ``updates``."""
+    ran = {t.short_id for t in tasks}
+    known = set(previous["tasks"]) | ran
+    order = [t for t in task_ids() if t in known]
+    require(len(order) == len(known), "--update", sorted(known - set(order)),
+            "tasks that are registered (uuv_marl.tasks)")
+    every = [get_task(t) for t in order]
+    merged = {p: {t.short_id: (results[p] if t.short_id in ran else rows)[t.short_id]
+                  for t in every} for p, rows in previous["results"].items()}
+    doc = leaderboard(every, merged, previous["command"])
+    doc["wall_time"] = previous["wall_time"]
+    doc["updates"] = [u for u in previous.get("updates", []) if set(u["tasks"]) - ran] + \
+        [{"command": command, "tasks": sorted(ran), "wall_time": wall}]
+    return every, doc
 
 
 def run(argv: list[str] | None = None) -> int:
@@ -93,12 +135,20 @@ def run(argv: list[str] | None = None) -> int:
         print(f"{name:24s} {task.short_id:28s} e_p {row['mean_formation_error']:.3f} m  "
               f"safe {row['safety_rate']:.3f}  {row['wall_time']:.1f} s", flush=True)
 
+    previous = earlier_run(out / "leaderboard.json", list(policies)) if args.update else None
     results = run_suite(tasks, policies, report)
     wall = time.perf_counter() - start
-    doc = leaderboard(tasks, results, command)
-    doc["wall_time"] = wall
+    if previous is None:
+        doc = leaderboard(tasks, results, command)
+        doc["wall_time"] = wall
+        shown = doc
+    else:
+        tasks, doc = updated(previous, tasks, results, command, wall)
+        shown = {**doc, "command": "\n".join(
+            [doc["command"]] + [f"# then the rows of {', '.join(u['tasks'])} by:\n{u['command']}"
+                                for u in doc["updates"]])}
     reading = reading_of(md_path.read_text(encoding="utf-8")) if md_path.is_file() else ""
-    markdown = to_markdown(doc, tasks, reading)
+    markdown = to_markdown(shown, tasks, reading)
     out.mkdir(parents=True, exist_ok=True)
     md_path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "leaderboard.json", strict_json(doc, indent=1))

@@ -126,6 +126,28 @@ def test_script_writes_a_deterministic_leaderboard(tmp_path: Path, capsys: Any) 
     assert "wall time" in capsys.readouterr().out
 
 
+def test_update_adds_rows_and_keeps_the_others(tmp_path: Path) -> None:
+    """--update runs only the given tasks, keeps the earlier rows bit for bit, orders tasks as
+    the registry does, names both commands, and refuses another set of policies."""
+    common = ["--episodes", "2", "--horizon", "100", "--out", str(tmp_path)]
+    mod = script()
+    assert mod.main(["--policy", "smdo_apf", "apf", "--tasks", "Saturation"] + common) == 0
+    first = json.loads((tmp_path / "leaderboard.json").read_text())
+    assert mod.main(["--policy", "apf", "smdo_apf", "--tasks", "PaperFormation2D", "--update"]
+                    + common) == 0
+    doc = json.loads((tmp_path / "leaderboard.json").read_text())
+    assert list(doc["tasks"]) == ["PaperFormation2D-v0", "Saturation-v0"]  # registry order
+    for p in ("smdo_apf", "apf"):
+        assert doc["results"][p]["Saturation-v0"] == first["results"][p]["Saturation-v0"]
+        assert "mean_formation_error" in doc["results"][p]["PaperFormation2D-v0"]
+    assert doc["command"] == first["command"] and doc["wall_time"] == first["wall_time"]
+    assert [u["tasks"] for u in doc["updates"]] == [["PaperFormation2D-v0"]]
+    md = (tmp_path / "leaderboard.md").read_text()
+    assert "# then the rows of PaperFormation2D-v0 by:" in md and "--update" in md
+    with pytest.raises(ConfigError, match="--policy"):
+        mod.run(["--policy", "smdo_apf", "--tasks", "Saturation", "--update"] + common)
+
+
 def test_single_policy_markdown_has_one_row_per_task() -> None:
     tasks = [make_task("PaperFormation2D-v0", **TINY), make_task("Saturation-v0", **TINY)]
     results = {"smdo_apf": {t.short_id: run_task(t, variant_builder("smdo_apf"))

@@ -41,6 +41,7 @@ from uuv_marl.io import (
     atomic_write_text,
     check_output_dir,
     check_output_file,
+    from_strict_json,
     strict_json,
 )
 
@@ -423,6 +424,12 @@ def test_strict_json_has_no_nan_or_infinity() -> None:
     assert back["non_finite"] == {"a.mean": "inf", "a.std": "nan", "a.values[1]": "-inf",
                                   "b[1]": "nan"}
     assert back["c"] == 3 and "non_finite" not in json.loads(strict_json({"x": 1.0}))
+    data["d.zip"] = {"x": [math.inf]}  # a key with a dot (a model path)
+    restored = from_strict_json(strict_json(data))
+    assert restored["a"]["mean"] == math.inf and math.isnan(restored["a"]["std"])
+    assert restored["a"]["values"] == [1.0, -math.inf, 2.0]
+    assert restored["d.zip"] == {"x": [math.inf]}
+    assert math.isnan(restored["b"][1]) and "non_finite" not in restored
 
 
 def _script(name: str) -> Any:

@@ -135,6 +135,30 @@ def strict_json(obj: Mapping[str, Any], indent: int | None = 1) -> str:
     return json.dumps(clean, indent=indent, allow_nan=False)
 
 
+def from_strict_json(text: str) -> dict[str, Any]:
+    """The mapping :func:`strict_json` wrote, its non-finite numbers restored from
+    ``non_finite`` (which is dropped). Keys may contain dots (a model path): each dotted path
+    is resolved against the keys that exist."""
+    data = json.loads(text)
+    flags = data.pop("non_finite", {}) if isinstance(data, dict) else {}
+    for path, token in flags.items():
+        node, rest = data, path
+        while True:
+            if isinstance(node, list):
+                close = rest.index("]")
+                index, rest = int(rest[1:close]), rest[close + 1:].removeprefix(".")
+                where: Any = index
+            else:
+                where = max((k for k in node if rest == k or rest.startswith((k + ".", k + "["))),
+                            key=len)
+                rest = rest[len(where):].removeprefix(".")
+            if not rest:
+                node[where] = float(token)
+                break
+            node = node[where]
+    return data
+
+
 def csv_value(x: Any) -> Any:
     """A CSV cell: a non-finite float spelled ``inf`` / ``-inf`` / ``nan`` (the tokens that
     ``float()``, numpy and pandas read back), anything else unchanged."""
