@@ -57,15 +57,16 @@ class ClosedLoop:
                                                for v in names]
         self._step = self._make_step()
 
-    def _public(self, obs: Any) -> Any:
-        return self.xp.permute_dims(obs, (2, 0, 1))  # (N, F, B) -> (B, N, F)
+    def public(self, obs: Any) -> Any:
+        """The core's batch-last observation (N, F, B) in the controllers' (B, N, F) layout."""
+        return self.xp.permute_dims(obs, (2, 0, 1))
 
     def control(self, cstates: tuple[Any, ...], obs: Any, fresh: Any
              ) -> tuple[tuple, Any, Any]:
         """Every variant on its block of copies: new controller states, actions and the
         observers' disturbance estimates, both (N, D, B)."""
         xp, e = self.xp, self.block
-        pub = self._public(obs)
+        pub = self.public(obs)
         new, actions, estimates = [], [], []
         for k, params in enumerate(self.params):
             cs, a, est = act(params, cstates[k], pub[k * e:(k + 1) * e],
@@ -101,7 +102,7 @@ class ClosedLoop:
         xp, e = self.xp, self.block
         state = self.sim.init(keys)
         obs = self.sim.observe_state(state)
-        pub = self._public(obs)
+        pub = self.public(obs)
         cstates = tuple(init_state(p, pub[k * e:(k + 1) * e]) for k, p in enumerate(self.params))
         fresh = xp.ones((self.batch,), dtype=xp.bool, device=self.sim.device)
         return state, obs, cstates, fresh

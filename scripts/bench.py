@@ -319,7 +319,7 @@ def bench_stage(name: str, batch: int, dtype: str, quick: bool, repeats: int,
     cfg = load_config("paper_3d", max_cycles=10**9, **over)
     loop = ClosedLoop(cfg, "smdo_apf+cbf", batch, name, dtype)
     _, obs, _, _ = loop.reset(0)
-    obs = loop._public(obs)
+    obs = loop.public(obs)
     params = loop.params[0]
     law = dataclasses.replace(params, safety=None)
     state = init_state(law, obs)
