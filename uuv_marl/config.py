@@ -420,6 +420,89 @@ class SensingConfig:
 
 
 MAX_FIX_INTERVAL = 10**6  # steps
+MAX_OBSTACLES = 4096
+
+
+# --------------------------------------------------------------------------------------------
+# Obstacles: static spheres / vertical cylinders (3-D) and circles (2-D), given or placed at
+# random per episode (the simulator side is uuv_marl.core.obstacles). Off by default.
+# --------------------------------------------------------------------------------------------
+#: obstacle kinds per dimension: a ball (sphere in 3-D, circle in 2-D) or a vertical cylinder
+OBSTACLE_KINDS: dict[int, tuple[str, ...]] = {3: ("sphere", "cylinder"), 2: ("circle",)}
+#: candidate draws per random obstacle before its clearance counts as unsatisfiable
+PLACEMENT_DRAWS = 64
+#: instants at which the leader's path is sampled for the placement clearance (a polyline)
+PATH_SAMPLES = 256
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """One static obstacle. ``kind``: ``sphere`` or ``cylinder`` in 3-D, ``circle`` in 2-D.
+    ``center`` (S numbers, m) and ``radius`` (m). A cylinder is vertical (its axis along z
+    through ``center``'s x, y); ``height`` (m, cylinders only): its extent along z, centred on
+    ``center[2]``, with flat caps; null: infinite (a pillar from seabed to surface)."""
+
+    kind: str = "sphere"
+    center: tuple[float, ...] = (0.0, 0.0, 0.0)
+    radius: float = 1.0  # m
+    height: Union[None, float] = None  # m, cylinders only; null: infinite
+
+
+@dataclass(frozen=True)
+class RandomObstacles:
+    """``count`` obstacles of ``kind`` (null: the ball of the dimension, a sphere in 3-D, a
+    circle in 2-D) placed anew at every reset: centre uniform in ``region`` (S rows [low,
+    high], m), radius uniform in ``radius`` [low, high] (m), cylinders of ``height`` (null:
+    infinite). ``clearance`` (m, null: none): every obstacle's surface stays at least this
+    far from every vehicle's start slot (the formation slots around the leader's start, or the
+    explicit initial positions; the random spread is not included) and from the leader's
+    path over the episode (a polyline through PATH_SAMPLES instants; for a cylinder the
+    horizontal distance); a candidate that violates it is redrawn, at most PLACEMENT_DRAWS
+    times. Obstacles may overlap each other."""
+
+    count: int = 0
+    kind: Union[None, str] = None
+    radius: tuple[float, float] = (0.5, 1.0)  # m
+    region: Matrix = ()  # S rows [low, high], m
+    height: Union[None, float] = None  # m, cylinders only
+    clearance: Union[None, float] = None  # m
+
+
+@dataclass(frozen=True)
+class ObstaclesConfig:
+    """Static obstacles: the ``fixed`` ones and ``random.count`` placed per episode
+    (``uuv_marl.core.obstacles``). A vehicle is in contact with an obstacle when the signed
+    distance from its centre to the obstacle's surface is <= r_c (``collision_radius``),
+    counted apart from vehicle-vehicle contacts (infos ``obstacle_contact``,
+    ``obstacle_events``, ``min_obstacle_distance``). With any obstacle the observation
+    carries the ``nearest`` (null: all) obstacles seen within ``sensing_radius`` (m of surface
+    distance; null: ``observation.sensing_radius``, else r_s): flag, signed distance and
+    outward normal of each (``uuv_marl.obs``)."""
+
+    fixed: tuple[ObstacleSpec, ...] = ()
+    random: RandomObstacles = field(default_factory=RandomObstacles)
+    nearest: Union[None, int] = None
+    sensing_radius: Union[None, float] = None
+
+    @property
+    def count(self) -> int:
+        """O, the number of obstacles of every episode."""
+        return len(self.fixed) + self.random.count
+
+    @property
+    def enabled(self) -> bool:
+        return self.count > 0
+
+    @property
+    def observed(self) -> int:
+        """M, the obstacle slots of the observation (0 when off)."""
+        return self.count if self.nearest is None else min(self.nearest, self.count)
+
+    def sensing(self, observation: ObservationConfig, safety_radius: float) -> float:
+        """The surface distance (m) within which a vehicle observes an obstacle."""
+        if self.sensing_radius is not None:
+            return float(self.sensing_radius)
+        return observation.sensing(safety_radius)
 
 
 # --------------------------------------------------------------------------------------------
@@ -486,6 +569,7 @@ class Config:
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     communication: CommunicationConfig = field(default_factory=CommunicationConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
+    obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
     controller: Mapping[str, Any] = field(default_factory=dict)
 
     @property
@@ -917,6 +1001,14 @@ RANGES: dict[str, tuple[float, float, str, bool]] = {
     "sensing.velocity.bias": (0.0, 1e3, "m/s", False),
     "sensing.relative.position_noise": (0.0, 1e4, "m", False),
     "sensing.relative.velocity_noise": (0.0, 1e3, "m/s", False),
+    "obstacles.fixed.center": (-POSITION, POSITION, "m", False),
+    "obstacles.fixed.radius": (0.0, 1e4, "m", True),
+    "obstacles.fixed.height": (0.0, 1e5, "m", True),
+    "obstacles.random.radius": (0.0, 1e4, "m", True),
+    "obstacles.random.region": (-POSITION, POSITION, "m", False),
+    "obstacles.random.height": (0.0, 1e5, "m", True),
+    "obstacles.random.clearance": (0.0, 1e4, "m", False),
+    "obstacles.sensing_radius": (0.0, 1e4, "m", True),
     "plant.model_error": (0.0, 0.999999, "(relative)", False),
     "plant.current": (-10.0, 10.0, "m/s", False),
     "plant.max_pitch": (0.0, 1.5, "rad", True),
@@ -1124,6 +1216,54 @@ def validate(cfg: Config) -> None:
                 _in_range(getattr(section, fld.name), f"sensing.{part}.{fld.name}")
     require(1 <= sense.position.interval <= MAX_FIX_INTERVAL, "sensing.position.interval",
             sense.position.interval, f"an integer number of steps in [1, {MAX_FIX_INTERVAL}]")
+    _validate_obstacles(cfg)
+
+
+def _validate_obstacle_kind(kind: Any, height: Any, dim: int, path: str) -> None:
+    """A kind of the dimension; a height only for cylinders."""
+    kinds = OBSTACLE_KINDS[dim]
+    require(kind in kinds, f"{path}.kind", kind, f"one of {list(kinds)} in {dim}-D")
+    if height is not None:
+        require(kind == "cylinder", f"{path}.height", height,
+                "null: only a cylinder has a height")
+        _in_range(height, f"{path}.height")
+
+
+def _validate_obstacles(cfg: Config) -> None:
+    """Kinds of the dimension, S coordinates, positive radii, a region of S ordered rows, a
+    count and a number of observed obstacles in range."""
+    obst, s = cfg.obstacles, cfg.n_spatial
+    for k, spec in enumerate(obst.fixed):
+        path = f"obstacles.fixed[{k}]"
+        _validate_obstacle_kind(spec.kind, spec.height, cfg.dim, path)
+        require(len(spec.center) == s, f"{path}.center", spec.center,
+                f"a list of S = {s} coordinates (m)")
+        _in_range(spec.center, f"{path}.center")
+        _in_range(spec.radius, f"{path}.radius")
+    rnd = obst.random
+    require(0 <= rnd.count <= MAX_OBSTACLES, "obstacles.random.count", rnd.count,
+            f"an integer in [0, {MAX_OBSTACLES}]")
+    require(obst.count <= MAX_OBSTACLES, "obstacles.fixed", len(obst.fixed),
+            f"at most {MAX_OBSTACLES} obstacles in all (with obstacles.random.count)")
+    if rnd.count:
+        kind = OBSTACLE_KINDS[cfg.dim][0] if rnd.kind is None else rnd.kind
+        _validate_obstacle_kind(kind, rnd.height, cfg.dim, "obstacles.random")
+        _in_range(rnd.radius, "obstacles.random.radius")
+        require(rnd.radius[0] <= rnd.radius[1], "obstacles.random.radius", rnd.radius,
+                "[low, high] with low <= high (m)")
+        rows = rnd.region
+        require(len(rows) == s and all(len(r) == 2 for r in rows), "obstacles.random.region",
+                rows, f"S = {s} rows [low, high] (m), one per spatial axis")
+        _in_range(rows, "obstacles.random.region")
+        require(all(r[0] <= r[1] for r in rows), "obstacles.random.region", rows,
+                "rows [low, high] with low <= high (m)")
+        if rnd.clearance is not None:
+            _in_range(rnd.clearance, "obstacles.random.clearance")
+    if obst.nearest is not None:
+        require(1 <= obst.nearest <= max(obst.count, 1), "obstacles.nearest", obst.nearest,
+                f"null or an integer in [1, the number of obstacles = {obst.count}]")
+    if obst.sensing_radius is not None:
+        _in_range(obst.sensing_radius, "obstacles.sensing_radius")
 
 
 def _validate_channel(ch: ChannelConfig, path: str) -> None:
@@ -1291,6 +1431,8 @@ def memory_estimate(cfg: Config, copies: int = 1) -> float:
         for ch, senders, width in ((comm.neighbours, n, 2 * d), (comm.leader, 1.0, 3 * d)):
             h = ch.max_delay + 1.0
             per_copy += 8.0 * (n * senders * (width + 4) + h * senders * (width + n))
+    if cfg.obstacles.enabled:  # per vehicle-obstacle pair: distance, normal, contact
+        per_copy += 8.0 * n * cfg.obstacles.count * (cfg.n_spatial + 3)
     return copies * per_copy + BYTES_PER_SHARED_PAIR * n * n
 
 
