@@ -213,6 +213,18 @@ class Fleet:
         self.e_p, self.e_v = _first(der.e_p), _first(der.e_v)
         self.rel, self.dist = _first(der.rel), _first(der.dist)
         self.contact = _first(der.contact)
+        #: (B, N, O) signed distance from each vehicle to each obstacle's surface (m), None
+        #: without obstacles
+        self.obstacle_distance = (None if der.obst_distance is None
+                                  else _first(der.obst_distance))
+
+    @property
+    def obstacles(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The obstacles of every copy now: centres (B, O, S) m and radii (B, O) m (None
+        without obstacles); contacts (B, N, O) are ``obstacle_distance <= r_c``."""
+        if self.sim_state.obst is None:
+            return None
+        return _first(self.sim_state.obst[0]), _first(self.sim_state.obst[1])
 
     def omega(self) -> np.ndarray:
         """The true disturbance ω(t) now, (B, N, D) m/s^2 (for metrics; never observed)."""

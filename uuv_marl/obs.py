@@ -15,6 +15,16 @@ Vehicle i observes only what it may know (D degrees of freedom, S spatial dims, 
                                        else 0 (s); only with communication enabled
                                        (size 0 otherwise, so the default layout is
                                        unchanged)
+    obstacle_flag          M or 0      per obstacle slot m: 1 if the obstacle's surface is
+                                       within the obstacle sensing range (signed distance
+                                       <= obstacles.sensing_radius, default r_sense) else 0
+    obstacle_distance      M or 0      signed distance from p_i to that surface (m, < 0
+                                       inside), clipped to ± the range, if flagged else 0
+    obstacle_normal        M·S or 0    outward unit normal n at the nearest surface point
+                                       q (p_i = q + distance · n: n points from the
+                                       obstacle to the vehicle) if flagged else 0; the
+                                       three obstacle fields only with obstacles (size 0
+                                       otherwise, so the default layout is unchanged)
     K slots, each          2 + 2D + S  for the k-th other vehicle j:
       link                 1             a_ij
       rel_pos_error        D             (e_pi - e_pj) if a_ij = 1 else 0 (m)
@@ -32,6 +42,8 @@ Vehicle i observes only what it may know (D degrees of freedom, S spatial dims, 
 
 Slots: with K = N - 1 slot k of vehicle i holds the k-th other vehicle in index order. With a
 cap K < N - 1 the slots hold the linked vehicles first, then the nearest others, by distance.
+Obstacle slots: M = ``obstacles.nearest`` (null: every obstacle, in index order); with M < O
+they hold the nearest M obstacles by signed distance.
 
 ``HEAD`` and ``SLOT`` below are that table; the offsets (``ObsLayout.offsets``), the reader
 (``split``), the Box bounds (``bounds``) and the writer (``assemble``, used by the simulator)
@@ -49,8 +61,9 @@ import numpy as np
 
 class Field(NamedTuple):
     """One observation field: its name, size (``"D"``, ``"S"``, ``"1"``, ``"V"``: S when
-    the layout observes relative velocities, else 0, or ``"A"``: 1 when the layout carries
-    message ages, else 0) and the name of its bound (a key of the
+    the layout observes relative velocities, else 0, ``"A"``: 1 when the layout carries
+    message ages, else 0, ``"M"``: M obstacle slots or ``"MS"``: M·S) and the name of its
+    bound (a key of the
     mapping :meth:`ObsLayout.bounds` builds; flags are in [0, 1])."""
 
     name: str
@@ -66,6 +79,9 @@ HEAD = (
     Field("leader_vel_error", "D", "velocity"),
     Field("leader_acceleration", "D", "acceleration"),
     Field("leader_age", "A", "age"),
+    Field("obstacle_flag", "M", "flag"),
+    Field("obstacle_distance", "M", "obstacle_range"),
+    Field("obstacle_normal", "MS", "unit"),
 )
 SLOT = (
     Field("link", "1", "flag"),
@@ -90,6 +106,9 @@ class ObsParts(NamedTuple):
     leader_vel_error: Any
     leader_acceleration: Any
     leader_age: Any
+    obstacle_flag: Any
+    obstacle_distance: Any
+    obstacle_normal: Any
     link: Any
     rel_pos_error: Any
     rel_vel_error: Any
@@ -106,25 +125,29 @@ assert ObsParts._fields == tuple(f.name for f in HEAD + SLOT)  # one table, one 
 class ObsLayout:
     """Sizes and offsets of the observation vector (see the module docstring).
     ``rel_velocity``: the slots carry the relative velocity of the vehicles within r_s.
-    ``message_age``: the head and the slots carry the age of the messages (communication)."""
+    ``message_age``: the head and the slots carry the age of the messages (communication).
+    ``obstacles``: M, the obstacle slots of the head (0: no obstacles)."""
 
     n_dof: int
     n_spatial: int
     n_slots: int
     rel_velocity: bool = False
     message_age: bool = False
+    obstacles: int = 0
 
     @classmethod
     def of(cls, cfg: Any) -> ObsLayout:
         """The layout of a scenario config (its ``observation`` section)."""
         k = cfg.observation.max_neighbors
         return cls(cfg.n_dof, cfg.n_spatial, max(cfg.n_vehicles - 1, 0) if k is None else k,
-                   bool(cfg.observation.relative_velocity), cfg.communication.enabled)
+                   bool(cfg.observation.relative_velocity), cfg.communication.enabled,
+                   cfg.obstacles.observed)
 
     def size_of(self, field: Field) -> int:
         v = self.n_spatial if self.rel_velocity else 0
         return {"D": self.n_dof, "S": self.n_spatial, "1": 1, "V": v,
-                "A": int(self.message_age)}[field.size]
+                "A": int(self.message_age), "M": self.obstacles,
+                "MS": self.obstacles * self.n_spatial}[field.size]
 
     def offsets(self, fields: tuple[Field, ...]) -> list[tuple[Field, int, int]]:
         """(field, start, stop) of each field within its part (head or one slot)."""
@@ -160,17 +183,20 @@ class ObsLayout:
             raise ValueError(f"obs: last axis has {obs.shape[-1]} entries; this layout "
                              f"expects {self.size} (D={d}, S={s}, K={k}, relative velocity "
                              f"{'on' if self.rel_velocity else 'off'}, message ages "
-                             f"{'on' if self.message_age else 'off'})")
+                             f"{'on' if self.message_age else 'off'}, {self.obstacles} "
+                             "obstacle slots)")
         slots = obs[..., self.head_size:].reshape(tuple(obs.shape[:-1]) + (k, self.slot_size))
         head = [obs[..., a:b] for _, a, b in self.offsets(HEAD)]
+        head[-1] = head[-1].reshape(tuple(obs.shape[:-1]) + (self.obstacles, self.n_spatial))
         slot = [slots[..., a] if f.size == "1" else slots[..., a:b]
                 for f, a, b in self.offsets(SLOT)]
         return ObsParts(*head, *slot)
 
     def as_default(self, obs: Any, radius: float | None = None) -> Any:
         """Observations (..., size) of this layout as the default layout shows them: without
-        the optional fields (relative velocities, message ages) and, with ``radius`` (r_s
-        when this layout senses farther), with ``near`` and ``rel_position`` limited to it.
+        the optional fields (relative velocities, message ages, obstacle slots) and, with
+        ``radius`` (r_s when this layout senses farther), with ``near`` and ``rel_position``
+        limited to it.
         What a model trained on the default observation reads (numpy; bit for bit,
         tests/test_safety.py, tests/test_comm.py)."""
         out = np.array(obs, dtype=np.asarray(obs).dtype)
@@ -181,7 +207,7 @@ class ObsLayout:
             flag = np.where(inside, parts.near, 0.0)
             parts.near[...] = flag
             rp *= flag[..., None]
-        if not (self.rel_velocity or self.message_age):
+        if not (self.rel_velocity or self.message_age or self.obstacles):
             return out
         return out[..., self._default_columns]
 
@@ -201,20 +227,22 @@ class ObsLayout:
 
     def bounds(self, velocity_bound: float, position_bound: float, tau_max: np.ndarray,
                sensing_radius: float, acceleration_bound: float,
-               age_bound: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+               age_bound: float = 0.0, obstacle_range: float = 0.0
+               ) -> tuple[np.ndarray, np.ndarray]:
         """Finite (low, high) float32 vectors of the Box.
 
         Positions and position errors are clipped to ±position_bound, velocities, velocity
         errors and the leader acceleration to ±velocity_bound / ±acceleration_bound (the
         sensor range); relative errors, differences of two clipped errors, to twice that.
         Flags are in [0, 1], message ages in [0, age_bound] s (the episode's length: a
-        message is never older than the episode).
+        message is never older than the episode), obstacle distances in ±obstacle_range
+        (m) and their normals in [-1, 1].
         """
         high_of: dict[str, Any] = {"velocity": velocity_bound, "position": position_bound,
                    "acceleration": acceleration_bound, "sensing_radius": sensing_radius,
                    "rel_position": 2 * position_bound, "rel_velocity": 2 * velocity_bound,
                    "tau_max": np.asarray(tau_max, dtype=np.float64), "flag": 1.0,
-                   "age": age_bound}
+                   "age": age_bound, "obstacle_range": obstacle_range, "unit": 1.0}
 
         def part(fields: tuple[Field, ...]) -> tuple[np.ndarray, np.ndarray]:
             highs = [np.broadcast_to(high_of[f.bound], (self.size_of(f),)) for f in fields]

@@ -38,6 +38,7 @@ from uuv_marl.core import backend, rng
 from uuv_marl.core.comm import Comm, algebraic_connectivity
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
 from uuv_marl.core.leaders import Leader, leader_state
+from uuv_marl.core.obstacles import Obstacles, ObstacleState, surface
 from uuv_marl.core.plants import PLANTS
 from uuv_marl.core.sensing import Sensing
 from uuv_marl.errors import ConfigError
@@ -63,6 +64,15 @@ leader_link_up θ_i and the leader within range; leader_message_age θ_i times t
 i's leader message; lambda2 the algebraic connectivity λ2 of the current graph (the same for
 every vehicle of a copy)."""
 
+OBSTACLE_INFO_KEYS = (
+    "obstacle_contact", "obstacle_events", "min_obstacle_distance", "reward_obstacle",
+)
+"""The info keys added when obstacles are enabled (``Sim.info_keys``): obstacle_contact the
+obstacles i is in contact with (signed distance to the surface <= r_c); obstacle_events the
+fleet's vehicle-obstacle pairs entering contact this step (the same for every vehicle);
+min_obstacle_distance the signed distance from i to the nearest obstacle surface (m, capped at
+position_bound); reward_obstacle -w_c times obstacle_contact (added to the reward)."""
+
 
 
 class State(NamedTuple):
@@ -76,7 +86,9 @@ class State(NamedTuple):
     comm: the communication channels' state (:class:`uuv_marl.core.comm.Comm`: the flat
     tuple of both channels' :class:`~uuv_marl.core.comm.ChannelState`), None when
     communication is off; sense: the sensors' state (:class:`uuv_marl.core.sensing.Sensing`:
-    the held position fix (N, S, B) in a 1-tuple), None when sensing is off.
+    the held position fix (N, S, B) in a 1-tuple), None when sensing is off; obst: the
+    obstacles (the fields of :class:`uuv_marl.core.obstacles.ObstacleState` as a tuple:
+    centres, radii, contacts, new contact events), None when obstacles are off.
     """
 
     p: Any
@@ -95,11 +107,14 @@ class State(NamedTuple):
     out_of_envelope: Any
     comm: Any = None
     sense: Any = None
+    obst: Any = None
 
 
 class Derived(NamedTuple):
     """Quantities derived from a State: leader p/v/a (D, B); e_p, e_v (N, D, B); rel (N, N, S,
-    B) spatial d_ij = p_i - p_j; dist (N, N, B); contact (N, N, B) bool."""
+    B) spatial d_ij = p_i - p_j; dist (N, N, B); contact (N, N, B) bool; with obstacles
+    obst_distance (N, O, B) the signed distance to each obstacle's surface (m) and
+    obst_normal (N, O, S, B) the outward normal there (None without obstacles)."""
 
     leader_p: Any
     leader_v: Any
@@ -109,6 +124,8 @@ class Derived(NamedTuple):
     rel: Any
     dist: Any
     contact: Any
+    obst_distance: Any = None
+    obst_normal: Any = None
 
 
 class StepOut(NamedTuple):
@@ -190,6 +207,7 @@ class Sim:
                           self.dt) if cfg.communication.enabled else None)
         self.info_keys = INFO_KEYS + (COMM_INFO_KEYS if self.comm else ())
         self.sense = Sensing(cfg, self.dtype) if cfg.sensing.enabled else None
+        self.obstacles: Obstacles | None = None
         if self.comm:
             self.base_degree = c(np.maximum(adj.sum(axis=1), 1.0)[:, None])  # (N, 1)
             self.adj_pairs = c(adj[:, :, None])  # (N, N, 1)
@@ -204,6 +222,14 @@ class Sim:
         else:
             base = np.broadcast_to(np.asarray(ini.positions, dtype=np.float64), (n, d))
         self.start_base = c(np.ascontiguousarray(base)[:, :, None])  # (N, D, 1)
+        if cfg.obstacles.enabled:
+            self.obstacles = Obstacles(cfg, np.asarray(base)[:, :self.s], xp, self.dtype,
+                                       device)
+            self.info_keys = self.info_keys + OBSTACLE_INFO_KEYS
+            self.obs_low, self.obs_high = self.layout.bounds(
+                cfg.observation.velocity_bound, cfg.observation.position_bound,
+                self.tau_max_np, self.sensing_radius, cfg.observation.velocity_bound,
+                cfg.max_cycles * self.dt, self.obstacles.range)
 
     def __getstate__(self) -> dict[str, Any]:  # namespaces are modules: pickle their name
         state = dict(self.__dict__)
@@ -263,6 +289,8 @@ class Sim:
                              steps=self.zeros((b,), xp.int64), episode=episode, ekey=ekey,
                              dist=dist, nu=nu, out_of_envelope=oob,
                              new_events=self.zeros((b,), xp.int64))
+        if self.obstacles is not None:
+            new = new._replace(obst=self.obstacles.start(xp, ekey, p0))
         der = self.derive(new)
         sense = None if self.sense is None else self.sense.start(xp, ekey, p0)
         new = new._replace(contact=der.contact, sense=sense)
@@ -370,6 +398,8 @@ class Sim:
         if self.comm is not None:
             new = new._replace(comm=self.comm.step(xp, state.comm, new.ekey, steps, p, der,
                                                    self.own(new)))
+        if self.obstacles is not None:
+            new = new._replace(obst=self.obstacles.step(xp, state.obst, der.obst_distance))
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
@@ -389,7 +419,17 @@ class Sim:
         e_v = state.v - lv[None]
         rel, dist = self._pairs(state.p)
         contact = xp.logical_and(dist <= 2.0 * self.cfg.collision_radius, self.off_diag)
-        return Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
+        if self.obstacles is None:
+            return Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
+        sd, normal = self._obstacle_surface(state, state.p)
+        return Derived(lp, lv, la, e_p, e_v, rel, dist, contact, sd, normal)
+
+    def _obstacle_surface(self, state: State, p: Any) -> tuple[Any, Any]:
+        """Signed distances (N, O, B) and normals (N, O, S, B) from positions p (N, D, B) to
+        the obstacles of ``state``."""
+        assert self.obstacles is not None
+        obst = ObstacleState(*state.obst)
+        return surface(self.xp, p[:, :self.s], obst.center, obst.radius, self.obstacles.geo)
 
     def omega(self, state: State) -> Any:
         """The configured disturbance ω(t) of every vehicle now, (N, D, B) m/s^2 (for scores;
@@ -476,11 +516,27 @@ class Sim:
             "leader_vel_error": theta * lead_v,
             "leader_acceleration": theta * lead_a,
             "leader_age": age,
-        }
+        } | self._obstacle_fields(state, der, p_own, b)
         slots: dict[str, Any] = {}
         if k:
             slots = self._slot_fields(state, der, e_p, e_v, b)
         return self.layout.assemble(xp, head, slots, n, b, out)
+
+    def _obstacle_fields(self, state: State, der: Derived, p_own: Any, b: int
+                         ) -> dict[str, Any]:
+        """The obstacle fields of the head, each (N, size, B) (size 0 without obstacles):
+        the nearest obstacles as the vehicle sees them from its own (measured) position."""
+        xp, n = self.xp, self.n
+        if self.obstacles is None:
+            empty = xp.zeros((n, 0, b), dtype=self.dtype, device=self.device)
+            return {"obstacle_flag": empty, "obstacle_distance": empty, "obstacle_normal": empty}
+        if self.sense is None:
+            sd, normal = der.obst_distance, der.obst_normal
+        else:
+            sd, normal = self._obstacle_surface(state, p_own)
+        flag, dist, normal = self.obstacles.observed(xp, sd, normal)
+        return {"obstacle_flag": flag, "obstacle_distance": dist,
+                "obstacle_normal": xp.reshape(normal, (n, -1, b))}
 
     def _slot_fields(self, state: State, der: Derived, e_p: Any, e_v: Any,
                      b: int) -> dict[str, Any]:
@@ -589,7 +645,21 @@ class Sim:
             "reward_collision": -w.collision * coll,
             "reward_proximity": prox,
             "out_of_envelope": xp.astype(state.out_of_envelope, self.dtype),
-        } | (self._comm_terms(state) if self.comm is not None else {})
+        } | (self._comm_terms(state) if self.comm is not None else {}) \
+            | (self._obstacle_terms(state, der) if self.obstacles is not None else {})
+
+    def _obstacle_terms(self, state: State, der: Derived) -> dict[str, Any]:
+        """The OBSTACLE_INFO_KEYS terms, each (N, B)."""
+        xp = self.xp
+        obst = ObstacleState(*state.obst)
+        contact = xp.sum(obst.contact, axis=1, dtype=self.dtype)
+        pb = self.cfg.observation.position_bound
+        return {
+            "obstacle_contact": contact,
+            "obstacle_events": xp.astype(obst.events, self.dtype)[None] + self.zeros((self.n, 1)),
+            "min_obstacle_distance": xp.minimum(xp.min(der.obst_distance, axis=1), pb),
+            "reward_obstacle": -self.cfg.reward.collision * contact,
+        }
 
     def _comm_terms(self, state: State) -> dict[str, Any]:
         """The COMM_INFO_KEYS terms, each (N, B)."""
@@ -614,9 +684,10 @@ class Sim:
 
     @staticmethod
     def total_reward(terms: dict[str, Any]) -> Any:
-        """r = the sum of the weighted terms."""
-        return (terms["reward_formation"] + terms["reward_velocity"] + terms["reward_effort"]
-                + terms["reward_collision"] + terms["reward_proximity"])
+        """r = the sum of the weighted terms (with obstacles, their collision term too)."""
+        total = (terms["reward_formation"] + terms["reward_velocity"] + terms["reward_effort"]
+                 + terms["reward_collision"] + terms["reward_proximity"])
+        return total + terms["reward_obstacle"] if "reward_obstacle" in terms else total
 
     @property
     def can_terminate(self) -> bool:
@@ -625,11 +696,15 @@ class Sim:
         return self.plant.can_terminate or bool(self.cfg.terminate_on_collision)
 
     def terminated(self, state: State) -> Any:
-        """(B,) bool: a vehicle left the pitch envelope, or (terminate_on_collision) a contact."""
+        """(B,) bool: a vehicle left the pitch envelope, or (terminate_on_collision) a contact
+        (with another vehicle or an obstacle)."""
         xp = self.xp
         ended = xp.any(state.out_of_envelope, axis=0)
         if self.cfg.terminate_on_collision:
             ended = xp.logical_or(ended, xp.any(state.contact, axis=(0, 1)))
+            if self.obstacles is not None:
+                ended = xp.logical_or(ended, xp.any(ObstacleState(*state.obst).contact,
+                                                    axis=(0, 1)))
         return ended
 
     def truncated(self, state: State) -> Any:
@@ -691,4 +766,5 @@ def initial_keys(seeds: Any) -> np.ndarray:
                     dtype=np.uint64).view(np.int64)
 
 
-__all__ = ["COMM_INFO_KEYS", "INFO_KEYS", "Derived", "Sim", "State", "StepOut", "initial_keys"]
+__all__ = ["COMM_INFO_KEYS", "INFO_KEYS", "OBSTACLE_INFO_KEYS", "Derived", "Sim", "State",
+           "StepOut", "initial_keys"]
