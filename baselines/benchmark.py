@@ -21,7 +21,10 @@ collision event), ``events_per_1000`` (collision events per 1,000 episodes),
 ``control_effort`` (∫‖τ‖² dt, mean over vehicles and episodes, m²/s³), ``tv_rate``
 (chattering: total variation of τ per second, m/s³) and ``terminated`` (share of episodes
 that ended early). Rows of a policy behind the safety filter also carry its figures
-(:data:`FILTER_KEYS`) in the JSON.
+(:data:`FILTER_KEYS`) in the JSON; rows of a task with obstacles carry the obstacle figures
+(:func:`uuv_marl.metrics.obstacle_summary`: ``obstacle_safety_rate``,
+``obstacle_events_per_1000``, ``min_obstacle_distance_p5``), in the JSON and in an
+``Obstacles`` table of the markdown.
 """
 
 from __future__ import annotations
@@ -83,6 +86,9 @@ def row_of(scores: Mapping[str, np.ndarray]) -> Row:
     row["settled"] = float(np.isfinite(scores["settling_time"]).mean())
     safety = metrics.safety_summary(scores["collision_events"], scores["min_distance"])
     row.update({k: safety[k] for k in ("safety_rate", "events_per_1000", "min_distance_p5")})
+    if "obstacle_events" in scores:  # a task with obstacles: their contacts, apart
+        row.update(metrics.obstacle_summary(scores["obstacle_events"],
+                                            scores["min_obstacle_distance"]))
     for key in FILTER_KEYS:  # a policy behind the safety filter: what the filter did
         if key in scores:
             row[key] = float(np.mean(scores[key]))
@@ -183,7 +189,7 @@ def to_markdown(doc: Mapping[str, Any], tasks: Sequence[Task], reading: str = ""
                                          if "skipped" in rows[t.short_id]
                                          else [_cell(k, rows[t.short_id]) for k in METRICS])
                          for t in tasks])
-        return "\n".join(lines) + "\n"
+        return "\n".join(lines + _obstacle_lines(results, tasks)) + "\n"
     lines += ["", "## Overview: mean formation error [m] / safety rate", ""]
     lines += _table(["policy"] + [t.short_id for t in tasks],
                     [[f"`{p}`"] + ["—" if "skipped" in results[p][t.short_id] else
@@ -199,7 +205,24 @@ def to_markdown(doc: Mapping[str, Any], tasks: Sequence[Task], reading: str = ""
         skipped = [p for p in names if "skipped" in rows[p]]
         if skipped:
             lines += [""] + [f"Not run: `{p}` ({rows[p]['skipped']})." for p in skipped]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _obstacle_lines(results, tasks)) + "\n"
+
+
+def _obstacle_lines(results: Mapping[str, Mapping[str, Row]], tasks: Sequence[Task]
+                    ) -> list[str]:
+    """The markdown's ``Obstacles`` table (policy, task, the obstacle figures) of the rows
+    that have them; [] when none does."""
+    formats = ("{:.3f}", "{:.1f}", "{:.3f}")
+    body = [[f"`{p}`", t.short_id] + [f.format(r[k]) for f, k in
+                                      zip(formats, metrics.OBSTACLE_KEYS, strict=True)]
+            for t in tasks for p, rows in results.items()
+            if "obstacle_events_per_1000" in (r := rows[t.short_id])]
+    if not body:
+        return []
+    return ["", "## Obstacles", "", "Vehicle-obstacle contacts (signed distance to the surface "
+            "<= r_c), counted apart from the vehicle-vehicle collisions above.", ""] + \
+        _table(["policy", "task", "obstacle safety rate", "obstacle hits / 1k ep.",
+                "d_obst p5 [m]"], body)
 
 
 def reading_of(text: str) -> str:

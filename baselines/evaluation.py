@@ -53,12 +53,23 @@ COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("infeasible_steps", "infeasible", "", "{:.1f}"),
     ("wall_time", "wall", "s", "{:.2f}"),
 )
+#: (key, header, unit, format) of the obstacle scores, printed (after COLUMNS) only when a
+#: variant has them (a scenario with obstacles)
+OBSTACLE_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
+    ("min_obstacle_distance", "d_obst", "m", "{:.3f}"),
+    ("obstacle_events", "obst. hits", "", "{:.1f}"),
+)
 #: (key, header, unit, format) of the fleet-level safety figures (metrics.safety_summary),
 #: printed after COLUMNS; each is stored as {"value": x} (one number over the episodes)
 SAFETY_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("safety_rate", "safe", "", "{:.3f}"),
     ("events_per_1000", "events/1k", "", "{:.1f}"),
     ("min_distance_p5", "d_min p5", "m", "{:.3f}"),
+)
+#: the same for the obstacle figures (metrics.obstacle_summary), only with obstacles
+OBSTACLE_SAFETY_COLUMNS: tuple[tuple[str, str, str, str], ...] = (
+    ("obstacle_events_per_1000", "obst./1k", "", "{:.1f}"),
+    ("min_obstacle_distance_p5", "d_obst p5", "m", "{:.3f}"),
 )
 
 
@@ -90,7 +101,8 @@ def observing_for(cfg: Config, variants: Sequence[str]) -> Config:
 def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSettings,
                  observer: bool) -> dict[str, np.ndarray]:
     """Per-copy scores (B,) of a rollout's series (see :func:`baselines.rollout.rollout`)."""
-    keys = ("e_p", "e_v", "tau", "p") + (("omega_hat", "omega") if observer else ())
+    keys = ("e_p", "e_v", "tau", "p") + (("omega_hat", "omega") if observer else ()) \
+        + (("obstacle_distance",) if "obstacle_distance" in series else ())
     scores = metrics.summarize({k: series[k] for k in keys}, cfg.dt, band=settings.band,
                                r_c=cfg.collision_radius, after=settings.after,
                                n_spatial=cfg.n_spatial)
@@ -238,7 +250,7 @@ def aggregate(scores: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, d
     out: dict[str, dict[str, dict]] = {}
     for variant, s in scores.items():
         out[variant] = {}
-        for key, *_ in COLUMNS:
+        for key, *_ in COLUMNS + OBSTACLE_COLUMNS:
             if key not in s:
                 continue
             vals = np.asarray(s[key], dtype=np.float64)
@@ -249,16 +261,22 @@ def aggregate(scores: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, d
         if "collision_events" in s and "min_distance" in s:
             safety = metrics.safety_summary(s["collision_events"], s["min_distance"])
             out[variant].update({k: {"value": v} for k, v in safety.items()})
+        if "obstacle_events" in s and "min_obstacle_distance" in s:
+            obst = metrics.obstacle_summary(s["obstacle_events"], s["min_obstacle_distance"])
+            out[variant].update({k: {"value": v} for k, v in obst.items()})
     return out
 
 
 def format_table(summary: dict[str, dict[str, dict]]) -> str:
     """A fixed-width text table: one row per variant, mean (± std with several episodes)."""
-    header = ["variant"] + [f"{h} [{u}]" if u else h for _, h, u, _ in COLUMNS + SAFETY_COLUMNS]
+    obstacles = any("obstacle_events" in s for s in summary.values())
+    columns = COLUMNS + (OBSTACLE_COLUMNS if obstacles else ())
+    safety_columns = SAFETY_COLUMNS + (OBSTACLE_SAFETY_COLUMNS if obstacles else ())
+    header = ["variant"] + [f"{h} [{u}]" if u else h for _, h, u, _ in columns + safety_columns]
     rows = []
     for variant, s in summary.items():
         row = [variant]
-        for key, _, _, fmt in COLUMNS:
+        for key, _, _, fmt in columns:
             if key not in s:
                 row.append("—")
                 continue
@@ -268,7 +286,7 @@ def format_table(summary: dict[str, dict[str, dict]]) -> str:
                 cell += " ± " + fmt.format(sd)
             row.append(cell)
         row += [fmt.format(s[key]["value"]) if key in s else "—"
-                for key, _, _, fmt in SAFETY_COLUMNS]
+                for key, _, _, fmt in safety_columns]
         rows.append(row)
     widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
     line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))

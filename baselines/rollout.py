@@ -22,7 +22,8 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     Returns time series with a leading axis T = steps + 1 (the reset state included, control
     series aligned so that ``tau[k]`` is the control applied over [t_k, t_{k+1}); its last row
     repeats the final command): ``t`` (T,), ``p``, ``e_p``, ``e_v``, ``tau``, ``omega``,
-    ``omega_hat`` (T, B, N, D) and ``leader_p`` (T, B, D), and ``ended`` (B,): the time a copy
+    ``omega_hat`` (T, B, N, D), ``leader_p`` (T, B, D), with obstacles ``obstacle_distance``
+    (T, B, N, O) (signed distances to the surfaces, m), and ``ended`` (B,): the time a copy
     terminated (inf if it ran to the end). After a copy terminates its series hold their
     values at termination (the error at failure is held, so the scores penalize it).
     ``omega`` is what the estimates are scored against (:meth:`Fleet.scored_disturbance`:
@@ -34,7 +35,9 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     policy.reset(batch)
     steps = cfg.max_cycles if steps is None else steps
     keys = ("p", "e_p", "e_v", "tau", "omega", "omega_hat")
-    series: dict[str, list[np.ndarray]] = {k: [] for k in keys + ("leader_p",)}
+    obstacles = fleet.obstacle_distance is not None
+    extra = ("leader_p",) + (("obstacle_distance",) if obstacles else ())
+    series: dict[str, list[np.ndarray]] = {k: [] for k in keys + extra}
     zero = np.zeros((batch, cfg.n_vehicles, cfg.n_dof))
     end = np.full(batch, steps, dtype=np.int64)
     for k in range(steps + 1):
@@ -48,6 +51,8 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
             series["omega"].append(fleet.scored_disturbance())
             series["omega_hat"].append(zero if est is None else est)
             series["leader_p"].append(fleet.leader_p)
+            if fleet.obstacle_distance is not None:
+                series["obstacle_distance"].append(fleet.obstacle_distance)
             series["tau"].append(np.clip(action, -1, 1) * fleet.tau_max)
         if k < steps:
             fleet.step(action)

@@ -22,6 +22,9 @@ Definitions chosen:
 - Collisions: vehicles ``i != j`` are in contact when ``||d_ij|| <= 2 r_c`` (paper, Sec. 2),
   ``d_ij`` over the spatial components only. A *collision event* is a pair ``i < j`` entering
   contact (a rising edge); a pair that stays in contact counts once per contact.
+- Obstacles: vehicle ``i`` is in contact with obstacle ``o`` when the signed distance from its
+  centre to the obstacle's surface is ``<= r_c``; an *obstacle event* is a vehicle-obstacle
+  pair entering contact, counted apart from the vehicle-vehicle events.
 
 Invalid input raises :class:`uuv_marl.errors.ConfigError` (a ``ValueError``) naming the argument,
 the value or shape it got, and what is allowed.
@@ -52,6 +55,8 @@ __all__ = [
     "iae",
     "in_collision",
     "min_pairwise_distance",
+    "obstacle_events",
+    "obstacle_summary",
     "pairwise_distances",
     "settling_time",
     "spatial_dims",
@@ -451,6 +456,43 @@ def safety_summary(collision_events: ArrayLike, min_distance: ArrayLike) -> dict
             "min_distance_p50": float(p50)}
 
 
+def obstacle_events(obstacle_distance: ArrayLike, r_c: float) -> NDArray[np.int64]:
+    """Vehicle-obstacle pairs entering contact (signed distance ``<= r_c``), summed over time.
+
+    Args:
+        obstacle_distance: ``(T, B, N, O)`` signed distances from each vehicle to each
+            obstacle's surface, m (negative inside).
+        r_c: collision radius, m (> 0).
+
+    Returns:
+        ``(B,)`` int: rising edges over the T samples; a pair in contact at sample 0 counts
+        as one event.
+    """
+    sd = np.asarray(obstacle_distance, dtype=np.float64)
+    if sd.ndim != 4:
+        raise ConfigError("obstacle_distance shape", sd.shape, "(T, B, N, O)")
+    contact = sd <= _positive(r_c, "r_c")
+    prev = np.concatenate([np.zeros_like(contact[:1]), contact[:-1]], axis=0)
+    return (contact & ~prev).sum(axis=(0, 2, 3), dtype=np.int64)
+
+
+#: the obstacle figures of :func:`obstacle_summary`, in table order
+OBSTACLE_KEYS: tuple[str, ...] = ("obstacle_safety_rate", "obstacle_events_per_1000",
+                                  "min_obstacle_distance_p5")
+
+
+def obstacle_summary(obstacle_events: ArrayLike,
+                     min_obstacle_distance: ArrayLike) -> dict[str, float]:
+    """:func:`safety_summary` of the obstacle contacts: ``obstacle_safety_rate`` the fraction
+    of episodes without an obstacle event, ``obstacle_events_per_1000`` obstacle events per
+    1,000 episodes, ``min_obstacle_distance_p5`` the 5th percentile over episodes of the
+    smallest signed distance to an obstacle surface (m)."""
+    fig = safety_summary(obstacle_events, min_obstacle_distance)
+    return {"obstacle_safety_rate": fig["safety_rate"],
+            "obstacle_events_per_1000": fig["events_per_1000"],
+            "min_obstacle_distance_p5": fig["min_distance_p5"]}
+
+
 # --------------------------------------------------------------------------- rollout summary
 
 #: The keys :func:`summarize` accepts in its ``series`` dict, with their layouts.
@@ -461,9 +503,11 @@ SERIES_LAYOUT: dict[str, str] = {
     "p": "(T, B, N, D) positions (the first S components are used for distances)",
     "omega_hat": "(T, B, N, D) disturbance estimates",
     "omega": "(T, B, N, D) true disturbances",
+    "obstacle_distance": "(T, B, N, O) signed distances to the obstacle surfaces (m)",
 }
 
-#: Every score :func:`summarize` can return, each ``(B,)``.
+#: Every score :func:`summarize` returns from the series of a scenario without obstacles,
+#: each ``(B,)``.
 SUMMARY_KEYS: tuple[str, ...] = (
     "iae_formation",
     "final_formation_error",
@@ -476,6 +520,8 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "collision_events",
     "estimation_rms",
 )
+#: The scores :func:`summarize` adds from an ``obstacle_distance`` series, each ``(B,)``.
+OBSTACLE_SUMMARY_KEYS: tuple[str, ...] = ("min_obstacle_distance", "obstacle_events")
 
 
 def summarize(
@@ -514,7 +560,10 @@ def summarize(
         - from ``p``: ``min_distance`` (m, smallest pair distance over the whole rollout) and,
           with ``r_c``, ``collision_events`` (int: rising edges summed over the rollout; a pair
           already in contact at sample 0 counts as one event);
-        - from ``omega_hat`` and ``omega``: ``estimation_rms`` (m/s^2, :func:`estimation_error`).
+        - from ``omega_hat`` and ``omega``: ``estimation_rms`` (m/s^2, :func:`estimation_error`);
+        - from ``obstacle_distance``: ``min_obstacle_distance`` (m, smallest signed distance
+          to an obstacle surface over the rollout) and, with ``r_c``, ``obstacle_events``
+          (:func:`obstacle_events`).
     """
     unknown = sorted(set(series) - set(SERIES_LAYOUT))
     if unknown:
@@ -524,10 +573,14 @@ def summarize(
     h = _positive(dt, "dt")
     arrays: dict[str, NDArray[np.float64]] = {}
     lead: tuple[int, int] | None = None
+    obstacles: NDArray[np.float64] | None = None
     for key, value in series.items():
         a = np.asarray(value, dtype=np.float64)
         if a.ndim != 4:
             raise ConfigError(f"series[{key!r}] shape", a.shape, SERIES_LAYOUT[key])
+        if key == "obstacle_distance":  # its last axis is O, not D: checked below
+            obstacles = a
+            continue
         if lead is None:
             lead = (a.shape[0], a.shape[1])
         elif a.shape[:2] != lead:
@@ -535,7 +588,9 @@ def summarize(
                 f"series[{key!r}] shape", a.shape, f"(T, B) = {lead} like the other series"
             )
         arrays[key] = a
-    n_t, n_b = arrays[next(iter(arrays))].shape[:2]
+    first = arrays[next(iter(arrays))] if arrays else obstacles
+    assert first is not None  # series is not empty
+    n_t, n_b = first.shape[:2]
     if n_t == 0:
         raise ConfigError("series T", 0, "T >= 1 samples")
     win = max(1, n_t // 10) if window_steps is None else window_steps
@@ -574,4 +629,11 @@ def summarize(
         )
     if "omega" in arrays:
         out["estimation_rms"] = estimation_error(arrays["omega_hat"], arrays["omega"], h, after, t0)
+    if obstacles is not None:
+        if lead is not None and obstacles.shape[:2] != lead:
+            raise ConfigError("series['obstacle_distance'] shape", obstacles.shape,
+                              f"(T, B) = {lead} like the other series")
+        out["min_obstacle_distance"] = obstacles.min(axis=(0, 2, 3))
+        if r_c is not None:
+            out["obstacle_events"] = obstacle_events(obstacles, r_c)
     return out
