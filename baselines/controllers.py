@@ -47,7 +47,16 @@ import array_api_compat
 import numpy as np
 
 from baselines import safety
-from baselines.law import APF, Gains, avoidance, check_apf, consensus, feedforward, normalize
+from baselines.law import (
+    APF,
+    Gains,
+    avoidance,
+    check_apf,
+    consensus,
+    feedforward,
+    normalize,
+    obstacle_avoidance,
+)
 from baselines.observers import (
     STATE_CLASSES,
     NDOParams,
@@ -163,6 +172,12 @@ def controller_config(cfg: Config) -> ControllerConfig:
         check_apf(cc.apf, cfg.collision_radius, cfg.safety_radius)
     except ConfigError as err:
         raise ConfigError(f"controller.apf.{err.field}", err.value, err.allowed) from None
+    if cfg.obstacles.enabled:
+        r_o = cc.apf.obstacle_influence(cfg.collision_radius, cfg.safety_radius)
+        seen = cfg.obstacles.sensing(cfg.observation, cfg.safety_radius)
+        require(r_o <= seen, "controller.apf.obstacle_radius", cc.apf.obstacle_radius,
+                f"null or a radius (m) within the obstacle sensing range {seen} m (r_o = "
+                f"{r_o} m; obstacles.sensing_radius raises the range)")
     for name in OBSERVERS:
         cc.observer(name)
     safety_params(cc.safety)
@@ -215,6 +230,8 @@ class ControllerParams:
         tau_max: (D,) saturation per channel (m/s^2).
         safety: the safety filter's parameters (``<variant>+cbf``), None without it.
         n_spatial: S, the channels the filter acts on.
+        obstacle_radius: r_o (m), the APF's obstacle influence radius; 0: no obstacle
+            term (a scenario without obstacles).
     """
 
     variant: str
@@ -230,6 +247,7 @@ class ControllerParams:
     tau_max: tuple[float, ...]
     safety: SafetyParams | None = None
     n_spatial: int = 3
+    obstacle_radius: float = 0.0
 
 
 def controller_params(cfg: Config, variant: str = "smdo_apf",
@@ -254,7 +272,9 @@ def controller_params(cfg: Config, variant: str = "smdo_apf",
         use_apf=use_apf, feedforward=bool(cc.feedforward), gains=cc.gains, apf=cc.apf,
         collision_radius=float(cfg.collision_radius), safety_radius=float(cfg.safety_radius),
         dt=float(cfg.dt), tau_max=tuple(float(x) for x in tau_max),
-        safety=safety_params(cc.safety) if filtered else None, n_spatial=cfg.n_spatial)
+        safety=safety_params(cc.safety) if filtered else None, n_spatial=cfg.n_spatial,
+        obstacle_radius=(cc.apf.obstacle_influence(cfg.collision_radius, cfg.safety_radius)
+                         if layout.obstacles else 0.0))
 
 
 def init_state(params: ControllerParams, obs: Array) -> ControllerState:
@@ -308,6 +328,9 @@ def command(params: ControllerParams, state: ControllerState, obs: Array,
     if params.use_apf:
         tau = tau + avoidance(parts, params.apf, params.collision_radius,
                               params.safety_radius, params.layout.n_dof)
+        if params.obstacle_radius:
+            tau = tau + obstacle_avoidance(parts, params.apf, params.collision_radius,
+                                           params.obstacle_radius, params.layout.n_dof)
     if params.feedforward:
         tau = tau + feedforward(parts)
     if params.safety is not None:  # within ±τ_max from here on

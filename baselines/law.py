@@ -4,9 +4,17 @@ Each vehicle's control uses only its own observation (:mod:`uuv_marl.obs`):
 
     τ_i^f  = -μ1 Σ_j a_ij (e_pi - e_pj) - μ2 Σ_j a_ij (e_vi - e_vj) - θ_i (c1 e_pi + c2 e_vi) - v̂_i
     τ_i^ca = -β Σ_{j: ‖d_ij‖ < r_s} ζ(‖d_ij‖) d_ij / ‖d_ij‖            (spatial components only)
-    τ_i    = τ_i^f + τ_i^ca  (+ θ_i g_l with the leader-acceleration feedforward option)
+    τ_i^ob = -β Σ_{m: r_c < d_im < r_o} ζ_o(d_im) n_im   (with obstacles, beyond the paper)
+    τ_i    = τ_i^f + τ_i^ca (+ τ_i^ob) (+ θ_i g_l with the leader-acceleration feedforward)
 
 with v̂_i the observer's estimate (the SMDO's switching term v_s in the paper, Eq. 22).
+The obstacle term has Eq. (10)'s shape on the signed distance d_im from vehicle i to the
+surface of observed obstacle m (outward normal n_im, :mod:`uuv_marl.obs`): ζ_o is the
+paper's ζ with the contact distance 2 r_c of a pair replaced by r_c (a vehicle touches a
+surface at d = r_c) and the safety radius r_s by the obstacle influence radius r_o
+(``controller.apf.obstacle_radius``, default r_s - r_c: the same band width r_s - 2 r_c as a
+pair's), i.e. ``potential.zeta(d, β̄, r_c / 2, r_o)``; inside r_c (and inside the obstacle) it
+saturates at its value at r_c, as the pair field does at 2 r_c.
 
 The law's pieces (:func:`consensus`, :func:`avoidance`, :func:`feedforward`, :func:`normalize`)
 are written once against the Python array API standard (``array_api_compat``): the observation
@@ -28,7 +36,7 @@ import numpy as np
 from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import require
 from uuv_marl.obs import ObsParts
-from uuv_marl.potential import repulsion, validate_apf
+from uuv_marl.potential import repulsion, validate_apf, zeta
 
 Array = Any  # an array of any array-API namespace (numpy, jax.numpy, torch)
 
@@ -56,6 +64,12 @@ class APF:
     beta: float = 5.0
     beta_bar: float = 2.0
     kind: str = "paper"  # "paper" (bounded, as published) or "barrier" (diverges at 2 r_c)
+    #: r_o (m): the obstacle term acts on surface distances below it; null: r_s - r_c
+    obstacle_radius: float | None = None
+
+    def obstacle_influence(self, r_c: float, r_s: float) -> float:
+        """r_o (m): ``obstacle_radius``, or r_s - r_c."""
+        return r_s - r_c if self.obstacle_radius is None else float(self.obstacle_radius)
 
 
 def _slot_sum(xp: Any, weight: Array, values: Array) -> Array:
@@ -104,6 +118,19 @@ def avoidance(parts: ObsParts, apf: APF, r_c: float, r_s: float, n_dof: int) -> 
     return pad_channels(force, n_dof)
 
 
+def obstacle_avoidance(parts: ObsParts, apf: APF, r_c: float, r_o: float, n_dof: int
+                       ) -> Array:
+    """The obstacle term -β Σ_m ζ_o(d_im) n_im over the observed obstacles within r_o, padded
+    to (..., D) m/s^2 (module docstring); zero for obstacles beyond r_o or not observed."""
+    d = parts.obstacle_distance  # (..., M)
+    xp = array_namespace(d)
+    active = xp.logical_and(parts.obstacle_flag > 0.5, d < r_o)
+    z = zeta(d, apf.beta_bar, 0.5 * r_c, r_o, apf.kind)
+    weight = xp.where(active, z, xp.zeros_like(z))
+    force = -apf.beta * xp.sum(weight[..., None] * parts.obstacle_normal, axis=-2)
+    return pad_channels(force, n_dof)
+
+
 def feedforward(parts: ObsParts) -> Array:
     """The leader-acceleration feedforward θ_i g_l, (..., D) m/s^2 (an option beyond the paper,
     docs/PAPER.md §4)."""
@@ -140,3 +167,7 @@ def centralized_consensus(e_p: np.ndarray, e_v: np.ndarray, laplacian: np.ndarra
 def check_apf(apf: APF, r_c: float, r_s: float) -> None:
     """Validate the APF parameters against the scenario radii (ConfigError naming the field)."""
     validate_apf(apf.beta, apf.beta_bar, r_c, r_s, apf.kind)
+    if apf.obstacle_radius is not None:
+        r_o = apf.obstacle_radius
+        require(isinstance(r_o, (int, float)) and np.isfinite(r_o) and r_c < r_o <= 1e4,
+                "obstacle_radius", r_o, f"null or a radius in (r_c = {r_c}, 10000] m")

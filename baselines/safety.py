@@ -39,6 +39,14 @@ it jits). When the constraints and the box cannot all hold (the residual violati
 iterations exceeds ``tolerance``), the vehicle brakes as hard as it can along its most
 violated constraint (u = τ_max ⊙ sign(n) on the spatial channels), and the step is counted
 as infeasible.
+
+Obstacles (when the observation carries obstacle slots, :mod:`uuv_marl.obs`): one more
+half-space per observed obstacle, the same barrier on the signed distance d to its surface
+along the outward normal n (ḋ = nᵀv_i, the obstacle is static) with D_s = r_c + buffer and
+the whole braking authority and responsibility on the vehicle (a = a_v, no split):
+nᵀu ≥ −γ h − a ḋ / sqrt(2 a (d − D_s)) − nᵀω̂ + δ. The surface's curvature, which only
+helps a vehicle passing by (d̈ = nᵀα + ‖v_⊥‖²/ρ for a ball of centre distance ρ), is left
+out: the constraint is the flat wall's, conservative. Without obstacle slots nothing changes.
 """
 
 from __future__ import annotations
@@ -127,14 +135,35 @@ def constraints(params: SafetyParams, parts: ObsParts, estimate: Array, r_c: flo
     safe_d = xp.where(near, d, 1.0)  # no division by 0 in the unused slots
     n = dp / safe_d[..., None]
     ddot = xp.sum(n * dv, axis=-1)
-    room = xp.maximum(safe_d - d_s, 1e-6)  # inside D_s: the barrier's steepest side
-    root = xp.sqrt(2.0 * a * room)
-    h = root + ddot
-    c = (-params.gamma * h - a * ddot / root
-         - (xp.sum(dv * dv, axis=-1) - ddot * ddot) / safe_d)
+    c = _braking(xp, params, safe_d, ddot, a, d_s) \
+        - (xp.sum(dv * dv, axis=-1) - ddot * ddot) / safe_d
     w_hat = xp.sum(n * estimate[..., None, :n_spatial], axis=-1)
     b = 0.5 * c - w_hat + params.margin
     return xp.where(near[..., None], n, 0.0), xp.where(near, b, -math.inf)
+
+
+def _braking(xp: Any, params: SafetyParams, d: Array, ddot: Array, a: float, d_s: float
+             ) -> Array:
+    """−γ h − a ḋ / sqrt(2 a (d − D_s)) of the braking-distance barrier h = sqrt(2 a (d −
+    D_s)) + ḋ (inside D_s the barrier's steepest side)."""
+    room = xp.maximum(d - d_s, 1e-6)
+    root = xp.sqrt(2.0 * a * room)
+    h = root + ddot
+    return -params.gamma * h - a * ddot / root
+
+
+def obstacle_constraints(params: SafetyParams, parts: ObsParts, estimate: Array, r_c: float,
+                         tau_max: tuple[float, ...], n_spatial: int) -> tuple[Array, Array]:
+    """The half-spaces nᵀu ≥ b of every observed obstacle (module docstring): normals
+    (B, N, M, S) (zero for the slots not observed) and bounds b (B, N, M) (−inf there)."""
+    xp = array_namespace(parts.obstacle_distance)
+    seen = parts.obstacle_flag > 0.5
+    n = parts.obstacle_normal  # (B, N, M, S), zero where not seen
+    a = params.brake_fraction * min(tau_max[:n_spatial])
+    ddot = xp.sum(n * parts.own_velocity[..., None, :n_spatial], axis=-1)
+    c = _braking(xp, params, parts.obstacle_distance, ddot, a, r_c + params.buffer)
+    b = c - xp.sum(n * estimate[..., None, :n_spatial], axis=-1) + params.margin
+    return n, xp.where(seen, b, -math.inf)
 
 
 def project(u_ref: Array, normals: Array, bounds: Array, high: Array, iterations: int
@@ -167,6 +196,9 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
     high = xp.asarray(list(tau_max), dtype=tau.dtype)
     u_ref = xp.clip(tau, -high, high)
     normals, bounds = constraints(params, parts, estimate, r_c, tau_max, s)
+    if parts.obstacle_flag.shape[-1]:  # one more half-space per observed obstacle
+        on, ob = obstacle_constraints(params, parts, estimate, r_c, tau_max, s)
+        normals, bounds = xp.concat([normals, on], axis=-2), xp.concat([bounds, ob], axis=-1)
     slack = bounds - xp.sum(normals * u_ref[..., None, :s], axis=-1)
     # the QP's target is the policy's command itself; when every clipped command is safe
     # that is the answer (the box's projection, inside the constraints), else project τ
