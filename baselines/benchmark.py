@@ -41,7 +41,7 @@ from baselines.evaluation import check_series_memory, observing_for, score_polic
 from uuv_marl import metrics
 from uuv_marl.config import Config
 from uuv_marl.errors import require
-from uuv_marl.tasks import METRICS, Task
+from uuv_marl.tasks import METRICS, OBSTACLE_METRICS, RANKABLE, Task
 
 Builder = Callable[[Config], tuple[Config, Any]]
 Row = dict[str, Any]
@@ -146,7 +146,7 @@ def ranked(task: Task, rows: Mapping[str, Row]) -> list[str]:
     """The policies that ran ``task``, best first by ``task.rank`` (ties keep input order)."""
     def key(name: str) -> tuple[float, ...]:
         r = rows[name]
-        return tuple(r[m] if METRICS[m][2] == "min" else -r[m] for m in task.rank)
+        return tuple(r[m] if RANKABLE[m][2] == "min" else -r[m] for m in task.rank)
 
     return sorted((p for p in rows if "skipped" not in rows[p]), key=key)
 
@@ -214,15 +214,15 @@ def _obstacle_lines(results: Mapping[str, Mapping[str, Row]], tasks: Sequence[Ta
     that have them; [] when none does."""
     formats = ("{:.3f}", "{:.1f}", "{:.3f}")
     body = [[f"`{p}`", t.short_id] + [f.format(r[k]) for f, k in
-                                      zip(formats, metrics.OBSTACLE_KEYS, strict=True)]
+                                      zip(formats, OBSTACLE_METRICS, strict=True)]
             for t in tasks for p, rows in results.items()
             if "obstacle_events_per_1000" in (r := rows[t.short_id])]
     if not body:
         return []
     return ["", "## Obstacles", "", "Vehicle-obstacle contacts (signed distance to the surface "
             "<= r_c), counted apart from the vehicle-vehicle collisions above.", ""] + \
-        _table(["policy", "task", "obstacle safety rate", "obstacle hits / 1k ep.",
-                "d_obst p5 [m]"], body)
+        _table(["policy", "task"] + [f"{h} [{u}]" if u else h
+                                     for h, u, _ in OBSTACLE_METRICS.values()], body)
 
 
 def reading_of(text: str) -> str:

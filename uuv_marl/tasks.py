@@ -25,7 +25,7 @@ latest version); ``make_task(name, episodes=2, horizon=50)`` is a reduced copy, 
 registered; ``task_ids()`` lists them.
 
 Pending, once the scenario feature exists in the core (each is then one more registry entry:
-a config override and a docstring): an obstacle field, heterogeneous fleets.
+a config override and a docstring): heterogeneous fleets.
 """
 
 from __future__ import annotations
@@ -54,6 +54,15 @@ METRICS: dict[str, tuple[str, str, str]] = {
     "tv_rate": ("chattering TV(τ)/s", "m/s³", "min"),
     "terminated": ("ended early", "", "min"),
 }
+#: the obstacle figures (``uuv_marl.metrics.obstacle_summary``), in the rows of a task with
+#: obstacles only; a task with obstacles may rank by them
+OBSTACLE_METRICS: dict[str, tuple[str, str, str]] = {
+    "obstacle_safety_rate": ("obstacle safety rate", "", "max"),
+    "obstacle_events_per_1000": ("obstacle hits / 1k ep.", "", "min"),
+    "min_obstacle_distance_p5": ("d_obst p5", "m", "max"),
+}
+#: what a task's ``rank`` may name
+RANKABLE: dict[str, tuple[str, str, str]] = METRICS | OBSTACLE_METRICS
 #: held-out seeds are at least this: training copies use small integer seeds
 MIN_HELD_OUT_SEED = 2**16
 _NAME = re.compile(r"[A-Z][A-Za-z0-9]*")
@@ -125,7 +134,8 @@ class Task:
         settings: the held-out episodes (``episodes``, run as one batch, seeded from
             ``seed``), the randomization (``init_noise`` m, ``current_sigma`` m/s²), the
             settling ``band`` (m) and the estimation window's start ``after`` (s).
-        rank: (metric, ...) from :data:`METRICS`, compared in order (ties go to the next).
+        rank: (metric, ...) from :data:`METRICS` (and :data:`OBSTACLE_METRICS` for a task
+            with obstacles), compared in order (ties go to the next).
     """
 
     name: str
@@ -152,8 +162,8 @@ class Task:
                 "task.overrides", self.overrides,
                 "a mapping of config overrides without max_cycles (the horizon sets it)")
         require(isinstance(self.rank, tuple) and len(self.rank) > 0
-                and all(m in METRICS for m in self.rank), "task.rank", self.rank,
-                f"a non-empty tuple of metrics from {sorted(METRICS)}")
+                and all(m in RANKABLE for m in self.rank), "task.rank", self.rank,
+                f"a non-empty tuple of metrics from {sorted(RANKABLE)}")
 
     @property
     def episodes(self) -> int:
@@ -191,6 +201,9 @@ def _check(task: Task) -> None:
     """What needs the scenario: it loads, ``after`` lies inside the episode, the held-out
     seeds are large."""
     cfg = task.scenario()
+    if not cfg.obstacles.enabled:
+        require(not set(task.rank) & set(OBSTACLE_METRICS), "task.rank", task.rank,
+                f"metrics from {sorted(METRICS)}: the scenario has no obstacles")
     seconds = task.horizon * cfg.dt
     after = task.settings.after
     require(after < seconds, "after", after, f"a time (s) before the end of the {seconds:g} s "
@@ -400,6 +413,16 @@ BUILTIN: tuple[Task, ...] = (
              "the leader. From random starts 8 m around the slots the graph starts "
              "fragmented: the leader's state reaches only the vehicles connected to vehicle "
              "0, and a fragment that never meets them has nothing to follow.")),
+    Task("ObstacleField", 0, "obstacle_field", settings=EvalSettings(episodes=64, seed=1415),
+         rank=("obstacle_safety_rate", "safety_rate", "mean_formation_error"), doc=(
+             "configs/obstacle_field.yaml: the paper's fleet behind a leader on a straight "
+             "line (1 m/s along x) through six spheres (radius 0.4-0.8 m) redrawn at every "
+             "reset in a 24 m x 5 m x 3 m box around the line. The leader's line stays 0.3 m "
+             "clear, the followers' slots 0.6 m to either side do not: the consensus law "
+             "steers them straight into the spheres, the APF's obstacle term pushes them "
+             "around at the price of formation error while they pass, and every vehicle "
+             "sees only the 3 nearest obstacles within 0.8 m of their surfaces, so the "
+             "push starts late (0.5 m from a surface). Ranked by obstacle contacts first.")),
 )
 
 for _task in BUILTIN:
