@@ -74,19 +74,22 @@ def learner_view(cfg: Any) -> tuple[Callable[[np.ndarray], np.ndarray] | None, n
     """What a learner trained on the default observation reads in scenario ``cfg``:
     ``(view, low, high)`` with ``view(obs)`` the conversion (None when ``cfg`` observes the
     default layout already; otherwise relative velocities dropped and the proximity slots
-    limited to r_s, :meth:`uuv_marl.obs.ObsLayout.as_default`; message ages dropped) and the default
-    layout's per-vehicle bounds."""
+    limited to r_s, :meth:`uuv_marl.obs.ObsLayout.as_default`; message ages and obstacle
+    slots dropped) and the default layout's per-vehicle bounds."""
     from uuv_marl.config import load_config
     from uuv_marl.obs import ObsLayout
 
     ob = cfg.observation
-    if not ob.relative_velocity and ob.sensing_radius is None and not cfg.communication.enabled:
+    if not ob.relative_velocity and ob.sensing_radius is None and not cfg.communication.enabled \
+            and not cfg.obstacles.enabled:
         fleet = Fleet(cfg, 1)
         return None, fleet.obs_low, fleet.obs_high
     off = {"loss": {"kind": "none"}, "delay": {"kind": "none"}, "range": None}
     default = Fleet(load_config(cfg, observation={"relative_velocity": False,
                                                   "sensing_radius": None},
-                                communication={"neighbours": off, "leader": off}), 1)
+                                communication={"neighbours": off, "leader": off},
+                                obstacles={"fixed": [], "random": {"count": 0},
+                                           "nearest": None}), 1)
     layout, r_s = ObsLayout.of(cfg), float(cfg.safety_radius)
 
     def view(obs: np.ndarray) -> np.ndarray:
