@@ -2,7 +2,8 @@
 """Record one episode of a policy on a benchmark task as a GIF or MP4 (uuv_marl/video.py).
 
 The frames come from the rgb_array renderer (trails, the leader, the graph's links, the
-informed vehicles' dotted lines to the leader, contacts in red), at the env's render_fps
+informed vehicles' dotted lines to the leader, obstacles in grey, contacts with a vehicle or
+an obstacle in red), at the env's render_fps
 (20 frames/s, Gymnasium's RecordVideo convention; --fps to change it), one frame every
 --speed / (fps dt) physics steps. The default seed is the
 task's first held-out seed, so the video shows episode 0 of the benchmark. GIF needs only
@@ -11,6 +12,7 @@ Pillow; MP4 needs the video extra (pip install "uuv-marl[video]").
 Examples:
     python scripts/record.py --task PaperFormation3D-v0 --policy smdo_apf --out run.gif
     python scripts/record.py --task Saturation --policy smdo_apf+cbf --out sat.mp4 --speed 2
+    python scripts/record.py --task ObstacleField --policy smdo --out obstacles.gif --speed 2
     python scripts/record.py --task ChallengeCurrent-v0 \\
         --policy models/residual_ppo_challenge/model.zip --out residual.gif --episode-seconds 10
 """

@@ -170,3 +170,69 @@ def test_bad_shapes_raise(dim: int) -> None:
         r.rgb_array(in_collision=np.array([0.5, 0.0, 1.0]))
     # 0/1 integer flags are accepted
     assert r.rgb_array(in_collision=np.array([0, 1, 0])).shape == (H, W, 3)
+
+
+def _reddish(f: np.ndarray) -> int:
+    """Pixels with red well above green and blue (red lines and translucent red fills)."""
+    c = f.astype(int)
+    return int(np.sum(c[..., 0] - np.maximum(c[..., 1], c[..., 2]) > 50))
+
+
+def _grey(f: np.ndarray) -> int:
+    """Pixels of the obstacles' grey (not the white background or the light grid)."""
+    c = f.astype(int)
+    return int(np.sum((np.abs(c[..., 0] - c[..., 1]) < 12) & (np.abs(c[..., 1] - c[..., 2]) < 12)
+                      & (c[..., 0] > 90) & (c[..., 0] < 190)))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_obstacles_drawn_grey_and_red_when_touched(dim: int) -> None:
+    """Obstacles (2-D circles; 3-D a sphere, a capped and an infinite cylinder) add grey;
+    the touched ones are red."""
+    r = Renderer(dim, r_c=0.3, r_s=0.8, width=W, height=H, trail_length=0)
+    pos = np.array([[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [0.0, 1.5, 0.0]])[:, :dim]
+    lead = pos.mean(axis=0)
+    if dim == 3:
+        obst = np.array([[0.7, -1.0, 0.0, 0.5, 0.0], [2.2, 1.2, 0.0, 0.4, 0.5],
+                         [-1.0, 1.0, 0.0, 0.3, np.inf]])
+    else:
+        obst = np.array([[0.7, -1.0, 0.5, 0.0], [2.2, 1.2, 0.4, 0.0], [-1.0, 1.0, 0.3, 0.0]])
+    r.update(pos, lead)
+    none = r.rgb_array()
+    r.update(pos, lead, obstacles=obst)
+    grey = r.rgb_array()
+    r.update(pos, lead, obstacles=obst, obstacle_hit=np.array([True, True, True]))
+    red = r.rgb_array()
+    assert _grey(grey) > _grey(none)
+    assert _reddish(red) > _reddish(grey) + 20
+    r.close()
+
+
+def test_bad_obstacles_raise() -> None:
+    r = Renderer(3, r_c=0.3, r_s=0.8, width=W, height=H)
+    pos, lead = _state(3, 2)
+    for bad in (np.zeros((2, 4)), np.array([[0.0, 0.0, 0.0, -1.0, 0.0]]),
+                np.array([[0.0, 0.0, np.nan, 1.0, 0.0]])):
+        with pytest.raises(ValueError, match="obstacles"):
+            r.update(pos, lead, obstacles=bad)
+    with pytest.raises(ValueError, match="obstacle_hit"):
+        r.update(pos, lead, obstacles=np.array([[0.0, 0.0, 0.0, 1.0, 0.0]]),
+                 obstacle_hit=np.ones(2))
+
+
+def test_show_fleet_marks_obstacle_contacts() -> None:
+    from uuv_marl import load_config
+    from uuv_marl.fleet import Fleet
+
+    cfg = load_config("paper_3d", max_cycles=20, obstacles={"fixed": [
+        {"kind": "sphere", "center": [-10.0, 10.5, 0.0], "radius": 0.4},  # touches uuv 0
+        {"kind": "cylinder", "center": [30.0, 30.0, 0.0], "radius": 1.0}]})
+    fleet = Fleet(cfg, 1)
+    fleet.reset(seed=0)
+    r = Renderer(3, cfg.collision_radius, cfg.safety_radius, width=W, height=H)
+    frame = render.show_fleet(r, fleet)
+    np.testing.assert_array_equal(frame["in_collision"], [True, False, False, False])
+    np.testing.assert_array_equal(r._obstacle_hit, [True, False])
+    np.testing.assert_array_equal(r._obstacles[:, 4], [0.0, np.inf])  # sphere, pillar
+    assert r.rgb_array(**frame).shape == (H, W, 3)
+    r.close()

@@ -18,6 +18,10 @@ What a frame shows
   the view; the circles' projected size still reads as the true radius;
 - vehicles flagged ``in_collision`` in red: filled ``r_c`` disc (2-D) or thick red ``r_c`` circle
   (3-D), and a red, enlarged marker;
+- obstacles given to :meth:`Renderer.update` in grey, those a vehicle touches in red: filled
+  circles in 2-D; in 3-D a sphere as its three great circles and a vertical cylinder as its two
+  end circles and four vertical edges (an infinite one spans the z range of the view). A vehicle
+  touching an obstacle is highlighted like a vehicle in collision (``show_fleet``);
 - the simulation time in the title.
 
 Axis limits follow the current fleet and leader: a cube (in 2-D a box with equal metres per pixel
@@ -50,6 +54,8 @@ _DPI = 100.0
 _CIRCLE_POINTS = 48
 _COLLISION_COLOUR = "red"
 _LEADER_COLOUR = "black"
+_OBSTACLE_COLOUR = "0.45"
+_OBSTACLE_VIEW = 2.0  # m: obstacles this close to a vehicle are kept in the view
 _NON_INTERACTIVE = frozenset({"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"})
 
 
@@ -89,8 +95,10 @@ def _circle_xy(radius: float) -> np.ndarray:
 
 def show_fleet(renderer: Renderer, fleet: Any, copy: int = 0) -> dict[str, Any]:
     """Record copy ``copy`` of a :class:`uuv_marl.fleet.Fleet` in ``renderer`` (positions,
-    leader, the graph's links and the informed vehicles) and return the keyword arguments of
-    its frame (``time`` and ``in_collision``) for :meth:`Renderer.rgb_array` / ``human``."""
+    leader, the graph's links and the informed vehicles, the obstacles and those touched) and
+    return the keyword arguments of its frame (``time`` and ``in_collision``: vehicles in
+    contact with another vehicle or an obstacle) for :meth:`Renderer.rgb_array` /
+    ``human``."""
     s, form = renderer.S, fleet.formation
     links, dropped = form.adjacency != 0, None
     comm = fleet.sim.comm
@@ -98,9 +106,49 @@ def show_fleet(renderer: Renderer, fleet: Any, copy: int = 0) -> dict[str, Any]:
         nb, _ = comm.split(fleet.sim_state.comm)
         fresh = np.asarray(nb.fresh)[..., copy] & np.asarray(nb.up)[..., copy]
         links, dropped = links & fresh, links & ~fresh
+    obstacles, hit, touching = _obstacle_rows(fleet, copy)
     renderer.update(fleet.p[copy, :, :s], fleet.leader_p[copy, :s], links=links,
-                    informed=form.leader_access, dropped=dropped)
-    return {"time": float(fleet.t[copy]), "in_collision": fleet.contact[copy].any(axis=1)}
+                    informed=form.leader_access, dropped=dropped, obstacles=obstacles,
+                    obstacle_hit=hit)
+    flags = fleet.contact[copy].any(axis=1)
+    return {"time": float(fleet.t[copy]),
+            "in_collision": flags if touching is None else flags | touching}
+
+
+def _obstacle_rows(fleet: Any, copy: int) -> tuple[np.ndarray | None, np.ndarray | None,
+                                                   np.ndarray | None]:
+    """The obstacles of copy ``copy`` as :meth:`Renderer.update` takes them (rows centre,
+    radius, half height), the obstacles touched and the vehicles touching one (all None
+    without obstacles)."""
+    obstacles = fleet.obstacles
+    if obstacles is None:
+        return None, None, None
+    centre, radius = obstacles[0][copy], obstacles[1][copy]
+    geo = fleet.sim.obstacles.geo
+    half = np.where(np.asarray(geo.capped)[:, 0], np.asarray(geo.half)[:, 0],
+                    np.where(np.asarray(geo.radial)[:, -1, 0] == 0, np.inf, 0.0))
+    touch = fleet.obstacle_distance[copy] <= fleet.cfg.collision_radius  # (N, O)
+    return (np.concatenate([centre, radius[:, None], half[:, None]], axis=1),
+            touch.any(axis=0), touch.any(axis=1))
+
+
+def _wireframe(row: np.ndarray, z_lo: float, z_hi: float) -> np.ndarray:
+    """One 3-D obstacle (a row centre, radius, half height) as a NaN-broken polyline: a
+    sphere's three great circles, a cylinder's end circles and four vertical edges."""
+    c, r, half = row[:3], row[3], row[4]
+    ring = _circle_xy(r)  # (K, 2)
+    gap = np.full((1, 3), np.nan)
+    zero = np.zeros((len(ring), 1))
+    if half == 0:  # a sphere: circles in the xy, xz and yz planes
+        loops = [np.hstack([ring, zero]), np.hstack([ring[:, :1], zero, ring[:, 1:]]),
+                 np.hstack([zero, ring])]
+        return np.concatenate([x for loop in loops for x in (c + loop, gap)])
+    lo, hi = (c[2] - half, c[2] + half) if np.isfinite(half) else (z_lo, z_hi)
+    parts = [np.hstack([c[:2] + ring, np.full((len(ring), 1), z)]) for z in (lo, hi)]
+    for angle in (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi):
+        x, y = c[0] + r * np.cos(angle), c[1] + r * np.sin(angle)
+        parts.append(np.array([[x, y, lo], [x, y, hi]]))
+    return np.concatenate([x for part in parts for x in (part, gap)])
 
 
 def _segments(a: np.ndarray, b: np.ndarray, s: int) -> np.ndarray:
@@ -161,6 +209,9 @@ class Renderer:
         self._links: np.ndarray | None = None  # (N, N) bool, upper triangle drawn
         self._informed: np.ndarray | None = None  # (N,) bool
         self._dropped: np.ndarray | None = None  # (N, N) bool, drawn for i < j
+        self._obstacles: np.ndarray | None = None  # (O, S + 2): centre, radius, half height
+        self._obstacle_hit: np.ndarray | None = None  # (O,) bool
+        self._o_drawn = 0
         self._fig: Figure | None = None
         self._canvas: FigureCanvasAgg | None = None
         self._ax: Any = None
@@ -179,7 +230,9 @@ class Renderer:
         self._leader = None
 
     def update(self, positions: np.ndarray, leader: np.ndarray, links: np.ndarray | None = None,
-               informed: np.ndarray | None = None, dropped: np.ndarray | None = None) -> None:
+               informed: np.ndarray | None = None, dropped: np.ndarray | None = None,
+               obstacles: np.ndarray | None = None,
+               obstacle_hit: np.ndarray | None = None) -> None:
         """Record the current state and append it to the trails.
 
         Args:
@@ -191,6 +244,10 @@ class Renderer:
             dropped: ``(N, N)`` links of the graph whose message was lost, late or out of
                 range at this step (drawn dashed red, i < j where either direction dropped),
                 or None.
+            obstacles: ``(O, S + 2)`` one row per obstacle: its centre (S, m), radius (m) and
+                half height (m): 0 for a sphere or circle, > 0 for a capped vertical
+                cylinder, inf for an infinite one; or None (none drawn).
+            obstacle_hit: ``(O,)`` the obstacles a vehicle touches now (drawn red), or None.
 
         Raises:
             ValueError: a shape is wrong, a value is not finite, or ``N`` changed without
@@ -216,6 +273,20 @@ class Renderer:
         self._links = None if links is None else self._flags(links, (n, n), "links")
         self._informed = None if informed is None else self._flags(informed, (n,), "informed")
         self._dropped = None if dropped is None else self._flags(dropped, (n, n), "dropped")
+        self._obstacles, self._obstacle_hit = None, None
+        if obstacles is not None:
+            obst = np.array(obstacles, dtype=np.float64, copy=True)
+            ok = obst.ndim == 2 and obst.shape[1] == self.S + 2 and \
+                np.all(np.isfinite(obst[:, :-1])) and np.all(obst[:, -1] >= 0) and \
+                np.all(obst[:, self.S] > 0)
+            if not ok:
+                raise ConfigError("obstacles", f"shape {obst.shape}",
+                                  f"shape (O, {self.S + 2}): finite centres, radii > 0, half "
+                                  "heights >= 0 (inf: infinite)")
+            self._obstacles = obst
+            o = obst.shape[0]
+            self._obstacle_hit = (np.zeros(o, dtype=bool) if obstacle_hit is None
+                                  else self._flags(obstacle_hit, (o,), "obstacle_hit"))
         self._positions = pos
         self._leader = lead
         self._trail.append(pos)
@@ -292,6 +363,16 @@ class Renderer:
         art["dropped"] = line(color=_COLLISION_COLOUR, lw=0.8, ls="--", alpha=0.6)
         art["leader_trail"] = line(color="0.4", lw=1.0, ls=":")
         art["leader"] = line(color=_LEADER_COLOUR, marker="*", ms=14, ls="none", label="leader")
+        o = 0 if self._obstacles is None else len(self._obstacles)
+        if self.dim == 3:
+            art["obstacles"] = line(color=_OBSTACLE_COLOUR, lw=0.9)
+            art["obstacles_hit"] = line(color=_COLLISION_COLOUR, lw=1.6)
+        else:
+            from matplotlib.patches import Circle
+
+            art["obstacles"] = [ax.add_patch(Circle((0.0, 0.0), 1.0, fc=_OBSTACLE_COLOUR,
+                                                    ec="0.3", alpha=0.45)) for _ in range(o)]
+        self._o_drawn = o
         ax.legend(loc="upper left", fontsize=7, ncol=2 if n > 5 else 1, framealpha=0.6)
         self._artists = art
         self._n_drawn = n
@@ -304,8 +385,9 @@ class Renderer:
             artist.set_data(xyz[:, 0], xyz[:, 1])
 
     def _set_limits(self, pos: np.ndarray, lead: np.ndarray) -> None:
-        """Limits around fleet and leader (equal scale on all axes), margin at least ``r_s``."""
-        pts = np.vstack([pos, lead[None, :]])
+        """Limits around fleet, leader and the obstacles within ``_OBSTACLE_VIEW`` m of a
+        vehicle (equal scale on all axes), margin at least ``r_s``."""
+        pts = np.vstack([pos, lead[None, :]] + self._near_obstacle_points(pos))
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         centre = 0.5 * (lo + hi)
         half = 0.5 * float(np.max(hi - lo))
@@ -322,6 +404,22 @@ class Renderer:
         half_x, half_y = half * max(ratio, 1.0), half * max(1.0 / ratio, 1.0)
         ax.set_xlim(centre[0] - half_x, centre[0] + half_x)
         ax.set_ylim(centre[1] - half_y, centre[1] + half_y)
+
+    def _near_obstacle_points(self, pos: np.ndarray) -> list[np.ndarray]:
+        """The extreme points c ± r of the obstacles whose surface (ball distance, a bound
+        for cylinders) is within ``_OBSTACLE_VIEW`` m of a vehicle: [] or one (2K, S)."""
+        obst = self._obstacles
+        if obst is None or not len(obst):
+            return []
+        s = self.S
+        c, r = obst[:, :s], obst[:, s]
+        gap = np.linalg.norm(pos[:, None, :2] - c[None, :, :2], axis=-1) - r[None]
+        near = gap.min(axis=0) <= _OBSTACLE_VIEW
+        if not near.any():
+            return []
+        box = np.zeros((1, s))
+        box[0, :2] = 1.0
+        return [np.vstack([c[near] - r[near, None] * box, c[near] + r[near, None] * box])]
 
     def _link_segments(self, pos: np.ndarray, flags: np.ndarray | None) -> np.ndarray:
         """Each flagged pair i < j (either direction) as a segment p_i -> p_j
@@ -368,7 +466,8 @@ class Renderer:
         pos, lead = self._positions, self._leader
         n = pos.shape[0]
         flags = self._validate_collision(in_collision, n)
-        if self._fig is None or self._n_drawn != n:
+        o = 0 if self._obstacles is None else len(self._obstacles)
+        if self._fig is None or self._n_drawn != n or self._o_drawn != o:
             self._build(n)
         art = self._artists
         trail, leader_trail = self.trail
@@ -408,6 +507,7 @@ class Renderer:
         self._set_line(art["leader_trail"], leader_trail if len(leader_trail) else lead[None])
         self._set_line(art["leader"], lead[None])
         self._set_limits(pos, lead)
+        self._draw_obstacles()
         title = [] if time is None else [f"t = {float(time):.2f} s"]
         if flags.any():
             title.append(f"collision: {', '.join(f'uuv_{i}' for i in np.flatnonzero(flags))}")
@@ -417,6 +517,27 @@ class Renderer:
         self._canvas.draw()
         frame = np.asarray(self._canvas.buffer_rgba())[:, :, :3]
         return self._fit(frame)
+
+    def _draw_obstacles(self) -> None:
+        """Update the obstacle artists (after the limits: an infinite cylinder spans the
+        view's z range)."""
+        art, obst = self._artists, self._obstacles
+        if obst is None or not len(obst):
+            if self.dim == 3:
+                for key in ("obstacles", "obstacles_hit"):
+                    self._set_line(art[key], np.full((1, 3), np.nan))
+            return
+        hit = self._obstacle_hit if self._obstacle_hit is not None else np.zeros(len(obst), bool)
+        if self.dim == 2:
+            for patch, row, red in zip(art["obstacles"], obst, hit, strict=True):
+                patch.set_center((row[0], row[1]))
+                patch.set_radius(row[2])
+                patch.set_facecolor(_COLLISION_COLOUR if red else _OBSTACLE_COLOUR)
+            return
+        z_lo, z_hi = self._ax.get_zlim()
+        for key, rows in (("obstacles", obst[~hit]), ("obstacles_hit", obst[hit])):
+            parts = [_wireframe(row, z_lo, z_hi) for row in rows]
+            self._set_line(art[key], np.concatenate(parts) if parts else np.full((1, 3), np.nan))
 
     def _fit(self, frame: np.ndarray) -> np.ndarray:
         """Crop or pad (white) a frame to exactly ``(height, width, 3)`` uint8 (rounding guard)."""
