@@ -132,7 +132,7 @@ class ClosedLoop:
             state, obs, cstates, fresh = self.reset(seed)
             der = self.sim.derive(state)
             acc = scorer.init(Sample(der.e_p, der.e_v, der.e_p, der.e_p, der.e_p, der.dist,
-                                     der.contact))
+                                     der.contact, der.obst_distance))
             carry, stale = backend.commit(xp, ((state, der, cstates, acc),
                                                xp.zeros((b,), dtype=xp.bool,
                                                         device=self.sim.device)))
@@ -155,7 +155,7 @@ class ClosedLoop:
             cstates, action, estimate = self.control(cstates, sim.observe(state, der), fresh)
             tau = sim.scale_action(action)
             acc = scorer.update(acc, Sample(der.e_p, der.e_v, tau, sim.scored_disturbance(state),
-                                            estimate, der.dist, der.contact),
+                                            estimate, der.dist, der.contact, der.obst_distance),
                                 sim.terminated(state))
             if advance:
                 state, der = sim.step_derive(state, tau)

@@ -423,3 +423,18 @@ def test_backends_equal_numpy(name):
     for g, r in zip(got, ref, strict=True):
         for x, y in zip(g, r, strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+
+
+def test_streamed_scores_equal_the_recorded_ones():
+    from baselines.evaluation import evaluate_streamed
+    from uuv_marl.tasks import make_task
+
+    task = make_task("ObstacleField", episodes=6, horizon=1500)
+    cfg = task.scenario()
+    streamed, _ = evaluate_streamed(cfg, ["smdo"], task.settings, traces=False)
+    recorded, _ = evaluate(cfg, ["smdo"], task.settings)
+    np.testing.assert_array_equal(streamed["smdo"]["obstacle_events"],
+                                  recorded["smdo"]["obstacle_events"])
+    np.testing.assert_allclose(streamed["smdo"]["min_obstacle_distance"],
+                               recorded["smdo"]["min_obstacle_distance"], rtol=1e-12)
+    assert recorded["smdo"]["obstacle_events"].sum() > 0

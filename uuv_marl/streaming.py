@@ -26,7 +26,9 @@ from uuv_marl.errors import ConfigError
 
 class Sample(NamedTuple):
     """One sample of every copy, batch-last: e_p, e_v, tau, omega, omega_hat (N, D, B); dist
-    (N, N, B) m (spatial pair distances) and contact (N, N, B) bool (``dist <= 2 r_c``)."""
+    (N, N, B) m (spatial pair distances) and contact (N, N, B) bool (``dist <= 2 r_c``);
+    obst_distance (N, O, B) m the signed distances to the obstacle surfaces (None without
+    obstacles)."""
 
     e_p: Any
     e_v: Any
@@ -35,6 +37,7 @@ class Sample(NamedTuple):
     omega_hat: Any
     dist: Any
     contact: Any
+    obst_distance: Any = None
 
 
 class Totals(NamedTuple):
@@ -43,7 +46,9 @@ class Totals(NamedTuple):
     last_out (B,) the last sample outside the settling band (-1: none yet); effort, tv (N, B)
     sums of ‖τ‖² and ‖Δτ‖₁; min_d (B,); events (B,) pairs entering contact; est (B,) sum of
     ‖ω̂ − ω‖² over the vehicles and the scored samples; tau_peak (B,) max |τ|; stopped (B,)
-    a terminal sample was taken; held: the sample every later one repeats once stopped."""
+    a terminal sample was taken; held: the sample every later one repeats once stopped;
+    obst_min (B,) the smallest signed obstacle distance and obst_events (B,) vehicle-obstacle
+    pairs entering contact (None without obstacles)."""
 
     k: Any
     iae_f: Any
@@ -59,6 +64,8 @@ class Totals(NamedTuple):
     tau_peak: Any
     stopped: Any
     held: Sample
+    obst_min: Any = None
+    obst_events: Any = None
 
 
 class Scorer:
@@ -104,13 +111,16 @@ class Scorer:
             effort=zeros((n, b)), tv=zeros((n, b)),
             min_d=xp.full((b,), float("inf"), dtype=like.e_p.dtype, device=dev),
             events=zeros((b,), xp.int64), est=zeros((b,)), tau_peak=zeros((b,)),
-            stopped=zeros((b,), xp.bool), held=like)
+            stopped=zeros((b,), xp.bool), held=like,
+            obst_min=(None if like.obst_distance is None else
+                      xp.full((b,), float("inf"), dtype=like.e_p.dtype, device=dev)),
+            obst_events=None if like.obst_distance is None else zeros((b,), xp.int64))
 
     def update(self, acc: Totals, sample: Sample, terminated: Any = None) -> Totals:
         """Add one sample; ``terminated`` (B,) bool marks copies whose sample is terminal."""
         xp = self.xp
         if self.hold:
-            sample = Sample(*(xp.where(acc.stopped, h, s) for h, s in
+            sample = Sample(*(s if s is None else xp.where(acc.stopped, h, s) for h, s in
                               zip(acc.held, sample, strict=True)))
         k = acc.k
         first = k == 0
@@ -126,6 +136,13 @@ class Scorer:
         err = sample.omega_hat - sample.omega
         scored = xp.astype(k >= self.first_est, fe.dtype)
         stopped = acc.stopped if terminated is None else xp.logical_or(acc.stopped, terminated)
+        obst_min, obst_events = acc.obst_min, acc.obst_events
+        if sample.obst_distance is not None:  # the obstacle contacts (sd <= r_c), apart
+            touch = sample.obst_distance <= self.r_c
+            was = xp.logical_and(acc.held.obst_distance <= self.r_c, xp.logical_not(first))
+            obst_events = obst_events + xp.sum(xp.logical_and(touch, xp.logical_not(was)),
+                                               axis=(0, 1), dtype=xp.int64)
+            obst_min = xp.minimum(obst_min, xp.min(sample.obst_distance, axis=(0, 1)))
         return Totals(
             k=k + 1, iae_f=acc.iae_f + fe, iae_v=acc.iae_v + fv,
             tail_f=acc.tail_f + tail * fe, tail_v=acc.tail_v + tail * fv,
@@ -136,14 +153,16 @@ class Scorer:
             events=acc.events + xp.sum(entered, axis=(0, 1), dtype=xp.int64),
             est=acc.est + scored * xp.sum(err * err, axis=(0, 1)),
             tau_peak=xp.maximum(acc.tau_peak, xp.max(xp.abs(sample.tau), axis=(0, 1))),
-            stopped=stopped, held=sample)
+            stopped=stopped, held=sample, obst_min=obst_min, obst_events=obst_events)
 
     def result(self, acc: Totals, observer: bool = True) -> dict[str, np.ndarray]:
         """The (B,) scores of ``summarize`` (keys of :data:`uuv_marl.metrics.SUMMARY_KEYS`)
         after exactly ``n_samples`` updates, plus ``tau_peak`` (max |τ| over samples,
         vehicles and channels, m/s^2) and ``terminated`` (1.0 where a terminal sample was
-        taken); ``observer``: include ``estimation_rms``."""
-        a = {k: to_numpy(v).astype(np.float64) for k, v in acc._asdict().items() if k != "held"}
+        taken); ``observer``: include ``estimation_rms``; with obstacles also
+        ``min_obstacle_distance`` and ``obstacle_events``."""
+        a = {k: to_numpy(v).astype(np.float64) for k, v in acc._asdict().items()
+             if k != "held" and v is not None}
         if int(a["k"]) != self.n_samples:
             raise RuntimeError(f"result(): {int(a['k'])} samples taken; the scorer was built "
                                f"for n_samples = {self.n_samples}")
@@ -165,4 +184,7 @@ class Scorer:
         }
         if observer:
             out["estimation_rms"] = np.sqrt(a["est"] / (self.n_est * n))
+        if "obst_min" in a:
+            out["min_obstacle_distance"] = a["obst_min"]
+            out["obstacle_events"] = a["obst_events"].astype(np.int64)
         return out
