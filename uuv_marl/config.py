@@ -222,7 +222,8 @@ class RewardConfig:
 
     c_i: vehicles in contact with i (‖d_ij‖ <= 2 r_c); h_i = Σ_j clip((r_s - ‖d_ij‖) /
     (r_s - 2 r_c), 0, 1), a hinge that grows from 0 at the safety radius to 1 at contact
-    (shaping that warns a learner before the collision penalty; off by default).
+    (shaping that warns a learner before the collision penalty; off by default). With
+    obstacles, w_c also weighs the obstacles i touches (info ``reward_obstacle``).
     """
 
     formation: float = 1.0  # w_f, per metre of formation error
