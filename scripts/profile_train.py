@@ -9,8 +9,9 @@ Prints ms per PPO iteration of the rollout (env, base controller, policy samplin
 rest (GAE and the gradient steps), and ms per ``n_steps x action_repeat`` physics steps of the
 simulator's parts under the base action: the disturbance draws, the whole step, the step with
 observation and reward, and ``Sim.env_step``. The last block times the Box-Muller cosine of
-those draws: XLA's float64 ``cos`` against :func:`uuv_marl.core.rng.cos_2pi`. Timings are wall
-time on whatever else the machine runs: compare rows of one run.
+those draws: XLA's float64 ``cos`` against :func:`uuv_marl.core.rng.cos_2pi`. Times are this
+process's CPU time (all its threads), which other jobs on the machine disturb less than wall
+time; compare rows of one run.
 """
 
 from __future__ import annotations
@@ -25,14 +26,15 @@ from uuv_marl.errors import ScriptParser, int_option, script_main
 
 
 def per_call(fn: Callable[[Any], Any], arg: Any, repeats: int) -> float:
-    """ms per call of the jitted ``fn(arg)`` after a compiling call."""
+    """CPU ms (this process, all threads) per call of the jitted ``fn(arg)`` after a
+    compiling call: less disturbed than wall time by other jobs on the machine."""
     import jax
 
     jax.block_until_ready(fn(arg))
-    start = time.perf_counter()
+    start = time.process_time()
     for _ in range(repeats):
         jax.block_until_ready(fn(arg))
-    return (time.perf_counter() - start) / repeats * 1e3
+    return (time.process_time() - start) / repeats * 1e3
 
 
 def physics_parts(ppo: Any, steps: int) -> dict[str, Callable[[Any], Any]]:
@@ -92,13 +94,13 @@ def run(argv: list[str] | None = None) -> int:
         iteration = per_call(jax.jit(ppo._iteration), state, args.repeats)
         print(f"{args.config}: {ppo.env.batch} copies x {ppo.env.n_agents} vehicles, "
               f"{steps} physics steps per iteration")
-        print(f"  PPO iteration                     {iteration:9.1f} ms")
+        print(f"  PPO iteration (CPU ms)            {iteration:9.1f} ms")
         print(f"    rollout                         {rollout:9.1f} ms  "
               f"{100 * rollout / iteration:5.1f} %")
         print(f"    GAE + update                    {iteration - rollout:9.1f} ms  "
               f"{100 * (iteration - rollout) / iteration:5.1f} %")
         parts, sim_state = physics_parts(ppo, steps)
-        print(f"  simulator parts, ms per {steps} steps:")
+        print(f"  simulator parts, CPU ms per {steps} steps:")
         for name, fn in parts.items():
             print(f"    {name:32s}{per_call(fn, sim_state, args.repeats):9.1f} ms")
         # the Gauss-Markov currents draw 4 normals per state element and step (GL nodes + end)
@@ -112,7 +114,7 @@ def run(argv: list[str] | None = None) -> int:
 
         libm = per_call(cosines(lambda x: jnp.cos((2.0 * math.pi) * x)), u, args.repeats)
         poly = per_call(cosines(lambda x: rng.cos_2pi(jnp, x)), u, args.repeats)
-        print(f"  Box-Muller cosine, {size} float64 a step, ms per {steps} steps:")
+        print(f"  Box-Muller cosine, {size} float64 a step, CPU ms per {steps} steps:")
         print(f"    XLA cos                         {libm:9.1f} ms")
         print(f"    rng.cos_2pi                     {poly:9.1f} ms  ({libm / poly:.1f}x faster)")
     return 0
