@@ -443,10 +443,26 @@ class Nonlinear5DOFPlant:
     an earth-frame ``current`` (m/s) acts through the relative velocity; ``current_known``
     lets the linearization compensate it. Leaving |pitch| <= ``max_pitch`` ends the episode
     (terminated, info ``out_of_envelope``), well before J(η)'s singularity.
+
+    ``vehicles`` (a heterogeneous fleet; null: every vehicle is ``vehicle``): one mapping per
+    vehicle of :class:`~uuv_marl.nonlinear.VehicleParams` fields that vehicle i has
+    differently from ``vehicle`` (``{}``: none), e.g. ``{mass: 20.0, tau_max: [...]}``.
+    Overrides rather than full parameter sets, so a fleet of two kinds is two short lines.
+    Each vehicle's nominal model is its own parameters times the same ``model_error``
+    factors (one draw from ``model_error_seed``), so vehicles of one kind share one model.
     """
+
+    def fleet(self, n_vehicles: int) -> tuple[VehicleParams, ...]:
+        """The true parameters of each of the ``n_vehicles`` vehicles (validated on load)."""
+        if self.vehicles is None:
+            return (self.vehicle,) * n_vehicles
+        base = to_dict(self.vehicle)
+        return tuple(from_mapping(VehicleParams, {**base, **v}, f"plant.vehicles[{i}]")
+                     for i, v in enumerate(self.vehicles))
 
     kind: str = "nonlinear_5dof"
     vehicle: VehicleParams = field(default_factory=VehicleParams)
+    vehicles: Union[None, tuple[Mapping[str, Any], ...]] = None
     model_error: float = 0.0
     model_error_seed: int = 0
     current: tuple[float, ...] = (0.0, 0.0, 0.0)  # m/s, earth frame
@@ -474,7 +490,7 @@ class Config:
     max_cycles: int = 2000
     collision_radius: float = 0.3  # r_c, m: collision when ‖d_ij‖ <= 2 r_c
     safety_radius: float = 0.8  # r_s, m: collision-avoidance neighbours within r_s
-    tau_max: Vector = 50.0  # m/s^2, action scale per channel
+    tau_max: Union[float, tuple[float, ...], Matrix] = 50.0  # m/s^2, action scale
     terminate_on_collision: bool = False
     plant: PlantConfig = field(default_factory=DoubleIntegratorPlant)
     initial: InitialConfig = field(default_factory=InitialConfig)
@@ -497,6 +513,21 @@ class Config:
     def n_spatial(self) -> int:
         """S: the number of position components used for distances."""
         return self.dim
+
+    @property
+    def vehicle_tau_max(self) -> np.ndarray:
+        """(N, D) float64: vehicle i's saturation τ_max per channel (m/s^2), from ``tau_max``
+        given as one number (the whole fleet), D numbers (one per channel) or N rows of D
+        numbers (a heterogeneous fleet: one row per vehicle). A fresh array."""
+        return np.broadcast_to(np.asarray(self.tau_max, dtype=np.float64),
+                               (self.n_vehicles, self.n_dof)).copy()
+
+    @property
+    def heterogeneous(self) -> bool:
+        """Whether the vehicles differ: ``tau_max`` per vehicle or ``plant.vehicles`` set."""
+        per_vehicle = isinstance(self.tau_max, tuple) and any(
+            isinstance(row, tuple) for row in self.tau_max)
+        return per_vehicle or getattr(self.plant, "vehicles", None) is not None
 
 
 # --------------------------------------------------------------------------------------------
@@ -921,6 +952,7 @@ RANGES: dict[str, tuple[float, float, str, bool]] = {
     "plant.current": (-10.0, 10.0, "m/s", False),
     "plant.max_pitch": (0.0, 1.5, "rad", True),
     "plant.vehicle.*": (-1e6, 1e6, "(SI units)", False),
+    "plant.vehicles.*": (-1e6, 1e6, "(SI units)", False),
     "leader.radius": (0.0, 1e5, "m", True),
     "leader.rate": (-LEADER_SPEED, LEADER_SPEED, "rad/s", False),
     "leader.climb": (-LEADER_SPEED, LEADER_SPEED, "m/s", False),
@@ -1065,8 +1097,7 @@ def validate(cfg: Config) -> None:
     require(cfg.safety_radius > 2 * cfg.collision_radius, "safety_radius", cfg.safety_radius,
             f"r_s > 2 r_c = {2 * cfg.collision_radius} (m)")
     _in_range(cfg.safety_radius, "safety_radius")
-    _check_vector(cfg.tau_max, cfg.n_dof, "tau_max", positive=True)
-    _in_range(cfg.tau_max, "tau_max")
+    _validate_tau_max(cfg)
     obs = cfg.observation
     if obs.max_neighbors is not None:
         if cfg.n_vehicles == 1:
@@ -1124,6 +1155,21 @@ def validate(cfg: Config) -> None:
                 _in_range(getattr(section, fld.name), f"sensing.{part}.{fld.name}")
     require(1 <= sense.position.interval <= MAX_FIX_INTERVAL, "sensing.position.interval",
             sense.position.interval, f"an integer number of steps in [1, {MAX_FIX_INTERVAL}]")
+
+
+def _validate_tau_max(cfg: Config) -> None:
+    """``tau_max``: a number, D numbers or N rows of D numbers, every one > 0 and in range."""
+    tau, n, d = cfg.tau_max, cfg.n_vehicles, cfg.n_dof
+    if isinstance(tau, tuple) and any(isinstance(r, tuple) for r in tau):
+        allowed = (f"a number, a list of {d} numbers (one per channel) or a list of {n} rows "
+                   f"(one per vehicle) of {d} numbers")
+        require(len(tau) == n, "tau_max", tau, allowed + f"; got {len(tau)} rows")
+        _rows(typing.cast(Matrix, tau), "tau_max", n, (d,))
+        bad = [x for r in typing.cast(Matrix, tau) for x in r if not x > 0]
+        require(not bad, "tau_max", tau, "positive numbers")
+    else:
+        _check_vector(typing.cast(Vector, tau), d, "tau_max", positive=True)
+    _in_range(tau, "tau_max")
 
 
 def _validate_channel(ch: ChannelConfig, path: str) -> None:
@@ -1218,6 +1264,25 @@ def _validate_plant(cfg: Config) -> None:
     for fld in dataclasses.fields(plant.vehicle):  # magnitudes: keep the forces far from inf
         _in_range(getattr(plant.vehicle, fld.name), f"plant.vehicle.{fld.name}")
     plant.vehicle.validate(prefix="plant.vehicle.")
+    if plant.vehicles is not None:
+        _validate_vehicles(plant, cfg.n_vehicles)
+
+
+def _validate_vehicles(plant: Nonlinear5DOFPlant, n: int) -> None:
+    """``plant.vehicles``: one mapping of known VehicleParams fields per vehicle, each
+    vehicle's parameters valid (ranges and :meth:`VehicleParams.validate`)."""
+    given = typing.cast(tuple[Mapping[str, Any], ...], plant.vehicles)
+    require(len(given) == n, "plant.vehicles", given,
+            f"null or a list of {n} mappings (one per vehicle); got {len(given)}")
+    names = [f.name for f in dataclasses.fields(VehicleParams)]
+    for i, override in enumerate(given):
+        path = f"plant.vehicles[{i}]"
+        for key in override:
+            require(key in names, f"{path}.{key}", override[key], f"a known key: one of {names}")
+        params = plant.fleet(n)[i]
+        for key in override:
+            _in_range(getattr(params, key), f"{path}.{key}")
+        params.validate(prefix=f"{path}.")
 
 
 def _validate_leader(cfg: Config) -> None:
