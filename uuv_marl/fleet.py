@@ -107,7 +107,7 @@ class Fleet:
         self.dt = cfg.dt
         self.sim = Sim(cfg)
         self.formation, self.layout = self.sim.formation, self.sim.layout
-        self.tau_max = self.sim.tau_max_np
+        self.tau_max = self.sim.vehicle_tau_max_np  # (N, D): each vehicle's own saturation
         self.obs_low, self.obs_high = self.sim.obs_low, self.sim.obs_high
         self.sim_state: State = self.sim.init(np.zeros(self.batch, dtype=np.int64))
         self._seeded = False
@@ -277,7 +277,7 @@ class Fleet:
         lim, vlim = self.cfg.observation.position_bound, self.cfg.observation.velocity_bound
         nd = self.n * self.d
         high = np.concatenate([np.full(nd, lim), np.full(nd, vlim),
-                               np.tile(self.tau_max, self.n), np.full(self.d, lim),
+                               self.tau_max.reshape(-1), np.full(self.d, lim),
                                np.full(self.d, vlim)]).astype(np.float32)
         return -high, high
 

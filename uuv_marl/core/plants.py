@@ -19,7 +19,7 @@ more than ω (scores then compare their estimates with the lumped disturbance).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -67,11 +67,28 @@ class DoubleIntegrator(Plant):
         return p, v, state.nu, state.out_of_envelope
 
 
+class VehicleGroup(NamedTuple):
+    """The vehicles of a fleet that share one true and one nominal model: their indices
+    ``index`` (int64, None: the whole fleet), ``params`` and ``nominal``
+    (:class:`uuv_marl.nonlinear.VehicleParams`) and ``mass_diag`` (5,) the diagonal of M."""
+
+    index: Any
+    params: Any
+    nominal: Any
+    mass_diag: np.ndarray
+
+
 @register("nonlinear_5dof")
 class Nonlinear5DOF(Plant):
     """The 5-DOF model (1)-(2) behind the feedback-linearizing layer, RK4 with τ held over the
     step (:mod:`uuv_marl.nonlinear`; numpy only). ω acts as body forces diag(M) ω̄ with ω̄ the
-    mean of ω over the step; leaving |pitch| <= max_pitch sets ``oob``."""
+    mean of ω over the step; leaving |pitch| <= max_pitch sets ``oob``.
+
+    A heterogeneous fleet (``plant.vehicles``) is advanced one :class:`VehicleGroup` (the
+    vehicles of one kind) at a time: a loop over the kinds, never over vehicles. Each
+    vehicle's nominal model is its own parameters times the same ``model_error`` factors
+    (a generator seeded with ``model_error_seed`` per kind), so a fleet of one kind is the
+    homogeneous plant bit for bit."""
 
     backends = ("numpy",)
     can_terminate = True
@@ -81,10 +98,17 @@ class Nonlinear5DOF(Plant):
         super().__init__(cfg, dt)
         from uuv_marl import nonlinear
         plant = self.plant
-        gen = np.random.default_rng(plant.model_error_seed)
-        self.nominal = (nonlinear.model_error(plant.vehicle, plant.model_error, gen)
-                        if plant.model_error > 0 else plant.vehicle)
-        self.mass_diag = np.diag(nonlinear.mass_matrix(plant.vehicle))
+        kinds: dict[Any, list[int]] = {}
+        for i, params in enumerate(plant.fleet(cfg.n_vehicles)):
+            kinds.setdefault(params, []).append(i)
+        self.groups: list[VehicleGroup] = []
+        for params, members in kinds.items():
+            gen = np.random.default_rng(plant.model_error_seed)
+            nominal = (nonlinear.model_error(params, plant.model_error, gen)
+                       if plant.model_error > 0 else params)
+            index = None if len(kinds) == 1 else np.asarray(members, dtype=np.int64)
+            self.groups.append(VehicleGroup(index, params, nominal,
+                                            np.diag(nonlinear.mass_matrix(params))))
         self.current = np.asarray(plant.current, dtype=np.float64)
 
     def start(self, xp: Any, p0: Any, v0: Any) -> tuple[Any, Any]:
@@ -95,16 +119,28 @@ class Nonlinear5DOF(Plant):
 
     def step(self, xp: Any, state: Any, tau: Any, dv: Any, dp: Any) -> tuple[Any, ...]:
         from uuv_marl import nonlinear
-        plant = self.plant
         last = lambda x: np.moveaxis(x, -1, 1)  # noqa: E731 - (N, D, B) -> (N, B, D)
         back = lambda x: np.ascontiguousarray(np.moveaxis(x, 1, -1))  # noqa: E731
-        a = last(tau)
-        omega_bar = self.mass_diag * np.broadcast_to(last(dv / self.dt), a.shape)
-        eta, nu = nonlinear.rk4_step_linearized(
-            last(state.p), last(state.nu), a, self.nominal, plant.vehicle, self.dt,
-            plant.substeps, omega_bar=omega_bar, nu_c_earth=self.current,
-            nu_c_hat=self.current if plant.current_known else None,
-            tau_max=plant.vehicle.tau_max if plant.thruster_limits else None)
+        a, eta0, nu0 = last(tau), last(state.p), last(state.nu)
+        accel = np.broadcast_to(last(dv / self.dt), a.shape)  # ω̄ per unit mass
+        if self.groups[0].index is None:
+            eta, nu = self._advance(self.groups[0], eta0, nu0, a, accel)
+        else:
+            eta, nu = np.empty_like(eta0), np.empty_like(nu0)
+            for g in self.groups:
+                eta[g.index], nu[g.index] = self._advance(g, eta0[g.index], nu0[g.index],
+                                                          a[g.index], accel[g.index])
         v = nonlinear.body_to_earth(eta, nu)
-        oob = ~nonlinear.pitch_ok(eta, plant.max_pitch)
+        oob = ~nonlinear.pitch_ok(eta, self.plant.max_pitch)
         return back(eta), back(v), back(nu), oob
+
+    def _advance(self, g: VehicleGroup, eta: np.ndarray, nu: np.ndarray, a: np.ndarray,
+                 accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One step of the vehicles of group ``g``, arrays (n_g, B, 5)."""
+        from uuv_marl import nonlinear
+        plant = self.plant
+        return nonlinear.rk4_step_linearized(
+            eta, nu, a, g.nominal, g.params, self.dt, plant.substeps,
+            omega_bar=g.mass_diag * accel, nu_c_earth=self.current,
+            nu_c_hat=self.current if plant.current_known else None,
+            tau_max=g.params.tau_max if plant.thruster_limits else None)

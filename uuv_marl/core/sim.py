@@ -162,7 +162,9 @@ class Sim:
         n, d = self.n, self.d
         self.layout = ObsLayout.of(cfg)
         self.sensing_radius = cfg.observation.sensing(cfg.safety_radius)
-        self.tau_max_np = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64), (d,)).copy()
+        # each vehicle's own saturation (N, D); the fleet's largest per channel bounds the Box
+        self.vehicle_tau_max_np = cfg.vehicle_tau_max
+        self.tau_max_np = self.vehicle_tau_max_np.max(axis=0)  # (D,)
         others = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.int64)
         self.others_np = others.reshape(n, max(n - 1, 0))
         self.capped = self.layout.n_slots < n - 1
@@ -175,7 +177,7 @@ class Sim:
         c = self._const
         self.offsets = c(self.formation.offsets[:, :, None])  # (N, D, 1)
         self.theta = c(self.formation.leader_access[:, None, None])  # (N, 1, 1)
-        self.tau_max = c(self.tau_max_np[:, None])  # (D, 1)
+        self.tau_max = c(self.vehicle_tau_max_np[:, :, None])  # (N, D, 1)
         self.adj_flat = c(adj.reshape(-1))
         self.slot_pair = backend.asarray(xp, pair.reshape(-1), xp.int64, device)
         self.slot_others = backend.asarray(xp, self.others_np.reshape(-1), xp.int64, device)
@@ -638,7 +640,8 @@ class Sim:
 
     # ------------------------------------------------------------------ the RL step
     def scale_action(self, action: Any) -> Any:
-        """Normalized actions (N, D, B) -> τ = τ_max ⊙ clip(a, -1, 1)."""
+        """Normalized actions (N, D, B) -> τ_i = τ_max,i ⊙ clip(a_i, -1, 1), each vehicle
+        at its own saturation (``Config.vehicle_tau_max``)."""
         return self.xp.clip(action, -1.0, 1.0) * self.tau_max
 
     def observe_state(self, state: State) -> Any:
