@@ -47,7 +47,16 @@ import array_api_compat
 import numpy as np
 
 from baselines import safety
-from baselines.law import APF, Gains, avoidance, check_apf, consensus, feedforward, normalize
+from baselines.law import (
+    APF,
+    Gains,
+    avoidance,
+    check_apf,
+    consensus,
+    feedforward,
+    normalize,
+    vehicle_limits,
+)
 from baselines.observers import (
     STATE_CLASSES,
     NDOParams,
@@ -212,7 +221,13 @@ class ControllerParams:
         gains, apf: the law's gains and the APF parameters.
         collision_radius, safety_radius: r_c, r_s (m).
         dt: control step (s).
-        tau_max: (D,) saturation per channel (m/s^2).
+        tau_max: the saturation (m/s^2): (D,) per channel when every vehicle has the same,
+            else (N, D), vehicle i's own limits in row i (a heterogeneous fleet,
+            :func:`vehicle_limits`). Each vehicle knows its own limits as it knows ``dt``:
+            a constant of its controller, not an observation (the observation layout stays
+            that of a homogeneous fleet). The rows match axis -2 of the (B, N, obs_dim)
+            observations: the law's :func:`~baselines.law.normalize` and the safety filter
+            broadcast them over the copies.
         safety: the safety filter's parameters (``<variant>+cbf``), None without it.
         n_spatial: S, the channels the filter acts on.
     """
@@ -227,7 +242,7 @@ class ControllerParams:
     collision_radius: float
     safety_radius: float
     dt: float
-    tau_max: tuple[float, ...]
+    tau_max: tuple[float, ...] | tuple[tuple[float, ...], ...]
     safety: SafetyParams | None = None
     n_spatial: int = 3
 
@@ -247,13 +262,12 @@ def controller_params(cfg: Config, variant: str = "smdo_apf",
         raise ConfigError("observation.relative_velocity", False,
                           f"true for variant {variant!r}: the safety filter needs the relative "
                           "velocities of the vehicles within r_s")
-    tau_max = np.broadcast_to(np.asarray(cfg.tau_max, dtype=np.float64), (cfg.n_dof,))
     return ControllerParams(
         variant=variant, layout=layout,
         observer=None if observer is None else cc.observer(observer),
         use_apf=use_apf, feedforward=bool(cc.feedforward), gains=cc.gains, apf=cc.apf,
         collision_radius=float(cfg.collision_radius), safety_radius=float(cfg.safety_radius),
-        dt=float(cfg.dt), tau_max=tuple(float(x) for x in tau_max),
+        dt=float(cfg.dt), tau_max=vehicle_limits(cfg),
         safety=safety_params(cc.safety) if filtered else None, n_spatial=cfg.n_spatial)
 
 

@@ -43,8 +43,9 @@ def error_budget(series: Mapping[str, np.ndarray], dt: float, tau_max: float | n
     Args:
         series: ``e_p``, ``tau``, ``omega`` (T, B, N, D) as :func:`baselines.rollout.rollout`
             records them (``tau[k]`` applied over [t_k, t_k+1)).
-        dt: step (s). tau_max: saturation (m/s^2), scalar or (D,). gain: the observer's
-            switching gain K (m/s^2), scalar or (D,). after: end of the transient (s).
+        dt: step (s). tau_max: saturation (m/s^2), scalar, (D,) or (N, D) (per vehicle).
+            gain: the observer's switching gain K (m/s^2), scalar or (D,). after: end of
+            the transient (s).
         n_spatial: S, the spatial channels (the angle channels are not classified).
 
     Returns:
@@ -56,7 +57,7 @@ def error_budget(series: Mapping[str, np.ndarray], dt: float, tau_max: float | n
     err = formation_error(e_p)  # (T, B, N): every sample, as uuv_marl.metrics.iae sums them
     scale = (err.shape[0] - 1) * err.shape[1] * err.shape[2]  # duration / dt, B, N
     t = np.arange(err.shape[0])[:, None, None] * dt
-    high = np.broadcast_to(np.asarray(tau_max, dtype=np.float64), (e_p.shape[-1],))[:s]
+    high = np.broadcast_to(np.asarray(tau_max, dtype=np.float64), e_p.shape[-2:])[..., :s]
     k = np.broadcast_to(np.asarray(gain, dtype=np.float64), (e_p.shape[-1],))[:s]
     start = np.broadcast_to(t < after, err.shape)
     saturated = np.any(np.abs(tau[..., :s]) >= high * (1 - 1e-9), axis=-1)

@@ -110,15 +110,27 @@ def feedforward(parts: ObsParts) -> Array:
     return parts.leader_flag * parts.leader_acceleration
 
 
-def normalize(tau: Array, tau_max: Sequence[float] | np.ndarray) -> Array:
+def normalize(tau: Array, tau_max: Sequence[Any] | np.ndarray) -> Array:
     """Normalized action clip(τ / τ_max, -1, 1), (..., D), from τ (..., D) m/s^2.
 
-    ``tau_max`` (D,) or scalar, m/s^2 (host values), cast to ``tau``'s dtype and device.
+    ``tau_max`` scalar, (D,) or, for a heterogeneous fleet, (N, D) with τ (..., N, D): each
+    vehicle divided by its own limits; m/s^2 (host values), cast to ``tau``'s dtype and
+    device.
     """
     xp = array_namespace(tau)
     scale = xp.asarray(np.asarray(tau_max, dtype=np.float64), dtype=tau.dtype,
                        device=array_api_compat.device(tau))
     return xp.clip(tau / scale, min=-1.0, max=1.0)
+
+
+def vehicle_limits(cfg: Any) -> tuple[float, ...] | tuple[tuple[float, ...], ...]:
+    """The controllers' τ_max (m/s^2) of a Config: the (D,) tuple of the channels when every
+    vehicle has the same limits (so a homogeneous fleet keeps the params and the numbers it
+    always had), else the (N, D) rows of ``cfg.vehicle_tau_max``, vehicle i's in row i."""
+    rows = cfg.vehicle_tau_max
+    if bool(np.all(rows == rows[0])):
+        return tuple(float(x) for x in rows[0])
+    return tuple(tuple(float(x) for x in row) for row in rows)
 
 
 def centralized_consensus(e_p: np.ndarray, e_v: np.ndarray, laplacian: np.ndarray,

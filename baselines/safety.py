@@ -46,10 +46,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Union
 
 import numpy as np
 
+from baselines.law import vehicle_limits
 from uuv_marl.config import strict_params
 from uuv_marl.core.backend import array_namespace, is_jax
 from uuv_marl.errors import ConfigError, require
@@ -113,14 +114,22 @@ class Filtered(NamedTuple):
     infeasible: Array
 
 
+Limits = Union[tuple[float, ...], tuple[tuple[float, ...], ...]]
+
+
 def constraints(params: SafetyParams, parts: ObsParts, estimate: Array, r_c: float,
-                tau_max: tuple[float, ...], n_spatial: int) -> tuple[Array, Array]:
+                tau_max: Limits, n_spatial: int) -> tuple[Array, Array]:
     """The half-spaces nᵀu ≥ b of every slot: normals (B, N, K, S) (zero for the slots
-    outside r_s) and bounds b (B, N, K) (−inf there)."""
+    outside r_s) and bounds b (B, N, K) (−inf there).
+
+    ``tau_max`` (D,) or (N, D) per vehicle (a heterogeneous fleet); the braking both ends of
+    a pair are assumed to have is ``brake_fraction`` times the smallest spatial limit of the
+    fleet (a vehicle does not observe its neighbour's limits; the fleet's weakest is a
+    design constant each one knows)."""
     xp = array_namespace(parts.rel_position)
     dp, dv = parts.rel_position, parts.rel_velocity  # (B, N, K, S), zero outside r_s
     near = parts.near > 0.5
-    a_v = params.brake_fraction * min(tau_max[:n_spatial])
+    a_v = params.brake_fraction * float(np.min(np.asarray(tau_max)[..., :n_spatial]))
     a = 2.0 * a_v
     d_s = 2.0 * r_c + params.buffer
     d = xp.sqrt(xp.sum(dp * dp, axis=-1))
@@ -160,11 +169,12 @@ def project(u_ref: Array, normals: Array, bounds: Array, high: Array, iterations
 
 
 def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_c: float,
-          tau_max: tuple[float, ...], n_spatial: int) -> Filtered:
-    """Filter commanded controls ``tau`` (B, N, D) m/s^2 (see the module docstring)."""
+          tau_max: Limits, n_spatial: int) -> Filtered:
+    """Filter commanded controls ``tau`` (B, N, D) m/s^2 (see the module docstring) within
+    ±``tau_max``, (D,) or each vehicle's own (N, D)."""
     xp = array_namespace(tau)
     s = n_spatial
-    high = xp.asarray(list(tau_max), dtype=tau.dtype)
+    high = xp.asarray(np.asarray(tau_max, dtype=np.float64), dtype=tau.dtype)
     u_ref = xp.clip(tau, -high, high)
     normals, bounds = constraints(params, parts, estimate, r_c, tau_max, s)
     slack = bounds - xp.sum(normals * u_ref[..., None, :s], axis=-1)
@@ -174,20 +184,20 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
     if is_jax(xp):  # possibly under jit: no data-dependent Python branch
         import jax
         u_s = jax.lax.cond(xp.any(slack > 0),
-                           lambda: project(tau[..., :s], normals, bounds, high[:s],
+                           lambda: project(tau[..., :s], normals, bounds, high[..., :s],
                                            params.iterations),
                            lambda: u_ref[..., :s])
     elif not bool(xp.any(slack > 0)):
         zero = xp.zeros(u_ref.shape[:-1], dtype=tau.dtype)
         return Filtered(u_ref, zero > 0, zero, zero > 0)
     else:
-        u_s = project(tau[..., :s], normals, bounds, high[:s], params.iterations)
+        u_s = project(tau[..., :s], normals, bounds, high[..., :s], params.iterations)
     if normals.shape[-2]:
         residual = bounds - xp.sum(normals * u_s[..., None, :], axis=-1)  # (B, N, K)
         infeasible = xp.max(residual, axis=-1) > params.tolerance
         worst = xp.argmax(residual, axis=-1)
         n_worst = xp.take_along_axis(normals, worst[..., None, None], axis=-2)[..., 0, :]
-        u_s = xp.where(infeasible[..., None], xp.sign(n_worst) * high[:s], u_s)
+        u_s = xp.where(infeasible[..., None], xp.sign(n_worst) * high[..., :s], u_s)
     else:
         infeasible = xp.zeros(u_s.shape[:-1], dtype=xp.bool)
     u = xp.concat([u_s, u_ref[..., s:]], axis=-1)
@@ -235,8 +245,7 @@ class SafetyFilter:
                               "vehicles within r_s")
         self.params = params or safety_params(cfg.controller.get("safety"))
         self.r_c, self.n_spatial = float(cfg.collision_radius), cfg.n_spatial
-        self.tau_max = tuple(float(x) for x in np.broadcast_to(
-            np.asarray(cfg.tau_max, dtype=np.float64), (cfg.n_dof,)))
+        self.tau_max = vehicle_limits(cfg)
         self.filter_stats: dict[str, np.ndarray] | None = None
 
     def reset(self) -> None:

@@ -67,7 +67,7 @@ def run(argv: list[str] | None = None) -> int:
     for name, policy in policies.items():
         sc, series = score_policy(env_cfg, policy, settings)
         scores[name] = float(sc["mean_formation_error"].mean())
-        budgets[name] = error_budget(series, env_cfg.dt, np.asarray(env_cfg.tau_max), gain,
+        budgets[name] = error_budget(series, env_cfg.dt, env_cfg.vehicle_tau_max, gain,
                                      settings.after, env_cfg.n_spatial)
     print(f"{args.config}: {settings.episodes} held-out episodes (seed {settings.seed}); "
           f"transient = t < {settings.after:g} s, saturated = a spatial |tau| at tau_max "
