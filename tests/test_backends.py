@@ -5,7 +5,8 @@ Over 1,000 steps with autoresets (max_cycles 250, and contacts ending episodes w
 code path: the paper's 3-D and 2-D scenarios, a Gauss-Markov current per vehicle (the
 counter-based noise), waves and a constant term, a capped neighbour list (slots sorted by
 distance per copy), random starts (the rejection loop) and communication (Gilbert-Elliott
-loss, random delays, range-limited links, a delayed leader broadcast) with noisy sensors.
+loss, random delays, range-limited links, a delayed leader broadcast) with noisy sensors, and
+a heterogeneous fleet (per-vehicle τ_max).
 float64 must agree to 1e-12 relative; float32 to the tolerance stated in ``FLOAT32_RTOL``
 over 200 steps.
 """
@@ -40,6 +41,9 @@ SCENARIOS = {
         communication={"neighbours": {"delay": {"kind": "uniform", "min_steps": 0,
                                                 "max_steps": 6}, "range": 9.0},
                        "leader": {"delay": {"kind": "fixed", "steps": 4}, "range": 25.0}}),
+    "heterogeneous": dict(  # each vehicle saturates at its own limits (uniform actions
+        config="paper_3d",  # in [-1, 1] reach them all)
+        tau_max=[[60.0] * 5, [24.0] * 5, [60.0, 30.0, 10.0, 5.0, 2.0], [3.0] * 5]),
 }
 
 
