@@ -63,8 +63,6 @@ def test_homogeneous_rows_equal_the_scalar_config_bit_for_bit() -> None:
         cfg = load_config("paper_3d", tau_max=tau, max_cycles=300)
         assert controller_params(cfg).tau_max == (60.0,) * 5
         runs.append(rollout(cfg, FormationController(cfg, "smdo_apf"), seed=3))
-    assert load_config("paper_3d", tau_max=[[60.0] * 5] * 4).heterogeneous
-    assert not load_config("paper_3d").heterogeneous
     for key in runs[0]:
         np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
 

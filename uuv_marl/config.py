@@ -522,13 +522,6 @@ class Config:
         return np.broadcast_to(np.asarray(self.tau_max, dtype=np.float64),
                                (self.n_vehicles, self.n_dof)).copy()
 
-    @property
-    def heterogeneous(self) -> bool:
-        """Whether the vehicles differ: ``tau_max`` per vehicle or ``plant.vehicles`` set."""
-        per_vehicle = isinstance(self.tau_max, tuple) and any(
-            isinstance(row, tuple) for row in self.tau_max)
-        return per_vehicle or getattr(self.plant, "vehicles", None) is not None
-
 
 # --------------------------------------------------------------------------------------------
 # Strict loading

@@ -25,7 +25,7 @@ latest version); ``make_task(name, episodes=2, horizon=50)`` is a reduced copy, 
 registered; ``task_ids()`` lists them.
 
 Pending, once the scenario feature exists in the core (each is then one more registry entry:
-a config override and a docstring): an obstacle field, heterogeneous fleets.
+a config override and a docstring): an obstacle field.
 """
 
 from __future__ import annotations
@@ -301,6 +301,19 @@ def _gauss_markov(sigma: float) -> list[dict[str, Any]]:
                                 "per_vehicle": True}]
 
 
+def _two_kinds(n: int, strong: float, weak: float, weak_vehicles: tuple[int, ...]
+               ) -> list[list[float]]:
+    """A per-vehicle ``tau_max`` (N rows of D = 5): ``weak`` for ``weak_vehicles``, else
+    ``strong``, on every channel."""
+    return [[weak if i in weak_vehicles else strong] * 5 for i in range(n)]
+
+
+#: the BlueROV2 Heavy with a 4.5 kg payload (overrides of its ``VehicleParams``): 18 kg, the
+#: volume scaled with the mass (the same weight-to-buoyancy ratio), inertias x 4/3,
+#: quadratic damping x 1.3, the same thrusters
+_PAYLOAD = {"mass": 18.0, "volume": 0.0134 * 18.0 / 13.5, "i_yy": 0.31, "i_zz": 0.49,
+            "quadratic_damping": [183.3, 282.1, 247.0, 0.611, 1.95]}
+
 _LAWNMOWER = {"kind": "lawnmower", "start": [0.0, 0.0, 0.0], "speed": 1.0, "amplitude": 6.0,
               "period": 12.0}
 
@@ -400,6 +413,31 @@ BUILTIN: tuple[Task, ...] = (
              "the leader. From random starts 8 m around the slots the graph starts "
              "fragmented: the leader's state reaches only the vehicles connected to vehicle "
              "0, and a fragment that never meets them has nothing to follow.")),
+    # the heterogeneous tasks replay the held-out episodes of their homogeneous twins
+    # (PaperFormation3D, NonlinearBlueROV2): the same starts and currents, paired
+    Task("HeterogeneousFleet", 0, "paper_3d", settings=EvalSettings(episodes=64, seed=1401),
+         overrides={"tau_max": _two_kinds(4, 4.0, 1.6, (1, 3))}, doc=(
+             "The paper's 3-D run with two kinds of vehicle: 0 and 2 saturate at 4 m/s² per "
+             "channel, 1 and 3 at 40 % of that, 1.6 m/s² (one informed vehicle of each "
+             "kind); PaperFormation3D's held-out episodes. Each controller knows its own "
+             "limits, none its neighbours': the consensus law asks the same response of every "
+             "vehicle, the weak ones saturate on it for longer and, coupled through the "
+             "graph, the fleet converges at their pace (the smdo_apf error is half as large "
+             "again as in PaperFormation3D); the APF's push is clipped at 1.6 m/s² on the "
+             "weak vehicles, so pairs come closer. A policy that knows who is weak can plan "
+             "around it; the paper's law cannot.")),
+    Task("HeterogeneousBlueROV2", 0, "nonlinear_3d",
+         settings=EvalSettings(episodes=32, seed=1409),
+         overrides={"plant": {"vehicles": [{}, _PAYLOAD, {}, _PAYLOAD]}}, doc=(
+             "NonlinearBlueROV2's held-out episodes with two kinds of vehicle: 1 and 3 carry a "
+             "4.5 kg payload (18 kg, the displaced volume scaled to keep the trim, inertias "
+             "x 4/3, quadratic damping x 1.3) on the same thrusters: 18 % less acceleration "
+             "authority in surge and sway (12 % in heave) and more drag. Every vehicle "
+             "linearizes through its own nominal model (the same +-20 % error factors). The "
+             "heavy vehicles lag and the fleet settles later, and without collision "
+             "avoidance pairs meet more often; the heavier, more damped vehicles leave the "
+             "pitch envelope less often, so fewer episodes end early than in "
+             "NonlinearBlueROV2.")),
 )
 
 for _task in BUILTIN:
