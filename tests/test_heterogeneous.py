@@ -10,6 +10,8 @@ JAX and torch against numpy: the ``heterogeneous`` scenario of tests/test_backen
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -165,6 +167,23 @@ def test_heterogeneous_fleet_task() -> None:
     rows = task.scenario().vehicle_tau_max
     np.testing.assert_array_equal(rows[:, 0], [4.0, 1.6, 4.0, 1.6])
     assert min(task.seeds()) >= 2**16 and task.episodes == 64
+
+
+def test_twins_example_registers_the_homogeneous_fleets() -> None:
+    """docs/examples/fleet_twins.py: HeterogeneousFleet's scenario and episodes with every
+    vehicle at the strong (resp. weak) kind's limits, nothing else changed."""
+    from uuv_marl.config import to_dict
+    from uuv_marl.plugins import load_plugin
+
+    load_plugin(str(Path(__file__).parents[1] / "docs" / "examples" / "fleet_twins.py"))
+    mixed = get_task("HeterogeneousFleet-v0")
+    for name, limit in (("StrongFleet-v0", 4.0), ("WeakFleet-v0", 1.6)):
+        twin = get_task(name)
+        assert twin.seeds() == mixed.seeds() and twin.horizon == mixed.horizon
+        np.testing.assert_array_equal(twin.scenario().vehicle_tau_max, np.full((4, 5), limit))
+        same = to_dict(twin.scenario())
+        same["tau_max"] = to_dict(mixed.scenario())["tau_max"]
+        assert same == to_dict(mixed.scenario())
 
 
 # ------------------------------------------------------------------ bad input

@@ -452,14 +452,6 @@ class Nonlinear5DOFPlant:
     factors (one draw from ``model_error_seed``), so vehicles of one kind share one model.
     """
 
-    def fleet(self, n_vehicles: int) -> tuple[VehicleParams, ...]:
-        """The true parameters of each of the ``n_vehicles`` vehicles (validated on load)."""
-        if self.vehicles is None:
-            return (self.vehicle,) * n_vehicles
-        base = to_dict(self.vehicle)
-        return tuple(from_mapping(VehicleParams, {**base, **v}, f"plant.vehicles[{i}]")
-                     for i, v in enumerate(self.vehicles))
-
     kind: str = "nonlinear_5dof"
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     vehicles: Union[None, tuple[Mapping[str, Any], ...]] = None
@@ -470,6 +462,14 @@ class Nonlinear5DOFPlant:
     thruster_limits: bool = True
     substeps: int = 2  # RK4 substeps per dt
     max_pitch: float = 1.2  # rad
+
+    def fleet(self, n_vehicles: int) -> tuple[VehicleParams, ...]:
+        """The true parameters of each of the ``n_vehicles`` vehicles (validated on load)."""
+        if self.vehicles is None:
+            return (self.vehicle,) * n_vehicles
+        base = to_dict(self.vehicle)
+        return tuple(from_mapping(VehicleParams, {**base, **v}, f"plant.vehicles[{i}]")
+                     for i, v in enumerate(self.vehicles))
 
 
 PlantConfig = Union[DoubleIntegratorPlant, Nonlinear5DOFPlant]
@@ -1269,11 +1269,12 @@ def _validate_vehicles(plant: Nonlinear5DOFPlant, n: int) -> None:
             f"null or a list of {n} mappings (one per vehicle); got {len(given)}")
     names = [f.name for f in dataclasses.fields(VehicleParams)]
     for i, override in enumerate(given):
+        for key in override:
+            require(key in names, f"plant.vehicles[{i}].{key}", override[key],
+                    f"a known key: one of {names}")
+    for i, params in enumerate(plant.fleet(n)):  # types checked here, naming the entry
         path = f"plant.vehicles[{i}]"
-        for key in override:
-            require(key in names, f"{path}.{key}", override[key], f"a known key: one of {names}")
-        params = plant.fleet(n)[i]
-        for key in override:
+        for key in given[i]:
             _in_range(getattr(params, key), f"{path}.{key}")
         params.validate(prefix=f"{path}.")
 

@@ -422,10 +422,11 @@ BUILTIN: tuple[Task, ...] = (
              "kind); PaperFormation3D's held-out episodes. Each controller knows its own "
              "limits, none its neighbours': the consensus law asks the same response of every "
              "vehicle, the weak ones saturate on it for longer and, coupled through the "
-             "graph, the fleet converges at their pace (the smdo_apf error is half as large "
-             "again as in PaperFormation3D); the APF's push is clipped at 1.6 m/s² on the "
-             "weak vehicles, so pairs come closer. A policy that knows who is weak can plan "
-             "around it; the paper's law cannot.")),
+             "graph, the fleet settles nearer the weak kind's pace than the strong kind's "
+             "(docs/examples/fleet_twins.py registers both homogeneous twins); the APF's push "
+             "is clipped at 1.6 m/s² on the weak vehicles, so pairs come closer than in a "
+             "fleet of the strong kind. A policy that knows who is weak can plan around it; "
+             "the paper's law cannot.")),
     Task("HeterogeneousBlueROV2", 0, "nonlinear_3d",
          settings=EvalSettings(episodes=32, seed=1409),
          overrides={"plant": {"vehicles": [{}, _PAYLOAD, {}, _PAYLOAD]}}, doc=(
