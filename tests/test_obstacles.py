@@ -347,6 +347,23 @@ def test_filter_obstacle_constraint_brakes_before_the_surface():
     assert free.tau[0, 0, 0] == 60.0 and not free.changed.any()
 
 
+def test_filter_obstacle_braking_uses_each_vehicles_own_limit():
+    """A heterogeneous fleet: each vehicle's obstacle half-space brakes at its own limit."""
+    params = safety.SafetyParams()
+    layout = ObsLayout(5, 3, 3, rel_velocity=True, obstacles=1)
+    parts = layout.split(np.zeros((1, 2, layout.size)))
+    parts.obstacle_distance[...] = 0.6
+    parts.obstacle_normal[..., 0] = -1.0
+    parts.obstacle_flag[...] = 1.0
+    parts.own_velocity[..., 0] = 2.0
+    rows = ((60.0,) * 5, (6.0,) * 5)
+    _, both = safety.obstacle_constraints(params, parts, np.zeros((1, 2, 5)), 0.3, rows, 3)
+    for i, row in enumerate(rows):
+        _, alone = safety.obstacle_constraints(params, parts, np.zeros((1, 2, 5)), 0.3, row, 3)
+        assert both[0, i, 0] == alone[0, i, 0]
+    assert both[0, 0, 0] != both[0, 1, 0]
+
+
 def test_filter_keeps_the_fleet_out_of_obstacles_on_its_way():
     """Spheres on two followers' straight paths: the law without the APF drives into them,
     behind the safety filter nobody touches one."""
