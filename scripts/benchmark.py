@@ -137,7 +137,7 @@ def run(argv: list[str] | None = None) -> int:
 
     previous = earlier_run(out / "leaderboard.json", list(policies)) if args.update else None
     results = run_suite(tasks, policies, report)
-    wall = time.perf_counter() - start
+    wall, n_ran = time.perf_counter() - start, len(tasks)
     if previous is None:
         doc = leaderboard(tasks, results, command)
         doc["wall_time"] = wall
@@ -154,7 +154,7 @@ def run(argv: list[str] | None = None) -> int:
     atomic_write_text(out / "leaderboard.json", strict_json(doc, indent=1))
     atomic_write_text(md_path, markdown)
     print(markdown)
-    print(f"wall time {wall:.1f} s for {len(policies)} policies x {len(tasks)} tasks; wrote "
+    print(f"wall time {wall:.1f} s for {len(policies)} policies x {n_ran} tasks; wrote "
           f"{out / 'leaderboard.json'} and {md_path}")
     return 0
 
