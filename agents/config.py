@@ -25,6 +25,12 @@ from uuv_marl.errors import ConfigError, require
 
 ALGORITHMS = ("ppo", "sac")
 TRAINERS = ("sb3", "jax")
+#: ``algorithm.critic``: local (each vehicle's value from its own observation: IPPO with a
+#: shared policy) or central (MAPPO: one critic on the global state, trainer jax)
+CRITICS = ("local", "central")
+#: the analytical law a run from scratch (``residual.variant: null``) is compared against
+#: (its baseline.json and the held-out "baseline")
+REFERENCE_VARIANT = "smdo_apf"
 #: the PPO hyperparameters trainer jax implements (agents.jax_ppo.DEFAULTS, SB3's names)
 JAX_HYPERPARAMETERS = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma",
                        "gae_lambda", "clip_range", "normalize_advantage", "ent_coef", "vf_coef",
@@ -47,12 +53,19 @@ class ResidualSection:
     its settings in the scenario's ``controller.safety``): the learner's action is filtered
     before it is applied, and the vehicles sense each other within ``sensing_radius`` (m;
     None: r_s) for the filter. The learner sees the default observation either way.
+
+    ``variant: null``: learning from scratch, no law underneath — the base action is zero
+    (``baselines.controllers.ZeroPolicy``; the variant ``none`` is the consensus law, not
+    zero), so with ``alpha: 1`` (required) the learner's action is the whole control
+    τ = τ_max ⊙ clip(a, -1, 1); ``augment`` must be false (there is no base action or
+    estimate to append). Trainer jax only. The run's baseline is then the paper's law
+    (:data:`REFERENCE_VARIANT`) on the same held-out copies.
     """
 
     alpha: float
     augment: bool
     action_repeat: int
-    variant: str = "smdo_apf"
+    variant: str | None = "smdo_apf"
     safety_filter: bool = False
     sensing_radius: float | None = None
 
@@ -65,6 +78,10 @@ class AlgorithmSection:
     it); ``net_arch`` the hidden layers of policy and value networks; ``normalize_reward``
     wraps the env in SB3's VecNormalize (rewards only, observations untouched);
     ``max_wall_minutes`` stops training (then evaluates and saves) once exceeded.
+    ``critic`` (trainer jax): ``local`` (default; each vehicle's value from its own
+    observation — with the shared policy this is IPPO) or ``central`` (MAPPO: one value
+    network on the global state of the PettingZoo env's ``state()``, one output per vehicle;
+    :mod:`agents.jax_ppo`).
     """
 
     name: str
@@ -75,6 +92,7 @@ class AlgorithmSection:
     log_std_init: float = -1.0
     normalize_reward: bool = True
     max_wall_minutes: float | None = None  # stop early past this training wall time
+    critic: str = "local"
 
 
 @dataclass(frozen=True)
@@ -167,6 +185,12 @@ class TrainConfig:
             return run_cfg
         return load_config(run_cfg, observation={"relative_velocity": True,
                                                  "sensing_radius": self.residual.sensing_radius})
+
+
+def reference_variant(cfg: TrainConfig) -> str:
+    """The law a run is measured against: ``residual.variant``, or the paper's law
+    (:data:`REFERENCE_VARIANT`) for a run from scratch."""
+    return REFERENCE_VARIANT if cfg.residual.variant is None else cfg.residual.variant
 
 
 def _required(cls: type, data: Any, path: str) -> None:
@@ -276,10 +300,21 @@ def validate(cfg: TrainConfig) -> None:
     require(0 < r.alpha <= 2, "residual.alpha", r.alpha, "0 < alpha <= 2 (fraction of tau_max)")
     require(1 <= r.action_repeat <= 10**6, "residual.action_repeat", r.action_repeat,
             "an integer in [1, 1000000]")
-    require(r.variant in VARIANTS, "residual.variant", r.variant, f"one of {sorted(VARIANTS)}")
+    require(r.variant is None or r.variant in VARIANTS, "residual.variant", r.variant,
+            f"one of {sorted(VARIANTS)}, or null (from scratch: a zero base)")
+    if r.variant is None:
+        require(r.alpha == 1.0, "residual.alpha", r.alpha,
+                "1 with residual.variant null (from scratch the action is the whole control)")
+        require(not r.augment, "residual.augment", r.augment,
+                "false with residual.variant null (no base action or estimate to append)")
+        require(cfg.trainer == "jax", "residual.variant", None,
+                "a variant with trainer sb3 (from scratch, null, runs with trainer jax)")
     require(r.safety_filter or r.sensing_radius is None, "residual.sensing_radius",
             r.sensing_radius, "null unless residual.safety_filter is true (the filter's range)")
     require(a.name in ALGORITHMS, "algorithm.name", a.name, f"one of {list(ALGORITHMS)}")
+    require(a.critic in CRITICS, "algorithm.critic", a.critic, f"one of {list(CRITICS)}")
+    require(a.critic == "local" or cfg.trainer == "jax", "algorithm.critic", a.critic,
+            "local with trainer sb3 (the central critic runs with trainer jax)")
     require(1 <= a.total_timesteps <= 10**12, "algorithm.total_timesteps", a.total_timesteps,
             "an integer in [1, 10**12]")
     if a.max_wall_minutes is not None:

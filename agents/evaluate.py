@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.config import TrainConfig
-from baselines.controllers import FILTER_SUFFIX, FormationController
+from agents.config import TrainConfig, reference_variant
+from baselines.controllers import FILTER_SUFFIX, FormationController, ZeroPolicy
 from baselines.evaluation import EvalSettings, score_policy
 from uuv_marl.config import Config, load_config
 from uuv_marl.errors import ConfigError
@@ -50,6 +50,21 @@ def check_spaces(model: Any, obs_space: Any, act_space: Any, source: str) -> Non
     check_space("action", model.action_space, act_space, source)
 
 
+def base_controller(cfg: TrainConfig, run_cfg: Config) -> Any:
+    """The controller under the learner on ``run_cfg``: the law of ``residual.variant``, or
+    the zero policy for a run from scratch (``residual.variant: null``)."""
+    if cfg.residual.variant is None:
+        return ZeroPolicy(run_cfg.n_dof)
+    return FormationController(run_cfg, cfg.residual.variant)
+
+
+def reference_controller(cfg: TrainConfig, run_cfg: Config, suffix: str = ""
+                         ) -> FormationController:
+    """The law the run is compared against (:func:`agents.config.reference_variant`, plus
+    ``suffix``, e.g. the safety filter's)."""
+    return FormationController(run_cfg, reference_variant(cfg) + suffix)
+
+
 def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
                     safety: bool = False) -> ResidualPolicy:
     """The trained residual on top of a fresh baseline controller, deterministic actions;
@@ -69,7 +84,7 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
         from baselines.safety import SafetyFilter
         filt = SafetyFilter(run_cfg)
     view, low, high = learner_view(run_cfg)
-    return ResidualPolicy(FormationController(run_cfg, r.variant), residual_fn, r.alpha,
+    return ResidualPolicy(base_controller(cfg, run_cfg), residual_fn, r.alpha,
                           r.augment, r.action_repeat, low, high, d,
                           run_cfg.observation.velocity_bound, learner_view=view, safety=filt)
 
@@ -77,8 +92,8 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
 def learner_spaces(cfg: TrainConfig, run_cfg: Config) -> tuple[Any, Any]:
     """(observation, action) spaces of one learner for this config."""
     fleet = Fleet(run_cfg, 1)
-    core = ResidualCore.for_fleet(fleet, FormationController(run_cfg, cfg.residual.variant),
-                                  cfg.residual.alpha, cfg.residual.augment)
+    core = ResidualCore.for_fleet(fleet, base_controller(cfg, run_cfg), cfg.residual.alpha,
+                                  cfg.residual.augment)
     from gymnasium import spaces
 
     return core.space(), spaces.Box(-1.0, 1.0, (run_cfg.n_dof,), dtype=np.float32)
@@ -128,15 +143,14 @@ def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
         sensing_radius = cfg.residual.sensing_radius
     run_cfg = cfg.run_scenario()
     out = {
-        "baseline": score(run_cfg, FormationController(run_cfg, cfg.residual.variant),
-                          settings),
+        "baseline": score(run_cfg, reference_controller(cfg, run_cfg), settings),
         "residual": score(run_cfg, residual_policy(cfg, model, run_cfg), settings),
     }
     if safety:
         safe_cfg = load_config(run_cfg, observation={"relative_velocity": True,
                                                      "sensing_radius": sensing_radius})
-        out["baseline+cbf"] = score(safe_cfg, FormationController(
-            safe_cfg, cfg.residual.variant + FILTER_SUFFIX), settings)
+        out["baseline+cbf"] = score(safe_cfg, reference_controller(cfg, safe_cfg,
+                                                                   FILTER_SUFFIX), settings)
         policy = residual_policy(cfg, model, safe_cfg, safety=True)
         out["residual+cbf"] = score(safe_cfg, policy, settings)
     return out

@@ -16,6 +16,17 @@ B copies of the scenario under the base controller (the compiled closed loop of
   action and estimate of the last step;
 - training counts (collision events, episodes, physics steps), over every copy and step.
 
+From scratch (``variant=None``) there is no law underneath: the base action is zero, so with
+α = 1 the learner's action is the whole normalized control (τ = τ_max ⊙ clip(a, -1, 1)); no
+controller runs and the augmented part (if asked for) is zeros. (The baselines' variant
+``none`` is not zero: it is the consensus law without observer and APF.)
+
+Global state (``central=True``, for a centralized critic): :meth:`ResidualJaxEnv.
+global_state` is the content of :meth:`uuv_marl.fleet.Fleet.state` (the PettingZoo env's
+``state()``) for every copy, (B, 3·N·D + 2·D) float32 (p, v, τ of all vehicles, leader p
+and v, clipped to the observation bounds), and each decision also returns it at the final
+state of the copies that ended (``Decision.final_state``).
+
 Everything is a pure function of an :class:`EnvCarry`; :meth:`ResidualJaxEnv.decide` traces
 into ``jax.jit`` / ``lax.scan`` (run it, and :meth:`ResidualJaxEnv.reset`, with
 ``jax.enable_x64``: the counter-based random streams hash int64 keys).
@@ -25,6 +36,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+from agents.global_state import global_state, state_size
 from baselines.compiled import ClosedLoop
 from uuv_marl.config import Config
 from uuv_marl.core import backend, initial_keys
@@ -53,13 +65,15 @@ class EnvCarry(NamedTuple):
 class Decision(NamedTuple):
     """What one decision returns: reward (B, N) summed over the repeat; terminated, truncated,
     done (B,) bool; final_obs (B, N, F') the learner observation before the reset of the
-    copies that ended (equal to the next observation elsewhere)."""
+    copies that ended (equal to the next observation elsewhere); final_state (B, S) the same
+    for the global state (``central`` envs; None otherwise)."""
 
     reward: Any
     terminated: Any
     truncated: Any
     done: Any
     final_obs: Any
+    final_state: Any = None
 
 
 class ResidualJaxEnv:
@@ -67,29 +81,53 @@ class ResidualJaxEnv:
 
     Args:
         cfg: the scenario the copies simulate.
-        variant: the base controller (:data:`baselines.controllers.VARIANTS`).
+        variant: the base controller (:data:`baselines.controllers.VARIANTS`), or None for
+            a zero base (learning from scratch).
         alpha: residual scale α (fraction of τ_max).
         augment: append base action and estimate to the learner observation.
         action_repeat: physics steps per decision k >= 1.
         batch: copies B.
         dtype: ``"float32"`` or ``"float64"`` (physics and controller).
+        central: also track the global state of the copies that end (a centralized critic).
     """
 
-    def __init__(self, cfg: Config, variant: str, alpha: float, augment: bool,
-                 action_repeat: int, batch: int, dtype: str = "float32") -> None:
+    def __init__(self, cfg: Config, variant: str | None, alpha: float, augment: bool,
+                 action_repeat: int, batch: int, dtype: str = "float32",
+                 central: bool = False) -> None:
         import jax.numpy as jnp
 
-        self.loop = ClosedLoop(cfg, variant, batch, "jax", dtype)
+        # from scratch the loop only starts the copies: its controller ("none") never runs
+        self.loop = ClosedLoop(cfg, "none" if variant is None else variant, batch, "jax", dtype)
         self.sim, self.xp = self.loop.sim, self.loop.xp
+        self.from_scratch, self.central = variant is None, bool(central)
         self.alpha, self.augment, self.repeat = float(alpha), bool(augment), int(action_repeat)
         self.batch, self.n_agents, self.n_dof = batch, cfg.n_vehicles, cfg.n_dof
         # ResidualCore appends an estimate for every FormationController (zeros without an
-        # observer, as ClosedLoop.control returns them): the same layout here
-        self.has_estimate = True
+        # observer, as ClosedLoop.control returns them): the same layout here; the zero base
+        # (baselines.controllers.ZeroPolicy) has none
+        self.has_estimate = not self.from_scratch
         self.bound = float(cfg.observation.velocity_bound)
         extra = (self.n_dof * (1 + self.has_estimate)) if self.augment else 0
         self.obs_size = int(self.sim.layout.size) + extra
+        self.state_size = state_size(self.n_agents, self.n_dof)
         self.jnp = jnp
+
+    def control(self, cstates: Any, obs: Any, fresh: Any) -> tuple[Any, Any, Any]:
+        """The base controller at ``obs`` (N, F, B): new controller states, action and
+        estimate (N, D, B); zeros from scratch."""
+        if not self.from_scratch:
+            return self.loop.control(cstates, obs, fresh)
+        zeros = self.jnp.zeros((self.n_agents, self.n_dof, self.batch), dtype=self.sim.dtype)
+        return cstates, zeros, zeros
+
+    def state_of(self, state: Any) -> Any:
+        """(B, S) float32 global state of a core state (:func:`agents.global_state.
+        global_state`: the content of :meth:`uuv_marl.fleet.Fleet.state`)."""
+        return global_state(self.sim, state)
+
+    def global_state(self, carry: EnvCarry) -> Any:
+        """The global state (B, S) float32 of the current copies."""
+        return self.state_of(carry.state)
 
     def reset(self, seed: int) -> EnvCarry:
         """The copies' first episodes (copy i seeded by child i of SeedSequence(seed), as
@@ -100,7 +138,7 @@ class ResidualJaxEnv:
 
         def start(keys: Any) -> EnvCarry:
             state, obs, cstates, fresh = self.loop.start(keys)
-            cstates, base, est = self.loop.control(cstates, obs, fresh)
+            cstates, base, est = self.control(cstates, obs, fresh)
             return EnvCarry(state, obs, cstates, base, est,
                             xp.zeros((len(COUNTS),), dtype=xp.int64))
 
@@ -132,34 +170,43 @@ class ResidualJaxEnv:
         res = jnp.transpose(jnp.clip(residual, -1.0, 1.0), (1, 2, 0)).astype(sim.dtype)
         false = jnp.zeros((b,), dtype=bool)
         zeros_obs = jnp.zeros_like(carry.obs)
+        zeros_state = jnp.zeros((b, self.state_size), jnp.float32) if self.central else None
+
+        def observe_last(state: Any) -> tuple[Any, Any]:
+            return sim.observe_state(state), (self.state_of(state) if self.central else None)
 
         def physics(c: tuple[Any, ...], _: Any) -> tuple[tuple[Any, ...], None]:
-            (env, active, reward, term, trunc, f_obs, f_base, f_est) = c
+            (env, active, reward, term, trunc, f_obs, f_base, f_est, f_state) = c
             held = jnp.where(active, res, 0.0)
             applied = jnp.clip(env.base + self.alpha * held, -1.0, 1.0)
             out = sim.env_step(env.state, applied, final_obs=False)
             reward = reward + jnp.where(active, out.reward, 0.0)
             ended = out.done & active
-            last_obs = jax.lax.cond(jnp.any(out.done), sim.observe_state,
-                                    lambda _s: zeros_obs, out.last_state)
+            last_obs, last_state = jax.lax.cond(jnp.any(out.done), observe_last,
+                                                lambda _s: (zeros_obs, zeros_state),
+                                                out.last_state)
             f_obs = jnp.where(ended, last_obs, f_obs)
             f_base = jnp.where(ended, env.base, f_base)
             f_est = jnp.where(ended, env.est, f_est)
+            if self.central:
+                f_state = jnp.where(ended[:, None], last_state, f_state)
             term = term | (out.terminated & active)
             trunc = trunc | (out.truncated & active)
-            cstates, base, est = self.loop.control(env.cstates, out.obs, out.done)
+            cstates, base, est = self.control(env.cstates, out.obs, out.done)
             step_counts = jnp.stack([jnp.sum(out.infos["collision_events"][0]).astype(jnp.int64),
                                      jnp.sum(out.done).astype(jnp.int64),
                                      jnp.asarray(b, dtype=jnp.int64)])
             env = EnvCarry(out.state, out.obs, cstates, base, est, env.counts + step_counts)
             active = active & ~out.done
-            return (env, active, reward, term, trunc, f_obs, f_base, f_est), None
+            return (env, active, reward, term, trunc, f_obs, f_base, f_est, f_state), None
 
         init = (carry, ~false, jnp.zeros((self.n_agents, b), dtype=sim.dtype), false, false,
-                zeros_obs, jnp.zeros_like(carry.base), jnp.zeros_like(carry.est))
-        (env, _, reward, term, trunc, f_obs, f_base, f_est), _ = jax.lax.scan(
+                zeros_obs, jnp.zeros_like(carry.base), jnp.zeros_like(carry.est), zeros_state)
+        (env, _, reward, term, trunc, f_obs, f_base, f_est, f_state), _ = jax.lax.scan(
             physics, init, None, length=self.repeat)
         done = term | trunc
         nxt = self.observe(env)
         final = jnp.where(done[:, None, None], self.learner_obs(f_obs, f_base, f_est), nxt)
-        return env, Decision(jnp.transpose(reward), term, trunc, done, final)
+        final_state = (jnp.where(done[:, None], f_state, self.global_state(env))
+                       if self.central else None)
+        return env, Decision(jnp.transpose(reward), term, trunc, done, final, final_state)

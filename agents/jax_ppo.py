@@ -16,6 +16,16 @@ normalized per minibatch (``normalize_advantage``); loss = clipped surrogate + `
 MSE(value, return) − ``ent_coef`` × entropy; gradients clipped to ``max_grad_norm`` in global
 norm; Adam (ε = 1e-5, as SB3) at a constant ``learning_rate``.
 
+Critic (``critic``): ``local`` (default) — the value of each vehicle from its own
+observation, as above (independent PPO with a shared policy: IPPO); ``central`` — MAPPO's
+centralized critic: one value MLP reads the global state of the copy (the content of the
+PettingZoo env's ``state()``, :meth:`agents.jax_env.ResidualJaxEnv.global_state`) and
+returns one value per vehicle (N outputs, as BenchMARL's MAPPO critic on a state). Its input
+is normalized by the running mean and variance of the states seen in the rollouts, updated
+with every decision's batch and clipped to ±10 (VecNormalize's ``norm_obs``: the state holds
+absolute positions, tens of metres, next to velocities of a few m/s); the policy is the same
+in both.
+
 Parameters are float32; the learner runs inside the env's x64 context, so every array here
 is created with an explicit dtype.
 """
@@ -38,7 +48,9 @@ DEFAULTS: dict[str, Any] = {
     "vf_coef": 0.5, "max_grad_norm": 0.5,
 }
 RETURN_CLIP = 10.0  # VecNormalize's clip_reward
+OBS_CLIP = 10.0  # VecNormalize's clip_obs (the central critic's input)
 EPS = 1e-8  # VecNormalize's epsilon
+CRITICS = ("local", "central")
 
 
 @dataclass(frozen=True)
@@ -59,13 +71,16 @@ class PPOSettings:
     net_arch: tuple[int, ...]
     log_std_init: float
     normalize_reward: bool
+    critic: str = "local"
 
     @classmethod
     def of(cls, hyperparameters: Mapping[str, Any], net_arch: Sequence[int],
-           log_std_init: float, normalize_reward: bool) -> PPOSettings:
+           log_std_init: float, normalize_reward: bool, critic: str = "local") -> PPOSettings:
+        if critic not in CRITICS:
+            raise ValueError(f"critic: got {critic!r}; allowed: one of {list(CRITICS)}")
         hp = dict(DEFAULTS, **hyperparameters)
         return cls(net_arch=tuple(net_arch), log_std_init=float(log_std_init),
-                   normalize_reward=bool(normalize_reward), **hp)
+                   normalize_reward=bool(normalize_reward), critic=critic, **hp)
 
 
 class TrainState(NamedTuple):
@@ -74,7 +89,8 @@ class TrainState(NamedTuple):
     params: the network (:func:`init_params`); adam_m, adam_v: Adam moments like params;
     adam_t () int32 updates done; rms (3,) float64 count, mean, var of the discounted return;
     ret (B·N,) float64 the running discounted return; env: the copies; key: the PRNG key
-    (raw uint32 (2,)).
+    (raw uint32 (2,)); state_rms (3, S) float64 count (every column), mean, var of the global
+    state (the central critic's input normalization; None with the local critic).
     """
 
     params: dict[str, Any]
@@ -85,6 +101,7 @@ class TrainState(NamedTuple):
     ret: Any
     env: EnvCarry
     key: Any
+    state_rms: Any = None
 
 
 # ---------------------------------------------------------------------------- network
@@ -92,16 +109,20 @@ def layer_names(prefix: str, depth: int) -> list[str]:
     return [f"{prefix}{i}" for i in range(depth)]
 
 
-def init_params(key: Any, obs_size: int, n_dof: int, s: PPOSettings) -> dict[str, Any]:
+def init_params(key: Any, obs_size: int, n_dof: int, s: PPOSettings,
+                critic_shape: tuple[int, int] | None = None) -> dict[str, Any]:
     """Policy-mean and value MLPs: ``{pi0_w, pi0_b, ..., vf0_w, ..., log_std}`` float32,
-    weights (in, out), orthogonal init (SB3's gains)."""
+    weights (in, out), orthogonal init (SB3's gains). ``critic_shape``: the value MLP's (input,
+    output) sizes, default (obs_size, 1) (the central critic: (S, N))."""
     import jax
     import jax.numpy as jnp
 
     params: dict[str, Any] = {}
     keys = iter(jax.random.split(key, 2 * (len(s.net_arch) + 1)))
-    for net, out_size, out_gain in (("pi", n_dof, 0.01), ("vf", 1, 1.0)):
-        sizes = (obs_size, *s.net_arch, out_size)
+    vf_in, vf_out = (obs_size, 1) if critic_shape is None else critic_shape
+    for net, in_size, out_size, out_gain in (("pi", obs_size, n_dof, 0.01),
+                                             ("vf", vf_in, vf_out, 1.0)):
+        sizes = (in_size, *s.net_arch, out_size)
         for i in range(len(sizes) - 1):
             gain = math.sqrt(2.0) if i < len(sizes) - 2 else out_gain
             init = jax.nn.initializers.orthogonal(gain)
@@ -129,6 +150,15 @@ def forward(params: Mapping[str, Any], x: Any) -> tuple[Any, Any]:
     return mlp(jnp, params, "pi", x), mlp(jnp, params, "vf", x)[:, 0]
 
 
+def central_value(params: Mapping[str, Any], crit: Any, agent: Any) -> Any:
+    """Values (M,) of the central critic: its N outputs at normalized states ``crit`` (M, S),
+    the output of vehicle ``agent`` (M,) int32 for each row."""
+    import jax.numpy as jnp
+
+    values = mlp(jnp, params, "vf", crit)
+    return jnp.take_along_axis(values, agent[:, None], axis=1)[:, 0]
+
+
 def log_prob(mean: Any, log_std: Any, action: Any) -> Any:
     import jax.numpy as jnp
 
@@ -150,6 +180,10 @@ class PPO:
         import jax
 
         self.env, self.s, self.seed = env, settings, int(seed)
+        self.central = settings.critic == "central"
+        if self.central and not env.central:
+            raise ValueError("critic: got 'central'; allowed with an env made with "
+                             "central=True (it tracks the final global states)")
         self.rows = env.batch * env.n_agents
         self.samples = settings.n_steps * self.rows
         if self.samples % settings.batch_size:
@@ -194,7 +228,8 @@ class PPO:
                        put(env.base, -1), put(env.est, -1), put(env.counts, None))
         return TrainState(tree(state.params, None), tree(state.adam_m, None),
                           tree(state.adam_v, None), put(state.adam_t, None),
-                          put(state.rms, None), put(state.ret, 0), env, put(state.key, None))
+                          put(state.rms, None), put(state.ret, 0), env, put(state.key, None),
+                          tree(state.state_rms, None))
 
     def init(self) -> TrainState:
         """The state at the start of training for ``seed`` (env copies seeded by it too)."""
@@ -204,14 +239,21 @@ class PPO:
         from uuv_marl.core import backend
         with backend.x64(self.env.xp):
             key, sub = jax.random.split(jax.random.PRNGKey(self.seed))
-            params = init_params(sub, self.env.obs_size, self.env.n_dof, self.s)
+            shape = (self.env.state_size, self.env.n_agents) if self.central else None
+            params = init_params(sub, self.env.obs_size, self.env.n_dof, self.s, shape)
             def zeros() -> dict[str, Any]:  # two trees: the state is donated buffer by buffer
                 return jax.tree_util.tree_map(jnp.zeros_like, params)
 
+            state_rms = None
+            if self.central:  # VecNormalize's RunningMeanStd: count 1e-4, mean 0, var 1
+                size = self.env.state_size
+                state_rms = jnp.stack([jnp.full((size,), 1e-4, jnp.float64),
+                                       jnp.zeros((size,), jnp.float64),
+                                       jnp.ones((size,), jnp.float64)])
             state = TrainState(params, zeros(), zeros(), jnp.zeros((), jnp.int32),
                                jnp.array([1e-4, 0.0, 1.0], jnp.float64),
                                jnp.zeros((self.rows,), jnp.float64), self.env.reset(self.seed),
-                               key)
+                               key, state_rms)
             return self.place(state)
 
     # ------------------------------------------------------------------ rollout
@@ -229,6 +271,30 @@ class PPO:
         scaled = jnp.clip(reward / jnp.sqrt(rms[2] + EPS), -RETURN_CLIP, RETURN_CLIP)
         return rms, jnp.where(done, 0.0, ret), scaled
 
+    @staticmethod
+    def _normalize_state(srms: Any, state: Any) -> Any:
+        """The central critic's input: ``state`` (B, S) scaled by the running statistics."""
+        import jax.numpy as jnp
+
+        scaled = (state - srms[1]) / jnp.sqrt(srms[2] + EPS)
+        return jnp.clip(scaled, -OBS_CLIP, OBS_CLIP).astype(jnp.float32)
+
+    @staticmethod
+    def _update_state_rms(srms: Any, state: Any) -> Any:
+        """RunningMeanStd.update with a batch of global states (B, S)."""
+        import jax.numpy as jnp
+
+        x = state.astype(jnp.float64)
+        count, mean, var = srms[0], srms[1], srms[2]
+        b_mean, b_var, b_count = jnp.mean(x, axis=0), jnp.var(x, axis=0), x.shape[0]
+        delta, total = b_mean - mean, count + b_count
+        m2 = var * count + b_var * b_count + delta ** 2 * count * b_count / total
+        return jnp.stack([total, mean + delta * b_count / total, m2 / total])
+
+    def _copy_values(self, params: Mapping[str, Any], crit: Any) -> Any:
+        """Central values (B·N,) of normalized states (B, S), vehicle-minor as the rows."""
+        return mlp(self.env.jnp, params, "vf", crit).reshape(self.rows)
+
     def _rollout(self, st: TrainState) -> tuple[TrainState, tuple[Any, ...], Any]:
         import jax
         import jax.numpy as jnp
@@ -237,10 +303,17 @@ class PPO:
         rows = self.rows
 
         def decision(c: tuple[Any, ...], _: Any) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
-            carry, rms, ret, key = c
+            carry, rms, ret, key, srms = c
             key, sub = jax.random.split(key)
             obs = env.observe(carry).reshape(rows, -1)
-            mean, value = forward(st.params, obs)
+            crit = None
+            if self.central:
+                srms = self._update_state_rms(srms, env.global_state(carry))
+                crit = self._normalize_state(srms, env.global_state(carry))
+                mean = mlp(jnp, st.params, "pi", obs)
+                value = self._copy_values(st.params, crit)
+            else:
+                mean, value = forward(st.params, obs)
             std = jnp.exp(st.params["log_std"])
             action = mean + std * jax.random.normal(sub, mean.shape, jnp.float32)
             logp = log_prob(mean, st.params["log_std"], action)
@@ -250,15 +323,25 @@ class PPO:
             if s.normalize_reward:
                 rms, ret, reward = self._normalize(rms, ret, reward, done)
             trunc = jnp.repeat(out.truncated, env.n_agents)
-            final_value = forward(st.params, out.final_obs.reshape(rows, -1))[1]
+            if self.central:
+                final_value = self._copy_values(
+                    st.params, self._normalize_state(srms, out.final_state))
+            else:
+                final_value = forward(st.params, out.final_obs.reshape(rows, -1))[1]
             reward = reward.astype(jnp.float32) + jnp.where(trunc, s.gamma * final_value, 0.0)
             raw = out.reward.mean()
-            return (carry, rms, ret, key), (obs, action, logp, value, reward, done, raw)
+            return (carry, rms, ret, key, srms), (obs, action, logp, value, reward, done, raw,
+                                                  crit)
 
-        (carry, rms, ret, key), batch = jax.lax.scan(
-            decision, (st.env, st.rms, st.ret, st.key), None, length=s.n_steps)
-        last_value = forward(st.params, env.observe(carry).reshape(rows, -1))[1]
-        return st._replace(env=carry, rms=rms, ret=ret, key=key), batch, last_value
+        (carry, rms, ret, key, srms), batch = jax.lax.scan(
+            decision, (st.env, st.rms, st.ret, st.key, st.state_rms), None, length=s.n_steps)
+        if self.central:
+            last_value = self._copy_values(
+                st.params, self._normalize_state(srms, env.global_state(carry)))
+        else:
+            last_value = forward(st.params, env.observe(carry).reshape(rows, -1))[1]
+        return (st._replace(env=carry, rms=rms, ret=ret, key=key, state_rms=srms), batch,
+                last_value)
 
     def _gae(self, value: Any, reward: Any, done: Any, last_value: Any) -> tuple[Any, Any]:
         """Advantages and returns (T, M) as SB3's RolloutBuffer.compute_returns_and_advantage."""
@@ -284,8 +367,12 @@ class PPO:
         import jax.numpy as jnp
 
         s = self.s
-        obs, action, old_logp, adv, ret = mb
-        mean, value = forward(params, obs)
+        obs, action, old_logp, adv, ret = mb[:5]
+        if self.central:  # mb[5:]: each row's normalized state (M, S) and vehicle (M,)
+            mean = mlp(jnp, params, "pi", obs)
+            value = central_value(params, mb[5], mb[6])
+        else:
+            mean, value = forward(params, obs)
         logp = log_prob(mean, params["log_std"], action)
         if s.normalize_advantage:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -324,15 +411,25 @@ class PPO:
         import jax.numpy as jnp
 
         s = self.s
-        st, (obs, action, logp, value, reward, done, raw), last_value = self._rollout(st)
+        st, (obs, action, logp, value, reward, done, raw, crit), last_value = self._rollout(st)
         adv, ret = self._gae(value, reward, done, last_value)
         flat = tuple(x.reshape((self.samples,) + x.shape[2:])
                      for x in (obs, action, logp, adv, ret))
         n_mb = self.samples // s.batch_size
         grad = jax.grad(self._loss, has_aux=True)
+        n = self.env.n_agents
+        states = None if crit is None else crit.reshape((-1, crit.shape[-1]))  # (T·B, S)
+
+        def rows_of(idx: Any) -> tuple[Any, ...]:
+            """The minibatch at sample indices ``idx``: sample k is vehicle k % N of copy
+            k // N (of the flattened decisions × copies), whose state is row k // N."""
+            mb = tuple(x[idx] for x in flat)
+            if states is None:
+                return mb
+            return (*mb, states[idx // n], (idx % n).astype(jnp.int32))
 
         def minibatch(st: TrainState, idx: Any) -> tuple[TrainState, dict[str, Any]]:
-            grads, metrics = grad(st.params, tuple(x[idx] for x in flat))
+            grads, metrics = grad(st.params, rows_of(idx))
             return self._adam(st, grads), metrics
 
         def epoch(st: TrainState, _: Any) -> tuple[TrainState, dict[str, Any]]:

@@ -71,9 +71,10 @@ def make_learner(cfg: TrainConfig, copies: int | None = None) -> PPO:
                           f"{cfg.jax.devices} before JAX starts (scripts/train_residual.py "
                           "does)")
     env = ResidualJaxEnv(cfg.env_scenario(), r.variant, r.alpha, r.augment, r.action_repeat,
-                         a.copies if copies is None else copies, cfg.jax.dtype)
+                         a.copies if copies is None else copies, cfg.jax.dtype,
+                         central=a.critic == "central")
     settings = PPOSettings.of(a.hyperparameters, a.net_arch, a.log_std_init,
-                              a.normalize_reward)
+                              a.normalize_reward, a.critic)
     return PPO(env, settings, cfg.seed, cfg.jax.devices)
 
 

@@ -65,7 +65,7 @@ from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN
 from ray.tune.registry import register_env
 
 from agents.config import TrainConfig, as_dict, train_config
-from baselines.controllers import FormationController
+from agents.evaluate import base_controller
 from uuv_marl.envs import formation_v0
 from uuv_marl.errors import require
 from uuv_marl.residual import ResidualParallelEnv
@@ -93,7 +93,7 @@ def residual_parallel_env(cfg: TrainConfig) -> ResidualParallelEnv:
     """The YAML's residual env as a PettingZoo ParallelEnv (B = 1), on the run scenario."""
     run_cfg, r = cfg.run_scenario(), cfg.residual
     return ResidualParallelEnv(formation_v0.parallel_env(run_cfg),
-                               FormationController(run_cfg, r.variant), alpha=r.alpha,
+                               base_controller(cfg, run_cfg), alpha=r.alpha,
                                augment=r.augment, action_repeat=r.action_repeat)
 
 

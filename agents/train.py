@@ -42,7 +42,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm import tqdm
 
 from agents.config import TrainConfig, as_dict
-from agents.evaluate import residual_policy, score
+from agents.evaluate import base_controller, reference_controller, residual_policy, score
 from agents.sb3_adapter import (
     BatchedVecEnv,
     load_normalizer,
@@ -51,7 +51,6 @@ from agents.sb3_adapter import (
     normalizer_path,
     read_model_data,
 )
-from baselines.controllers import FormationController
 from baselines.evaluation import aggregate
 from uuv_marl.config import Config, check_memory, to_dict
 from uuv_marl.errors import ArtifactError, ConfigError
@@ -87,7 +86,7 @@ def make_env(cfg: TrainConfig, copies: int | None = None) -> VecEnv:
         from baselines.safety import SafetyFilter
         safety = SafetyFilter(env_cfg)
     vec = ResidualVectorEnv(FormationVectorEnv(env_cfg, b),
-                            FormationController(env_cfg, r.variant), alpha=r.alpha,
+                            base_controller(cfg, env_cfg), alpha=r.alpha,
                             augment=r.augment, action_repeat=r.action_repeat, safety=safety)
     env: VecEnv = BatchedVecEnv(vec)
     if cfg.algorithm.normalize_reward:
@@ -470,7 +469,7 @@ def write_run_files(cfg: TrainConfig, run_dir: Path) -> None:
     atomic_write_text(run_dir / "scenario.yaml",
                       yaml.safe_dump(to_dict(cfg.env_scenario()), sort_keys=False))
     if not (run_dir / "baseline.json").is_file():
-        base = score(run_cfg, FormationController(run_cfg, cfg.residual.variant), cfg.settings())
+        base = score(run_cfg, reference_controller(cfg, run_cfg), cfg.settings())
         summary = aggregate({"baseline": base})["baseline"]
         summary["mean_formation_error"] = {"mean": float(base["mean_formation_error"].mean()),
                                            "std": float(base["mean_formation_error"].std())}

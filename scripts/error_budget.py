@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.config import load_train_config
+from agents.config import load_train_config, reference_variant
 from agents.evaluate import load_model, residual_policy
 from baselines.controllers import FILTER_SUFFIX, FormationController, controller_config
 from baselines.diagnostics import error_budget, format_budget
@@ -55,7 +55,7 @@ def run(argv: list[str] | None = None) -> int:
     cfg = load_train_config(args.config)
     settings = cfg.settings(args.episodes, args.seed)
     env_cfg = cfg.env_scenario()
-    variant = cfg.residual.variant + (FILTER_SUFFIX if cfg.residual.safety_filter else "")
+    variant = reference_variant(cfg) + (FILTER_SUFFIX if cfg.residual.safety_filter else "")
     policies = {variant: FormationController(env_cfg, variant)}
     if args.model:
         policies["residual" + (FILTER_SUFFIX if cfg.residual.safety_filter else "")] = \

@@ -93,7 +93,7 @@ def evaluate_one(path: Path, args: Args) -> dict:
                                                  "values": m.tolist()}
     print(f"{path}: {cfg.scenario().name}, {settings.episodes} held-out copies, seed "
           f"{settings.seed}; residual alpha={cfg.residual.alpha}, k={cfg.residual.action_repeat}"
-          f", variant {cfg.residual.variant}")
+          f", variant {cfg.residual.variant or 'none: from scratch'}")
     print(format_table(summary))
     print("residual - baseline:")
     print(differences(summary))

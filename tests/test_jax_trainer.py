@@ -19,6 +19,8 @@ import pytest
 
 jax = pytest.importorskip("jax")
 
+from tiny_runs import tiny_jax  # noqa: E402
+
 from agents.config import load_train_config, with_overrides  # noqa: E402
 from agents.evaluate import compare, load_model  # noqa: E402
 from agents.jax_env import ResidualJaxEnv  # noqa: E402
@@ -87,16 +89,10 @@ def test_decisions_equal_the_numpy_residual_env() -> None:
 
 
 def _tiny(run_dir: Path, total: int, seed: int = 0) -> object:
-    cfg = load_train_config(CONFIG)
-    return with_overrides(
-        cfg, seed=seed,
-        env={"config": "challenge_current", "overrides": {"max_cycles": 100}},
-        algorithm={"total_timesteps": total, "copies": 4, "max_wall_minutes": None,
-                   "hyperparameters": dict(cfg.algorithm.hyperparameters, n_steps=5,
-                                           batch_size=40, n_epochs=2)},
-        eval={"episodes": 4, "every": 80, "after": 0.5},
-        logging={"run_dir": str(run_dir), "checkpoint_every": 80, "progress_bar": False,
-                 "tensorboard": False})
+    return tiny_jax(load_train_config(CONFIG), run_dir, total,
+                    {"config": "challenge_current", "overrides": {"max_cycles": 100}},
+                    copies=4, n_steps=5, batch_size=40, every=80, episodes=4, after=0.5,
+                    seed=seed)
 
 
 def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path) -> None:
