@@ -11,6 +11,10 @@ round trip. TorchRL conventions, as in ``torchrl.envs.libs.vmas.VmasEnv``:
     ("agents", "info", key)       [B, N, 1]  every key of Sim.info_keys (INFO_KEYS, + COMM_INFO_KEYS
                                              with communication), at reset too
     done, terminated, truncated   [B, 1]     bool (all vehicles of a copy end together)
+    "state"                       [B, S]     only with ``state=True``: the global state of
+                                             the PettingZoo env's ``state()`` (S = 3ND + 2D,
+                                             :mod:`agents.global_state`), for centralized
+                                             critics (BenchMARL's MAPPO reads it)
 
 The core is batch-last ((N, ·, B), :mod:`uuv_marl.core.sim`); the transposes to TorchRL's
 [B, N, ·] happen here, once per output. The step does not autoreset: TorchRL resets ended
@@ -51,10 +55,11 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data.tensor_specs import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs.common import EnvBase
 
+from agents.global_state import global_state
 from uuv_marl.config import Config, load_config
 from uuv_marl.core import Sim, State, initial_keys, namespace
 from uuv_marl.core.backend import torch_compile_namespace
-from uuv_marl.fleet import SeedLike, seed_sequences
+from uuv_marl.fleet import Fleet, SeedLike, seed_sequences
 
 __all__ = ["FormationTorchRLEnv"]
 
@@ -90,13 +95,14 @@ class FormationTorchRLEnv(EnvBase):
         seed: int >= 0, a list of B ints, or None (fresh entropy); see :meth:`set_seed`.
         compile_step: wrap the step function in ``torch.compile`` (off by default).
         group: the name of the agents' group (default "agents", as VmasEnv).
+        state: also output the global state ``"state"`` [B, S] (off by default).
         **overrides: config overrides (``load_config(config, **overrides)``).
     """
 
     def __init__(self, config: str | Path | Mapping[str, Any] | Config = "paper_3d",
                  num_envs: int = 1, device: Any = "cpu", dtype: torch.dtype = torch.float32,
                  seed: SeedLike = None, compile_step: bool = False, group: str = "agents",
-                 **overrides: Any) -> None:
+                 state: bool = False, **overrides: Any) -> None:
         if (not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool)
                 or num_envs < 1):
             raise ValueError(f"num_envs: got {num_envs!r}; allowed: an integer >= 1")
@@ -106,7 +112,7 @@ class FormationTorchRLEnv(EnvBase):
         super().__init__(device=torch.device(device), batch_size=torch.Size([int(num_envs)]),
                          allow_done_after_reset=True)
         self.cfg, self.num_envs, self.dtype, self.group = cfg, int(num_envs), dtype, group
-        self.compile_step = bool(compile_step)
+        self.compile_step, self.with_state = bool(compile_step), bool(state)
         self._xp = compile_namespace() if self.compile_step else XP
         self.sim = Sim(cfg, self._xp, dtype=dtype, device=self.device)
         self.n_agents, self.n_dof = cfg.n_vehicles, cfg.n_dof
@@ -145,10 +151,16 @@ class FormationTorchRLEnv(EnvBase):
         low, high = self._bounds()
         info = Composite({k: Unbounded(shape=(n, 1), dtype=self.dtype, device=dev)
                           for k in self.sim.info_keys}, shape=(n,), device=dev)
-        self.full_observation_spec_unbatched = Composite({g: Composite({
+        observations: dict[str, Any] = {g: Composite({
             "observation": Bounded(low=low, high=high, shape=(n, f), dtype=self.dtype,
                                    device=dev),
-            "info": info}, shape=(n,), device=dev)}, device=dev)
+            "info": info}, shape=(n,), device=dev)}
+        if self.with_state:
+            low_s, high_s = (torch.as_tensor(x, device=dev)
+                             for x in Fleet(self.cfg, 1).state_bounds())
+            observations["state"] = Bounded(low=low_s, high=high_s, shape=low_s.shape,
+                                            dtype=torch.float32, device=dev)
+        self.full_observation_spec_unbatched = Composite(observations, device=dev)
         self.full_action_spec_unbatched = Composite({g: Composite({
             "action": Bounded(low=-1.0, high=1.0, shape=(n, d), dtype=self.dtype, device=dev),
         }, shape=(n,), device=dev)}, device=dev)
@@ -206,11 +218,15 @@ class FormationTorchRLEnv(EnvBase):
         if reward is not None:
             agents["reward"] = reward.T.unsqueeze(-1).contiguous()
         terminated, truncated = terminated.reshape(b, 1), truncated.reshape(b, 1)
-        return TensorDict({
+        out = {
             self.group: TensorDict(agents, batch_size=(b, n), device=self.device),
             "done": torch.logical_or(terminated, truncated),
             "terminated": terminated, "truncated": truncated,
-        }, batch_size=self.batch_size, device=self.device)
+        }
+        if self.with_state:
+            assert self._state is not None
+            out["state"] = global_state(self.sim, self._state)
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     # ------------------------------------------------------------------ EnvBase API
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
