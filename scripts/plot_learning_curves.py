@@ -8,12 +8,21 @@ scripts/eval_residual.py, one per held-out set) two more panels compare the law 
 model on those sets: mean formation error (mean ± std over episodes) and collision events per
 1,000 episodes — the results on one page.
 
+``--x timesteps wall_s`` draws the curves against both, side by side; ``--reference
+LABEL=JSON`` adds a horizontal line at the mean held-out error of the models in an
+eval_residual.py JSON (e.g. a shipped residual result, docs/results/), ``--target 0`` drops the
+-30 % line and ``--log-y`` uses a log scale (runs from scratch span orders of magnitude).
+
 Example:
     python scripts/plot_learning_curves.py runs/residual_ppo/seed* \\
         --eval runs/residual_ppo/eval.json runs/residual_ppo/eval256.json \\
         --out runs/residual_ppo/curves.png
     python scripts/plot_learning_curves.py runs/residual_ppo/seed0 runs/residual_ppo_jax/seed* \\
         --x wall_s --out runs/curves_wall.png
+    python scripts/plot_learning_curves.py runs/ippo_challenge/seed0 runs/mappo_challenge/seed0 \\
+        --x timesteps wall_s --log-y --target 0 \\
+        --reference "residual PPO (14 min)=docs/results/residual_ppo/eval.json" \\
+        --out docs/results/marl/challenge.png
 """
 
 from __future__ import annotations
@@ -96,6 +105,19 @@ def read_eval(path: Path) -> tuple[str, dict[str, dict[str, dict[str, float]]]]:
     return f"{n} held-out episodes", out
 
 
+def read_reference(text: str) -> tuple[str, float]:
+    """``LABEL=JSON`` -> (label, the mean over the JSON's models of their held-out mean
+    formation error); ConfigError names a malformed option or file."""
+    label, sep, path = text.partition("=")
+    if not sep or not label.strip() or not path.strip():
+        raise ConfigError("--reference", text, "LABEL=PATH of an eval_residual.py --json file")
+    _, policies = read_eval(Path(path))
+    models = [v["mean_formation_error"]["mean"] for who, v in policies.items() if who != "law"]
+    if not models:
+        raise ConfigError(path, "<no model>", "an eval_residual.py JSON with a model")
+    return label.strip(), sum(models) / len(models)
+
+
 def comparison(ax_err: Any, ax_col: Any, evals: list[tuple[str, dict]]) -> None:
     """Grouped bars: one group per held-out set, one bar per policy (the law first)."""
     policies = list(dict.fromkeys(p for _, e in evals for p in e))
@@ -119,47 +141,74 @@ def comparison(ax_err: Any, ax_col: Any, evals: list[tuple[str, dict]]) -> None:
     ax_col.set_ylabel("collision events\nper 1,000 episodes")
 
 
-def run(argv: list[str] | None = None) -> int:
-    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("runs", nargs="+", type=Path, help="run folders with eval.csv")
-    p.add_argument("--out", type=Path, required=True, help="PNG path")
-    p.add_argument("--eval", type=Path, nargs="+", default=[], metavar="JSON",
-                   help="eval_residual.py --json files: add the held-out comparison panels")
-    p.add_argument("--x", choices=["timesteps", "wall_s"], default="timesteps",
-                   help="the curves' x axis: sub-env decisions (default) or training wall "
-                        "seconds (to compare trainers, e.g. sb3 and jax)")
-    args = p.parse_args(argv)
-    check_output_file(args.out, "--out")
-    runs = [read_run(r, args.x) for r in args.runs]  # every input is read before anything is drawn
-    evals = [read_eval(path) for path in args.eval]
-    if evals:
-        fig = plt.figure(figsize=(12, 6))
-        grid = fig.add_gridspec(2, 2, height_ratios=[3, 1], width_ratios=[3, 2])
-        ax = fig.add_subplot(grid[0, 0])
-        axc = fig.add_subplot(grid[1, 0], sharex=ax)
-        comparison(fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1]), evals)
-    else:
-        fig, (ax, axc) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
-                                      gridspec_kw={"height_ratios": [3, 1]})
+def curves(ax: Any, axc: Any, names: list[str], runs: list[tuple], references: list,
+           target: float) -> None:
+    """One run per line (error above, collision events below), the baseline's level, the
+    target line and the references."""
     base = None
-    names = [r.name for r in args.runs]
-    if len(set(names)) < len(names):  # e.g. seed0 of two trainers: name the parent folder too
-        names = [f"{r.parent.name}/{r.name}" for r in args.runs]
     for name, (steps, err, coll, b) in zip(names, runs, strict=True):
         base = b if b is not None else base
         ax.plot(steps, err, marker="o", ms=3, label=name)
         axc.plot(steps, coll, marker="o", ms=3)
     if base is not None:
         ax.axhline(base, color="k", ls="--", label=f"baseline (paper's law) {base:.3f} m")
-        ax.axhline(0.7 * base, color="g", ls=":", label="target: -30 %")
+        if target:
+            ax.axhline((1 - target / 100) * base, color="g", ls=":",
+                       label=f"target: -{target:g} %")
+    styles = ("-.", (0, (1, 1)), (0, (5, 1)))
+    for i, (label, level) in enumerate(references):
+        ax.axhline(level, color="tab:purple", ls=styles[i % len(styles)],
+                   label=f"{label} {level:.3f} m")
     ax.set_ylabel("mean formation error [m]\n(IAE / duration, held-out)")
     axc.set_ylabel("collision events\n(held-out, per eval)")
-    ax.set_title("learning curves (held-out episodes during training)", fontsize=9)
-    axc.set_xlabel("timesteps (sub-env decisions)" if args.x == "timesteps"
-                   else "training wall time [s] (evaluations and compilation included)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     axc.grid(alpha=0.3)
+
+
+def run(argv: list[str] | None = None) -> int:
+    p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("runs", nargs="+", type=Path, help="run folders with eval.csv")
+    p.add_argument("--out", type=Path, required=True, help="PNG path")
+    p.add_argument("--eval", type=Path, nargs="+", default=[], metavar="JSON",
+                   help="eval_residual.py --json files: add the held-out comparison panels")
+    p.add_argument("--x", choices=["timesteps", "wall_s"], nargs="+", default=["timesteps"],
+                   help="the curves' x axis: sub-env decisions (default) or training wall "
+                        "seconds (to compare trainers, e.g. sb3 and jax); both: side by side")
+    p.add_argument("--reference", action="append", default=[], metavar="LABEL=JSON",
+                   help="a horizontal line at the mean held-out error of the models of an "
+                        "eval_residual.py --json file; repeatable")
+    p.add_argument("--target", type=float, default=30.0,
+                   help="draw the -PCT %% line below the baseline (default 30; 0: none)")
+    p.add_argument("--log-y", action="store_true", help="log scale for the formation error")
+    p.add_argument("--title", default="learning curves (held-out episodes during training)")
+    args = p.parse_args(argv)
+    check_output_file(args.out, "--out")
+    if not 0 <= args.target < 100:
+        p.error(f"argument --target: got {args.target:g}; allowed: 0 <= PCT < 100")
+    xs = list(dict.fromkeys(args.x))
+    # every input is read before anything is drawn
+    runs = {x: [read_run(r, x) for r in args.runs] for x in xs}
+    evals = [read_eval(path) for path in args.eval]
+    references = [read_reference(text) for text in args.reference]
+    cols = len(xs) + bool(evals)
+    fig = plt.figure(figsize=(7 * len(xs) + 5 * bool(evals), 6))
+    grid = fig.add_gridspec(2, cols, height_ratios=[3, 1],
+                            width_ratios=[3] * len(xs) + ([2] if evals else []))
+    if evals:
+        comparison(fig.add_subplot(grid[0, -1]), fig.add_subplot(grid[1, -1]), evals)
+    names = [r.name for r in args.runs]
+    if len(set(names)) < len(names):  # e.g. seed0 of two trainers: name the parent folder too
+        names = [f"{r.parent.name}/{r.name}" for r in args.runs]
+    for col, x in enumerate(xs):
+        ax = fig.add_subplot(grid[0, col])
+        axc = fig.add_subplot(grid[1, col], sharex=ax)
+        curves(ax, axc, names, runs[x], references, args.target)
+        if args.log_y:
+            ax.set_yscale("log")
+        ax.set_title(args.title, fontsize=9)
+        axc.set_xlabel("timesteps (sub-env decisions)" if x == "timesteps"
+                       else "training wall time [s] (evaluations and compilation included)")
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120)

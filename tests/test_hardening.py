@@ -567,6 +567,30 @@ def test_eval_residual_and_plot_bad_input(tmp_path: Path, capsys: pytest.Capture
                                    str(tmp_path / "x.png")], "bad.json")
 
 
+def test_plot_both_axes_and_references(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    plot = _script("plot_learning_curves")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "eval.csv").write_text("timesteps,wall_s,mean_formation_error,"
+                                               "collision_events\n1,5.0,90.0,0\n2,9.0,5.0,1\n")
+    score = {"mean_formation_error": {"mean": 0.5, "std": 0.1, "values": [0.4, 0.6]},
+             "collision_events": {"mean": 0.0, "std": 0.0, "values": [0, 0]}}
+    worse = {k: dict(v, mean=0.7) for k, v in score.items()}
+    ref = tmp_path / "eval.json"
+    ref.write_text(json.dumps({"a/model.zip": {"baseline": worse, "residual": score},
+                               "b/model.zip": {"baseline": worse, "residual": worse}}))
+    assert plot.read_reference(f"residual={ref}") == ("residual", pytest.approx(0.6))
+    out = tmp_path / "c.png"
+    assert plot.main([str(tmp_path / "run"), "--x", "timesteps", "wall_s", "--log-y",
+                      "--target", "0", "--reference", f"residual={ref}", "--out",
+                      str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for argv, needle in [(["--reference", str(ref)], "--reference"),
+                         (["--reference", "x=" + str(tmp_path / "none.json")], "none.json"),
+                         (["--target", "100"], "--target")]:
+        _one_line_error(capsys, plot.main, [str(tmp_path / "run"), *argv, "--out", str(out)],
+                        needle)
+
+
 def test_train_rllib_options_are_validated_at_parse_time(capsys: pytest.CaptureFixture) -> None:
     pytest.importorskip("ray")
     main = _script("train_rllib").main

@@ -54,3 +54,19 @@ def test_run_without_training_counts_is_named(tmp_path: Path,
         ["1"] * (len(EVAL_FIELDS) - 2)) + "\n")
     assert mod.main([str(old)]) == 2
     assert "no training counts" in capsys.readouterr().err
+
+
+def test_json_names_what_each_run_trained(tmp_path: Path) -> None:
+    mod = _script()
+    config = (SCRIPT.parents[1] / "configs" / "mappo_challenge.yaml").read_text()
+    for name, error in (("s0", 4.0), ("s1", 6.0)):
+        (_run(tmp_path / name, events=1, episodes=10, error=error) / "config.yaml").write_text(
+            config)
+    out = tmp_path / "marl.json"
+    assert mod.main([str(tmp_path / "s0"), str(tmp_path / "s1"), "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["runs"][str(tmp_path / "s1")]["trained"] == {
+        "scenario": "challenge_current", "trainer": "jax", "variant": None,
+        "critic": "central", "seed": 0}
+    assert data["mean"]["error"] == 5.0 and data["std"]["error"] == 1.0
+    assert data["command"].endswith(f"--json {out}")
