@@ -56,9 +56,9 @@ class ResidualSection:
 
     ``variant: null``: learning from scratch, no law underneath — the base action is zero
     (``baselines.controllers.ZeroPolicy``; the variant ``none`` is the consensus law, not
-    zero), so with ``alpha: 1`` (required) the learner's action is the whole control
-    τ = τ_max ⊙ clip(a, -1, 1); ``augment`` must be false (there is no base action or
-    estimate to append). Trainer jax only. The run's baseline is then the paper's law
+    zero), so the learner's action is the whole control τ = α τ_max ⊙ clip(a, -1, 1), with
+    ``alpha`` in (0, 1] its authority (1: all of τ_max); ``augment`` must be false (there is
+    no base action or estimate to append). Trainer jax only. The run's baseline is then the paper's law
     (:data:`REFERENCE_VARIANT`) on the same held-out copies.
     """
 
@@ -303,8 +303,9 @@ def validate(cfg: TrainConfig) -> None:
     require(r.variant is None or r.variant in VARIANTS, "residual.variant", r.variant,
             f"one of {sorted(VARIANTS)}, or null (from scratch: a zero base)")
     if r.variant is None:
-        require(r.alpha == 1.0, "residual.alpha", r.alpha,
-                "1 with residual.variant null (from scratch the action is the whole control)")
+        require(r.alpha <= 1.0, "residual.alpha", r.alpha,
+                "0 < alpha <= 1 with residual.variant null (from scratch the action is the "
+                "whole control, alpha x tau_max x a)")
         require(not r.augment, "residual.augment", r.augment,
                 "false with residual.variant null (no base action or estimate to append)")
         require(cfg.trainer == "jax", "residual.variant", None,

@@ -16,9 +16,9 @@ B copies of the scenario under the base controller (the compiled closed loop of
   action and estimate of the last step;
 - training counts (collision events, episodes, physics steps), over every copy and step.
 
-From scratch (``variant=None``) there is no law underneath: the base action is zero, so with
-α = 1 the learner's action is the whole normalized control (τ = τ_max ⊙ clip(a, -1, 1)); no
-controller runs and the augmented part (if asked for) is zeros. (The baselines' variant
+From scratch (``variant=None``) there is no law underneath: the base action is zero, so the
+learner's action is the whole control (τ = α τ_max ⊙ clip(a, -1, 1)); no controller runs and
+the augmented part (if asked for) is zeros. (The baselines' variant
 ``none`` is not zero: it is the consensus law without observer and APF.)
 
 Global state (``central=True``, for a centralized critic): :meth:`ResidualJaxEnv.

@@ -1,7 +1,7 @@
 # IPPO from scratch on the challenge scenario: no analytical law underneath (residual.variant
-# null: a zero base, alpha 1, so the learner's action is the whole control tau = tau_max *
-# clip(a, -1, 1)); one policy shared by the vehicles, each acting and valued on its own
-# observation (algorithm.critic: local). Trained by the compiled JAX trainer
+# null: a zero base, alpha 1, so the learner's action is the whole control tau = alpha *
+# tau_max * clip(a, -1, 1)); one policy shared by the vehicles, each acting and valued on its
+# own observation (algorithm.critic: local). Trained by the compiled JAX trainer
 # (agents/jax_train.py); scenario, reward and held-out evaluation are those of
 # configs/residual_ppo_jax.yaml, so the curves compare with the residual and the law
 # (baseline.json holds the paper's law smdo_apf on the same held-out copies).
@@ -15,7 +15,7 @@ env:
     reward: {proximity: 2.0}    # as configs/residual_ppo_jax.yaml
 residual:
   variant: null                 # from scratch: zero base controller
-  alpha: 1.0                    # required with variant null
+  alpha: 1.0                    # from scratch: 0 < alpha <= 1 (the learner's authority)
   augment: false                # required with variant null
   action_repeat: 10             # 0.1 s decisions
 algorithm:

@@ -1,11 +1,11 @@
 # MAPPO from scratch on the challenge scenario: no analytical law underneath (residual.variant
-# null: a zero base, alpha 1, so the learner's action is the whole control tau = tau_max *
-# clip(a, -1, 1)); one policy shared by the vehicles acting on their own observations, and a
-# centralized critic on the global state (the PettingZoo env's state(): positions, velocities,
-# controls of all vehicles, leader position and velocity) giving one value per vehicle
-# (algorithm.critic: central). Everything else as configs/ippo_challenge.yaml (scenario, reward
-# and held-out evaluation those of configs/residual_ppo_jax.yaml; baseline.json holds the
-# paper's law smdo_apf on the same held-out copies).
+# null: a zero base, alpha 1, so the learner's action is the whole control tau = alpha *
+# tau_max * clip(a, -1, 1)); one policy shared by the vehicles acting on their own
+# observations, and a centralized critic on the global state (the PettingZoo env's state():
+# positions, velocities, controls of all vehicles, leader position and velocity) giving one
+# value per vehicle (algorithm.critic: central). Everything else as configs/ippo_challenge.yaml
+# (scenario, reward and held-out evaluation those of configs/residual_ppo_jax.yaml;
+# baseline.json holds the paper's law smdo_apf on the same held-out copies).
 # Reproduce: python scripts/train_residual.py --config configs/mappo_challenge.yaml
 trainer: jax
 jax:
@@ -16,7 +16,7 @@ env:
     reward: {proximity: 2.0}    # as configs/residual_ppo_jax.yaml
 residual:
   variant: null                 # from scratch: zero base controller
-  alpha: 1.0                    # required with variant null
+  alpha: 1.0                    # from scratch: 0 < alpha <= 1 (the learner's authority)
   augment: false                # required with variant null
   action_repeat: 10             # 0.1 s decisions
 algorithm:

@@ -1,11 +1,14 @@
 # MAPPO from scratch on the paper's 3-D scenario (paper_3d, randomized as the held-out set): no
-# analytical law underneath (residual.variant null: a zero base, alpha 1, so the learner's
-# action is the whole control tau = tau_max * clip(a, -1, 1)); one policy shared by the
-# vehicles acting on their own observations, and a centralized critic on the global state (the
-# PettingZoo env's state(): positions, velocities, controls of all vehicles, leader position
-# and velocity) giving one value per vehicle (algorithm.critic: central). Everything else as
-# configs/ippo_paper.yaml (the held-out evaluation is configs/residual_ppo_jax.yaml's on this
-# scenario; baseline.json holds the paper's law smdo_apf on the same held-out copies).
+# analytical law underneath (residual.variant null: a zero base, so the learner's action is the
+# whole control tau = alpha * tau_max * clip(a, -1, 1), alpha 0.1 here: tau_max is 60 m/s^2 in
+# paper_3d, so the learner has 6 m/s^2 of authority, about the challenge's 4, and explores with
+# std e^-1 x 6 = 2.2 m/s^2, about the challenge's 2.4; with alpha 1, where a normalized action
+# of 0.01 is already 0.6 m/s^2, IPPO and MAPPO diverged: BENCHMARKS.md); one policy shared by
+# the vehicles acting on their own observations, and a centralized critic on the global state
+# (the PettingZoo env's state(): positions, velocities, controls of all vehicles, leader
+# position and velocity) giving one value per vehicle (algorithm.critic: central). Everything
+# else as configs/ippo_paper.yaml (the held-out evaluation is configs/residual_ppo_jax.yaml's
+# on this scenario; baseline.json holds the paper's law smdo_apf on the same held-out copies).
 # Reproduce: python scripts/train_residual.py --config configs/mappo_paper.yaml
 trainer: jax
 jax:
@@ -14,7 +17,7 @@ env:
   config: paper_3d
 residual:
   variant: null                 # from scratch: zero base controller
-  alpha: 1.0                    # required with variant null
+  alpha: 0.1                    # from scratch: 0 < alpha <= 1 (the learner's authority)
   augment: false                # required with variant null
   action_repeat: 10             # 0.1 s decisions
 algorithm:
@@ -24,7 +27,7 @@ algorithm:
   max_wall_minutes: 5           # budget guard: stop, evaluate and save after 5 min
   copies: 256
   net_arch: [64, 64]
-  log_std_init: -3.0            # tau_max 60 m/s^2: std e^-3 x 60 = 3 m/s^2 (challenge: 0.61 x 4)
+  log_std_init: -1.0            # std e^-1 x 0.1 x 60 = 2.2 m/s^2 (challenge: 0.61 x 4 = 2.4)
   normalize_reward: true
   hyperparameters:
     learning_rate: 0.001

@@ -149,7 +149,7 @@ def test_ippo_config_trains_a_local_critic() -> None:
 
 
 @pytest.mark.parametrize(("setting", "field"), [
-    ({"residual": {"alpha": 0.5}}, "residual.alpha"),
+    ({"residual": {"alpha": 1.5}}, "residual.alpha"),
     ({"residual": {"augment": True}}, "residual.augment"),
     ({"residual": {"variant": "zero"}}, "residual.variant"),
     ({"trainer": "sb3", "jax": {}}, "residual.variant"),
