@@ -58,8 +58,8 @@ class ResidualSection:
     (``baselines.controllers.ZeroPolicy``; the variant ``none`` is the consensus law, not
     zero), so the learner's action is the whole control τ = α τ_max ⊙ clip(a, -1, 1), with
     ``alpha`` in (0, 1] its authority (1: all of τ_max); ``augment`` must be false (there is
-    no base action or estimate to append). Trainer jax only. The run's baseline is then the paper's law
-    (:data:`REFERENCE_VARIANT`) on the same held-out copies.
+    no base action or estimate to append). Trainer jax only. The run's baseline is then the
+    paper's law (:data:`REFERENCE_VARIANT`) on the same held-out copies.
     """
 
     alpha: float
