@@ -62,10 +62,11 @@ def summarize_run(run: Path) -> dict[str, float]:
 
 def trained(run: Path) -> dict[str, object]:
     """What a run trained (from its config.yaml): scenario, trainer, base variant (None from
-    scratch), critic."""
+    scratch), alpha, critic, initial log-std, seed."""
     cfg = load_train_config(run / "config.yaml")
     return {"scenario": cfg.env.config, "trainer": cfg.trainer, "variant": cfg.residual.variant,
-            "critic": cfg.algorithm.critic, "seed": cfg.seed}
+            "alpha": cfg.residual.alpha, "critic": cfg.algorithm.critic,
+            "log_std_init": cfg.algorithm.log_std_init, "seed": cfg.seed}
 
 
 def run(argv: list[str] | None = None) -> int:

@@ -66,7 +66,7 @@ def test_json_names_what_each_run_trained(tmp_path: Path) -> None:
     assert mod.main([str(tmp_path / "s0"), str(tmp_path / "s1"), "--json", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["runs"][str(tmp_path / "s1")]["trained"] == {
-        "scenario": "challenge_current", "trainer": "jax", "variant": None,
-        "critic": "central", "seed": 0}
+        "scenario": "challenge_current", "trainer": "jax", "variant": None, "alpha": 1.0,
+        "critic": "central", "log_std_init": -0.5, "seed": 0}
     assert data["mean"]["error"] == 5.0 and data["std"]["error"] == 1.0
     assert data["command"].endswith(f"--json {out}")
