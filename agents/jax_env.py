@@ -18,8 +18,8 @@ B copies of the scenario under the base controller (the compiled closed loop of
 
 From scratch (``variant=None``) there is no law underneath: the base action is zero, so the
 learner's action is the whole control (τ = α τ_max ⊙ clip(a, -1, 1)); no controller runs and
-the augmented part (if asked for) is zeros. (The baselines' variant
-``none`` is not zero: it is the consensus law without observer and APF.)
+the augmented part (if asked for) is zeros. (The baselines' variant ``none`` is not zero: it
+is the consensus law without observer and APF.)
 
 Global state (``central=True``, for a centralized critic): :meth:`ResidualJaxEnv.
 global_state` is the content of :meth:`uuv_marl.fleet.Fleet.state` (the PettingZoo env's
