@@ -787,7 +787,7 @@ def test_every_bundled_config_still_loads() -> None:
     from agents.config import load_train_config
 
     for path in sorted((ROOT / "configs").glob("*.yaml")):
-        if path.name.startswith("residual_ppo"):
+        if "algorithm" in yaml.safe_load(path.read_text()):  # a training config
             load_train_config(path)
         else:
             assert isinstance(load_config(path), Config)

@@ -1270,10 +1270,12 @@ def _validate_obstacles(cfg: Config) -> None:
             f"an integer in [0, {MAX_OBSTACLES}]")
     require(obst.count <= MAX_OBSTACLES, "obstacles.fixed", len(obst.fixed),
             f"at most {MAX_OBSTACLES} obstacles in all (with obstacles.random.count)")
+    _in_range(rnd.radius, "obstacles.random.radius")  # in range even while count is 0
+    if rnd.clearance is not None:
+        _in_range(rnd.clearance, "obstacles.random.clearance")
     if rnd.count:
         kind = OBSTACLE_KINDS[cfg.dim][0] if rnd.kind is None else rnd.kind
         _validate_obstacle_kind(kind, rnd.height, cfg.dim, "obstacles.random")
-        _in_range(rnd.radius, "obstacles.random.radius")
         require(rnd.radius[0] <= rnd.radius[1], "obstacles.random.radius", rnd.radius,
                 "[low, high] with low <= high (m)")
         rows = rnd.region
@@ -1282,8 +1284,6 @@ def _validate_obstacles(cfg: Config) -> None:
         _in_range(rows, "obstacles.random.region")
         require(all(r[0] <= r[1] for r in rows), "obstacles.random.region", rows,
                 "rows [low, high] with low <= high (m)")
-        if rnd.clearance is not None:
-            _in_range(rnd.clearance, "obstacles.random.clearance")
     if obst.nearest is not None:
         require(1 <= obst.nearest <= max(obst.count, 1), "obstacles.nearest", obst.nearest,
                 f"null or an integer in [1, the number of obstacles = {obst.count}]")
