@@ -4,7 +4,9 @@ SplitMix64 (Steele, Lea & Flood 2014) written on int64 arrays: multiplication, a
 xor wrap identically on int64 and uint64 (two's complement), and each logical right shift is an
 arithmetic shift followed by a mask, so the bits equal the uint64 algorithm on every backend,
 including torch, which has no uint64 arithmetic. Normals by Box-Muller from two 53-bit
-uniforms. Batch-last: a draw of trailing ``shape`` for keys (B,) is ``(*shape, B)``.
+uniforms (uniforms and bits are equal on every backend; the normals agree to 1e-14, since
+JAX's cosine is :func:`cos_2pi`). Batch-last: a draw of trailing ``shape`` for keys (B,) is
+``(*shape, B)``.
 
 Because a number depends only on (key, counter, index), copy i of a batch draws exactly what a
 single run with copy i's key draws (batch == singles bit for bit), and a compiled step needs no
