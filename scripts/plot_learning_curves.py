@@ -40,6 +40,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from agents.runs import baseline_error  # noqa: E402
 from uuv_marl.errors import ConfigError, ScriptParser, script_main  # noqa: E402
 from uuv_marl.io import atomic_write_bytes, check_output_file  # noqa: E402
 
@@ -65,17 +66,7 @@ def read_run(run: Path, x: str = "timesteps"
             rows = list(csv.DictReader(fh))
     except (UnicodeDecodeError, csv.Error) as err:
         raise ConfigError(str(path), "<unreadable>", f"a UTF-8 CSV file ({err})") from None
-    base = None
-    base_path = run / "baseline.json"
-    if base_path.is_file():
-        try:
-            # strict JSON (null for non-finite); NaN/Infinity of older runs are read too
-            value = json.loads(base_path.read_text(encoding="utf-8")
-                               )["mean_formation_error"]["mean"]
-        except (ValueError, KeyError, TypeError) as err:
-            raise ConfigError(str(base_path), "<unreadable>",
-                              f"a baseline.json of scripts/train_residual.py ({err})") from None
-        base = float(value) if isinstance(value, (int, float)) else None
+    base = baseline_error(run)
     where = str(path)
     return ([_float(r.get(x), where, x) for r in rows],
             [_float(r.get("mean_formation_error"), where, "mean_formation_error") for r in rows],

@@ -21,13 +21,13 @@ counts): one line ``error: ...`` on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from agents.config import load_train_config
+from agents.runs import baseline_error
 from agents.train import read_csv_rows
 from uuv_marl.errors import ConfigError, ScriptParser, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
@@ -48,9 +48,8 @@ def summarize_run(run: Path) -> dict[str, float]:
     if last["train_episodes"] == "":
         raise ConfigError(str(run / "eval.csv"), "<no training counts>", "a run of this version "
                           "(eval.csv with train_collision_events, train_episodes)")
-    base_path = run / "baseline.json"
-    base = (float(json.loads(base_path.read_text(encoding="utf-8"))
-                  ["mean_formation_error"]["mean"]) if base_path.is_file() else float("nan"))
+    found = baseline_error(run)
+    base = float("nan") if found is None else found
     error, events, episodes = (float(last[k]) for k in
                                ("mean_formation_error", "train_collision_events",
                                 "train_episodes"))
