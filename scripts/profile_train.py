@@ -48,12 +48,9 @@ def physics_parts(ppo: Any, steps: int) -> dict[str, Callable[[Any], Any]]:
         return jax.jit(lambda s: jax.lax.scan(lambda st, _: body(st), s, None, length=steps))
 
     def draws(st: Any) -> tuple[Any, Any]:
-        total, dist = 0.0, []
-        for j, term in enumerate(sim.terms):
-            vals, new = term.nodes(sim.xp, st.dist[j], st.t, sim.dt, st.ekey, st.steps,
-                                   sim.streams[j])
-            total, dist = total + vals[0].sum(), dist + [new]
-        return st._replace(dist=tuple(dist), steps=st.steps + 1), total
+        nodes, dist = sim.disturbance_nodes(st)
+        return st._replace(dist=dist, steps=st.steps + 1), sum(x.sum() for x in nodes
+                                                                if not isinstance(x, float))
 
     def step_obs_reward(st: Any) -> tuple[Any, Any]:
         last, der = sim.step_derive(st, tau)

@@ -381,19 +381,13 @@ class Sim:
         hold).
         """
         xp, dt = self.xp, self.dt
-        nodes: list[Any] = [0.0, 0.0, 0.0]
-        dist = []
-        for j, term in enumerate(self.terms):
-            vals, new = term.nodes(xp, state.dist[j], state.t, dt, state.ekey, state.steps,
-                                   self.streams[j])
-            nodes = [a + v for a, v in zip(nodes, vals, strict=True)]
-            dist.append(new)
+        nodes, dist = self.disturbance_nodes(state)
         dv, dp = quadrature(nodes, dt)
         p, v, nu, oob = self.plant.step(xp, state, tau, dv, dp)
         steps = state.steps + 1
         new = state._replace(p=p, v=v, tau=tau, v_prev=state.v, steps=steps,
                              t=xp.astype(steps, self.dtype) * dt,  # no drift from additions
-                             dist=tuple(dist), nu=nu, out_of_envelope=oob)
+                             dist=dist, nu=nu, out_of_envelope=oob)
         der = self.derive(new)
         if self.sense is not None:
             new = new._replace(sense=self.sense.step(xp, state.sense, new.ekey, steps, p))
@@ -405,6 +399,19 @@ class Sim:
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
+
+    def disturbance_nodes(self, state: State) -> tuple[list[Any], tuple[Any, ...]]:
+        """The configured disturbance summed over its terms at the step's 3 Gauss nodes
+        (each (N, D, B) m/s^2, or 0.0 without terms) and the terms' states at the step's end
+        (what :meth:`step_derive` integrates; the random terms draw here)."""
+        nodes: list[Any] = [0.0, 0.0, 0.0]
+        dist = []
+        for j, term in enumerate(self.terms):
+            vals, new = term.nodes(self.xp, state.dist[j], state.t, self.dt, state.ekey,
+                                   state.steps, self.streams[j])
+            nodes = [a + v for a, v in zip(nodes, vals, strict=True)]
+            dist.append(new)
+        return nodes, tuple(dist)
 
     # ------------------------------------------------------------------ derived
     def _pairs(self, p: Any) -> tuple[Any, Any]:
