@@ -167,6 +167,18 @@ def log_prob(mean: Any, log_std: Any, action: Any) -> Any:
 
 
 # ---------------------------------------------------------------------------- learner
+def running_moments(rms: Any, x: Any) -> Any:
+    """SB3's RunningMeanStd.update: ``rms`` (3, ...) count, mean and variance merged with the
+    batch ``x`` (M, ...) (its mean and variance over the first axis)."""
+    import jax.numpy as jnp
+
+    count, mean, var = rms[0], rms[1], rms[2]
+    b_mean, b_var, b_count = jnp.mean(x, axis=0), jnp.var(x, axis=0), x.shape[0]
+    delta, total = b_mean - mean, count + b_count
+    m2 = var * count + b_var * b_count + delta ** 2 * count * b_count / total
+    return jnp.stack([total, mean + delta * b_count / total, m2 / total])
+
+
 class PPO:
     """The compiled learner for ``env`` (module docstring).
 
@@ -262,12 +274,7 @@ class PPO:
         import jax.numpy as jnp
 
         ret = ret * self.s.gamma + reward
-        count, mean, var = rms[0], rms[1], rms[2]
-        b_mean, b_var, b_count = jnp.mean(ret), jnp.var(ret), ret.shape[0]
-        delta, total = b_mean - mean, count + b_count
-        new_mean = mean + delta * b_count / total
-        m2 = var * count + b_var * b_count + delta ** 2 * count * b_count / total
-        rms = jnp.stack([total, new_mean, m2 / total])
+        rms = running_moments(rms, ret)
         scaled = jnp.clip(reward / jnp.sqrt(rms[2] + EPS), -RETURN_CLIP, RETURN_CLIP)
         return rms, jnp.where(done, 0.0, ret), scaled
 
@@ -278,18 +285,6 @@ class PPO:
 
         scaled = (state - srms[1]) / jnp.sqrt(srms[2] + EPS)
         return jnp.clip(scaled, -OBS_CLIP, OBS_CLIP).astype(jnp.float32)
-
-    @staticmethod
-    def _update_state_rms(srms: Any, state: Any) -> Any:
-        """RunningMeanStd.update with a batch of global states (B, S)."""
-        import jax.numpy as jnp
-
-        x = state.astype(jnp.float64)
-        count, mean, var = srms[0], srms[1], srms[2]
-        b_mean, b_var, b_count = jnp.mean(x, axis=0), jnp.var(x, axis=0), x.shape[0]
-        delta, total = b_mean - mean, count + b_count
-        m2 = var * count + b_var * b_count + delta ** 2 * count * b_count / total
-        return jnp.stack([total, mean + delta * b_count / total, m2 / total])
 
     def _copy_values(self, params: Mapping[str, Any], crit: Any) -> Any:
         """Central values (B·N,) of normalized states (B, S), vehicle-minor as the rows."""
@@ -308,7 +303,7 @@ class PPO:
             obs = env.observe(carry).reshape(rows, -1)
             crit = None
             if self.central:
-                srms = self._update_state_rms(srms, env.global_state(carry))
+                srms = running_moments(srms, env.global_state(carry).astype(jnp.float64))
                 crit = self._normalize_state(srms, env.global_state(carry))
                 mean = mlp(jnp, st.params, "pi", obs)
                 value = self._copy_values(st.params, crit)
