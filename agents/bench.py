@@ -7,9 +7,8 @@ import time
 from typing import Any
 
 import torch
-
-from agents.config import load_train_config, with_overrides
-from agents.train import make_env, make_model
+from uuv_marl.agents.config import load_train_config, with_overrides
+from uuv_marl.agents.train import make_env, make_model
 
 
 def ppo_steps_per_second(total_timesteps: int = 16384, config: str = "configs/residual_ppo.yaml",
@@ -37,11 +36,13 @@ def ppo_steps_per_second(total_timesteps: int = 16384, config: str = "configs/re
 def jax_ppo_steps_per_second(iterations: int = 5, config: str = "configs/residual_ppo_jax.yaml",
                              copies: int | None = None, devices: int = 1) -> dict[str, Any]:
     """Vehicle decisions per second of the JAX trainer's PPO iterations (env, base controller,
-    rollout, GAE and update: :meth:`agents.jax_ppo.PPO.iteration`), after the compiling first
+    rollout, GAE and update: :meth:`uuv_marl.agents.jax_ppo.PPO.iteration`), after the compiling
+    first
     iteration; no evaluation, checkpoints or logging. physics agent-steps/s = decisions/s ×
     action_repeat, as for :func:`ppo_steps_per_second`. ``devices`` > 1 needs as many JAX
     devices in this process (``XLA_FLAGS=--xla_force_host_platform_device_count``)."""
-    from agents.jax_train import make_learner
+    from uuv_marl.agents.jax_train import make_learner
+
     from uuv_marl.core import backend
 
     cfg = with_overrides(load_train_config(config), jax={"devices": devices})

@@ -5,11 +5,12 @@ task that implements its ``TaskClass`` interface; a ``Task`` enum lists the task
 environment. Here the environment is ``uuv_marl``, one enum member per registered task
 (:func:`uuv_marl.tasks.task_ids`, e.g. ``ChallengeCurrent-v0`` → member
 ``CHALLENGECURRENT_V0``, BenchMARL name ``uuv_marl/challengecurrent_v0``), and a task's env is
-the native batched TorchRL env :class:`agents.torchrl_env.FormationTorchRLEnv` on the task's
+the native batched TorchRL env :class:`uuv_marl.agents.torchrl_env.FormationTorchRLEnv` on the
+task's
 scenario (randomization included, :meth:`uuv_marl.tasks.Task.scenario`): B copies on one
 device, group ``agents``, continuous actions in [-1, 1]^D (τ = τ_max ⊙ a: learning from
 scratch, no law underneath), with the global state ``"state"`` of the PettingZoo env's
-``state()`` (:mod:`agents.global_state`), which BenchMARL's MAPPO critic reads (IPPO's
+``state()`` (:mod:`uuv_marl.agents.global_state`), which BenchMARL's MAPPO critic reads (IPPO's
 critic reads each vehicle's observation).
 
 Task config (:class:`TaskConfig`): ``horizon`` (steps per episode; null: the task's) and
@@ -18,7 +19,7 @@ concatenated observations of all vehicles).
 
 Programmatic use::
 
-    from agents.benchmarl_task import UuvMarlTask
+    from uuv_marl.agents.benchmarl_task import UuvMarlTask
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
@@ -31,7 +32,7 @@ Programmatic use::
 From BenchMARL's own command line (its Hydra app ``benchmarl/run.py``, with this module's
 task configs added to Hydra's search path)::
 
-    python -m agents.benchmarl_task algorithm=mappo task=uuv_marl/challengecurrent_v0 \\
+    python -m uuv_marl.agents.benchmarl_task algorithm=mappo task=uuv_marl/challengecurrent_v0 \\
         experiment.max_n_iters=10
 
 Compatibility: BenchMARL 1.5.2 declares ``torchrl<0.12``; with torchrl 0.14 its
@@ -97,7 +98,7 @@ class UuvMarlClass(TaskClass):
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
                     device: Any) -> Callable[[], EnvBase]:
-        from agents.torchrl_env import FormationTorchRLEnv
+        from uuv_marl.agents.torchrl_env import FormationTorchRLEnv
 
         if not continuous_actions:
             raise ValueError(f"continuous_actions: got False for {self.name}; allowed: True "

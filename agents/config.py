@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from baselines.controllers import VARIANTS
-from baselines.evaluation import EvalSettings, scenario
+from uuv_marl.baselines.controllers import VARIANTS
+from uuv_marl.baselines.evaluation import EvalSettings, scenario
+
 from uuv_marl.config import Config, check_memory, from_mapping, load_config, read_yaml, to_dict
 from uuv_marl.errors import ConfigError, require
 
@@ -31,7 +32,7 @@ CRITICS = ("local", "central")
 #: the analytical law a run from scratch (``residual.variant: null``) is compared against
 #: (its baseline.json and the held-out "baseline")
 REFERENCE_VARIANT = "smdo_apf"
-#: the PPO hyperparameters trainer jax implements (agents.jax_ppo.DEFAULTS, SB3's names)
+#: the PPO hyperparameters trainer jax implements (uuv_marl.agents.jax_ppo.DEFAULTS, SB3's names)
 JAX_HYPERPARAMETERS = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma",
                        "gae_lambda", "clip_range", "normalize_advantage", "ent_coef", "vf_coef",
                        "max_grad_norm")
@@ -49,13 +50,13 @@ class EnvSection:
 class ResidualSection:
     """τ = sat(τ_base + α τ_max a) on top of the baseline ``variant`` (see uuv_marl.residual).
 
-    ``safety_filter``: train (and evaluate) behind the safety filter (``baselines.safety``,
+    ``safety_filter``: train (and evaluate) behind the safety filter (``uuv_marl.baselines.safety``,
     its settings in the scenario's ``controller.safety``): the learner's action is filtered
     before it is applied, and the vehicles sense each other within ``sensing_radius`` (m;
     None: r_s) for the filter. The learner sees the default observation either way.
 
     ``variant: null``: learning from scratch, no law underneath — the base action is zero
-    (``baselines.controllers.ZeroPolicy``; the variant ``none`` is the consensus law, not
+    (``uuv_marl.baselines.controllers.ZeroPolicy``; the variant ``none`` is the consensus law, not
     zero), so the learner's action is the whole control τ = α τ_max ⊙ clip(a, -1, 1), with
     ``alpha`` in (0, 1] its authority (1: all of τ_max); ``augment`` must be false (there is
     no base action or estimate to append). Trainer jax only. The run's baseline is then the
@@ -81,7 +82,7 @@ class AlgorithmSection:
     ``critic`` (trainer jax): ``local`` (default; each vehicle's value from its own
     observation — with the shared policy this is IPPO) or ``central`` (MAPPO: one value
     network on the global state of the PettingZoo env's ``state()``, one output per vehicle;
-    :mod:`agents.jax_ppo`).
+    :mod:`uuv_marl.agents.jax_ppo`).
     """
 
     name: str
@@ -100,7 +101,7 @@ class EvalSection:
     """Held-out evaluation, the same randomization as ``scripts/eval_baseline.py --episodes``.
 
     Training copies and evaluation copies use different seeds: evaluation copy i is seeded
-    with the i-th word of SeedSequence(``seed``).generate_state (``baselines.evaluation.
+    with the i-th word of SeedSequence(``seed``).generate_state (``uuv_marl.baselines.evaluation.
     episode_seeds``: 32-bit values), training copy b with the small integer training seed + b·N.
     ``every``: evaluate every so many timesteps (0: only at the end).
     """
@@ -126,7 +127,7 @@ class LoggingSection:
 
 @dataclass(frozen=True)
 class JaxSection:
-    """Settings of ``trainer: jax`` (:mod:`agents.jax_train`) beyond the algorithm section.
+    """Settings of ``trainer: jax`` (:mod:`uuv_marl.agents.jax_train`) beyond the algorithm section.
 
     ``dtype``: the floating type of physics and base controller in training (``float32``,
     the fast one, or ``float64``); the learner is float32 and the held-out evaluation runs the
@@ -144,8 +145,9 @@ class JaxSection:
 class TrainConfig:
     """The whole training YAML (see the module docstring).
 
-    ``trainer``: ``sb3`` (Stable-Baselines3 over the batched numpy env, :mod:`agents.train`)
-    or ``jax`` (PPO compiled end to end with the env on JAX, :mod:`agents.jax_train`: the
+    ``trainer``: ``sb3`` (Stable-Baselines3 over the batched numpy env,
+    :mod:`uuv_marl.agents.train`)
+    or ``jax`` (PPO compiled end to end with the env on JAX, :mod:`uuv_marl.agents.jax_train`: the
     algorithm section's PPO hyperparameters mean the same, ``algorithm.copies`` is typically
     hundreds to thousands).
     """

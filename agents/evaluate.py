@@ -1,7 +1,9 @@
 """Evaluate a trained residual against the pure baseline on the same held-out seeds.
 
-Both run through :func:`baselines.evaluation.score_policy` on one batch of ``eval.episodes``
-copies of the randomized scenario (:meth:`agents.config.TrainConfig.run_scenario`, the same as
+Both run through :func:`uuv_marl.baselines.evaluation.score_policy` on one batch of
+``eval.episodes``
+copies of the randomized scenario (:meth:`uuv_marl.agents.config.TrainConfig.run_scenario`, the
+same as
 ``scripts/eval_baseline.py --episodes``) with the same per-copy seeds, so copy i of the
 residual and copy i of the baseline see the same initial state and the same currents, and the
 scores are the baseline evaluation's.
@@ -15,10 +17,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from uuv_marl.agents.config import TrainConfig, reference_variant
+from uuv_marl.baselines.controllers import FILTER_SUFFIX, FormationController, ZeroPolicy
+from uuv_marl.baselines.evaluation import EvalSettings, score_policy
 
-from agents.config import TrainConfig, reference_variant
-from baselines.controllers import FILTER_SUFFIX, FormationController, ZeroPolicy
-from baselines.evaluation import EvalSettings, score_policy
 from uuv_marl.config import Config, load_config
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet
@@ -29,7 +31,8 @@ MODEL_FILES = "an existing model file: SB3 .zip or the JAX trainer's .npz"
 
 
 def score(cfg: Config, policy: Any, settings: EvalSettings) -> dict[str, np.ndarray]:
-    """Per-copy scores (B,) of ``policy`` on ``cfg``: :func:`baselines.evaluation.score_policy`."""
+    """Per-copy scores (B,) of ``policy`` on ``cfg``:
+    :func:`uuv_marl.baselines.evaluation.score_policy`."""
     return score_policy(cfg, policy, settings)[0]
 
 
@@ -60,7 +63,7 @@ def base_controller(cfg: TrainConfig, run_cfg: Config) -> Any:
 
 def reference_controller(cfg: TrainConfig, run_cfg: Config, suffix: str = ""
                          ) -> FormationController:
-    """The law the run is compared against (:func:`agents.config.reference_variant`, plus
+    """The law the run is compared against (:func:`uuv_marl.agents.config.reference_variant`, plus
     ``suffix``, e.g. the safety filter's)."""
     return FormationController(run_cfg, reference_variant(cfg) + suffix)
 
@@ -81,7 +84,7 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
     r = cfg.residual
     filt = None
     if safety:
-        from baselines.safety import SafetyFilter
+        from uuv_marl.baselines.safety import SafetyFilter
         filt = SafetyFilter(run_cfg)
     view, low, high = learner_view(run_cfg)
     return ResidualPolicy(base_controller(cfg, run_cfg), residual_fn, r.alpha,
@@ -101,9 +104,11 @@ def learner_spaces(cfg: TrainConfig, run_cfg: Config) -> tuple[Any, Any]:
 
 def load_model(path: str | Path, cfg: TrainConfig) -> Any:
     """Load a trained model and check it fits ``cfg`` (ConfigError otherwise): an SB3 .zip,
-    or the JAX trainer's .npz (:mod:`agents.jax_policy`, checked against the config's spaces).
+    or the JAX trainer's .npz (:mod:`uuv_marl.agents.jax_policy`, checked against the config's
+    spaces).
 
-    Nothing in the zip is unpickled (:func:`agents.sb3_adapter.load_sb3`): the policy class,
+    Nothing in the zip is unpickled (:func:`uuv_marl.agents.sb3_adapter.load_sb3`): the policy
+    class,
     spaces and schedules come from ``cfg``; the stored spaces are compared with the config's
     through an allow-list reader, and the weights (tensors only) must have this config's shape.
     """
@@ -112,13 +117,13 @@ def load_model(path: str | Path, cfg: TrainConfig) -> Any:
         raise ConfigError("--model", str(path), MODEL_FILES)
     obs_space, act_space = learner_spaces(cfg, cfg.run_scenario())
     if path.suffix == ".npz":  # the JAX trainer's policy: flat arrays + JSON, no pickle
-        from agents.jax_policy import load_policy
+        from uuv_marl.agents.jax_policy import load_policy
 
         policy = load_policy(path)
         check_spaces(policy, obs_space, act_space, f"model {path.name}")
         return policy
-    from agents.sb3_adapter import load_sb3, read_model_data, stored_space
-    from agents.train import algorithm_class, known_objects
+    from uuv_marl.agents.sb3_adapter import load_sb3, read_model_data, stored_space
+    from uuv_marl.agents.train import algorithm_class, known_objects
 
     data = read_model_data(path)
     for name, mine in (("observation", obs_space), ("action", act_space)):
@@ -135,7 +140,7 @@ def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
             ) -> dict[str, dict[str, np.ndarray]]:
     """Scores of the baseline and the residual on the same held-out copies; with
     ``safety`` also of both behind the safety filter (``baseline+cbf``, ``residual+cbf``,
-    with the filter's scores: :func:`baselines.evaluation.score_policy`), whose vehicles
+    with the filter's scores: :func:`uuv_marl.baselines.evaluation.score_policy`), whose vehicles
     sense the others within ``sensing_radius`` (m; None: the training config's
     ``residual.sensing_radius``, else r_s) for the filter."""
     settings = settings or cfg.settings()

@@ -1,7 +1,7 @@
 """The residual env of :mod:`uuv_marl.residual` as pure JAX functions, for a compiled learner.
 
 B copies of the scenario under the base controller (the compiled closed loop of
-:class:`baselines.compiled.ClosedLoop`) plus a learner's residual, with the semantics of
+:class:`uuv_marl.baselines.compiled.ClosedLoop`) plus a learner's residual, with the semantics of
 :class:`uuv_marl.residual.ResidualVectorEnv`:
 
 - applied action ``clip(a_base + α·clip(a, -1, 1), -1, 1)``; the base controller runs after
@@ -36,8 +36,9 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from agents.global_state import global_state, state_size
-from baselines.compiled import ClosedLoop
+from uuv_marl.agents.global_state import global_state, state_size
+from uuv_marl.baselines.compiled import ClosedLoop
+
 from uuv_marl.config import Config
 from uuv_marl.core import backend, initial_keys
 from uuv_marl.fleet import seed_sequences
@@ -81,7 +82,7 @@ class ResidualJaxEnv:
 
     Args:
         cfg: the scenario the copies simulate.
-        variant: the base controller (:data:`baselines.controllers.VARIANTS`), or None for
+        variant: the base controller (:data:`uuv_marl.baselines.controllers.VARIANTS`), or None for
             a zero base (learning from scratch).
         alpha: residual scale α (fraction of τ_max).
         augment: append base action and estimate to the learner observation.
@@ -104,7 +105,7 @@ class ResidualJaxEnv:
         self.batch, self.n_agents, self.n_dof = batch, cfg.n_vehicles, cfg.n_dof
         # ResidualCore appends an estimate for every FormationController (zeros without an
         # observer, as ClosedLoop.control returns them): the same layout here; the zero base
-        # (baselines.controllers.ZeroPolicy) has none
+        # (uuv_marl.baselines.controllers.ZeroPolicy) has none
         self.has_estimate = not self.from_scratch
         self.bound = float(cfg.observation.velocity_bound)
         extra = (self.n_dof * (1 + self.has_estimate)) if self.augment else 0
@@ -121,7 +122,7 @@ class ResidualJaxEnv:
         return cstates, zeros, zeros
 
     def state_of(self, state: Any) -> Any:
-        """(B, S) float32 global state of a core state (:func:`agents.global_state.
+        """(B, S) float32 global state of a core state (:func:`uuv_marl.agents.global_state.
         global_state`: the content of :meth:`uuv_marl.fleet.Fleet.state`)."""
         return global_state(self.sim, state)
 

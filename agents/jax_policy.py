@@ -1,13 +1,14 @@
 """The JAX trainer's policy on disk and in numpy: ``model.npz`` + ``model.json``, no pickle.
 
-``model.npz`` holds the flat float32 parameter arrays of :func:`agents.jax_ppo.init_params`
+``model.npz`` holds the flat float32 parameter arrays of :func:`uuv_marl.agents.jax_ppo.init_params`
 (``pi0_w`` (F', H), ``pi0_b`` (H,), ..., ``vf…``, ``log_std`` (D,)) and the learner's
 observation bounds (``space_low``, ``space_high`` (F',)); ``model.json`` says what it is
 (``format``, ``version``, ``timesteps``, ``net_arch``). Both are read with
 ``allow_pickle=False`` / ``json``: loading runs no code from the file.
 
 :class:`NumpyPolicy` is the deterministic policy (the mean action, clipped to [-1, 1]) as a
-small numpy MLP with SB3's ``predict`` signature, so :func:`agents.evaluate.residual_policy`,
+small numpy MLP with SB3's ``predict`` signature, so
+:func:`uuv_marl.agents.evaluate.residual_policy`,
 the held-out evaluation and ``scripts/eval_residual.py`` use it like an SB3 model.
 """
 
@@ -21,8 +22,8 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from uuv_marl.agents.jax_ppo import mlp
 
-from agents.jax_ppo import mlp
 from uuv_marl.errors import ArtifactError
 from uuv_marl.io import atomic_write_bytes, atomic_write_text
 

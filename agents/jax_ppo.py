@@ -1,7 +1,7 @@
 """A compact PPO compiled end to end on JAX (PureJaxRL style) for the residual env.
 
 One ``jax.jit`` program per PPO iteration: ``n_steps`` decisions of every copy
-(:class:`agents.jax_env.ResidualJaxEnv`, physics and base controller included) under the
+(:class:`uuv_marl.agents.jax_env.ResidualJaxEnv`, physics and base controller included) under the
 Gaussian policy, reward normalization, generalized advantage estimation and ``n_epochs``
 passes of clipped-surrogate updates over shuffled minibatches; no host round trip inside.
 
@@ -19,7 +19,7 @@ norm; Adam (ε = 1e-5, as SB3) at a constant ``learning_rate``.
 Critic (``critic``): ``local`` (default) — the value of each vehicle from its own
 observation, as above (independent PPO with a shared policy: IPPO); ``central`` — MAPPO's
 centralized critic: one value MLP reads the global state of the copy (the content of the
-PettingZoo env's ``state()``, :meth:`agents.jax_env.ResidualJaxEnv.global_state`) and
+PettingZoo env's ``state()``, :meth:`uuv_marl.agents.jax_env.ResidualJaxEnv.global_state`) and
 returns one value per vehicle (N outputs, as BenchMARL's MAPPO critic on a state). Its input
 is normalized by the running mean and variance of the states seen in the rollouts, updated
 with every decision's batch and clipped to ±10 (VecNormalize's ``norm_obs``: the state holds
@@ -38,8 +38,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
-
-from agents.jax_env import EnvCarry, ResidualJaxEnv
+from uuv_marl.agents.jax_env import EnvCarry, ResidualJaxEnv
 
 #: PPO hyperparameters of the training YAML the JAX trainer implements, with SB3's defaults
 DEFAULTS: dict[str, Any] = {

@@ -1,20 +1,21 @@
 """``trainer: jax``: residual PPO compiled end to end on JAX, with the SB3 trainer's run files.
 
-The env (:mod:`agents.jax_env`) and the learner (:mod:`agents.jax_ppo`) run as one jitted
+The env (:mod:`uuv_marl.agents.jax_env`) and the learner (:mod:`uuv_marl.agents.jax_ppo`) run as
+one jitted
 program per PPO iteration; the host only loops over iterations, evaluates, checkpoints and
-logs. The run directory is the SB3 trainer's (:mod:`agents.train`)::
+logs. The run directory is the SB3 trainer's (:mod:`uuv_marl.agents.train`)::
 
     config.yaml, scenario.yaml, baseline.json, eval.csv   as with trainer sb3 (same columns)
     tb/run_1/              TensorBoard scalars (train/*, eval/*, time/*) if a writer exists
     checkpoints/latest.npz the whole training state (parameters, Adam moments, reward
                            statistics, every copy's simulator and controller state, PRNG key)
                            as flat arrays, + latest.json; previous.* the one before
-    model.npz, model.json  the final policy (:mod:`agents.jax_policy`)
+    model.npz, model.json  the final policy (:mod:`uuv_marl.agents.jax_policy`)
 
 Nothing is pickled. ``--resume`` continues from checkpoints/latest.npz exactly where it
 stopped: a run resumed after an iteration has the parameters of the uninterrupted run, bit
-for bit. The held-out evaluation is the SB3 trainer's (:func:`agents.train.eval_row`, the
-numpy float64 rollouts of ``baselines.evaluation``) with the policy's mean action as the
+for bit. The held-out evaluation is the SB3 trainer's (:func:`uuv_marl.agents.train.eval_row`, the
+numpy float64 rollouts of ``uuv_marl.baselines.evaluation``) with the policy's mean action as the
 residual, so the numbers compare with SB3 runs.
 """
 
@@ -29,13 +30,12 @@ from typing import Any
 
 import numpy as np
 from tqdm import tqdm
-
-from agents.config import TrainConfig
-from agents.evaluate import learner_spaces
-from agents.jax_env import COUNTS, ResidualJaxEnv
-from agents.jax_policy import NumpyPolicy, save_policy
-from agents.jax_ppo import PPO, PPOSettings, TrainState
-from agents.train import (
+from uuv_marl.agents.config import TrainConfig
+from uuv_marl.agents.evaluate import learner_spaces
+from uuv_marl.agents.jax_env import COUNTS, ResidualJaxEnv
+from uuv_marl.agents.jax_policy import NumpyPolicy, save_policy
+from uuv_marl.agents.jax_ppo import PPO, PPOSettings, TrainState
+from uuv_marl.agents.train import (
     ROW_SCALARS,
     append_csv,
     eval_row,
@@ -45,6 +45,7 @@ from agents.train import (
     rotate_checkpoint,
     write_run_files,
 )
+
 from uuv_marl.core import backend
 from uuv_marl.errors import ArtifactError, ConfigError
 from uuv_marl.io import atomic_write_bytes, atomic_write_text
@@ -170,7 +171,7 @@ class Scalars:
 # ------------------------------------------------------------------------------- training
 def train_jax(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> JaxRun:
     """Train per ``cfg`` (``trainer: jax``); ``resume`` / ``overwrite`` as
-    :func:`agents.train.train`."""
+    :func:`uuv_marl.agents.train.train`."""
     run_dir = Path(cfg.logging.run_dir)
     prepare_run_dir(cfg, run_dir, resume, overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -1,11 +1,11 @@
 """A policy named on a command line: a baseline variant, a trained residual model .zip, or
 ``module:callable`` (``scripts/benchmark.py`` and ``scripts/record.py`` ``--policy``).
 
-:func:`builder` turns the name into a :data:`baselines.benchmark.Builder`, ``build(cfg) ->
+:func:`builder` turns the name into a :data:`uuv_marl.baselines.benchmark.Builder`, ``build(cfg) ->
 (run_cfg, policy)`` for a task's scenario ``cfg``; a bad name is a ConfigError naming
 ``--policy`` before anything runs. A residual model is loaded once (nothing unpickled:
-:func:`agents.evaluate.load_model`) and runs on a task only if its learner spaces equal the
-model's (:class:`baselines.benchmark.NotApplicable` otherwise). ``module:callable`` is a
+:func:`uuv_marl.agents.evaluate.load_model`) and runs on a task only if its learner spaces equal the
+model's (:class:`uuv_marl.baselines.benchmark.NotApplicable` otherwise). ``module:callable`` is a
 factory called with the task's Config that returns a batched policy (``reset(batch,
 seed=None, mask=None)``, ``act(obs (B, N, obs_dim)) -> (B, N, D)`` in [-1, 1]); importing the
 module runs its code (docs/SECURITY.md).
@@ -18,8 +18,9 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-from baselines.benchmark import Builder, NotApplicable, variant_builder
-from baselines.controllers import variant_names
+from uuv_marl.baselines.benchmark import Builder, NotApplicable, variant_builder
+from uuv_marl.baselines.controllers import variant_names
+
 from uuv_marl.config import Config
 from uuv_marl.errors import ConfigError, ScriptParser
 from uuv_marl.plugins import load_plugins_of
@@ -45,7 +46,8 @@ def policy_parser(description: str | None, argv: list[str] | None,
 
 
 def model_builder(path: Path, config: Path | None) -> Builder:
-    """The builder of a trained residual (agents.evaluate): runs a task whose learner spaces
+    """The builder of a trained residual (uuv_marl.agents.evaluate): runs a task whose learner
+    spaces
     equal the model's, NotApplicable otherwise."""
     if not path.is_file():
         raise ConfigError("--policy", str(path), "an existing SB3 .zip model file")
@@ -53,8 +55,8 @@ def model_builder(path: Path, config: Path | None) -> Builder:
     if not cfg_path.is_file():
         raise ConfigError("--model-config", str(cfg_path), "an existing training YAML "
                           "(default: config.yaml next to the model)")
-    from agents.config import load_train_config  # torch and SB3 only for a model
-    from agents.evaluate import check_spaces, learner_spaces, load_model, residual_policy
+    from uuv_marl.agents.config import load_train_config  # torch and SB3 only for a model
+    from uuv_marl.agents.evaluate import check_spaces, learner_spaces, load_model, residual_policy
 
     train_cfg = load_train_config(cfg_path)
     model = load_model(path, train_cfg)

@@ -1,7 +1,8 @@
 """Reading a training run folder without the training stack (no torch, no SB3): the
 scripts that summarize and plot runs import only this.
 
-``baseline.json`` is what :func:`agents.train.write_run_files` writes at the start of a run:
+``baseline.json`` is what :func:`uuv_marl.agents.train.write_run_files` writes at the start of a
+run:
 the baseline's held-out scores on the run's evaluation copies, strict JSON (a non-finite mean
 is null; NaN / Infinity of older runs read too).
 """

@@ -13,7 +13,7 @@ round trip. TorchRL conventions, as in ``torchrl.envs.libs.vmas.VmasEnv``:
     done, terminated, truncated   [B, 1]     bool (all vehicles of a copy end together)
     "state"                       [B, S]     only with ``state=True``: the global state of
                                              the PettingZoo env's ``state()`` (S = 3ND + 2D,
-                                             :mod:`agents.global_state`), for centralized
+                                             :mod:`uuv_marl.agents.global_state`), for centralized
                                              critics (BenchMARL's MAPPO reads it)
 
 The core is batch-last ((N, ·, B), :mod:`uuv_marl.core.sim`); the transposes to TorchRL's
@@ -54,8 +54,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data.tensor_specs import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs.common import EnvBase
+from uuv_marl.agents.global_state import global_state
 
-from agents.global_state import global_state
 from uuv_marl.config import Config, load_config
 from uuv_marl.core import Sim, State, initial_keys, namespace
 from uuv_marl.core.backend import torch_compile_namespace

@@ -19,7 +19,7 @@ A run directory describes one run: :func:`train` refuses a non-empty one unless 
 (continue it: the config may change only in the budget and logging keys, eval.csv is
 appended without duplicate rows and ``wall_s`` counts the earlier sessions too) or
 ``overwrite`` (the run's files are removed first). Normalization statistics are ``.npz``
-(no pickle); models are loaded with :func:`agents.sb3_adapter.load_sb3`, which unpickles
+(no pickle); models are loaded with :func:`uuv_marl.agents.sb3_adapter.load_sb3`, which unpickles
 nothing from the zip (see docs/SECURITY.md).
 """
 
@@ -40,10 +40,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm import tqdm
-
-from agents.config import TrainConfig, as_dict
-from agents.evaluate import base_controller, reference_controller, residual_policy, score
-from agents.sb3_adapter import (
+from uuv_marl.agents.config import TrainConfig, as_dict
+from uuv_marl.agents.evaluate import base_controller, reference_controller, residual_policy, score
+from uuv_marl.agents.sb3_adapter import (
     BatchedVecEnv,
     load_normalizer,
     load_sb3,
@@ -51,7 +50,8 @@ from agents.sb3_adapter import (
     normalizer_path,
     read_model_data,
 )
-from baselines.evaluation import aggregate
+from uuv_marl.baselines.evaluation import aggregate
+
 from uuv_marl.config import Config, check_memory, to_dict
 from uuv_marl.errors import ArtifactError, ConfigError
 from uuv_marl.io import atomic_write_bytes, atomic_write_text, csv_value, strict_json
@@ -83,7 +83,7 @@ def make_env(cfg: TrainConfig, copies: int | None = None) -> VecEnv:
     r = cfg.residual
     safety = None
     if r.safety_filter:
-        from baselines.safety import SafetyFilter
+        from uuv_marl.baselines.safety import SafetyFilter
         safety = SafetyFilter(env_cfg)
     vec = ResidualVectorEnv(FormationVectorEnv(env_cfg, b),
                             base_controller(cfg, env_cfg), alpha=r.alpha,
@@ -109,7 +109,7 @@ def make_model(cfg: TrainConfig, env: VecEnv, tb_dir: Path | None) -> BaseAlgori
 
 # ------------------------------------------------------------------------------- saving
 def known_objects(cfg: TrainConfig, obs_space: Any, act_space: Any) -> dict[str, Any]:
-    """What :func:`agents.sb3_adapter.load_sb3` puts in place of the zip's pickled entries:
+    """What :func:`uuv_marl.agents.sb3_adapter.load_sb3` puts in place of the zip's pickled entries:
     rebuilt from the config, so a crafted zip cannot run code through them."""
     cls = algorithm_class(cfg.algorithm.name)
     known: dict[str, Any] = {"policy_class": cls.policy_aliases["MlpPolicy"],

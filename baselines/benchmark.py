@@ -2,7 +2,7 @@
 ``scripts/benchmark.py``.
 
 Each task runs as one batch of its ``episodes`` held-out copies through
-:func:`baselines.evaluation.score_policy` (the evaluation's rollout and scores,
+:func:`uuv_marl.baselines.evaluation.score_policy` (the evaluation's rollout and scores,
 :func:`uuv_marl.metrics.summarize` and :func:`uuv_marl.metrics.safety_summary`), so a
 leaderboard number is the number ``eval_baseline.py`` would print for the same scenario and
 seeds. A policy is given as a builder ``build(cfg) -> (run_cfg, policy)``: ``cfg`` is the
@@ -35,9 +35,9 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from uuv_marl.baselines.controllers import FormationController, variant_names
+from uuv_marl.baselines.evaluation import check_series_memory, observing_for, score_policy
 
-from baselines.controllers import FormationController, variant_names
-from baselines.evaluation import check_series_memory, observing_for, score_policy
 from uuv_marl import metrics
 from uuv_marl.config import Config
 from uuv_marl.errors import require
@@ -52,7 +52,8 @@ FORMATS: dict[str, str] = {
     "events_per_1000": "{:.1f}", "min_distance_p5": "{:.3f}", "control_effort": "{:.0f}",
     "tv_rate": "{:.1f}", "terminated": "{:.2f}",
 }
-#: the safety filter's per-episode figures (baselines.safety.figures), in the JSON rows of a
+#: the safety filter's per-episode figures (uuv_marl.baselines.safety.figures), in the JSON rows of
+#a
 #: policy that has them: share of vehicle-steps changed, mean ‖Δu‖, infeasible vehicle-steps
 FILTER_KEYS = ("filter_rate", "filter_delta", "infeasible_steps")
 #: the reading block of a markdown leaderboard, kept when the file is rewritten
@@ -64,7 +65,7 @@ class NotApplicable(Exception):
 
 
 def variant_builder(variant: str) -> Builder:
-    """The builder of a baseline variant (:data:`baselines.controllers.VARIANTS`, with
+    """The builder of a baseline variant (:data:`uuv_marl.baselines.controllers.VARIANTS`, with
     ``+cbf``); ConfigError naming ``variants`` for an unknown one."""
     require(variant in variant_names(), "variants", variant, f"one of {variant_names()}")
 

@@ -1,10 +1,10 @@
 """Closed loops compiled into one program: the simulator core and the paper's controllers.
 
 ``ClosedLoop(cfg, variants, batch, backend)`` runs B copies of the scenario under the pure
-controller functions (:func:`baselines.controllers.act`) and the pure simulator step
+controller functions (:func:`uuv_marl.baselines.controllers.act`) and the pure simulator step
 (:meth:`uuv_marl.core.Sim.env_step`), with same-step autoreset and the controller's observer
 restarted where a copy reset (its ``fresh`` mask). With several variants, variant k drives
-copies [k·E, (k+1)·E) as :class:`baselines.controllers.StackedPolicy` does. On JAX the step
+copies [k·E, (k+1)·E) as :class:`uuv_marl.baselines.controllers.StackedPolicy` does. On JAX the step
 is one ``jax.jit`` program (``step``) and ``run(steps)`` either calls it per step or compiles
 the whole rollout as one ``lax.scan`` (``scan=True``); on numpy and torch it runs eagerly.
 
@@ -19,8 +19,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from uuv_marl.baselines.controllers import ControllerParams, act, controller_params, init_state
 
-from baselines.controllers import ControllerParams, act, controller_params, init_state
 from uuv_marl.config import Config
 from uuv_marl.core import Sim, backend, initial_keys, namespace
 from uuv_marl.fleet import SeedLike, seed_sequences
@@ -123,7 +123,8 @@ class ClosedLoop:
     def score(self, seed: SeedLike, scorer: Scorer, progress: Any = None
               ) -> list[dict[str, np.ndarray]]:
         """Run ``scorer.n_samples - 1`` steps without autoreset, streaming every sample into
-        ``scorer`` (:mod:`uuv_marl.streaming`): the scores of :func:`baselines.rollout.rollout`
+        ``scorer`` (:mod:`uuv_marl.streaming`): the scores of
+        :func:`uuv_marl.baselines.rollout.rollout`
         + :func:`uuv_marl.metrics.summarize` without recording a series. Returns one dict of
         (batch / len(variants),) scores per variant, in order (``estimation_rms`` for the
         variants with an observer). ``progress``: a tqdm-like bar updated once per sample."""

@@ -45,9 +45,8 @@ from typing import Any, Union, cast
 
 import array_api_compat
 import numpy as np
-
-from baselines import safety
-from baselines.law import (
+from uuv_marl.baselines import safety
+from uuv_marl.baselines.law import (
     APF,
     Gains,
     avoidance,
@@ -58,7 +57,7 @@ from baselines.law import (
     obstacle_avoidance,
     vehicle_limits,
 )
-from baselines.observers import (
+from uuv_marl.baselines.observers import (
     STATE_CLASSES,
     NDOParams,
     NDOState,
@@ -70,7 +69,8 @@ from baselines.observers import (
     register_jax_pytrees,
     restart,
 )
-from baselines.safety import SafetyParams, safety_params
+from uuv_marl.baselines.safety import SafetyParams, safety_params
+
 from uuv_marl.config import Config, from_mapping, strict_params
 from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require
@@ -101,8 +101,8 @@ def register_observer(name: str, params_cls: type, state_cls: type,
         params_cls: a frozen dataclass whose ``__init__`` validates its fields (raising
             :class:`uuv_marl.errors.ConfigError` naming one) and which provides
             ``init(v) -> state``, ``step(state, v, tau_prev, dt) -> (state, used, reported)``
-            (see :mod:`baselines.observers`) and ``check_dt(dt)``; compared and hashed by
-            value (``eq=False`` plus :class:`baselines.observers._ValueParams`, or plain
+            (see :mod:`uuv_marl.baselines.observers`) and ``check_dt(dt)``; compared and hashed by
+            value (``eq=False`` plus :class:`uuv_marl.baselines.observers._ValueParams`, or plain
             scalar fields), so it can be a static argument of ``jax.jit``.
         state_cls: its state, a frozen dataclass of arrays (B, N, D) with ``used`` and
             ``reported`` properties; registered as a JAX pytree.
@@ -139,7 +139,7 @@ class ControllerConfig:
 
     ``feedforward``: add θ_i g_l (the leader's acceleration, known to informed vehicles) to the
     law — an option beyond the paper, off in the paper configs (docs/PAPER.md §4).
-    ``safety``: the safety filter's settings (:class:`baselines.safety.SafetyParams`), used
+    ``safety``: the safety filter's settings (:class:`uuv_marl.baselines.safety.SafetyParams`), used
     by the ``<variant>+cbf`` variants. ``observers``: the sections of the registered
     observers (``smdo``, ``ndo``, ``sto``, …), each a mapping of that observer's parameters.
     """
@@ -185,7 +185,7 @@ def controller_config(cfg: Config) -> ControllerConfig:
     return cc
 
 
-#: the suffix that puts the safety filter (baselines.safety) after a variant's law
+#: the suffix that puts the safety filter (uuv_marl.baselines.safety) after a variant's law
 FILTER_SUFFIX = "+cbf"
 
 
@@ -233,7 +233,7 @@ class ControllerParams:
             :func:`vehicle_limits`). Each vehicle knows its own limits as it knows ``dt``:
             a constant of its controller, not an observation (the observation layout stays
             that of a homogeneous fleet). The rows match axis -2 of the (B, N, obs_dim)
-            observations: the law's :func:`~baselines.law.normalize` and the safety filter
+            observations: the law's :func:`~uuv_marl.baselines.law.normalize` and the safety filter
             broadcast them over the copies.
         safety: the safety filter's parameters (``<variant>+cbf``), None without it.
         n_spatial: S, the channels the filter acts on.
@@ -346,7 +346,7 @@ def command(params: ControllerParams, state: ControllerState, obs: Array,
 
 def safety_stage(params: ControllerParams, parts: ObsParts, tau: Array, estimate: Array
                  ) -> safety.Filtered:
-    """The safety filter after the law (``<variant>+cbf``): :func:`baselines.safety.apply`
+    """The safety filter after the law (``<variant>+cbf``): :func:`uuv_marl.baselines.safety.apply`
     with the scenario's radii and τ_max."""
     assert params.safety is not None
     return safety.apply(params.safety, parts, tau, estimate, params.collision_radius,

@@ -14,15 +14,15 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-
-from baselines import safety
-from baselines.controllers import (
+from uuv_marl.baselines import safety
+from uuv_marl.baselines.controllers import (
     FILTER_SUFFIX,
     FormationController,
     StackedPolicy,
     variant_names,
 )
-from baselines.rollout import rollout
+from uuv_marl.baselines.rollout import rollout
+
 from uuv_marl import metrics
 from uuv_marl.config import Config, load_config, memory_limit
 from uuv_marl.errors import ConfigError, require
@@ -100,7 +100,8 @@ def observing_for(cfg: Config, variants: Sequence[str]) -> Config:
 
 def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSettings,
                  observer: bool) -> dict[str, np.ndarray]:
-    """Per-copy scores (B,) of a rollout's series (see :func:`baselines.rollout.rollout`)."""
+    """Per-copy scores (B,) of a rollout's series (see
+    :func:`uuv_marl.baselines.rollout.rollout`)."""
     keys = ("e_p", "e_v", "tau", "p") + (("omega_hat", "omega") if observer else ()) \
         + (("obstacle_distance",) if "obstacle_distance" in series else ())
     scores = metrics.summarize({k: series[k] for k in keys}, cfg.dt, band=settings.band,
@@ -114,7 +115,7 @@ def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSetti
 
 
 def filter_scores(policy: Any, n_vehicles: int) -> dict[str, np.ndarray]:
-    """Per-copy safety-filter scores (:func:`baselines.safety.figures`) of a policy with a
+    """Per-copy safety-filter scores (:func:`uuv_marl.baselines.safety.figures`) of a policy with a
     ``filter_stats`` attribute (a ``+cbf`` controller, a residual behind the filter) after a
     rollout; {} without one."""
     st = getattr(policy, "filter_stats", None)
@@ -208,7 +209,8 @@ Scores = dict[str, dict[str, np.ndarray]]
 def evaluate_streamed(cfg: Config, variants: Sequence[str], settings: EvalSettings,
                       backend: str = "numpy", dtype: str = "float64", traces: bool = True,
                       progress: Any = None) -> tuple[Scores, Scores]:
-    """:func:`evaluate` on the compiled closed loop (:class:`baselines.compiled.ClosedLoop`)
+    """:func:`evaluate` on the compiled closed loop
+    (:class:`uuv_marl.baselines.compiled.ClosedLoop`)
     with streamed scores (:mod:`uuv_marl.streaming`): no series is recorded, so memory stays
     O(B·N²) whatever the episode length, and on JAX the step is one jitted program.
 
@@ -217,7 +219,7 @@ def evaluate_streamed(cfg: Config, variants: Sequence[str], settings: EvalSettin
     copy 0 alone (batch == singles: the same episode the batch ran). ``wall_time`` is the
     whole streamed run, compilation included, the same for every variant.
     """
-    from baselines.compiled import ClosedLoop  # the backends load only when asked for
+    from uuv_marl.baselines.compiled import ClosedLoop  # the backends load only when asked for
 
     run_cfg = run_config(cfg, variants, settings)
     e = settings.episodes
@@ -267,28 +269,54 @@ def aggregate(scores: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, d
     return out
 
 
-def format_table(summary: dict[str, dict[str, dict]]) -> str:
-    """A fixed-width text table: one row per variant, mean (± std with several episodes)."""
+#: the keys of the default (narrow) table: the paper's comparisons (settling, formation and
+#: velocity error, separation and collisions, the observer's estimation error, chattering),
+#: then the safety filter's figures and the obstacles' when a variant has them. Everything
+#: else is in ``wide=True`` (``--wide``) and in the results files.
+BRIEF_KEYS: tuple[str, ...] = (
+    "settling_time", "final_formation_error", "mean_formation_error", "final_velocity_error",
+    "min_distance",
+    "collision_events", "estimation_rms", "tv_rate", "filter_rate", "filter_delta",
+    "min_obstacle_distance", "obstacle_events",
+)
+
+
+def format_table(summary: dict[str, dict[str, dict]], wide: bool = False) -> str:
+    """A fixed-width text table: one row per variant with the means, and with several
+    episodes a row below it with the standard deviations (±).
+
+    Two header lines (name, then unit). ``wide=False`` prints :data:`BRIEF_KEYS` only; either
+    way a column that is empty in every row (a filter figure when no variant has the filter)
+    is left out, and the obstacle columns appear only on a scenario with obstacles.
+    """
     obstacles = any("obstacle_events" in s for s in summary.values())
     columns = COLUMNS + (OBSTACLE_COLUMNS if obstacles else ())
     safety_columns = SAFETY_COLUMNS + (OBSTACLE_SAFETY_COLUMNS if obstacles else ())
-    header = ["variant"] + [f"{h} [{u}]" if u else h for _, h, u, _ in columns + safety_columns]
+    if not wide:
+        columns = tuple(c for c in columns if c[0] in BRIEF_KEYS)
+        safety_columns = tuple(c for c in safety_columns if c[0] in BRIEF_KEYS)
+    columns = tuple(c for c in columns if any(c[0] in s for s in summary.values()))
+    safety_columns = tuple(c for c in safety_columns if any(c[0] in s for s in summary.values()))
+    names = ["variant"] + [h for _, h, _, _ in columns + safety_columns]
+    units = [""] + [f"[{u}]" if u else "" for _, _, u, _ in columns + safety_columns]
     rows = []
     for variant, s in summary.items():
-        row = [variant]
+        row, spread = [variant], [""]  # means; the std's row below them with several episodes
         for key, _, _, fmt in columns:
             if key not in s:
                 row.append("—")
+                spread.append("")
                 continue
             m, sd, n = s[key]["mean"], s[key]["std"], len(s[key]["values"])
-            cell = fmt.format(m) if np.isfinite(m) else "never"
-            if n > 1 and key != "wall_time" and np.isfinite(sd):
-                cell += " ± " + fmt.format(sd)
-            row.append(cell)
+            row.append(fmt.format(m) if np.isfinite(m) else "never")
+            show = n > 1 and key != "wall_time" and np.isfinite(sd) and np.isfinite(m)
+            spread.append("±" + fmt.format(sd) if show else "")
         row += [fmt.format(s[key]["value"]) if key in s else "—"
                 for key, _, _, fmt in safety_columns]
-        rows.append(row)
-    widths = [max(len(r[i]) for r in [header] + rows) for i in range(len(header))]
-    line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
-    body = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-    return "\n".join([line, "-" * len(line)] + body)
+        spread += [""] * len(safety_columns)
+        rows += [row, spread] if any(spread) else [row]
+    table = [names, units] + rows
+    widths = [max(len(r[i]) for r in table) for i in range(len(names))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+             for r in table]
+    return "\n".join(lines[:2] + ["-" * max(map(len, lines))] + lines[2:])

@@ -20,7 +20,7 @@ residual:
   augment: true                 # learner also sees the baseline's action and SMDO estimate
   action_repeat: 20             # learner decides every 20 physics steps (0.2 s): a held
                                 # residual moves the error enough to be credited (k=5 did not learn)
-  variant: smdo_apf             # the paper's law (baselines.controllers.VARIANTS)
+  variant: smdo_apf             # the paper's law (uuv_marl.baselines.controllers.VARIANTS)
 algorithm:
   name: ppo                     # ppo | sac
   total_timesteps: 3000000      # sub-env decisions (copies x vehicles x decisions)

@@ -24,7 +24,7 @@ residual:
   alpha: 0.5                    # tau = sat(tau_base + alpha * tau_max * a), a in [-1, 1]^D
   augment: true                 # learner also sees the baseline's action and SMDO estimate
   action_repeat: 20             # learner decides every 20 physics steps (0.2 s)
-  variant: smdo_apf             # the law under the residual (baselines.controllers.VARIANTS)
+  variant: smdo_apf             # the law under the residual (uuv_marl.baselines.controllers.VARIANTS)
   safety_filter: true           # filter the applied action in training and evaluation
   sensing_radius: 2.0           # m: the filter sees vehicles within 2 m (r_s = 1 m left too
                                 # little room to brake: BENCHMARKS.md, safety filter)

@@ -140,7 +140,7 @@ def bench_vector(batch: int, quick: bool, repeats: int, controller: bool,
     acts = rng.uniform(-1, 1, (4, batch, n_vehicles, vec.cfg.n_dof)).astype(np.float32)
     k = [0]
     if controller:
-        from baselines.controllers import FormationController
+        from uuv_marl.baselines.controllers import FormationController
 
         policy = FormationController(vec.cfg, "smdo_apf")
         policy.reset(batch)
@@ -249,11 +249,12 @@ def bench_backend(name: str, batch: int, dtype: str, layout: str, quick: bool, r
 def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: int,
                       scan: bool = False, randomized: bool = False,
                       variant: str = "smdo_apf") -> dict[str, Any]:
-    """The core + smdo_apf in one program (baselines.compiled.ClosedLoop); ``randomized``:
+    """The core + smdo_apf in one program (uuv_marl.baselines.compiled.ClosedLoop); ``randomized``:
     the scenario of ``eval_baseline.py --episodes`` (start noise and an extra per-vehicle
     Gauss-Markov current: four counter-based normals per channel and step)."""
-    from baselines.compiled import ClosedLoop
-    from baselines.evaluation import EvalSettings, scenario
+    from uuv_marl.baselines.compiled import ClosedLoop
+    from uuv_marl.baselines.evaluation import EvalSettings, scenario
+
     from uuv_marl.config import load_config
 
     cfg = load_config("paper_3d", max_cycles=10**9)
@@ -308,9 +309,10 @@ def bench_stage(name: str, batch: int, dtype: str, quick: bool, repeats: int,
     """Seconds per call of the paper's law alone (``command`` of smdo_apf: consensus, SMDO,
     APF) and of the safety filter alone (``safety.apply`` on that command), on the same
     (B, N, obs) observations of paper_3d: at its start (no pair within r_s) or ``crowded``."""
-    from baselines import safety
-    from baselines.compiled import ClosedLoop
-    from baselines.controllers import command, init_state
+    from uuv_marl.baselines import safety
+    from uuv_marl.baselines.compiled import ClosedLoop
+    from uuv_marl.baselines.controllers import command, init_state
+
     from uuv_marl.config import load_config
 
     over: dict[str, Any] = {"observation": {"relative_velocity": True}}
@@ -421,7 +423,8 @@ def backend_rows(args: Any) -> list[dict[str, Any]]:
 
 def closed_loop_rows(args: Any) -> list[dict[str, Any]]:
     names = ["numpy"] + [n for n in ("jax", "torch") if _importable(n)]
-    print("\nClosed loop: core + smdo_apf in one program (baselines.compiled), agent-steps/s")
+    print("\nClosed loop: core + smdo_apf in one program (uuv_marl.baselines.compiled), "
+          "agent-steps/s")
     rows = []
     cases = (("float64", False, False, "smdo_apf"), ("float32", False, False, "smdo_apf"),
              ("float32", True, False, "smdo_apf"), ("float32", False, True, "smdo_apf"),
@@ -493,7 +496,8 @@ def bench_legacy(path: str, batches: list[int], threads: int) -> dict[str, float
 
 # ------------------------------------------------------------------ evaluation and training
 def bench_eval() -> dict[str, float]:
-    from baselines.evaluation import DEFAULT_VARIANTS, EvalSettings, evaluate
+    from uuv_marl.baselines.evaluation import DEFAULT_VARIANTS, EvalSettings, evaluate
+
     from uuv_marl.config import load_config
 
     cfg = load_config("paper_3d")
@@ -504,7 +508,7 @@ def bench_eval() -> dict[str, float]:
 
 def bench_train(quick: bool) -> dict[str, float] | None:
     try:
-        from agents.bench import ppo_steps_per_second
+        from uuv_marl.agents.bench import ppo_steps_per_second
     except ImportError:  # the rl extra (torch, stable-baselines3) is not installed
         missing("SB3 PPO", "the rl extra is not installed")
         return None
@@ -513,7 +517,7 @@ def bench_train(quick: bool) -> dict[str, float] | None:
 
 def jax_train_rates(iterations: int, devices: int = 1) -> dict[str, Any]:
     """The JAX trainer's throughput (run by :func:`bench_train_jax` in its own process)."""
-    from agents.bench import jax_ppo_steps_per_second
+    from uuv_marl.agents.bench import jax_ppo_steps_per_second
 
     return jax_ppo_steps_per_second(iterations=iterations, devices=devices)
 

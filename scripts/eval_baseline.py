@@ -23,10 +23,9 @@ import time
 from pathlib import Path
 
 from tqdm import tqdm
-
-from baselines import figures
-from baselines.controllers import variant_names
-from baselines.evaluation import (
+from uuv_marl.baselines import figures
+from uuv_marl.baselines.controllers import variant_names
+from uuv_marl.baselines.evaluation import (
     COLUMNS,
     DEFAULT_VARIANTS,
     EvalSettings,
@@ -37,6 +36,7 @@ from baselines.evaluation import (
     format_table,
     scenario,
 )
+
 from uuv_marl.config import check_memory, load_config, to_dict
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir, csv_value, strict_json
@@ -71,6 +71,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default results/<config name>)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--wide", action="store_true",
+                   help="print every score column (the default table holds the paper's "
+                        "comparisons; results.csv and results.json always hold everything)")
     p.add_argument("--backend", choices=("numpy", "jax", "torch"), default=None,
                    help="score on the compiled closed loop on this backend, streaming the "
                         "scores instead of recording the series (memory O(copies) whatever "
@@ -156,9 +159,9 @@ def run(argv: list[str] | None = None) -> int:
     engine = ("recorded numpy rollout" if args.backend is None else
               f"streamed closed loop on {args.backend} {args.dtype}")
     print(f"{cfg.name}: {cfg.n_vehicles} UUVs, {cfg.dim}-D, {cfg.max_cycles} steps of "
-          f"{cfg.dt} s, {episodes}, {engine}; settling band {args.band} m, estimation error "
+          f"{cfg.dt} s, {episodes},\n{engine}; settling band {args.band} m, estimation error "
           f"after {args.after} s")
-    print(format_table(summary))
+    print(format_table(summary, wide=args.wide))
     print(f"wrote {out / 'results.json'}, {out / 'results.csv'}"
           + "".join(f", {p.name}" for p in paths))
     print(f"total wall time {time.perf_counter() - start:.2f} s")

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from uuv_marl.agents.config import load_train_config, with_settings
+from uuv_marl.agents.evaluate import MODEL_FILES, compare, differences, load_model
+from uuv_marl.baselines.evaluation import aggregate, format_table
 
-from agents.config import load_train_config, with_settings
-from agents.evaluate import MODEL_FILES, compare, differences, load_model
-from baselines.evaluation import aggregate, format_table
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
 
@@ -46,6 +46,7 @@ class Args:
     safety_filter: bool = False
     sensing_radius: float | None = None
     set: list[str] = dataclasses.field(default_factory=list)
+    wide: bool = False
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -66,6 +67,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     p.add_argument("--sensing-radius", type=float_option(0.0, 1e4, low_open=True), default=None,
                    help="with --safety-filter: the vehicles see each other within this radius "
                         "(m, >= r_s; default r_s); the learner still sees its trained view")
+    p.add_argument("--wide", action="store_true",
+                   help="print every score column (default: the main comparisons)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one key of the training config (dotted path, YAML value), "
                         "e.g. a scenario the model was not trained on: "
@@ -94,7 +97,7 @@ def evaluate_one(path: Path, args: Args) -> dict:
     print(f"{path}: {cfg.scenario().name}, {settings.episodes} held-out copies, seed "
           f"{settings.seed}; residual alpha={cfg.residual.alpha}, k={cfg.residual.action_repeat}"
           f", variant {cfg.residual.variant or 'none: from scratch'}")
-    print(format_table(summary))
+    print(format_table(summary, wide=args.wide))
     print("residual - baseline:")
     print(differences(summary))
     return summary

@@ -25,10 +25,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from uuv_marl.agents.config import load_train_config
+from uuv_marl.agents.runs import baseline_error
+from uuv_marl.agents.train import read_csv_rows
 
-from agents.config import load_train_config
-from agents.runs import baseline_error
-from agents.train import read_csv_rows
 from uuv_marl.errors import ConfigError, ScriptParser, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
 

@@ -35,7 +35,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from agents.config import load_train_config, with_overrides, with_settings
+from uuv_marl.agents.config import load_train_config, with_overrides, with_settings
+
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.io import check_output_dir
 
@@ -94,12 +95,12 @@ def run(argv: list[str] | None = None) -> int:
     # ---- train
     start = time.perf_counter()
     if cfg.trainer == "jax":  # PPO compiled with the env on JAX (agents/jax_train.py)
-        from agents.jax_train import train_jax
+        from uuv_marl.agents.jax_train import train_jax
 
         model: Any = train_jax(cfg, resume=args.resume, overwrite=args.overwrite)
         name = "model.npz"
     else:
-        from agents.train import train
+        from uuv_marl.agents.train import train
 
         model = train(cfg, resume=args.resume, overwrite=args.overwrite)
         name = "model.zip"

@@ -33,9 +33,8 @@ from typing import Any
 import ray
 import torch
 import yaml
-
-from agents.config import as_dict, load_train_config, with_overrides
-from agents.rllib import (
+from uuv_marl.agents.config import as_dict, load_train_config, with_overrides
+from uuv_marl.agents.rllib import (
     episode_return,
     init_ray,
     iterations_for,
@@ -43,6 +42,7 @@ from agents.rllib import (
     ppo_settings,
     register_envs,
 )
+
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir
 

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-
-from baselines.controllers import FormationController
+from uuv_marl.baselines.controllers import FormationController
 
 
 class Recorder:

@@ -10,9 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-
-from agents.policy_spec import builder
-from baselines.benchmark import (
+from uuv_marl.agents.policy_spec import builder
+from uuv_marl.baselines.benchmark import (
     NotApplicable,
     leaderboard,
     ranked,
@@ -21,8 +20,9 @@ from baselines.benchmark import (
     to_markdown,
     variant_builder,
 )
-from baselines.controllers import ZeroPolicy
-from baselines.evaluation import score_policy
+from uuv_marl.baselines.controllers import ZeroPolicy
+from uuv_marl.baselines.evaluation import score_policy
+
 from uuv_marl import metrics
 from uuv_marl.config import Config
 from uuv_marl.errors import ConfigError

@@ -1,4 +1,4 @@
-"""agents.benchmarl_task: our tasks in BenchMARL (skipped when BenchMARL is not installed).
+"""uuv_marl.agents.benchmarl_task: our tasks in BenchMARL (skipped when BenchMARL is not installed).
 
 - every registered task is a member of the BenchMARL Task enum and in BenchMARL's registry;
 - the task's TorchRL env gives the specs BenchMARL asks for, and its global state is the
@@ -20,8 +20,7 @@ if importlib.util.find_spec("benchmarl") is None:
                 "docs/GUIDE.md)", allow_module_level=True)
 
 import torch  # noqa: E402
-
-from agents.benchmarl_task import (  # noqa: E402
+from uuv_marl.agents.benchmarl_task import (  # noqa: E402
     ENV_NAME,
     TASK_IDS,
     UuvMarlTask,
@@ -29,7 +28,8 @@ from agents.benchmarl_task import (  # noqa: E402
     member_name,
     register,
 )
-from agents.torchrl_env import FormationTorchRLEnv  # noqa: E402
+from uuv_marl.agents.torchrl_env import FormationTorchRLEnv  # noqa: E402
+
 from uuv_marl.fleet import Fleet  # noqa: E402
 from uuv_marl.tasks import get_task, task_ids  # noqa: E402
 

@@ -27,9 +27,9 @@ from typing import Any
 
 import pytest
 import yaml
+from uuv_marl.agents.config import as_dict, load_train_config, with_overrides
+from uuv_marl.baselines.controllers import FormationController
 
-from agents.config import as_dict, load_train_config, with_overrides
-from baselines.controllers import FormationController
 from uuv_marl import formation_v0
 from uuv_marl.fleet import INFO_KEYS
 from uuv_marl.residual import ResidualParallelEnv
@@ -96,8 +96,7 @@ def local_ray() -> Iterator[ModuleType]:
     """One local Ray (2 CPUs) for the RLlib tests of this module."""
     pytest.importorskip("ray.rllib")
     import ray
-
-    from agents.rllib import register_envs
+    from uuv_marl.agents.rllib import register_envs
 
     started = not ray.is_initialized()
     if started:
@@ -110,7 +109,7 @@ def local_ray() -> Iterator[ModuleType]:
 
 def test_rllib_ppo_shared_policy(local_ray: ModuleType) -> None:
     """PPO on ParallelPettingZooEnv(formation_v0): 2 env runners, one module for all agents."""
-    from agents.rllib import FORMATION_ENV, SHARED, episode_return, ppo_config
+    from uuv_marl.agents.rllib import FORMATION_ENV, SHARED, episode_return, ppo_config
 
     start = time.perf_counter()
     cfg = _small_train_config(max_cycles=50, n_steps=50)  # one 50-step episode per runner
@@ -161,7 +160,7 @@ def test_train_rllib_script_one_iteration(local_ray: ModuleType, tmp_path: Path,
 
 def test_rllib_hyperparameter_mapping() -> None:
     pytest.importorskip("ray.rllib")
-    from agents.rllib import iterations_for, ppo_settings
+    from uuv_marl.agents.rllib import iterations_for, ppo_settings
 
     cfg = load_train_config(TRAIN_YAML)
     hp = cfg.algorithm.hyperparameters

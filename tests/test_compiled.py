@@ -1,13 +1,14 @@
-"""The compiled closed loop (baselines.compiled) against the stateful rollout it replaces."""
+"""The compiled closed loop (uuv_marl.baselines.compiled) against the stateful rollout it
+replaces."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from uuv_marl.baselines.compiled import ClosedLoop
+from uuv_marl.baselines.controllers import FormationController, StackedPolicy
+from uuv_marl.baselines.rollout import rollout
 
-from baselines.compiled import ClosedLoop
-from baselines.controllers import FormationController, StackedPolicy
-from baselines.rollout import rollout
 from uuv_marl import load_config
 from uuv_marl.core import backend
 

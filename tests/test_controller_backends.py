@@ -1,4 +1,5 @@
-"""The pure controller (baselines.controllers.init_state / act) on torch and JAX equals numpy.
+"""The pure controller (uuv_marl.baselines.controllers.init_state / act) on torch and JAX equals
+numpy.
 
 Method: one numpy closed loop (``smdo_apf`` driving a Fleet, B = 4, 300 steps, with partial
 resets of some copies at steps 60, 150 and 151) records the observation sequence and the
@@ -33,8 +34,7 @@ from functools import cache
 
 import numpy as np
 import pytest
-
-from baselines.controllers import (
+from uuv_marl.baselines.controllers import (
     VARIANTS,
     FormationController,
     NoObserverState,
@@ -42,6 +42,7 @@ from baselines.controllers import (
     controller_params,
     init_state,
 )
+
 from uuv_marl.config import load_config
 from uuv_marl.fleet import Fleet
 from uuv_marl.potential import pairwise_differences, potential, repulsion, zeta

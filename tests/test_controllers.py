@@ -1,4 +1,5 @@
-"""Tests for baselines.controllers and baselines.law: the decentralized law, its locality, the
+"""Tests for uuv_marl.baselines.controllers and uuv_marl.baselines.law: the decentralized law, its
+locality, the
 observer's input, parameter validation, the PettingZoo adapter and zero-disturbance behaviour.
 
 Runtime: a few full 30 s episodes of the paper scenario (about 1 s each) and short runs.
@@ -11,16 +12,16 @@ import copy
 import numpy as np
 import pytest
 from recorder import Recorder
-
-from baselines.controllers import (
+from uuv_marl.baselines.controllers import (
     VARIANTS,
     DictPolicy,
     FormationController,
     controller_config,
 )
-from baselines.law import Gains, avoidance, centralized_consensus, consensus
-from baselines.observers import smdo_step
-from baselines.rollout import rollout
+from uuv_marl.baselines.law import Gains, avoidance, centralized_consensus, consensus
+from uuv_marl.baselines.observers import smdo_step
+from uuv_marl.baselines.rollout import rollout
+
 from uuv_marl.config import load_config
 from uuv_marl.envs import formation_v0
 from uuv_marl.errors import ConfigError

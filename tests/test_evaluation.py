@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from uuv_marl.baselines.controllers import FormationController, StackedPolicy
+from uuv_marl.baselines.evaluation import EvalSettings, evaluate, scenario, score_policy
 
-from baselines.controllers import FormationController, StackedPolicy
-from baselines.evaluation import EvalSettings, evaluate, scenario, score_policy
 from uuv_marl import load_config
 from uuv_marl.errors import ConfigError
 

@@ -611,7 +611,7 @@ def test_train_rllib_options_are_validated_at_parse_time(capsys: pytest.CaptureF
 # training runs: one run per directory, resume without duplicates, damaged files
 # --------------------------------------------------------------------------------------------
 def _small(run_dir: Path, **algorithm: Any) -> Any:
-    from agents.config import load_train_config, with_overrides
+    from uuv_marl.agents.config import load_train_config, with_overrides
 
     cfg = load_train_config(ROOT / "configs" / "residual_ppo.yaml")
     return with_overrides(
@@ -632,8 +632,8 @@ def _rows(run: Path) -> list[dict[str, str]]:
 
 
 def test_run_dir_resume_and_damaged_checkpoints(tmp_path: Path) -> None:
-    from agents.config import with_overrides
-    from agents.train import train
+    from uuv_marl.agents.config import with_overrides
+    from uuv_marl.agents.train import train
 
     run = tmp_path / "run"
     cfg = _small(run)
@@ -706,7 +706,7 @@ class _Payload:
 
 
 def _crafted_model(tmp_path: Path, cfg: Any, marker: Path) -> Path:
-    from agents.train import make_env, make_model
+    from uuv_marl.agents.train import make_env, make_model
 
     honest = tmp_path / "honest.zip"
     make_model(cfg, make_env(cfg, copies=1), None).save(honest)
@@ -727,8 +727,7 @@ def _crafted_model(tmp_path: Path, cfg: Any, marker: Path) -> Path:
 
 def test_crafted_model_zip_is_not_executed(tmp_path: Path) -> None:
     from stable_baselines3 import PPO
-
-    from agents.evaluate import load_model
+    from uuv_marl.agents.evaluate import load_model
 
     cfg = _small(tmp_path / "run")
     marker = tmp_path / "pwned"
@@ -744,7 +743,7 @@ def test_crafted_model_zip_is_not_executed(tmp_path: Path) -> None:
 
 
 def test_crafted_run_dir_is_not_executed(tmp_path: Path) -> None:
-    from agents.train import make_env, restore_normalizer
+    from uuv_marl.agents.train import make_env, restore_normalizer
 
     cfg = _small(tmp_path / "run")
     env = make_env(cfg, copies=1)
@@ -765,9 +764,9 @@ def test_crafted_run_dir_is_not_executed(tmp_path: Path) -> None:
 
 
 def test_model_of_another_config_and_damaged_zip_name_the_file(tmp_path: Path) -> None:
-    from agents.config import as_dict, with_overrides
-    from agents.evaluate import load_model
-    from agents.train import make_env, make_model
+    from uuv_marl.agents.config import as_dict, with_overrides
+    from uuv_marl.agents.evaluate import load_model
+    from uuv_marl.agents.train import make_env, make_model
 
     cfg = _small(tmp_path / "run")
     path = tmp_path / "m.zip"
@@ -784,7 +783,7 @@ def test_model_of_another_config_and_damaged_zip_name_the_file(tmp_path: Path) -
 
 
 def test_every_bundled_config_still_loads() -> None:
-    from agents.config import load_train_config
+    from uuv_marl.agents.config import load_train_config
 
     for path in sorted((ROOT / "configs").glob("*.yaml")):
         if "algorithm" in yaml.safe_load(path.read_text()):  # a training config

@@ -1,4 +1,4 @@
-"""trainer: jax (agents.jax_env / jax_ppo / jax_train / jax_policy), kept short.
+"""trainer: jax (uuv_marl.agents.jax_env / jax_ppo / jax_train / jax_policy), kept short.
 
 - a zero residual is the compiled closed loop of the law, bit for bit, across an autoreset;
 - a nonzero residual gives the decisions of the numpy ResidualVectorEnv (held residual,
@@ -20,15 +20,15 @@ import pytest
 jax = pytest.importorskip("jax")
 
 from tiny_runs import tiny_jax  # noqa: E402
+from uuv_marl.agents.config import load_train_config, with_overrides  # noqa: E402
+from uuv_marl.agents.evaluate import compare, load_model  # noqa: E402
+from uuv_marl.agents.jax_env import ResidualJaxEnv  # noqa: E402
+from uuv_marl.agents.jax_train import train_jax  # noqa: E402
+from uuv_marl.agents.train import EVAL_FIELDS, read_csv_rows  # noqa: E402
+from uuv_marl.baselines.compiled import ClosedLoop  # noqa: E402
+from uuv_marl.baselines.controllers import FormationController  # noqa: E402
+from uuv_marl.baselines.evaluation import EvalSettings  # noqa: E402
 
-from agents.config import load_train_config, with_overrides  # noqa: E402
-from agents.evaluate import compare, load_model  # noqa: E402
-from agents.jax_env import ResidualJaxEnv  # noqa: E402
-from agents.jax_train import train_jax  # noqa: E402
-from agents.train import EVAL_FIELDS, read_csv_rows  # noqa: E402
-from baselines.compiled import ClosedLoop  # noqa: E402
-from baselines.controllers import FormationController  # noqa: E402
-from baselines.evaluation import EvalSettings  # noqa: E402
 from uuv_marl import load_config  # noqa: E402
 from uuv_marl.core import backend  # noqa: E402
 from uuv_marl.errors import ArtifactError, ConfigError  # noqa: E402
@@ -126,7 +126,7 @@ def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path) -> None:
         np.testing.assert_array_equal(resumed.policy.params[key], value, err_msg=key)
     assert [r["timesteps"] for r in read_csv_rows(tmp_path / "b" / "eval.csv")] == ["80", "160"]
     # the seed decides the initial parameters (and the copies' streams): another seed, others
-    from agents.jax_ppo import PPOSettings, init_params
+    from uuv_marl.agents.jax_ppo import PPOSettings, init_params
     s = PPOSettings.of({}, (8,), -1.0, True)
     first, again, other = (np.asarray(init_params(jax.random.PRNGKey(k), 5, 2, s)["pi0_w"])
                            for k in (0, 0, 1))
@@ -157,7 +157,7 @@ def test_config_errors_name_the_field(setting: dict, field: str) -> None:
 
 
 def test_more_devices_than_the_process_has_is_refused() -> None:
-    from agents.jax_train import make_learner
+    from uuv_marl.agents.jax_train import make_learner
 
     cfg = with_overrides(load_train_config(CONFIG), jax={"devices": len(jax.devices()) + 1},
                          algorithm={"copies": 64 * (len(jax.devices()) + 1)})
@@ -170,7 +170,7 @@ def test_more_devices_than_the_process_has_is_refused() -> None:
 
 
 def test_a_model_of_another_config_is_refused(tmp_path: Path) -> None:
-    from agents.jax_policy import save_policy
+    from uuv_marl.agents.jax_policy import save_policy
 
     cfg = load_train_config(CONFIG)
     params = {"pi0_w": np.zeros((7, 2)), "pi0_b": np.zeros(2), "log_std": np.zeros(3)}

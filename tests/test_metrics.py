@@ -368,7 +368,8 @@ def test_safety_summary_closed_forms() -> None:
 
 
 def test_evaluation_tables_carry_the_safety_figures() -> None:
-    from baselines.evaluation import EvalSettings, aggregate, evaluate, format_table
+    from uuv_marl.baselines.evaluation import EvalSettings, aggregate, evaluate, format_table
+
     from uuv_marl.config import load_config
 
     cfg = load_config("paper_3d", max_cycles=1500)  # without the APF the fleet collides
@@ -379,4 +380,9 @@ def test_evaluation_tables_carry_the_safety_figures() -> None:
         assert s["safety_rate"]["value"] == float((events == 0).mean())
         assert s["events_per_1000"]["value"] == 1000 * float(events.mean())
     assert summary["smdo"]["safety_rate"]["value"] < summary["smdo_apf"]["safety_rate"]["value"]
-    assert "events/1k" in format_table(summary)
+    assert "events/1k" in format_table(summary, wide=True)  # the default table is narrower
+    narrow = format_table(summary)
+    assert "collisions" in narrow and "events/1k" not in narrow
+    # no filter in either variant: its columns are empty in every row and left out
+    assert "filtered" not in format_table(summary, wide=True)
+    assert max(map(len, narrow.splitlines())) <= 100

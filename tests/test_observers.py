@@ -1,4 +1,4 @@
-"""Tests for baselines.observers on the sampled plant v_{k+1} = v_k + dt tau_k + int omega.
+"""Tests for uuv_marl.baselines.observers on the sampled plant v_{k+1} = v_k + dt tau_k + int omega.
 
 Numbers established here (paper gains m=3, n=5, Lambda1 = Lambda2 = I, K = 1.1, paper
 disturbance, sup|omega| = 0.94, sup|omega_dot| = 0.23):
@@ -21,8 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-
-from baselines.observers import (
+from uuv_marl.baselines.observers import (
     NDOParams,
     SMDOParams,
     SuperTwistingParams,
@@ -35,6 +34,7 @@ from baselines.observers import (
     sto_init,
     sto_step,
 )
+
 from uuv_marl.errors import ConfigError
 
 SHAPE = (3, 4, 5)

@@ -158,8 +158,8 @@ def test_new_observer_matches_its_closed_form_error_recursion():
 
 
 def test_new_observer_is_one_file_and_one_yaml_line():
-    from baselines.controllers import VARIANTS
-    from baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
+    from uuv_marl.baselines.controllers import VARIANTS
+    from uuv_marl.baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
 
     assert VARIANTS["eso_apf"] == ("eso", True) and VARIANTS["eso"] == ("eso", False)
     cfg = load_config("paper_3d", max_cycles=600, controller={"eso": {"bandwidth": 20.0}})
@@ -186,7 +186,7 @@ def test_new_observer_is_one_file_and_one_yaml_line():
     ({"esoo": {}}, "controller.esoo"),
 ])
 def test_new_observer_config_is_strict(section, field):
-    from baselines.controllers import controller_config
+    from uuv_marl.baselines.controllers import controller_config
 
     with pytest.raises(ConfigError) as err:
         controller_config(load_config("paper_3d", controller=section))
@@ -194,7 +194,7 @@ def test_new_observer_config_is_strict(section, field):
 
 
 def test_observer_registration_refuses_clashes():
-    from baselines.controllers import register_observer
+    from uuv_marl.baselines.controllers import register_observer
 
     with pytest.raises(ValueError, match="already registered"):
         register_observer("smdo", ESO.ESOParams, ESO.ESOState)
@@ -236,7 +236,7 @@ def test_new_plant_is_one_file_and_one_yaml_line(name):
 
 
 def test_new_plant_config_is_strict_and_the_law_absorbs_the_lag():
-    from baselines.evaluation import EvalSettings, evaluate
+    from uuv_marl.baselines.evaluation import EvalSettings, evaluate
 
     with pytest.raises(ConfigError) as err:
         load_config("paper_3d", plant={"kind": "thruster_lag", "time_constant": -1.0})

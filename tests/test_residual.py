@@ -1,6 +1,7 @@
-"""Residual actions (uuv_marl.residual) and the SB3 adapter (agents.sb3_adapter).
+"""Residual actions (uuv_marl.residual) and the SB3 adapter (uuv_marl.agents.sb3_adapter).
 
-- a ≡ 0 reproduces the pure baseline (baselines.rollout) bit for bit, through the PettingZoo
+- a ≡ 0 reproduces the pure baseline (uuv_marl.baselines.rollout) bit for bit, through the
+PettingZoo
   wrapper and the vector wrapper (with autoreset), and the applied τ is what the observer reads;
 - PettingZoo's parallel_api_test on ResidualParallelEnv (augment on/off, action repeat 1/3);
 - the adapter's sub-environments see the vector env's observations and rewards, in order;
@@ -14,10 +15,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
+from uuv_marl.agents.sb3_adapter import BatchedVecEnv
+from uuv_marl.baselines.controllers import FormationController
+from uuv_marl.baselines.rollout import rollout
 
-from agents.sb3_adapter import BatchedVecEnv
-from baselines.controllers import FormationController
-from baselines.rollout import rollout
 from uuv_marl.envs.formation_v0 import FormationParallelEnv
 from uuv_marl.residual import ResidualParallelEnv, ResidualVectorEnv, residual_action
 from uuv_marl.vector import FormationVectorEnv
@@ -182,7 +183,8 @@ def test_supersuit_route_runs() -> None:
     Not the main path: SuperSuit 3.11 cannot seed under gymnasium 1.x (its vector env's reset
     ignores the seed, so runs are not reproducible) and it reports truncation as termination
     (no ``TimeLimit.truncated``, so value bootstrapping at time limits is lost). The main path
-    is :class:`agents.sb3_adapter.BatchedVecEnv` over the batched simulator. This only shows
+    is :class:`uuv_marl.agents.sb3_adapter.BatchedVecEnv` over the batched simulator. This only
+    shows
     the PettingZoo wrapper works with the ecosystem's standard route.
     """
     ss = pytest.importorskip("supersuit")
@@ -206,7 +208,7 @@ SERIES = ("p", "e_p", "e_v", "tau", "omega", "omega_hat")
 def _paper_run(safety: bool, b: int = 3) -> tuple[ResidualVectorEnv, list[np.ndarray]]:
     """A whole paper_3d episode of a zero residual on the law without its APF (``smdo``,
     which collides once per episode), with or without the filter; positions per step."""
-    from baselines.safety import SafetyFilter
+    from uuv_marl.baselines.safety import SafetyFilter
 
     vec = FormationVectorEnv("paper_3d", b, observation={"relative_velocity": safety})
     env = ResidualVectorEnv(vec, FormationController(vec.cfg, "smdo"), alpha=0.5,

@@ -60,8 +60,7 @@ def test_filter_solves_the_qp():
     """Against scipy's SLSQP on random feasible problems: same minimizer (the QP is strictly
     convex), every constraint and the box satisfied."""
     from scipy.optimize import minimize
-
-    from baselines.safety import SafetyParams, apply, constraints
+    from uuv_marl.baselines.safety import SafetyParams, apply, constraints
 
     rng = np.random.default_rng(0)
     params = SafetyParams(iterations=200, margin=0.0)
@@ -94,7 +93,7 @@ def test_filter_solves_the_qp():
 
 
 def test_filter_leaves_a_safe_command_alone_and_brakes_when_infeasible():
-    from baselines.safety import SafetyParams, apply
+    from uuv_marl.baselines.safety import SafetyParams, apply
 
     params = SafetyParams()
     far_apart = _parts([[0.78, 0.0]], [[0.5, 0.0]])  # separating: nothing to do
@@ -110,7 +109,8 @@ def test_filter_leaves_a_safe_command_alone_and_brakes_when_infeasible():
 
 
 def test_filter_config_is_strict():
-    from baselines.controllers import controller_params
+    from uuv_marl.baselines.controllers import controller_params
+
     from uuv_marl.errors import ConfigError
 
     with pytest.raises(ConfigError) as err:
@@ -128,7 +128,7 @@ def test_filter_config_is_strict():
 def test_filter_replaces_the_apf_on_the_paper_run():
     """smdo (no APF) collides on the randomized paper run; smdo+cbf keeps every pair beyond
     D_s = 2 r_c + buffer, with the same final formation error as the paper's smdo_apf."""
-    from baselines.evaluation import EvalSettings, evaluate
+    from uuv_marl.baselines.evaluation import EvalSettings, evaluate
 
     cfg = load_config("paper_3d", max_cycles=1500)
     scores, _ = evaluate(cfg, ["smdo", "smdo+cbf", "smdo_apf"],
@@ -145,7 +145,7 @@ def test_filter_replaces_the_apf_on_the_paper_run():
 @pytest.mark.parametrize("backend", ["jax", "torch"])
 def test_filter_runs_on_every_backend(backend):
     pytest.importorskip(backend)
-    from baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
+    from uuv_marl.baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
 
     cfg = load_config("paper_3d", max_cycles=300)
     settings = EvalSettings(episodes=2, seed=0, after=1.0, init_noise=2.0)

@@ -9,9 +9,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from agents.config import load_train_config  # noqa: E402
-from agents.evaluate import compare, load_model  # noqa: E402
-from baselines.evaluation import EvalSettings  # noqa: E402
+from uuv_marl.agents.config import load_train_config  # noqa: E402
+from uuv_marl.agents.evaluate import compare, load_model  # noqa: E402
+from uuv_marl.baselines.evaluation import EvalSettings  # noqa: E402
 
 MODEL = Path(__file__).resolve().parents[1] / "models" / "residual_ppo_challenge" / "model.zip"
 

@@ -9,8 +9,8 @@ import gymnasium
 import numpy as np
 import pettingzoo
 import pytest
+from uuv_marl.baselines.evaluation import EvalSettings, episode_seeds, scenario
 
-from baselines.evaluation import EvalSettings, episode_seeds, scenario
 from uuv_marl import tasks
 from uuv_marl.config import load_config, to_dict
 from uuv_marl.errors import ConfigError
@@ -58,7 +58,7 @@ def test_held_out_seeds_are_the_evaluations_and_disjoint_from_training() -> None
         seeds = t.seeds()
         assert seeds == episode_seeds(t.settings) == t.seeds()  # deterministic
         assert len(set(seeds)) == t.episodes
-        # training copies are seeded with small integers (agents.config.EvalSection)
+        # training copies are seeded with small integers (uuv_marl.agents.config.EvalSection)
         assert min(seeds) >= MIN_HELD_OUT_SEED
 
 

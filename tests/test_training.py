@@ -1,4 +1,5 @@
-"""Residual training (agents.train / agents.config / agents.evaluate) end to end, kept short.
+"""Residual training (uuv_marl.agents.train / uuv_marl.agents.config / uuv_marl.agents.evaluate)
+end to end, kept short.
 
 - a short PPO run trains, checkpoints, saves, reloads and evaluates (and --resume continues);
 - the same seed gives the same first updates, bit for bit;
@@ -14,11 +15,11 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from uuv_marl.agents.config import as_dict, load_train_config, train_config, with_overrides
+from uuv_marl.agents.evaluate import compare, load_model
+from uuv_marl.agents.train import make_env, make_model, train
+from uuv_marl.baselines.evaluation import EvalSettings
 
-from agents.config import as_dict, load_train_config, train_config, with_overrides
-from agents.evaluate import compare, load_model
-from agents.train import make_env, make_model, train
-from baselines.evaluation import EvalSettings
 from uuv_marl.errors import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "residual_ppo.yaml"
@@ -72,7 +73,7 @@ def test_train_save_reload_evaluate_resume(tmp_path: Path) -> None:
 def test_training_behind_the_filter_counts_events_and_resumes(tmp_path: Path) -> None:
     import json
 
-    from agents.train import read_csv_rows
+    from uuv_marl.agents.train import read_csv_rows
 
     cfg = _small(tmp_path / "safe")
     cfg = with_overrides(cfg, residual=dict(as_dict(cfg)["residual"], safety_filter=True,
@@ -188,7 +189,7 @@ def test_eval_script_reports_mismatch(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 def test_settings_override_dotted_keys_and_name_bad_ones() -> None:
-    from agents.config import with_settings
+    from uuv_marl.agents.config import with_settings
 
     cfg = load_train_config(CONFIG)
     out = with_settings(cfg, ["residual.alpha=0.25", "env.overrides.n_vehicles=8",

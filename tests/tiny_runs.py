@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from agents.config import TrainConfig, with_overrides
+from uuv_marl.agents.config import TrainConfig, with_overrides
 
 
 def tiny_jax(cfg: TrainConfig, run_dir: Path, total: int, env: dict[str, Any], copies: int,

@@ -807,10 +807,10 @@ def config_path(name: str) -> Path:
     if path.suffix in (".yaml", ".yml") and path.is_file():
         return path
     if "/" not in name and "\\" not in name and name not in ("", ".", ".."):
-        bundled = importlib.resources.files("configs") / f"{name}.yaml"
+        bundled = importlib.resources.files("uuv_marl.configs") / f"{name}.yaml"
         if bundled.is_file():
             return Path(str(bundled))
-    available = sorted(p.name[:-5] for p in importlib.resources.files("configs").iterdir()
+    available = sorted(p.name[:-5] for p in importlib.resources.files("uuv_marl.configs").iterdir()
                        if p.name.endswith(".yaml"))
     raise ConfigError("config", name, f"an existing .yaml path or a bundled name: {available}")
 

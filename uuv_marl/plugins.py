@@ -7,7 +7,7 @@ pure functions on the simulator core (any backend). ``register_disturbance``,
 look them up, with the documented range of every number field (configs are checked against
 it at load time).
 
-Observers live with the controllers: :func:`baselines.controllers.register_observer`.
+Observers live with the controllers: :func:`uuv_marl.baselines.controllers.register_observer`.
 :func:`load_plugin` imports such a file by path or module name (the scripts' ``--plugin``).
 
 Worked examples: ``docs/examples/ramp_disturbance.py``, ``docs/examples/thruster_lag.py`` and

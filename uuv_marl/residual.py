@@ -2,7 +2,8 @@
 
 A learner adds a residual ``a ∈ [-1, 1]^D`` to a base controller's normalized action. The
 base controller is any object with ``reset(batch, seed=None, mask=None)`` and
-``act(obs) -> (B, N, D)`` normalized actions (``baselines.controllers.FormationController`` or
+``act(obs) -> (B, N, D)`` normalized actions
+(``uuv_marl.baselines.controllers.FormationController`` or
 a learned policy); this module never imports it.
 
 Applied control
@@ -14,7 +15,8 @@ Applied control
 Base controller input
     The base controller sees the fleet's observation at full precision (float64, as in the
     batched evaluations of ``baselines``); the learner sees the env's float32 observation. So
-    with ``a ≡ 0`` the trajectories equal the pure baseline's (``baselines.rollout``) bit for
+    with ``a ≡ 0`` the trajectories equal the pure baseline's (``uuv_marl.baselines.rollout``) bit
+    for
     bit.
 
 Observation space (learner)
@@ -41,7 +43,7 @@ Final observations
     of the last observation holds the base action and estimate used on the last step.
 
 Safety filter (vector env and policy)
-    With ``safety`` (``baselines.safety.SafetyFilter``, duck-typed) the applied action is
+    With ``safety`` (``uuv_marl.baselines.safety.SafetyFilter``, duck-typed) the applied action is
     ``safety(obs, clip(a_base + α·a, -1, 1), estimate)``: the filter comes last, the env
     applies and reports (``last_control``) the filtered action, and the base controller's
     observer reads it from there. The env then observes relative velocities (the filter
@@ -179,7 +181,7 @@ class ResidualPolicy:
     ``act(obs (B, N, obs_dim) float64)`` returns the applied normalized action; the residual
     policy ``residual_fn(learner_obs (B, N, obs_dim') float32) -> (B, N, D)`` is queried every
     ``action_repeat`` calls and held in between, exactly as in the wrappers. For rollouts of
-    one episode per copy (``baselines.rollout``); ``estimate`` is the base controller's.
+    one episode per copy (``uuv_marl.baselines.rollout``); ``estimate`` is the base controller's.
     ``learner_view`` maps the observation to the one the learner was trained on (e.g.
     ``ObsLayout.as_default``); ``safety`` filters the applied action last.
     """
@@ -192,7 +194,8 @@ class ResidualPolicy:
                                  estimate_bound)
         self.residual_fn, self.action_repeat = residual_fn, int(action_repeat)
         # learner_view: obs -> what the learner was trained on; safety: a filter
-        # (obs, action, estimate) -> action after the residual (baselines.safety.SafetyFilter)
+        # (obs, action, estimate) -> action after the residual
+        # (uuv_marl.baselines.safety.SafetyFilter)
         self.learner_view, self.safety = learner_view, safety
         self._calls = 0
         self._residual: np.ndarray | None = None

@@ -3,7 +3,7 @@
 ``summarize`` scores recorded series (T, B, N, D); at B = 6144 copies × 3001 samples those
 series alone are several GB per key. :class:`Scorer` keeps running totals instead: O(B·N²)
 memory whatever T, and every update is a pure array-API function, so it runs inside a compiled
-closed loop (:func:`baselines.compiled.score_variants`) on numpy, JAX or torch.
+closed loop (:func:`uuv_marl.baselines.compiled.score_variants`) on numpy, JAX or torch.
 
 The scores and their definitions are ``summarize``'s (same sample convention: sample k is
 the state at t0 + k dt and the control applied over [t_k, t_k + dt)); they agree with it to
@@ -11,7 +11,7 @@ rounding (summation order), tested in tests/test_streaming.py. Inputs are batch-
 simulator core keeps them: (N, D, B) per-vehicle vectors, (N, N, B) pair distances and contacts.
 
 A copy that terminated holds its values from the terminal sample on, as
-:func:`baselines.rollout.rollout` records them (``terminated`` of the sample just taken).
+:func:`uuv_marl.baselines.rollout.rollout` records them (``terminated`` of the sample just taken).
 """
 
 from __future__ import annotations

@@ -8,7 +8,8 @@ A :class:`Task` is data: a bundled config name plus overrides (validated through
 ``current_sigma`` m/s², correlation time 10 s: the randomization of ``eval_baseline.py
 --episodes``), the held-out seed set (episode ``i`` is seeded with
 ``held_out_seeds(seed, episodes)[i]``, 32-bit words of ``SeedSequence(seed)``, all >= 2**16:
-disjoint from the small integer seeds training copies use, ``agents.config.EvalSection``), and
+disjoint from the small integer seeds training copies use, ``uuv_marl.agents.config.EvalSection``),
+and
 ``rank``: the leaderboard metrics (:data:`METRICS`) that order policies on it.
 
 Every registered task also gets Gymnasium and PettingZoo ids (``uuv_marl/<Name>-v<version>``)
@@ -68,7 +69,7 @@ _ID = re.compile(r"(?:uuv_marl/)?([A-Z][A-Za-z0-9]*)(?:-v(\d+))?")
 
 def held_out_seeds(seed: int, episodes: int) -> list[int]:
     """The per-episode seeds of an evaluation: the first ``episodes`` 32-bit words of
-    ``SeedSequence(seed)`` (``baselines.evaluation.episode_seeds``)."""
+    ``SeedSequence(seed)`` (``uuv_marl.baselines.evaluation.episode_seeds``)."""
     state = np.random.SeedSequence(seed).generate_state(episodes)
     return [int(s) for s in state]
 
@@ -90,7 +91,7 @@ def randomize(cfg: Config, init_noise: float, current_sigma: float) -> Config:
 class EvalSettings:
     """What an evaluation scores and how: ``episodes`` copies seeded with
     :func:`held_out_seeds` of ``seed``, randomized (:func:`randomize`: ``init_noise`` m,
-    ``current_sigma`` m/s^2) when there are several (``baselines.evaluation.scenario``) and
+    ``current_sigma`` m/s^2) when there are several (``uuv_marl.baselines.evaluation.scenario``) and
     always in a task.
 
     band: settling band on the fleet-mean formation error (m); after: start of the

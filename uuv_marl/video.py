@@ -8,7 +8,7 @@ Gymnasium's ``RecordVideo``, ``fps`` is the env's ``metadata["render_fps"]``
 ``speed`` simulated seconds per second (1: real time).
 
 The policy drives one copy of :class:`uuv_marl.fleet.Fleet` exactly as
-:func:`baselines.rollout.rollout` does (float64 observations), so recording a task's
+:func:`uuv_marl.baselines.rollout.rollout` does (float64 observations), so recording a task's
 held-out seed ``s`` shows the episode the benchmark scored with seed ``s``.
 
 GIF needs only Pillow (a dependency of matplotlib); MP4 needs the ``video`` extra

@@ -33,7 +33,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from baselines.controllers import register_observer
+from uuv_marl.baselines.controllers import register_observer
+
 from uuv_marl.errors import require
 
 

@@ -1,0 +1,5 @@
+import sys
+
+from uuv_marl.cli import main
+
+sys.exit(main())
