@@ -1,9 +1,8 @@
-"""The shipped residual (models/residual_ppo_challenge): it loads with today's code and still
-beats the paper's law on held-out seeds, so a change that breaks old models is noticed."""
+"""The shipped residual (models/residual_ppo_challenge, ``uuv_marl.models.path``): it loads with
+today's code and still beats the paper's law on held-out seeds, so a change that breaks old
+models is noticed."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import pytest
 
@@ -12,8 +11,9 @@ pytest.importorskip("stable_baselines3")
 from uuv_marl.agents.config import load_train_config  # noqa: E402
 from uuv_marl.agents.evaluate import compare, load_model  # noqa: E402
 from uuv_marl.baselines.evaluation import EvalSettings  # noqa: E402
+from uuv_marl.models import path  # noqa: E402
 
-MODEL = Path(__file__).resolve().parents[1] / "models" / "residual_ppo_challenge" / "model.zip"
+MODEL = path("residual_ppo_challenge")  # package data: models/ in a checkout
 
 
 def test_shipped_residual_still_beats_the_law() -> None:
