@@ -202,8 +202,10 @@ def test_paper_2d_runs_end_to_end(tmp_path, capsys) -> None:
     for p in pngs:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
 
-    table = {line.split()[0]: line for line in printed.splitlines()
+    lines = printed.splitlines()
+    # each variant's row of means, then the row of its standard deviations (±)
+    table = {line.split()[0]: lines[i + 1] for i, line in enumerate(lines)
              if line.split() and line.split()[0] in variants}
     assert set(table) == set(variants)
-    assert all("±" in line for line in table.values())
+    assert all(spread.startswith(" ") and "±" in spread for spread in table.values())
     assert "3 episodes (mean ± std)" in printed
