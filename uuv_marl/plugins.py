@@ -5,7 +5,9 @@ a mapping whose ``kind`` names it, strictly — a key it does not declare is an 
 pure functions on the simulator core (any backend). ``register_disturbance``,
 ``register_leader`` and ``register_plant`` put both where the config loader and the core
 look them up, with the documented range of every number field (configs are checked against
-it at load time).
+it at load time). They are the core modules' own functions, the route of the built-in kinds
+too (:mod:`uuv_marl.core.disturbances`, :mod:`~uuv_marl.core.leaders`,
+:mod:`~uuv_marl.core.plants`): a built-in kind is a plug-in that ships with the package.
 
 Observers live with the controllers: :func:`uuv_marl.baselines.controllers.register_observer`.
 :func:`load_plugin` imports such a file by path or module name (the scripts' ``--plugin``).
@@ -17,82 +19,22 @@ docs/ARCHITECTURE.md, "Components are plug-ins".
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import importlib.util
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from uuv_marl import config, formation
-from uuv_marl.core import disturbances, leaders, plants
+from uuv_marl import formation
+from uuv_marl.core.disturbances import register_disturbance
+from uuv_marl.core.leaders import register_leader
+from uuv_marl.core.plants import register_plant
+from uuv_marl.ranges import Range
 
-Range = tuple[float, float, str, bool]  # low, high, unit, low end open
-
-
-def _kind_of(config_cls: type) -> str:
-    if not dataclasses.is_dataclass(config_cls):
-        raise TypeError(f"config_cls: got {config_cls!r}; allowed: a frozen dataclass")
-    fields = {f.name: f for f in dataclasses.fields(config_cls)}
-    kind = fields.get("kind")
-    if kind is None or not isinstance(kind.default, str):
-        raise TypeError(f"config_cls {config_cls.__name__}: needs a field kind: str = '<name>'")
-    return kind.default
-
-
-def _register(section: str, config_cls: type, kinds: dict[str, type],
-              core: dict[str, Any], impl: Any, ranges: Mapping[str, Range]) -> str:
-    kind = _kind_of(config_cls)
-    if kind in kinds and kinds[kind] is not config_cls:
-        raise ValueError(f"{section} kind {kind!r} is already registered "
-                         f"({kinds[kind].__name__})")
-    floats = [f.name for f in dataclasses.fields(config_cls)
-              if f.name != "kind" and f.type not in ("bool", "str", bool, str)]
-    for name in floats:
-        key = f"{section}.{name}"
-        if key not in config.RANGES and name not in ranges:
-            raise ValueError(f"ranges: no documented range for {key}; pass "
-                             f"ranges={{'{name}': (low, high, unit, low_open)}}")
-    for name, rng in ranges.items():
-        key = f"{section}.{name}"
-        if key in config.RANGES and config.RANGES[key] != tuple(rng):
-            raise ValueError(f"ranges: {key} already has the range {config.RANGES[key]}")
-        config.RANGES[key] = tuple(rng)  # type: ignore[assignment]
-    kinds[kind] = config_cls
-    core[kind] = impl
-    return kind
-
-
-def register_disturbance(config_cls: type, term_cls: type,
-                         ranges: Mapping[str, Range] | None = None) -> str:
-    """Register a disturbance kind: its config dataclass and its core class (a subclass of
-    :class:`uuv_marl.core.disturbances.Term`). Returns the kind name."""
-    if not (isinstance(term_cls, type) and issubclass(term_cls, disturbances.Term)):
-        raise TypeError(f"term_cls: got {term_cls!r}; allowed: a subclass of "
-                        "uuv_marl.core.disturbances.Term")
-    return _register("disturbance", config_cls, config.DISTURBANCE_KINDS, disturbances.TERMS,
-                     term_cls, ranges or {})
-
-
-def register_leader(config_cls: type, model: Callable[[Any], leaders.LeaderModel],
-                    ranges: Mapping[str, Range] | None = None) -> str:
-    """Register a leader kind: its config dataclass and its model function
-    ``(config) -> LeaderModel`` (:mod:`uuv_marl.core.leaders`). Returns the kind name."""
-    return _register("leader", config_cls, config.LEADER_KINDS, leaders.LEADERS, model,
-                     ranges or {})
-
-
-def register_plant(config_cls: type, plant_cls: type,
-                   ranges: Mapping[str, Range] | None = None) -> str:
-    """Register a plant (vehicle) kind: its config dataclass (the ``plant`` section) and its
-    core class (a subclass of :class:`uuv_marl.core.plants.Plant`). Returns the kind name."""
-    if not (isinstance(plant_cls, type) and issubclass(plant_cls, plants.Plant)):
-        raise TypeError(f"plant_cls: got {plant_cls!r}; allowed: a subclass of "
-                        "uuv_marl.core.plants.Plant")
-    return _register("plant", config_cls, config.PLANT_KINDS, plants.PLANTS, plant_cls,
-                     ranges or {})
+__all__ = ["Range", "load_plugin", "load_plugins_of", "register_disturbance", "register_graph",
+           "register_leader", "register_offsets", "register_plant"]
 
 
 def _preset(kind: str, name: str, fn: Callable[..., Any], table: dict[str, Any]) -> str:

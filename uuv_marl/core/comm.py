@@ -25,20 +25,133 @@ channel c (0 neighbours, 1 leader), and ``-1 - c`` for the chain's stationary st
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, NamedTuple, Union
 
 import array_api_compat
 import numpy as np
 
-from uuv_marl.config import (
-    BernoulliLoss,
-    ChannelConfig,
-    Config,
-    FixedDelay,
-    GilbertElliottLoss,
-    UniformDelay,
-)
+from uuv_marl import ranges, schema
 from uuv_marl.core import backend, rng
+
+if TYPE_CHECKING:
+    from uuv_marl.config import Config
+
+
+# --------------------------------------------------------------------------------------------
+# The schema of the ``communication`` section (off by default): message loss, delay and range
+# of the neighbour links and of the leader's broadcast
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class NoLoss:
+    """Every message sent on a link is delivered."""
+
+    kind: str = "none"
+
+
+@dataclass(frozen=True)
+class BernoulliLoss:
+    """Each message is lost independently with probability ``rate``."""
+
+    kind: str = "bernoulli"
+    rate: float = 0.0  # probability in [0, 1]
+
+
+@dataclass(frozen=True)
+class GilbertElliottLoss:
+    """Bursty loss: each link is a two-state Markov chain (good G, bad B), advanced once a
+    step before the message is sent: G -> B with probability ``p_gb``, B -> G with ``p_bg``;
+    a message is lost with probability ``loss_good`` in G and ``loss_bad`` in B. The chain
+    starts in its stationary law (P(B) = p_gb / (p_gb + p_bg)) at every reset."""
+
+    kind: str = "gilbert_elliott"
+    p_gb: float = 0.05  # probability per step
+    p_bg: float = 0.25  # probability per step
+    loss_good: float = 0.0  # probability
+    loss_bad: float = 1.0  # probability
+
+
+@dataclass(frozen=True)
+class NoDelay:
+    """A message sent at step k is seen at step k."""
+
+    kind: str = "none"
+
+
+@dataclass(frozen=True)
+class FixedDelay:
+    """A message sent at step k is seen at step k + ``steps``."""
+
+    kind: str = "fixed"
+    steps: int = 0
+
+
+@dataclass(frozen=True)
+class UniformDelay:
+    """A message sent at step k is seen at step k + d, d uniform on the integers
+    [``min_steps``, ``max_steps``], drawn per message; the receiver keeps the newest."""
+
+    kind: str = "uniform"
+    min_steps: int = 0
+    max_steps: int = 0
+
+
+LossConfig = Union[NoLoss, BernoulliLoss, GilbertElliottLoss]
+DelayConfig = Union[NoDelay, FixedDelay, UniformDelay]
+LOSS_KINDS: dict[str, type] = schema.tagged_union(LossConfig)
+DELAY_KINDS: dict[str, type] = schema.tagged_union(DelayConfig)
+LOSS_KINDS.update(none=NoLoss, bernoulli=BernoulliLoss, gilbert_elliott=GilbertElliottLoss)
+DELAY_KINDS.update(none=NoDelay, fixed=FixedDelay, uniform=UniformDelay)
+MAX_DELAY_STEPS = 10_000  # the receivers' ring buffers hold max delay + 1 steps
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """One message channel: ``loss`` and ``delay`` per link, and ``range`` (m, null: no
+    limit): a link exists only while its two ends are at most ``range`` apart (the leader's
+    broadcast: vehicle to the virtual leader's position)."""
+
+    loss: LossConfig = field(default_factory=NoLoss)
+    delay: DelayConfig = field(default_factory=NoDelay)
+    range: Union[None, float] = None
+
+    @property
+    def active(self) -> bool:
+        """Whether this channel differs from perfect, instantaneous, unlimited links."""
+        return not (isinstance(self.loss, NoLoss) and isinstance(self.delay, NoDelay)
+                    and self.range is None)
+
+    @property
+    def max_delay(self) -> int:
+        """The largest delay in steps (0 without delay)."""
+        d = self.delay
+        return d.steps if isinstance(d, FixedDelay) else \
+            d.max_steps if isinstance(d, UniformDelay) else 0
+
+
+@dataclass(frozen=True)
+class CommunicationConfig:
+    """Communication of the neighbour messages (vehicle j's position and velocity, what
+    vehicle i's slot of j is computed from) and of the leader's broadcast (its position,
+    velocity and acceleration, to the vehicles with θ_i = 1). A receiver acts on the newest
+    message it has received (zero-order hold); with any of it on (``enabled``), the
+    observation carries each message's age (s)."""
+
+    neighbours: ChannelConfig = field(default_factory=ChannelConfig)
+    leader: ChannelConfig = field(default_factory=ChannelConfig)
+
+    @property
+    def enabled(self) -> bool:
+        return self.neighbours.active or self.leader.active
+
+
+ranges.declare("communication", {
+    "neighbours.loss.*": (0.0, 1.0, "(a probability)", False),
+    "leader.loss.*": (0.0, 1.0, "(a probability)", False),
+    "neighbours.range": (0.0, 1e7, "m", True),
+    "leader.range": (0.0, 1e7, "m", True),
+})
+# --------------------------------------------------------------------------------------------
 
 COMM_STREAM = 0x636F6D6D  # "comm"
 DRAWS_PER_STEP = 8  # counters per step: 3 per channel

@@ -20,18 +20,121 @@ T_k + φ_k), phases drawn at reset), ``constant``, ``none``.
 Integration over a step: 3-point Gauss-Legendre quadrature of the node values gives ∫ω and
 ∫(h - s) ω(t + s) ds (exact for ω polynomial of degree 4 over the step, O(h^7) for smooth ω):
 far more accurate than substeps for three evaluations a step, with the control held exactly.
+
+A kind is one place: its frozen config dataclass (the YAML schema of a ``disturbance`` term,
+with ``kind``; optionally ``validate(cfg, path)``, then all of its checks, the ranges
+included: :func:`uuv_marl.ranges.fields_in_range`), its
+:class:`Term` subclass and one line ``register_disturbance(Schema, TermClass, ranges=...)``,
+here for the built-ins, in a plug-in file for the others
+(:func:`uuv_marl.plugins.register_disturbance` is this function).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Union
 
 import array_api_compat
 import numpy as np
 
+from uuv_marl import schema
 from uuv_marl.core import rng
+from uuv_marl.errors import require
+from uuv_marl.ranges import ACCEL, TIME, Range, Vector, check_vector, fields_in_range
+
+if TYPE_CHECKING:
+    from uuv_marl.config import Config
+
+
+# --------------------------------------------------------------------------------------------
+# The schemas of a ``disturbance`` term (tagged union on ``kind``); the disturbance is the sum
+# of its terms
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PaperDisturbance:
+    """Section 4.1's formula, the same for every vehicle, times ``scale``.
+
+    In 2-D the channels (x, y, psi) take the paper's channels 1, 2 and 5.
+    """
+
+    kind: str = "paper"
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class GaussMarkovDisturbance:
+    """First-order Gauss-Markov (Ornstein-Uhlenbeck) current, exact discretization.
+
+    dω = -(ω - mean)/tau_c dt + sigma*sqrt(2/tau_c) dW: stationary std ``sigma``, correlation
+    time ``tau_c``; started from the stationary law at reset. ``per_vehicle`` gives each vehicle
+    its own realization; otherwise one fleet-wide current.
+    """
+
+    kind: str = "gauss_markov"
+    mean: Vector = 0.0  # m/s^2, scalar or one per channel
+    sigma: Vector = 0.2  # m/s^2
+    tau_c: float = 10.0  # s
+    per_vehicle: bool = False
+
+    def validate(self, cfg: Config, path: str) -> None:
+        require(self.tau_c > 0, f"{path}.tau_c", self.tau_c, "a correlation time > 0 (s)")
+        check_vector(self.sigma, cfg.n_dof, f"{path}.sigma", positive=False)
+        check_vector(self.mean, cfg.n_dof, f"{path}.mean", positive=False)
+        sig = self.sigma if isinstance(self.sigma, tuple) else (self.sigma,)
+        require(min(sig) >= 0, f"{path}.sigma", self.sigma, "standard deviations >= 0")
+        fields_in_range(self, path)
+
+
+@dataclass(frozen=True)
+class WavesDisturbance:
+    """Sum of sinusoids with random phases drawn at reset: Σ_k a_k sin(2π t / T_k + φ_k).
+
+    ``amplitude`` is per component (scalar: the same for all components) and applies to every
+    channel; phases are independent per channel (and per vehicle if ``per_vehicle``).
+    """
+
+    kind: str = "waves"
+    amplitude: Vector = 0.3  # m/s^2
+    periods: tuple[float, ...] = (6.0, 9.0, 14.0)  # s
+    per_vehicle: bool = False
+
+    def validate(self, cfg: Config, path: str) -> None:
+        require(len(self.periods) >= 1 and min(self.periods) > 0, f"{path}.periods",
+                self.periods, "a non-empty list of periods > 0 (s)")
+        amp = self.amplitude
+        if isinstance(amp, tuple):
+            require(len(amp) == len(self.periods), f"{path}.amplitude", amp,
+                    f"a number or one per period ({len(self.periods)})")
+        fields_in_range(self, path)
+
+
+@dataclass(frozen=True)
+class ConstantDisturbance:
+    """A constant ω (a steady current force), scalar or one value per channel."""
+
+    kind: str = "constant"
+    value: Vector = 0.5
+
+    def validate(self, cfg: Config, path: str) -> None:
+        check_vector(self.value, cfg.n_dof, f"{path}.value", positive=False)
+        fields_in_range(self, path)
+
+
+@dataclass(frozen=True)
+class NoDisturbance:
+    """ω = 0."""
+
+    kind: str = "none"
+
+
+DisturbanceTerm = Union[  # the built-ins
+    PaperDisturbance, GaussMarkovDisturbance, WavesDisturbance, ConstantDisturbance, NoDisturbance
+]
+#: disturbance kind -> its schema (built-ins and registered plug-ins)
+DISTURBANCE_KINDS: dict[str, type] = schema.tagged_union(DisturbanceTerm)
+MAGNITUDE: Range = (-ACCEL, ACCEL, "m/s^2", False)  # a mean, an amplitude, a value
 
 # 3-point Gauss-Legendre rule on [0, 1]
 GL_NODES = (0.5 - math.sqrt(15) / 10, 0.5, 0.5 + math.sqrt(15) / 10)
@@ -39,15 +142,8 @@ GL_WEIGHTS = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
 DRAWS_PER_STEP = 64  # counter space per step: 16 per transition (to each node, to the end)
 RESET_COUNTER = -(1 << 40)  # reset draws live in a counter range no step reaches
 
+#: disturbance kind -> its Term class
 TERMS: dict[str, type] = {}
-
-
-def register(kind: str) -> Callable[[type], type]:
-    """Register a disturbance class under ``kind`` (the config's ``kind`` value)."""
-    def deco(cls: type) -> type:
-        TERMS[kind] = cls
-        return cls
-    return deco
 
 
 def channels(value: Any, d: int) -> np.ndarray:
@@ -99,7 +195,17 @@ class Term:
         return [self.value(xp, state, t + c * dt) for c in GL_NODES], state
 
 
-@register("paper")
+def register_disturbance(config_cls: type, term_cls: type,
+                         ranges: Mapping[str, Range] | None = None) -> str:
+    """Register a disturbance kind: its config dataclass and its core class (a subclass of
+    :class:`Term`), with the range of every number field. Returns the kind name."""
+    if not (isinstance(term_cls, type) and issubclass(term_cls, Term)):
+        raise TypeError(f"term_cls: got {term_cls!r}; allowed: a subclass of "
+                        "uuv_marl.core.disturbances.Term")
+    return schema.register_kind("disturbance", config_cls, DISTURBANCE_KINDS, TERMS,
+                                term_cls, ranges)
+
+
 class Paper(Term):
     """Section 4.1's formula times ``scale``, the same for every vehicle."""
 
@@ -114,7 +220,9 @@ class Paper(Term):
         return [f[None, :, k] for k in range(3)], state
 
 
-@register("constant")
+register_disturbance(PaperDisturbance, Paper, ranges={"scale": (-ACCEL, ACCEL, "", False)})
+
+
 class Constant(Term):
     """A fixed vector (a steady current force)."""
 
@@ -123,7 +231,9 @@ class Constant(Term):
                                (1, self.d, t.shape[0]))
 
 
-@register("none")
+register_disturbance(ConstantDisturbance, Constant, ranges={"value": MAGNITUDE})
+
+
 class Zero(Term):
     """ω = 0."""
 
@@ -131,7 +241,9 @@ class Zero(Term):
         return xp.zeros((1, self.d, t.shape[0]), dtype=t.dtype, device=array_api_compat.device(t))
 
 
-@register("waves")
+register_disturbance(NoDisturbance, Zero)
+
+
 class Waves(Term):
     """Σ_k a_k sin(2π t / T_k + φ_k) on every channel; phases (N', K, D, B) drawn at reset."""
 
@@ -158,7 +270,10 @@ class Waves(Term):
         return out
 
 
-@register("gauss_markov")
+register_disturbance(WavesDisturbance, Waves, ranges={
+    "amplitude": MAGNITUDE, "periods": (0.0, TIME, "s", True)})
+
+
 class GaussMarkov(Term):
     """An Ornstein-Uhlenbeck current x (N', D, B), exact transitions, stationary at reset."""
 
@@ -190,6 +305,10 @@ class GaussMarkov(Term):
             prev = c
             values.append(cur)
         return values[:3], cur
+
+
+register_disturbance(GaussMarkovDisturbance, GaussMarkov, ranges={
+    "mean": MAGNITUDE, "sigma": (0.0, ACCEL, "m/s^2", False), "tau_c": (0.0, TIME, "s", True)})
 
 
 def build_terms(cfg: Any) -> list[Term]:

@@ -11,17 +11,80 @@ evaluating it costs one basis evaluation and one multiply-add per term, whatever
 The angle channels are zero; in 2-D (D = 3: x, y, ψ) z is dropped. Shapes batch-last: t (B,)
 s, each of p (m), v (m/s), g (m/s^2) is (D, B).
 
-A new kind: a frozen config dataclass (``uuv_marl.config``) and a function here decorated
-with ``@register("name")``.
+A kind is one place: its frozen config dataclass (the YAML schema of the ``leader`` section,
+with ``kind``), its model function and one line ``register_leader(Schema, model, ranges=...)``
+(the documented range of every number field), here for the built-ins, in a plug-in file for
+the others (:func:`uuv_marl.plugins.register_leader` is this function).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any, NamedTuple
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Union
 
 import numpy as np
+
+from uuv_marl import schema
+from uuv_marl.ranges import LEADER_SPEED, POSITION, TIME, Range
+
+
+# --------------------------------------------------------------------------------------------
+# The schemas of the ``leader`` section (tagged union on ``kind``)
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class HelixLeader:
+    """The paper's helix: p_l = [c_x + R cos(wt), c_y + R sin(wt), c_z + climb t], zero angles."""
+
+    kind: str = "helix"
+    radius: float = 20.0  # m
+    rate: float = 0.1  # rad/s
+    climb: float = 0.1  # m/s (ignored in 2-D, where the helix is its circle)
+    center: tuple[float, ...] = (0.0, 0.0, 0.0)  # m
+
+
+@dataclass(frozen=True)
+class CircleLeader:
+    """A horizontal circle: p_l = [c_x + R cos(wt), c_y + R sin(wt), c_z]."""
+
+    kind: str = "circle"
+    radius: float = 20.0
+    rate: float = 0.1
+    center: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class LineLeader:
+    """Constant velocity: p_l = start + velocity * t."""
+
+    kind: str = "line"
+    start: tuple[float, ...] = (0.0, 0.0, 0.0)
+    velocity: tuple[float, ...] = (1.0, 0.0, 0.0)  # m/s
+
+
+@dataclass(frozen=True)
+class LawnmowerLeader:
+    """A smooth survey pattern: x advances at ``speed``, y sweeps ±``amplitude`` sinusoidally.
+
+    p_l = [x0 + speed*t, y0 + amplitude*sin(2π t/period), z0]; analytic and C^∞, so the leader
+    acceleration g_l is bounded (|g_l| = amplitude (2π/period)^2), as the paper's (5) requires.
+    """
+
+    kind: str = "lawnmower"
+    start: tuple[float, ...] = (0.0, 0.0, 0.0)
+    speed: float = 0.5  # m/s along x
+    amplitude: float = 10.0  # m
+    period: float = 60.0  # s
+
+
+LeaderConfig = Union[HelixLeader, CircleLeader, LineLeader, LawnmowerLeader]  # the built-ins
+#: leader kind -> its schema (built-ins and registered plug-ins)
+LEADER_KINDS: dict[str, type] = schema.tagged_union(LeaderConfig)
+# the ranges the kinds share (a field of two kinds has one range)
+RADIUS: Range = (0.0, 1e5, "m", True)
+RATE: Range = (-LEADER_SPEED, LEADER_SPEED, "rad/s", False)
+PLACE: Range = (-POSITION, POSITION, "m", False)  # centre, start
 
 Basis = Callable[[Any, Any], Any]  # (xp, t (B,)) -> (B,)
 
@@ -34,17 +97,16 @@ class LeaderModel(NamedTuple):
     terms: tuple[tuple[np.ndarray, Any], ...]  # (coefficients, Basis)
 
 
+#: leader kind -> its model function
 LEADERS: dict[str, Callable[[Any], LeaderModel]] = {}
 _PLANAR = (0, 1, 4)  # 2-D keeps x, y, ψ
 
 
-def register(kind: str) -> Callable[[Callable[[Any], LeaderModel]],
-                                    Callable[[Any], LeaderModel]]:
-    """Register a leader model function under ``kind`` (the config's ``kind`` value)."""
-    def deco(fn: Callable[[Any], LeaderModel]) -> Callable[[Any], LeaderModel]:
-        LEADERS[kind] = fn
-        return fn
-    return deco
+def register_leader(config_cls: type, model: Callable[[Any], LeaderModel],
+                    ranges: Mapping[str, Range] | None = None) -> str:
+    """Register a leader kind: its config dataclass and its model function
+    ``(config) -> LeaderModel``, with the range of every number field. Returns the kind."""
+    return schema.register_kind("leader", config_cls, LEADER_KINDS, LEADERS, model, ranges)
 
 
 def _vec(p: tuple[float, ...] = (), v: tuple[float, ...] = (),
@@ -80,26 +142,35 @@ def _circle(leader: Any, climb: float) -> LeaderModel:
          (_vec(p=(0.0, 0.0, climb)), _time)))
 
 
-@register("helix")
 def helix(leader: Any) -> LeaderModel:
     """p_l = [c_x + R cos wt, c_y + R sin wt, c_z + climb t] (the paper's leader)."""
     return _circle(leader, leader.climb)
 
 
-@register("circle")
+register_leader(HelixLeader, helix, ranges={
+    "radius": RADIUS, "rate": RATE, "climb": (-LEADER_SPEED, LEADER_SPEED, "m/s", False),
+    "center": PLACE})
+
+
 def circle(leader: Any) -> LeaderModel:
     """p_l = [c_x + R cos wt, c_y + R sin wt, c_z]."""
     return _circle(leader, 0.0)
 
 
-@register("line")
+register_leader(CircleLeader, circle, ranges={"radius": RADIUS, "rate": RATE,
+                                              "center": PLACE})
+
+
 def line(leader: Any) -> LeaderModel:
     """p_l = start + velocity t."""
     return LeaderModel(_vec(p=tuple(leader.start), v=tuple(leader.velocity)),
                        ((_vec(p=tuple(leader.velocity)), _time),))
 
 
-@register("lawnmower")
+register_leader(LineLeader, line, ranges={
+    "start": PLACE, "velocity": (-LEADER_SPEED, LEADER_SPEED, "m/s", False)})
+
+
 def lawnmower(leader: Any) -> LeaderModel:
     """p_l = [x0 + speed t, y0 + A sin(2π t / T), z0]."""
     k = 2 * math.pi / leader.period
@@ -109,6 +180,11 @@ def lawnmower(leader: Any) -> LeaderModel:
         ((_vec(p=(leader.speed,)), _time),
          (_vec(p=(0.0, amp), a=(0.0, -amp * k * k)), Trig("sin", k)),
          (_vec(v=(0.0, amp * k)), Trig("cos", k))))
+
+
+register_leader(LawnmowerLeader, lawnmower, ranges={
+    "start": PLACE, "speed": (-LEADER_SPEED, LEADER_SPEED, "m/s", False),
+    "amplitude": (-1e5, 1e5, "m", False), "period": (0.0, TIME, "s", True)})
 
 
 class Leader:

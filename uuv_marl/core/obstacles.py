@@ -27,14 +27,115 @@ method, so an Obstacles pickles with its Sim.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, NamedTuple, Union
 
 import numpy as np
 
-from uuv_marl.config import OBSTACLE_KINDS, PATH_SAMPLES, PLACEMENT_DRAWS, Config
+from uuv_marl import ranges
 from uuv_marl.core import backend, rng
 from uuv_marl.core.leaders import leader_state
 from uuv_marl.errors import ConfigError
+from uuv_marl.schema import Matrix
+
+if TYPE_CHECKING:
+    from uuv_marl.config import Config, ObservationConfig
+
+
+# --------------------------------------------------------------------------------------------
+# The schema of the ``obstacles`` section (off by default): static spheres / vertical cylinders
+# (3-D) and circles (2-D), given or placed at random per episode
+# --------------------------------------------------------------------------------------------
+#: obstacle kinds per dimension: a ball (sphere in 3-D, circle in 2-D) or a vertical cylinder
+OBSTACLE_KINDS: dict[int, tuple[str, ...]] = {3: ("sphere", "cylinder"), 2: ("circle",)}
+#: candidate draws per random obstacle before its clearance counts as unsatisfiable
+PLACEMENT_DRAWS = 64
+#: instants at which the leader's path is sampled for the placement clearance (a polyline)
+PATH_SAMPLES = 256
+MAX_OBSTACLES = 4096
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """One static obstacle. ``kind``: ``sphere`` or ``cylinder`` in 3-D, ``circle`` in 2-D.
+    ``center`` (S numbers, m) and ``radius`` (m). A cylinder is vertical (its axis along z
+    through ``center``'s x, y); ``height`` (m, cylinders only): its extent along z, centred on
+    ``center[2]``, with flat caps; null: infinite (a pillar from seabed to surface)."""
+
+    kind: str = "sphere"
+    center: tuple[float, ...] = (0.0, 0.0, 0.0)
+    radius: float = 1.0  # m
+    height: Union[None, float] = None  # m, cylinders only; null: infinite
+
+
+@dataclass(frozen=True)
+class RandomObstacles:
+    """``count`` obstacles of ``kind`` (null: the ball of the dimension, a sphere in 3-D, a
+    circle in 2-D) placed anew at every reset: centre uniform in ``region`` (S rows [low,
+    high], m), radius uniform in ``radius`` [low, high] (m), cylinders of ``height`` (null:
+    infinite). ``clearance`` (m, null: none): every obstacle's surface stays at least this
+    far from every vehicle's start slot (the formation slots around the leader's start, or the
+    explicit initial positions; the random spread is not included) and from the leader's
+    path over the episode (a polyline through PATH_SAMPLES instants; for a cylinder the
+    horizontal distance); a candidate that violates it is redrawn, at most PLACEMENT_DRAWS
+    times. Obstacles may overlap each other."""
+
+    count: int = 0
+    kind: Union[None, str] = None
+    radius: tuple[float, float] = (0.5, 1.0)  # m
+    region: Matrix = ()  # S rows [low, high], m
+    height: Union[None, float] = None  # m, cylinders only
+    clearance: Union[None, float] = None  # m
+
+
+@dataclass(frozen=True)
+class ObstaclesConfig:
+    """Static obstacles: the ``fixed`` ones and ``random.count`` placed per episode
+    (``uuv_marl.core.obstacles``). A vehicle is in contact with an obstacle when the signed
+    distance from its centre to the obstacle's surface is <= r_c (``collision_radius``),
+    counted apart from vehicle-vehicle contacts (infos ``obstacle_contact``,
+    ``obstacle_events``, ``min_obstacle_distance``). With any obstacle the observation
+    carries the ``nearest`` (null: all) obstacles seen within ``sensing_radius`` (m of surface
+    distance; null: ``observation.sensing_radius``, else r_s): flag, signed distance and
+    outward normal of each (``uuv_marl.obs``)."""
+
+    fixed: tuple[ObstacleSpec, ...] = ()
+    random: RandomObstacles = field(default_factory=RandomObstacles)
+    nearest: Union[None, int] = None
+    sensing_radius: Union[None, float] = None
+
+    @property
+    def count(self) -> int:
+        """O, the number of obstacles of every episode."""
+        return len(self.fixed) + self.random.count
+
+    @property
+    def enabled(self) -> bool:
+        return self.count > 0
+
+    @property
+    def observed(self) -> int:
+        """M, the obstacle slots of the observation (0 when off)."""
+        return self.count if self.nearest is None else min(self.nearest, self.count)
+
+    def sensing(self, observation: ObservationConfig, safety_radius: float) -> float:
+        """The surface distance (m) within which a vehicle observes an obstacle."""
+        if self.sensing_radius is not None:
+            return float(self.sensing_radius)
+        return observation.sensing(safety_radius)
+
+
+ranges.declare("obstacles", {
+    "fixed.center": (-ranges.POSITION, ranges.POSITION, "m", False),
+    "fixed.radius": (0.0, 1e4, "m", True),
+    "fixed.height": (0.0, 1e5, "m", True),
+    "random.radius": (0.0, 1e4, "m", True),
+    "random.region": (-ranges.POSITION, ranges.POSITION, "m", False),
+    "random.height": (0.0, 1e5, "m", True),
+    "random.clearance": (0.0, 1e4, "m", False),
+    "sensing_radius": (0.0, 1e4, "m", True),
+})
+# --------------------------------------------------------------------------------------------
 
 OBST_STREAM = 0x6F627374  # "obst"
 

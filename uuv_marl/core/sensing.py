@@ -21,12 +21,82 @@ however often it is observed, and the other random numbers are unchanged.
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import array_api_compat
 
-from uuv_marl.config import Config
+from uuv_marl import ranges
 from uuv_marl.core import rng
+
+if TYPE_CHECKING:
+    from uuv_marl.config import Config
+
+
+# --------------------------------------------------------------------------------------------
+# The schema of the ``sensing`` section (off by default): noise and bias on what each vehicle
+# measures; scores and rewards always use the truth
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PositionFixConfig:
+    """The vehicle's own position fix (USBL-like), on the S spatial axes: a fix every
+    ``interval`` steps (at steps 0, interval, 2 interval, ...), held in between; each fix is
+    the true position plus white noise of std ``noise`` (m) plus the vehicle's bias, drawn at
+    every reset with std ``bias`` (m) per axis and constant over the episode."""
+
+    noise: float = 0.0  # m
+    bias: float = 0.0  # m
+    interval: int = 1  # steps
+
+
+@dataclass(frozen=True)
+class VelocitySensorConfig:
+    """The vehicle's own velocity (DVL-like), on the S spatial axes, every step: the truth
+    plus white noise of std ``noise`` (m/s) plus a per-vehicle bias drawn at every reset with
+    std ``bias`` (m/s)."""
+
+    noise: float = 0.0  # m/s
+    bias: float = 0.0  # m/s
+
+
+@dataclass(frozen=True)
+class RelativeSensorConfig:
+    """The relative position d_ij and velocity v_i - v_j of the vehicles nearby (sonar-like),
+    every step: the truth plus white noise of std ``position_noise`` (m) and
+    ``velocity_noise`` (m/s) per axis, independent per ordered pair; the slots' ``near`` flag
+    is decided on the measured distance."""
+
+    position_noise: float = 0.0  # m
+    velocity_noise: float = 0.0  # m/s
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """What each vehicle measures of itself and of its neighbours. The observation (so every
+    controller and observer) sees the measurements, the neighbour messages carry the sender's
+    measured position and velocity; the scores and rewards use the truth."""
+
+    position: PositionFixConfig = field(default_factory=PositionFixConfig)
+    velocity: VelocitySensorConfig = field(default_factory=VelocitySensorConfig)
+    relative: RelativeSensorConfig = field(default_factory=RelativeSensorConfig)
+
+    @property
+    def enabled(self) -> bool:
+        p, v, r = self.position, self.velocity, self.relative
+        return bool(p.noise or p.bias or p.interval != 1 or v.noise or v.bias
+                    or r.position_noise or r.velocity_noise)
+
+
+MAX_FIX_INTERVAL = 10**6  # steps
+ranges.declare("sensing", {
+    "position.noise": (0.0, 1e4, "m", False),
+    "position.bias": (0.0, 1e4, "m", False),
+    "velocity.noise": (0.0, 1e3, "m/s", False),
+    "velocity.bias": (0.0, 1e3, "m/s", False),
+    "relative.position_noise": (0.0, 1e4, "m", False),
+    "relative.velocity_noise": (0.0, 1e3, "m/s", False),
+})
+# --------------------------------------------------------------------------------------------
 
 SENSE_STREAM = 0x73656E73  # "sens"
 DRAWS_PER_STEP = 4

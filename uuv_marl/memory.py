@@ -1,0 +1,78 @@
+"""Memory: refuse a fleet that cannot fit before allocating it.
+
+:func:`memory_estimate` is the peak bytes of ``copies`` batched copies of a config's fleet,
+:func:`memory_limit` what this machine allows (``$UUV_MARL_MEMORY_LIMIT_GB`` or 80 % of the
+RAM), :func:`check_memory` the ConfigError (field ``n_vehicles``) when one exceeds the other.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import TYPE_CHECKING
+
+from uuv_marl.errors import ConfigError, require
+
+if TYPE_CHECKING:
+    from uuv_marl.config import Config
+
+# Peak bytes of FormationVectorEnv(cfg, B): reset + steps, measured with tracemalloc
+# (N = 200..1600, K = 4 and N - 1, B = 1, 2) and rounded up: a per-copy term in N·K (the
+# neighbour slots of the observation and of the simulator's gathers), a per-copy term in N²
+# (distances, contacts), a per-vehicle term, and a shared N² term (adjacency, Laplacian).
+BYTES_PER_SLOT = 700
+BYTES_PER_PAIR = 100
+BYTES_PER_VEHICLE = 20_000
+BYTES_PER_SHARED_PAIR = 60
+MEMORY_ENV = "UUV_MARL_MEMORY_LIMIT_GB"
+
+
+def memory_estimate(cfg: Config, copies: int = 1) -> float:
+    """Estimated peak bytes of ``copies`` batched copies of ``cfg``'s fleet (sim + obs)."""
+    n = float(cfg.n_vehicles)  # float: no integer overflow in the products, ever
+    k = n - 1 if cfg.observation.max_neighbors is None else float(cfg.observation.max_neighbors)
+    per_copy = BYTES_PER_SLOT * n * max(k, 1.0) + BYTES_PER_PAIR * n * n + BYTES_PER_VEHICLE * n
+    comm = cfg.communication
+    if comm.enabled:  # held messages per link and the ring buffers of max delay + 1 steps
+        d = float(cfg.n_dof)
+        for ch, senders, width in ((comm.neighbours, n, 2 * d), (comm.leader, 1.0, 3 * d)):
+            h = ch.max_delay + 1.0
+            per_copy += 8.0 * (n * senders * (width + 4) + h * senders * (width + n))
+    if cfg.obstacles.enabled:  # per vehicle-obstacle pair: distance, normal, contact
+        per_copy += 8.0 * n * cfg.obstacles.count * (cfg.n_spatial + 3)
+    return copies * per_copy + BYTES_PER_SHARED_PAIR * n * n
+
+
+def memory_limit() -> float:
+    """Bytes a config may need: ``$UUV_MARL_MEMORY_LIMIT_GB`` GiB, else 80 % of the RAM."""
+    env = os.environ.get(MEMORY_ENV)
+    if env:
+        try:
+            gb = float(env)
+        except ValueError:
+            gb = math.nan
+        require(math.isfinite(gb) and gb > 0, MEMORY_ENV, env, "a number of GiB > 0")
+        return gb * 2**30
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not POSIX: assume a 16 GiB machine
+        total = 16 * 2**30
+    return 0.8 * total
+
+
+def check_memory(cfg: Config, copies: int = 1) -> None:
+    """Raise ConfigError (field ``n_vehicles``) when the estimate exceeds :func:`memory_limit`.
+
+    ``load_config`` checks one copy; batched users (vector env, training, evaluation) call it
+    with their number of copies.
+    """
+    need, limit = memory_estimate(cfg, copies), memory_limit()
+    if need > limit:
+        slots = cfg.observation.max_neighbors
+        raise ConfigError(
+            "n_vehicles", cfg.n_vehicles,
+            f"a fleet that fits in memory: {copies} cop{'y' if copies == 1 else 'ies'} of "
+            f"{cfg.n_vehicles} vehicles with {'N - 1' if slots is None else slots} neighbour "
+            f"slots need about {need / 2**30:.3g} GiB; the limit is {limit / 2**30:.3g} GiB "
+            f"(lower n_vehicles or copies, set observation.max_neighbors, or raise "
+            f"${MEMORY_ENV})")
