@@ -37,7 +37,6 @@ wrapper around these functions.
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -57,18 +56,17 @@ from uuv_marl.baselines.law import (
     obstacle_avoidance,
     vehicle_limits,
 )
-from uuv_marl.baselines.observers import (
-    STATE_CLASSES,
-    NDOParams,
+from uuv_marl.baselines.observers import (  # the observer registry: one line per observer
+    OBSERVERS,
+    VARIANTS,
     NDOState,
     ObserverParams,
-    SMDOParams,
     SMDOState,
     STOState,
-    SuperTwistingParams,
     register_jax_pytrees,
     restart,
 )
+from uuv_marl.baselines.observers import register_observer as register_observer
 from uuv_marl.baselines.safety import SafetyParams, safety_params
 
 from uuv_marl.config import Config, from_mapping, strict_params
@@ -77,60 +75,6 @@ from uuv_marl.errors import ConfigError, require
 from uuv_marl.obs import ObsLayout, ObsParts
 
 Array = Any  # an array of any array-API namespace (numpy, jax.numpy, torch)
-
-#: variant name -> (observer name or None, APF on): the table above, plus registered ones
-VARIANTS: dict[str, tuple[str | None, bool]] = {
-    "smdo_apf": ("smdo", True),
-    "smdo": ("smdo", False),
-    "ndo_apf": ("ndo", True),
-    "sto_apf": ("sto", True),
-    "apf": (None, True),
-    "none": (None, False),
-}
-#: observer name (its ``controller.<name>`` config section) -> its parameters class
-OBSERVERS: dict[str, type] = {"smdo": SMDOParams, "ndo": NDOParams, "sto": SuperTwistingParams}
-
-
-def register_observer(name: str, params_cls: type, state_cls: type,
-                      variants: Mapping[str, bool] | None = None) -> None:
-    """Register a disturbance observer: one file, then one YAML line (``controller.<name>``).
-
-    Args:
-        name: the observer's name, also its config section ``controller.<name>`` (the keys
-            of that mapping are ``params_cls``'s fields, checked strictly).
-        params_cls: a frozen dataclass whose ``__init__`` validates its fields (raising
-            :class:`uuv_marl.errors.ConfigError` naming one) and which provides
-            ``init(v) -> state``, ``step(state, v, tau_prev, dt) -> (state, used, reported)``
-            (see :mod:`uuv_marl.baselines.observers`) and ``check_dt(dt)``; compared and hashed by
-            value (``eq=False`` plus :class:`uuv_marl.baselines.observers._ValueParams`, or plain
-            scalar fields), so it can be a static argument of ``jax.jit``.
-        state_cls: its state, a frozen dataclass of arrays (B, N, D) with ``used`` and
-            ``reported`` properties; registered as a JAX pytree.
-        variants: variant name -> APF on; default ``{name + "_apf": True, name: False}``.
-
-    Worked example: docs/examples/eso_observer.py (tests/test_plugins.py).
-    """
-    if not (isinstance(name, str) and name.isidentifier()):
-        raise ValueError(f"name: got {name!r}; allowed: a Python identifier")
-    if OBSERVERS.get(name, params_cls) is not params_cls:
-        raise ValueError(f"observer {name!r} is already registered "
-                         f"({OBSERVERS[name].__name__})")
-    for attr in ("init", "step", "check_dt"):
-        if not callable(getattr(params_cls, attr, None)):
-            raise TypeError(f"params_cls {params_cls.__name__}: needs a method {attr}")
-    for attr in ("used", "reported"):
-        if not hasattr(state_cls, attr):
-            raise TypeError(f"state_cls {state_cls.__name__}: needs a property {attr}")
-    named = dict(variants) if variants is not None else {f"{name}_apf": True, name: False}
-    for variant in named:
-        if VARIANTS.get(variant, (name,))[0] != name:
-            raise ValueError(f"variant {variant!r} is already registered: {VARIANTS[variant]}")
-    OBSERVERS[name] = params_cls
-    STATE_CLASSES.append(state_cls)
-    for variant, use_apf in named.items():
-        VARIANTS[variant] = (name, bool(use_apf))
-    if "jax" in sys.modules:
-        register_jax_pytrees()
 
 
 @dataclass(frozen=True)

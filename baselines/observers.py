@@ -44,6 +44,7 @@ import dataclasses
 import math
 import numbers
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Union
 
@@ -420,6 +421,10 @@ class NDOParams(_ValueParams):
         """See :func:`ndo_init`."""
         return ndo_init(v, self)
 
+    def check_dt(self, dt: float) -> None:
+        """Raise ConfigError if ``dt`` (s) is not > 0. Host-side, no arrays."""
+        _check_dt(dt)
+
     def step(
         self, state: NDOState, v: Array, tau_prev: Array, dt: float
     ) -> tuple[NDOState, Array, Array]:
@@ -534,6 +539,10 @@ class SuperTwistingParams(_ValueParams):
         """See :func:`sto_init`."""
         return sto_init(v, self)
 
+    def check_dt(self, dt: float) -> None:
+        """Raise ConfigError if ``dt`` (s) is not > 0. Host-side, no arrays."""
+        _check_dt(dt)
+
     def step(
         self, state: STOState, v: Array, tau_prev: Array, dt: float
     ) -> tuple[STOState, Array, Array]:
@@ -575,10 +584,8 @@ def sto_step(
     return STOState(v_hat=v_hat, e=e, w=w), w, w
 
 
-ObserverParams = Union[SMDOParams, NDOParams, SuperTwistingParams]
+ObserverParams = Union[SMDOParams, NDOParams, SuperTwistingParams]  # the built-ins' types
 ObserverState = Union[SMDOState, NDOState, STOState]
-#: every observer state class, registered as JAX pytrees (registered observers append theirs)
-STATE_CLASSES: list[type] = [SMDOState, NDOState, STOState]
 
 
 def restart(state: ObserverState, init: ObserverState, fresh: Array) -> ObserverState:
@@ -624,13 +631,74 @@ def _register_if_jax(xp: Any) -> None:
         register_jax_pytrees()
 
 
+# ----------------------------------------------------------------------------- the registry
+#: observer name (its ``controller.<name>`` config section) -> its parameters class
+OBSERVERS: dict[str, type] = {}
+#: every observer state class, registered as JAX pytrees (filled by register_observer)
+STATE_CLASSES: list[type] = []
+#: variant name -> (observer name or None, APF on): the table of
+#: :mod:`uuv_marl.baselines.controllers`, plus registered ones
+VARIANTS: dict[str, tuple[str | None, bool]] = {}
+
+
+def register_observer(name: str, params_cls: type, state_cls: type,
+                      variants: Mapping[str, bool] | None = None) -> None:
+    """Register a disturbance observer: one file, then one YAML line (``controller.<name>``).
+
+    The route of the built-in observers too (the three lines below).
+
+    Args:
+        name: the observer's name, also its config section ``controller.<name>`` (the keys
+            of that mapping are ``params_cls``'s fields, checked strictly).
+        params_cls: a frozen dataclass whose ``__init__`` validates its fields (raising
+            :class:`uuv_marl.errors.ConfigError` naming one) and which provides
+            ``init(v) -> state``, ``step(state, v, tau_prev, dt) -> (state, used, reported)``
+            (see :mod:`uuv_marl.baselines.observers`) and ``check_dt(dt)``; compared and hashed by
+            value (``eq=False`` plus :class:`uuv_marl.baselines.observers._ValueParams`, or plain
+            scalar fields), so it can be a static argument of ``jax.jit``.
+        state_cls: its state, a frozen dataclass of arrays (B, N, D) with ``used`` and
+            ``reported`` properties; registered as a JAX pytree.
+        variants: variant name -> APF on; default ``{name + "_apf": True, name: False}``.
+
+    Worked example: docs/examples/eso_observer.py (tests/test_plugins.py).
+    """
+    if not (isinstance(name, str) and name.isidentifier()):
+        raise ValueError(f"name: got {name!r}; allowed: a Python identifier")
+    if OBSERVERS.get(name, params_cls) is not params_cls:
+        raise ValueError(f"observer {name!r} is already registered "
+                         f"({OBSERVERS[name].__name__})")
+    for attr in ("init", "step", "check_dt"):
+        if not callable(getattr(params_cls, attr, None)):
+            raise TypeError(f"params_cls {params_cls.__name__}: needs a method {attr}")
+    for attr in ("used", "reported"):
+        if not hasattr(state_cls, attr):
+            raise TypeError(f"state_cls {state_cls.__name__}: needs a property {attr}")
+    named = dict(variants) if variants is not None else {f"{name}_apf": True, name: False}
+    for variant in named:
+        if VARIANTS.get(variant, (name,))[0] != name:
+            raise ValueError(f"variant {variant!r} is already registered: {VARIANTS[variant]}")
+    OBSERVERS[name] = params_cls
+    STATE_CLASSES.append(state_cls)
+    for variant, use_apf in named.items():
+        VARIANTS[variant] = (name, bool(use_apf))
+    if "jax" in sys.modules:
+        register_jax_pytrees()
+
+
+register_observer("smdo", SMDOParams, SMDOState, {"smdo_apf": True, "smdo": False})
+register_observer("ndo", NDOParams, NDOState, {"ndo_apf": True})
+register_observer("sto", SuperTwistingParams, STOState, {"sto_apf": True})
+VARIANTS.update(apf=(None, True), none=(None, False))  # the variants without an observer
+
 if "jax" in sys.modules:
     register_jax_pytrees()
 
 __all__ = [
     "NDOParams",
     "NDOState",
+    "OBSERVERS",
     "STATE_CLASSES",
+    "VARIANTS",
     "ObserverParams",
     "ObserverState",
     "SMDOParams",
@@ -640,6 +708,7 @@ __all__ = [
     "ndo_init",
     "ndo_step",
     "register_jax_pytrees",
+    "register_observer",
     "restart",
     "sig",
     "smdo_init",
