@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from uuv_marl.agents.sb3_files import algorithm_class
 from uuv_marl.baselines.controllers import VARIANTS
 from uuv_marl.baselines.evaluation import EvalSettings, scenario
 
@@ -213,12 +214,6 @@ def _hint(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp).replace("typing.", ""))
 
 
-def _algorithm_class(name: str) -> type:
-    from stable_baselines3 import PPO, SAC
-
-    return {"ppo": PPO, "sac": SAC}[name]
-
-
 #: SB3 hyperparameters whose values we can check at load time: (kind, low, high, low open)
 #: with kind "int", "float", "bool", or "float|null"; SB3 itself checks little and fails
 #: (or trains on NaN) long after the start otherwise
@@ -332,7 +327,7 @@ def validate(cfg: TrainConfig) -> None:
         _validate_jax(cfg)
         allowed = sorted(JAX_HYPERPARAMETERS)
     else:
-        allowed = sorted(set(inspect.signature(_algorithm_class(a.name).__init__).parameters)
+        allowed = sorted(set(inspect.signature(algorithm_class(a.name)).parameters)
                          - {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
                             "verbose", "device", "_init_setup_model"})
     for key in a.hyperparameters:
@@ -420,8 +415,9 @@ def as_dict(cfg: TrainConfig) -> dict[str, Any]:
     return to_dict(cfg)
 
 
-def with_overrides(cfg: TrainConfig, **sections: Mapping[str, Any]) -> TrainConfig:
-    """A copy with section keys replaced, e.g. ``logging={"run_dir": ...}``; validated."""
+def with_overrides(cfg: TrainConfig, **sections: Mapping[str, Any] | int | str) -> TrainConfig:
+    """A copy with section keys replaced, e.g. ``logging={"run_dir": ...}``, or top-level
+    values (``seed=1``, ``trainer="jax"``); validated."""
     data = as_dict(cfg)
     for name, values in sections.items():
         if isinstance(values, Mapping):

@@ -18,6 +18,13 @@ from typing import Any
 
 import numpy as np
 from uuv_marl.agents.config import TrainConfig, reference_variant
+from uuv_marl.agents.sb3_files import (
+    algorithm_class,
+    known_objects,
+    load_sb3,
+    read_model_data,
+    stored_space,
+)
 from uuv_marl.baselines.controllers import FILTER_SUFFIX, FormationController, ZeroPolicy
 from uuv_marl.baselines.evaluation import EvalSettings, score_policy
 
@@ -107,9 +114,8 @@ def load_model(path: str | Path, cfg: TrainConfig) -> Any:
     or the JAX trainer's .npz (:mod:`uuv_marl.agents.jax_policy`, checked against the config's
     spaces).
 
-    Nothing in the zip is unpickled (:func:`uuv_marl.agents.sb3_adapter.load_sb3`): the policy
-    class,
-    spaces and schedules come from ``cfg``; the stored spaces are compared with the config's
+    Nothing in the zip is unpickled (:func:`uuv_marl.agents.sb3_files.load_sb3`): the policy
+    class, spaces and schedules come from ``cfg``; the stored spaces are compared with the config's
     through an allow-list reader, and the weights (tensors only) must have this config's shape.
     """
     path = Path(path)
@@ -122,9 +128,6 @@ def load_model(path: str | Path, cfg: TrainConfig) -> Any:
         policy = load_policy(path)
         check_spaces(policy, obs_space, act_space, f"model {path.name}")
         return policy
-    from uuv_marl.agents.sb3_adapter import load_sb3, read_model_data, stored_space
-    from uuv_marl.agents.train import algorithm_class, known_objects
-
     data = read_model_data(path)
     for name, mine in (("observation", obs_space), ("action", act_space)):
         theirs = stored_space(data, f"{name}_space")
@@ -161,14 +164,19 @@ def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
     return out
 
 
-def differences(summary: dict[str, dict[str, dict]]) -> str:
+def _central(entry: dict[str, Any]) -> float:
+    """A summary entry's number: its ``mean`` (per-copy scores) or ``value`` (a scalar)."""
+    return float(entry["mean"] if "mean" in entry else entry["value"])
+
+
+def differences(summary: dict[str, dict[str, dict[str, Any]]]) -> str:
     """Residual minus baseline, per score, with the relative change."""
     lines = []
     base, res = summary["baseline"], summary["residual"]
     for key in res:
         if key not in base or key == "wall_time":
             continue
-        b, r = (d[key].get("mean", d[key].get("value")) for d in (base, res))
+        b, r = (_central(d[key]) for d in (base, res))
         rel = f"{100 * (r - b) / abs(b):+.1f}%" if np.isfinite(b) and b != 0 else "—"
         lines.append(f"  {key:24s} baseline {b:10.4f}  residual {r:10.4f}  "
                      f"diff {r - b:+10.4f}  ({rel})")

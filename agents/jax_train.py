@@ -3,7 +3,7 @@
 The env (:mod:`uuv_marl.agents.jax_env`) and the learner (:mod:`uuv_marl.agents.jax_ppo`) run as
 one jitted
 program per PPO iteration; the host only loops over iterations, evaluates, checkpoints and
-logs. The run directory is the SB3 trainer's (:mod:`uuv_marl.agents.train`)::
+logs. The run directory is the one of :mod:`uuv_marl.agents.runs` (shared with trainer sb3)::
 
     config.yaml, scenario.yaml, baseline.json, eval.csv   as with trainer sb3 (same columns)
     tb/run_1/              TensorBoard scalars (train/*, eval/*, time/*) if a writer exists
@@ -14,15 +14,14 @@ logs. The run directory is the SB3 trainer's (:mod:`uuv_marl.agents.train`)::
 
 Nothing is pickled. ``--resume`` continues from checkpoints/latest.npz exactly where it
 stopped: a run resumed after an iteration has the parameters of the uninterrupted run, bit
-for bit. The held-out evaluation is the SB3 trainer's (:func:`uuv_marl.agents.train.eval_row`, the
-numpy float64 rollouts of ``uuv_marl.baselines.evaluation``) with the policy's mean action as the
-residual, so the numbers compare with SB3 runs.
+for bit. The held-out evaluation is the SB3 trainer's (:func:`uuv_marl.agents.runs.eval_row`,
+the numpy float64 rollouts of ``uuv_marl.baselines.evaluation``) with the policy's mean
+action as the residual, so the numbers compare with SB3 runs.
 """
 
 from __future__ import annotations
 
 import io
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,20 +34,22 @@ from uuv_marl.agents.evaluate import learner_spaces
 from uuv_marl.agents.jax_env import COUNTS, ResidualJaxEnv
 from uuv_marl.agents.jax_policy import NumpyPolicy, save_policy
 from uuv_marl.agents.jax_ppo import PPO, PPOSettings, TrainState
-from uuv_marl.agents.train import (
+from uuv_marl.agents.runs import (
     ROW_SCALARS,
     append_csv,
     eval_row,
     older_checkpoint_note,
     prepare_run_dir,
+    read_state,
     resume_rows,
     rotate_checkpoint,
     write_run_files,
+    write_state,
 )
 
 from uuv_marl.core import backend
 from uuv_marl.errors import ArtifactError, ConfigError
-from uuv_marl.io import atomic_write_bytes, atomic_write_text
+from uuv_marl.io import atomic_write_bytes
 
 
 @dataclass
@@ -87,8 +88,9 @@ def counts_of(state: TrainState) -> dict[str, int]:
 
 
 def save_checkpoint(state: TrainState, folder: Path, timesteps: int, wall_s: float) -> None:
-    """checkpoints/latest.npz (every leaf of ``state``) + latest.json, atomically; an intact
-    latest.* becomes previous.*."""
+    """checkpoints/latest.npz (every leaf of ``state``) + latest.json
+    (:func:`uuv_marl.agents.runs.write_state`), atomically; an intact latest.* becomes
+    previous.*."""
     import jax
 
     rotate_checkpoint(folder, ".npz")
@@ -97,9 +99,7 @@ def save_checkpoint(state: TrainState, folder: Path, timesteps: int, wall_s: flo
     arrays: dict[str, Any] = {f"leaf{i:04d}": np.asarray(x) for i, x in enumerate(leaves)}
     np.savez(buf, **arrays)
     atomic_write_bytes(folder / "latest.npz", buf.getvalue())
-    meta: dict[str, Any] = {"timesteps": int(timesteps), "wall_s": round(float(wall_s), 2)}
-    meta.update({f"train_{k}": v for k, v in counts_of(state).items()})
-    atomic_write_text(folder / "latest.json", json.dumps(meta))
+    write_state(folder, timesteps, counts_of(state), wall_s)
 
 
 def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
@@ -110,9 +110,9 @@ def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
 
     path = folder / "latest.npz"
     leaves, treedef = jax.tree_util.tree_flatten(template)
+    meta = read_state(folder, ".npz")
+    steps = int(meta["timesteps"])
     try:
-        meta = json.loads((folder / "latest.json").read_text(encoding="utf-8"))
-        steps = int(meta["timesteps"])
         with np.load(path, allow_pickle=False) as data:
             saved = [data[f"leaf{i:04d}"] for i in range(len(leaves))]
             extra = len(data.files) - len(leaves)
@@ -171,7 +171,7 @@ class Scalars:
 # ------------------------------------------------------------------------------- training
 def train_jax(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> JaxRun:
     """Train per ``cfg`` (``trainer: jax``); ``resume`` / ``overwrite`` as
-    :func:`uuv_marl.agents.train.train`."""
+    :func:`uuv_marl.agents.runs.prepare_run_dir`."""
     run_dir = Path(cfg.logging.run_dir)
     prepare_run_dir(cfg, run_dir, resume, overwrite)
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -1,20 +1,73 @@
-"""Reading a training run folder without the training stack (no torch, no SB3): the
-scripts that summarize and plot runs import only this.
+"""The run folder of a training run (``logging.run_dir``), for both trainers and the scripts.
 
-``baseline.json`` is what :func:`uuv_marl.agents.train.write_run_files` writes at the start of a
-run:
-the baseline's held-out scores on the run's evaluation copies, strict JSON (a non-finite mean
-is null; NaN / Infinity of older runs read too).
+Layout::
+
+    config.yaml            the resolved training config (every default filled in)
+    scenario.yaml          the resolved, randomized scenario trained and evaluated on
+    baseline.json          the baseline's held-out scores (the reference of the curves)
+    eval.csv               one row per evaluation: timesteps, wall_s, scores of the residual,
+                           and the training run's cumulative collision events and episodes
+    tb/                    TensorBoard logs
+    checkpoints/latest.*   the latest checkpoint + latest.json ({"timesteps", "wall_s",
+                           "train_<count>"}); trainer sb3: latest.zip (+
+                           latest_vecnormalize.npz), trainer jax: latest.npz
+    checkpoints/previous.* the checkpoint before it (kept in case latest.* is damaged)
+    model.*                the final model (sb3: model.zip (+ model_vecnormalize.npz); jax:
+                           model.npz + model.json)
+
+Every file is written atomically (temporary file + ``os.replace``, :mod:`uuv_marl.io`), so an
+interrupted run leaves the previous checkpoint intact and ``--resume`` continues from it.
+
+A run directory describes one run: :func:`prepare_run_dir` refuses a non-empty one unless
+``resume`` (continue it: the config may change only in the budget and logging keys, eval.csv
+is appended without duplicate rows and ``wall_s`` counts the earlier sessions too) or
+``overwrite`` (the run's files are removed first).
+
+Nothing here imports torch, Stable-Baselines3 or JAX: the trainers
+(:mod:`uuv_marl.agents.train`, :mod:`uuv_marl.agents.jax_train`) write through it, and the
+scripts that summarize and plot runs read through it. ``baseline.json`` is strict JSON (a
+non-finite mean is null; NaN / Infinity of older runs read too).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
+import shutil
 from pathlib import Path
+from typing import Any
 
-from uuv_marl.errors import ConfigError
+import numpy as np
+import yaml
+from uuv_marl.agents.config import TrainConfig, as_dict
+from uuv_marl.agents.evaluate import reference_controller, residual_policy, score
+from uuv_marl.agents.sb3_files import read_model_data
+from uuv_marl.baselines.evaluation import aggregate
+
+from uuv_marl.config import Config, from_mapping, read_yaml, to_dict
+from uuv_marl.errors import ArtifactError, ConfigError
+from uuv_marl.io import atomic_write_text, csv_value, strict_json
+
+EVAL_FIELDS = ("timesteps", "wall_s", "mean_formation_error", "iae_formation",
+               "final_formation_error", "collision_events", "min_distance", "control_effort",
+               "train_collision_events", "train_episodes")
+#: eval.csv columns logged as TensorBoard scalars, and their tags
+ROW_SCALARS = {**{k: f"eval/{k}" for k in EVAL_FIELDS[2:-2]},
+               "train_collision_events": "train/collision_events",
+               "train_episodes": "train/episodes"}
+#: what ``overwrite`` removes: only this project's run files, never anything else the folder
+#: holds
+RUN_FILES = ("config.yaml", "scenario.yaml", "baseline.json", "eval.csv", "model.zip",
+             "model_vecnormalize.npz", "model_vecnormalize.pkl", "model.npz", "model.json",
+             "checkpoints", "tb")
+#: keys that may change when a run is resumed: the budget and how it is logged
+RESUMABLE = {("algorithm", "total_timesteps"), ("algorithm", "max_wall_minutes"),
+             ("logging", "checkpoint_every"), ("logging", "tensorboard"),
+             ("logging", "progress_bar"), ("torch_threads",)}
 
 
+# ------------------------------------------------------------------------------- baseline.json
 def baseline_error(run: Path) -> float | None:
     """The baseline's held-out mean formation error of ``run`` (m): None when the run has no
     baseline.json or its mean is null; ConfigError names a file of another layout."""
@@ -27,3 +80,219 @@ def baseline_error(run: Path) -> float | None:
         raise ConfigError(str(path), "<unreadable>",
                           f"a baseline.json of scripts/train_residual.py ({err})") from None
     return float(value) if isinstance(value, (int, float)) else None
+
+
+# ------------------------------------------------------------------------------- eval.csv
+def read_csv_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of eval.csv ([] when absent); ArtifactError names a file of another layout.
+    A file of the older layout, without the training counts, reads with them empty."""
+    if not path.is_file():
+        return []
+    with open(path, encoding="utf-8", newline="") as fh:
+        reader = csv.DictReader(fh)
+        names = tuple(reader.fieldnames or ())
+        if names and names not in (EVAL_FIELDS, EVAL_FIELDS[:-2]):
+            raise ArtifactError(str(path), reader.fieldnames, f"the columns {list(EVAL_FIELDS)}")
+        return [{k: row.get(k, "") for k in EVAL_FIELDS} for row in reader]
+
+
+def write_csv_rows(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Rewrite eval.csv with ``rows`` (atomic; non-finite numbers as inf / -inf / nan)."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(EVAL_FIELDS))
+    writer.writeheader()
+    writer.writerows({k: csv_value(v) for k, v in row.items()} for row in rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def append_csv(path: Path, row: dict[str, Any]) -> None:
+    """Rewrite ``path`` with one more row (atomic; the file stays small); a row whose
+    timesteps are not beyond the last row's replaces nothing and is dropped (no duplicates)."""
+    rows: list[dict[str, Any]] = list(read_csv_rows(path))
+    if rows and int(float(rows[-1]["timesteps"])) >= int(row["timesteps"]):
+        return
+    write_csv_rows(path, rows + [row])
+
+
+def resume_rows(run_dir: Path, timesteps: int, state: dict[str, Any]) -> tuple[int, float]:
+    """On resume: drop the eval.csv rows after the checkpoint (a killed session re-does them);
+    returns (timesteps of the last row kept or -1, the earlier sessions' wall seconds)."""
+    rows = [r for r in read_csv_rows(run_dir / "eval.csv")
+            if int(float(r["timesteps"])) <= timesteps]
+    write_csv_rows(run_dir / "eval.csv", rows)
+    last_at = int(float(rows[-1]["timesteps"])) if rows else -1
+    return last_at, float(state.get("wall_s", float(rows[-1]["wall_s"]) if rows else 0.0))
+
+
+def eval_row(cfg: TrainConfig, run_cfg: Config, model: Any, timesteps: int, wall_s: float,
+             counts: dict[str, int]) -> dict[str, Any]:
+    """One eval.csv row: the held-out scores of ``model`` (anything with SB3's ``predict``)
+    as the residual on ``run_cfg`` (behind the filter with ``residual.safety_filter``), and
+    the training counts (``collision_events``, ``episodes``)."""
+    policy = residual_policy(cfg, model, run_cfg, safety=cfg.residual.safety_filter)
+    scores = score(run_cfg, policy, cfg.settings())
+    row: dict[str, Any] = {"timesteps": int(timesteps), "wall_s": round(wall_s, 2)}
+    for key in EVAL_FIELDS[2:-2]:
+        row[key] = float(np.mean(scores[key]))
+    for key in ("collision_events", "episodes"):
+        row[f"train_{key}"] = int(counts[key])
+    return row
+
+
+# ------------------------------------------------------------------------------- checkpoints
+def checkpoint_ext(cfg: TrainConfig) -> str:
+    """The checkpoint's main file type: ``.zip`` (SB3) or ``.npz`` (trainer jax)."""
+    return ".npz" if cfg.trainer == "jax" else ".zip"
+
+
+def checkpoint_files(folder: Path, stem: str, ext: str = ".zip") -> list[Path]:
+    """The files of checkpoint ``stem`` (latest, previous) of type ``ext``."""
+    if ext == ".npz":
+        return [folder / f"{stem}.npz", folder / f"{stem}.json"]
+    return [folder / f"{stem}.zip", folder / f"{stem}_vecnormalize.npz",
+            folder / f"{stem}.json"]
+
+
+def _read_npz(path: Path) -> None:
+    with np.load(path, allow_pickle=False) as data:
+        for name in data.files:
+            data[name]  # noqa: B018  # every member decompresses (CRC checked)
+
+
+def _intact(folder: Path, stem: str, ext: str = ".zip") -> int | None:
+    """The timesteps of checkpoint ``stem`` when its model file and JSON read back, else
+    None."""
+    try:
+        if ext == ".npz":
+            _read_npz(folder / f"{stem}.npz")
+        else:
+            read_model_data(folder / f"{stem}.zip")
+        state = json.loads((folder / f"{stem}.json").read_text(encoding="utf-8"))
+        return int(state["timesteps"])
+    except (ConfigError, OSError, ValueError, KeyError, TypeError, EOFError):
+        return None
+
+
+def older_checkpoint_note(folder: Path, ext: str = ".zip") -> str:
+    """Whether checkpoints/previous.* can replace a damaged latest.* (for error messages)."""
+    steps = _intact(folder, "previous", ext)
+    if steps is None:
+        return "no older checkpoint is usable (start again with --overwrite)"
+    names = ", ".join(p.name for p in checkpoint_files(folder, "previous", ext))
+    return (f"the older checkpoint {folder / ('previous' + ext)} ({steps} timesteps) is "
+            f"intact: rename {names} to latest.* to resume from it")
+
+
+def rotate_checkpoint(folder: Path, ext: str = ".zip") -> None:
+    """Before writing latest.*: an intact latest.* becomes previous.* (the fallback)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if _intact(folder, "latest", ext) is not None:
+        for old, new in zip(checkpoint_files(folder, "latest", ext),
+                            checkpoint_files(folder, "previous", ext), strict=True):
+            if old.is_file():
+                old.replace(new)
+
+
+def write_state(folder: Path, timesteps: int, counts: dict[str, int],
+                wall_s: float | None) -> None:
+    """checkpoints/latest.json: {"timesteps", "wall_s" (unless None), "train_<count>"} of
+    every training count, atomically."""
+    state: dict[str, Any] = {"timesteps": int(timesteps)}
+    if wall_s is not None:
+        state["wall_s"] = round(float(wall_s), 2)
+    state.update({f"train_{k}": int(v) for k, v in counts.items()})
+    atomic_write_text(folder / "latest.json", json.dumps(state))
+
+
+def read_state(folder: Path, ext: str = ".zip") -> dict[str, Any]:
+    """checkpoints/latest.json (:func:`write_state`); ArtifactError names it when it does not
+    read, and says whether the older checkpoint is usable."""
+    path = folder / "latest.json"
+    try:
+        state = json.loads(path.read_text(encoding="utf-8"))
+        int(state["timesteps"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ArtifactError(str(path), "<unreadable>",
+                            f'a JSON object {{"timesteps": N}} ({err}); '
+                            f"{older_checkpoint_note(folder, ext)}") from None
+    return dict(state)
+
+
+# ------------------------------------------------------------------------------- the folder
+def _differences(old: Any, new: Any, path: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for key in sorted(set(old) | set(new), key=str):
+            out += _differences(old.get(key), new.get(key), path + (str(key),))
+        return out
+    return [] if old == new else [path]
+
+
+def _saved_config(path: Path) -> dict[str, Any]:
+    """A run's config.yaml with the defaults of keys added since it was written filled in
+    (a run saved before ``trainer`` existed resumes); as written if it does not parse."""
+    data = read_yaml(path)
+    try:
+        return as_dict(from_mapping(TrainConfig, data, "config"))
+    except (ConfigError, TypeError, ValueError):
+        return data
+
+
+def prepare_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
+    """Enforce "one run per directory" (see the module docstring); ConfigError otherwise."""
+    if resume and overwrite:
+        raise ConfigError("--resume/--overwrite", "both", "at most one of them")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError("logging.run_dir", str(run_dir), "a directory; this is a file")
+    contents = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
+    if resume:
+        ext = checkpoint_ext(cfg)
+        latest = run_dir / "checkpoints" / f"latest{ext}"
+        if not latest.is_file():
+            raise ArtifactError(str(latest), "<missing>",
+                                "a checkpoint to resume from; "
+                                f"{older_checkpoint_note(latest.parent, ext)}; or start "
+                                "without --resume")
+        saved = run_dir / "config.yaml"
+        if saved.is_file():
+            changed = [p for p in _differences(_saved_config(saved), as_dict(cfg))
+                       if p not in RESUMABLE]
+            if changed:
+                names = ", ".join(".".join(p) for p in changed[:6])
+                raise ConfigError("--resume", str(run_dir),
+                                  f"the run's own config except the budget and logging keys; "
+                                  f"these differ from {saved}: {names} (start a new run "
+                                  "directory, or --overwrite)")
+        return
+    if contents and not overwrite:
+        raise ConfigError("logging.run_dir", str(run_dir),
+                          f"an empty or new directory; it holds {', '.join(contents[:6])}"
+                          f"{' ...' if len(contents) > 6 else ''}: pass --resume to continue "
+                          "that run or --overwrite to replace it")
+    if overwrite:  # only this project's run files: never anything else the folder holds
+        for name in RUN_FILES:
+            target = run_dir / name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            elif target.exists() or target.is_symlink():
+                target.unlink()
+
+
+def write_config(cfg: TrainConfig, run_dir: Path) -> None:
+    """config.yaml: the resolved training config (every default filled in), atomically."""
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(as_dict(cfg), sort_keys=False))
+
+
+def write_run_files(cfg: TrainConfig, run_dir: Path) -> None:
+    """config.yaml, scenario.yaml and baseline.json at the start of a run (baseline.json is
+    kept on resume: the held-out settings cannot change, see :func:`prepare_run_dir`)."""
+    write_config(cfg, run_dir)
+    run_cfg = cfg.run_scenario()
+    atomic_write_text(run_dir / "scenario.yaml",
+                      yaml.safe_dump(to_dict(cfg.env_scenario()), sort_keys=False))
+    if not (run_dir / "baseline.json").is_file():
+        base = score(run_cfg, reference_controller(cfg, run_cfg), cfg.settings())
+        summary = aggregate({"baseline": base})["baseline"]
+        summary["mean_formation_error"] = {"mean": float(base["mean_formation_error"].mean()),
+                                           "std": float(base["mean_formation_error"].std())}
+        atomic_write_text(run_dir / "baseline.json", strict_json(summary))

@@ -32,8 +32,7 @@ from typing import Any
 
 import ray
 import torch
-import yaml
-from uuv_marl.agents.config import as_dict, load_train_config, with_overrides
+from uuv_marl.agents.config import load_train_config, with_overrides
 from uuv_marl.agents.rllib import (
     episode_return,
     init_ray,
@@ -42,6 +41,7 @@ from uuv_marl.agents.rllib import (
     ppo_settings,
     register_envs,
 )
+from uuv_marl.agents.runs import write_config
 
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir
@@ -120,7 +120,7 @@ def run(argv: list[str] | None = None) -> int:
     check_output_dir(given, "--run-dir")  # before Ray starts: the user's path in the error
     run_dir = Path(given).resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(as_dict(cfg), sort_keys=False))
+    write_config(cfg, run_dir)
     n_agents = cfg.scenario().n_vehicles
     iterations = iterations_for(cfg, n_agents) if args.iterations is None else args.iterations
     settings = ppo_settings(cfg, args.num_env_runners)

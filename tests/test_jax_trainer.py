@@ -24,7 +24,7 @@ from uuv_marl.agents.config import load_train_config, with_overrides  # noqa: E4
 from uuv_marl.agents.evaluate import compare, load_model  # noqa: E402
 from uuv_marl.agents.jax_env import ResidualJaxEnv  # noqa: E402
 from uuv_marl.agents.jax_train import train_jax  # noqa: E402
-from uuv_marl.agents.train import EVAL_FIELDS, read_csv_rows  # noqa: E402
+from uuv_marl.agents.runs import EVAL_FIELDS, read_csv_rows  # noqa: E402
 from uuv_marl.baselines.compiled import ClosedLoop  # noqa: E402
 from uuv_marl.baselines.controllers import FormationController  # noqa: E402
 from uuv_marl.baselines.evaluation import EvalSettings  # noqa: E402

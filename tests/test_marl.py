@@ -24,7 +24,7 @@ from uuv_marl.agents.config import REFERENCE_VARIANT, load_train_config, with_ov
 from uuv_marl.agents.evaluate import base_controller, compare, load_model, score  # noqa: E402
 from uuv_marl.agents.jax_env import ResidualJaxEnv  # noqa: E402
 from uuv_marl.agents.jax_train import make_learner, train_jax  # noqa: E402
-from uuv_marl.agents.train import read_csv_rows  # noqa: E402
+from uuv_marl.agents.runs import read_csv_rows  # noqa: E402
 from uuv_marl.baselines.controllers import FormationController, ZeroPolicy  # noqa: E402
 from uuv_marl.baselines.evaluation import EvalSettings  # noqa: E402
 

@@ -73,7 +73,7 @@ def test_train_save_reload_evaluate_resume(tmp_path: Path) -> None:
 def test_training_behind_the_filter_counts_events_and_resumes(tmp_path: Path) -> None:
     import json
 
-    from uuv_marl.agents.train import read_csv_rows
+    from uuv_marl.agents.runs import read_csv_rows
 
     cfg = _small(tmp_path / "safe")
     cfg = with_overrides(cfg, residual=dict(as_dict(cfg)["residual"], safety_filter=True,
