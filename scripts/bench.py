@@ -133,7 +133,8 @@ def bench_vector(batch: int, quick: bool, repeats: int, controller: bool,
                  threads: int = 1) -> dict[str, float]:
     from uuv_marl.vector import FormationVectorEnv
 
-    over = {} if n_vehicles == N_AGENTS and config == "paper_3d" else {"n_vehicles": n_vehicles}
+    default = n_vehicles == N_AGENTS and config == "paper_3d"
+    over: dict[str, Any] = {} if default else {"n_vehicles": n_vehicles}
     vec = FormationVectorEnv(config, num_envs=batch, max_cycles=10**9, threads=threads, **over)
     obs, _ = vec.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -323,6 +324,9 @@ def bench_stage(name: str, batch: int, dtype: str, quick: bool, repeats: int,
     _, obs, _, _ = loop.reset(0)
     obs = loop.public(obs)
     params = loop.params[0]
+    safe = params.safety
+    if safe is None:  # the +cbf variant always has them
+        raise RuntimeError("smdo_apf+cbf: got no safety parameters")
     law = dataclasses.replace(params, safety=None)
     state = init_state(law, obs)
 
@@ -330,7 +334,7 @@ def bench_stage(name: str, batch: int, dtype: str, quick: bool, repeats: int,
         return command(law, state, o)[1]
 
     def filter_fn(o: Any, tau: Any, est: Any) -> Any:
-        return safety.apply(params.safety, params.layout.split(o), tau, est,
+        return safety.apply(safe, params.layout.split(o), tau, est,
                             params.collision_radius, params.tau_max, params.n_spatial).tau
 
     if name == "jax":

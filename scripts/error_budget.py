@@ -29,6 +29,7 @@ from uuv_marl.baselines.diagnostics import error_budget, format_budget
 from uuv_marl.baselines.evaluation import score_policy
 
 from uuv_marl.errors import ScriptParser, int_option, script_main
+from uuv_marl.residual import ResidualPolicy
 
 
 @dataclass
@@ -56,7 +57,8 @@ def run(argv: list[str] | None = None) -> int:
     settings = cfg.settings(args.episodes, args.seed)
     env_cfg = cfg.env_scenario()
     variant = reference_variant(cfg) + (FILTER_SUFFIX if cfg.residual.safety_filter else "")
-    policies = {variant: FormationController(env_cfg, variant)}
+    policies: dict[str, FormationController | ResidualPolicy] = {
+        variant: FormationController(env_cfg, variant)}
     if args.model:
         policies["residual" + (FILTER_SUFFIX if cfg.residual.safety_filter else "")] = \
             residual_policy(cfg, load_model(args.model, cfg), env_cfg,

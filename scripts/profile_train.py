@@ -37,8 +37,9 @@ def per_call(fn: Callable[[Any], Any], arg: Any, repeats: int) -> float:
     return (time.process_time() - start) / repeats * 1e3
 
 
-def physics_parts(ppo: Any, steps: int) -> dict[str, Callable[[Any], Any]]:
-    """The simulator's parts over ``steps`` steps under the base action, as scans of state."""
+def physics_parts(ppo: Any, steps: int) -> tuple[dict[str, Callable[[Any], Any]], Any]:
+    """The simulator's parts over ``steps`` steps under the base action, as scans of state,
+    and the simulator state they start from."""
     import jax
 
     sim, carry = ppo.env.sim, ppo.init().env
