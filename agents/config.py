@@ -36,7 +36,10 @@ REFERENCE_VARIANT = "smdo_apf"
 #: the PPO hyperparameters trainer jax implements (uuv_marl.agents.jax_ppo.DEFAULTS, SB3's names)
 JAX_HYPERPARAMETERS = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma",
                        "gae_lambda", "clip_range", "normalize_advantage", "ent_coef", "vf_coef",
-                       "max_grad_norm")
+                       "max_grad_norm", "lr_schedule")
+#: ``algorithm.hyperparameters.lr_schedule`` (trainer jax, uuv_marl.agents.jax_ppo.learning_rate):
+#: the learning rate over the run's iterations, constant (default) or decaying to 0
+LR_SCHEDULES = ("constant", "linear", "cosine")
 
 
 @dataclass(frozen=True)
@@ -250,6 +253,10 @@ def _check_hyperparameter(key: str, value: Any) -> None:
         ok = value == "auto" or (value.startswith("auto_") and _is_float(value[5:]))
         require(ok, field_name, value, "a number >= 0, 'auto' or 'auto_<initial value>' (SAC)")
         return
+    if key == "lr_schedule":
+        require(isinstance(value, str) and value in LR_SCHEDULES, field_name, value,
+                f"one of {list(LR_SCHEDULES)} (the learning rate over the run's iterations)")
+        return
     if key == "target_entropy" and isinstance(value, str):
         require(value == "auto", field_name, value, "'auto' or a finite number")
         return
@@ -330,6 +337,10 @@ def validate(cfg: TrainConfig) -> None:
         allowed = sorted(set(inspect.signature(algorithm_class(a.name)).parameters)
                          - {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
                             "verbose", "device", "_init_setup_model"})
+    require("lr_schedule" not in a.hyperparameters or cfg.trainer == "jax",
+            "algorithm.hyperparameters.lr_schedule", a.hyperparameters.get("lr_schedule"),
+            "no such key with trainer sb3 (lr_schedule is trainer jax's; SB3 takes a schedule "
+            "function as learning_rate)")
     for key in a.hyperparameters:
         what = "a PPO hyperparameter of trainer jax" if cfg.trainer == "jax" else \
             f"a {a.name.upper()} argument"

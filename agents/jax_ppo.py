@@ -14,7 +14,12 @@ running std of the discounted return (``normalize_reward``, VecNormalize's ``nor
 clipped to ±10); a truncated episode bootstraps with γ·V(final observation); advantages
 normalized per minibatch (``normalize_advantage``); loss = clipped surrogate + ``vf_coef`` ×
 MSE(value, return) − ``ent_coef`` × entropy; gradients clipped to ``max_grad_norm`` in global
-norm; Adam (ε = 1e-5, as SB3) at a constant ``learning_rate``.
+norm, then Adam (β = 0.9, 0.999, ε = 1e-5, as SB3) at ``learning_rate``: both from optax
+(:func:`optimizer`, PureJaxRL's chain). ``lr_schedule`` (not an SB3 argument): ``constant``
+(default, SB3's), or ``linear`` / ``cosine`` decay to 0 over the run's iterations
+(``total_timesteps``), the rate held within an iteration (as SB3's schedules and PureJaxRL's
+``ANNEAL_LR``). optax's Adam equals the hand-written one this replaced to float32 rounding
+(it divides by the bias corrections in another order), not bit for bit.
 
 Critic (``critic``): ``local`` (default) — the value of each vehicle from its own
 observation, as above (independent PPO with a shared policy: IPPO); ``central`` — MAPPO's
@@ -38,14 +43,16 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
+from uuv_marl.agents.config import LR_SCHEDULES
 from uuv_marl.agents.jax_env import EnvCarry, ResidualJaxEnv
 
 #: PPO hyperparameters of the training YAML the JAX trainer implements, with SB3's defaults
 DEFAULTS: dict[str, Any] = {
     "learning_rate": 3e-4, "n_steps": 2048, "batch_size": 64, "n_epochs": 10, "gamma": 0.99,
     "gae_lambda": 0.95, "clip_range": 0.2, "normalize_advantage": True, "ent_coef": 0.0,
-    "vf_coef": 0.5, "max_grad_norm": 0.5,
+    "vf_coef": 0.5, "max_grad_norm": 0.5, "lr_schedule": "constant",
 }
+ADAM_B1, ADAM_B2, ADAM_EPS = 0.9, 0.999, 1e-5  # torch.optim.Adam's betas, SB3's eps
 RETURN_CLIP = 10.0  # VecNormalize's clip_reward
 OBS_CLIP = 10.0  # VecNormalize's clip_obs (the central critic's input)
 EPS = 1e-8  # VecNormalize's epsilon
@@ -71,6 +78,7 @@ class PPOSettings:
     log_std_init: float
     normalize_reward: bool
     critic: str = "local"
+    lr_schedule: str = "constant"
 
     @classmethod
     def of(cls, hyperparameters: Mapping[str, Any], net_arch: Sequence[int],
@@ -78,6 +86,9 @@ class PPOSettings:
         if critic not in CRITICS:
             raise ValueError(f"critic: got {critic!r}; allowed: one of {list(CRITICS)}")
         hp = dict(DEFAULTS, **hyperparameters)
+        if hp["lr_schedule"] not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule: got {hp['lr_schedule']!r}; allowed: one of "
+                             f"{list(LR_SCHEDULES)}")
         return cls(net_arch=tuple(net_arch), log_std_init=float(log_std_init),
                    normalize_reward=bool(normalize_reward), critic=critic, **hp)
 
@@ -86,7 +97,9 @@ class TrainState(NamedTuple):
     """Everything a PPO iteration carries (a pytree; saved whole in checkpoints).
 
     params: the network (:func:`init_params`); adam_m, adam_v: Adam moments like params;
-    adam_t () int32 updates done; rms (3,) float64 count, mean, var of the discounted return;
+    adam_t () int32 updates done (the optimizer's state: :meth:`PPO._adam` passes them to
+    optax as ``mu``, ``nu`` and ``count``, so checkpoints keep their layout); rms (3,)
+    float64 count, mean, var of the discounted return;
     ret (B·N,) float64 the running discounted return; env: the copies; key: the PRNG key
     (raw uint32 (2,)); state_rms (3, S) float64 count (every column), mean, var of the global
     state (the central critic's input normalization; None with the local critic).
@@ -178,16 +191,46 @@ def running_moments(rms: Any, x: Any) -> Any:
     return jnp.stack([total, mean + delta * b_count / total, m2 / total])
 
 
+def optimizer(s: PPOSettings, iterations: int, per_iteration: int) -> Any:
+    """The optax transformation of an update: gradients clipped to ``max_grad_norm`` in
+    global norm, Adam at ``learning_rate`` under ``lr_schedule`` over ``iterations``
+    iterations of ``per_iteration`` updates (the rate held within an iteration)."""
+    import optax
+
+    return optax.chain(optax.clip_by_global_norm(s.max_grad_norm),
+                       optax.adam(learning_rate(s, iterations, per_iteration), b1=ADAM_B1,
+                                  b2=ADAM_B2, eps=ADAM_EPS))
+
+
+def learning_rate(s: PPOSettings, iterations: int, per_iteration: int) -> Any:
+    """``learning_rate`` (constant) or the optax schedule of ``lr_schedule``: a function of
+    the update count, decaying to 0 over ``iterations`` iterations, held within each."""
+    if s.lr_schedule == "constant":
+        return s.learning_rate
+    import jax.numpy as jnp
+    import optax
+
+    span = max(int(iterations), 1)
+    curve = (optax.linear_schedule(s.learning_rate, 0.0, span) if s.lr_schedule == "linear"
+             else optax.cosine_decay_schedule(s.learning_rate, span))
+
+    def rate(count: Any) -> Any:  # float32 inside the x64 context too
+        return jnp.asarray(curve(count // per_iteration), jnp.float32)
+
+    return rate
+
+
 class PPO:
     """The compiled learner for ``env`` (module docstring).
 
     ``init(seed)`` makes a :class:`TrainState`; ``iteration(state)`` (one jitted program)
     returns the next state and a dict of scalar metrics; ``samples`` decisions × vehicles per
-    iteration (the timesteps SB3 counts).
+    iteration (the timesteps SB3 counts). ``total_timesteps``: the run's budget, the horizon
+    of a decaying ``lr_schedule`` (ceil(total_timesteps / samples) iterations; None: one).
     """
 
     def __init__(self, env: ResidualJaxEnv, settings: PPOSettings, seed: int,
-                 devices: int = 1) -> None:
+                 devices: int = 1, total_timesteps: int | None = None) -> None:
         import jax
 
         self.env, self.s, self.seed = env, settings, int(seed)
@@ -209,6 +252,10 @@ class PPO:
         if env.batch % self.devices:
             raise ValueError(f"devices: got {devices}; allowed: a divisor of the {env.batch} "
                              "copies")
+        self.iterations = (1 if total_timesteps is None
+                           else max(-(-int(total_timesteps) // self.samples), 1))
+        self.tx = optimizer(settings, self.iterations,
+                            settings.n_epochs * (self.samples // settings.batch_size))
         self.iteration = jax.jit(self._iteration, donate_argnums=(0,))
 
     def place(self, state: TrainState) -> TrainState:
@@ -384,21 +431,15 @@ class PPO:
         return loss, metrics
 
     def _adam(self, st: TrainState, grads: dict[str, Any]) -> TrainState:
-        import jax
-        import jax.numpy as jnp
+        """One update of :attr:`tx` (clip, Adam, schedule), its state kept in ``adam_*``."""
+        import optax
 
-        s, tree = self.s, jax.tree_util.tree_map
-        norm = jnp.sqrt(sum(jnp.sum(g * g) for g in jax.tree_util.tree_leaves(grads)))
-        grads = tree(lambda g: g * jnp.minimum(1.0, s.max_grad_norm / (norm + 1e-6)), grads)
-        t = st.adam_t + 1
-        b1, b2 = 0.9, 0.999
-        m = tree(lambda m, g: b1 * m + (1 - b1) * g, st.adam_m, grads)
-        v = tree(lambda v, g: b2 * v + (1 - b2) * g * g, st.adam_v, grads)
-        tf = t.astype(jnp.float32)
-        step = s.learning_rate * jnp.sqrt(1 - b2 ** tf) / (1 - b1 ** tf)
-        params = tree(lambda p, m, v: p - step * m / (jnp.sqrt(v) + 1e-5 * jnp.sqrt(1 - b2 ** tf)),
-                      st.params, m, v)
-        return st._replace(params=params, adam_m=m, adam_v=v, adam_t=t)
+        opt = optax.tree_utils.tree_set(self.tx.init(st.params), count=st.adam_t,
+                                        mu=st.adam_m, nu=st.adam_v)
+        updates, opt = self.tx.update(grads, opt, st.params)
+        return st._replace(params=optax.apply_updates(st.params, updates),
+                           adam_m=optax.tree_utils.tree_get(opt, "mu"),
+                           adam_v=optax.tree_utils.tree_get(opt, "nu"), adam_t=st.adam_t + 1)
 
     def _iteration(self, st: TrainState) -> tuple[TrainState, dict[str, Any]]:
         import jax

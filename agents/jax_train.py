@@ -77,7 +77,7 @@ def make_learner(cfg: TrainConfig, copies: int | None = None) -> PPO:
                          central=a.critic == "central")
     settings = PPOSettings.of(a.hyperparameters, a.net_arch, a.log_std_init,
                               a.normalize_reward, a.critic)
-    return PPO(env, settings, cfg.seed, cfg.jax.devices)
+    return PPO(env, settings, cfg.seed, cfg.jax.devices, a.total_timesteps)
 
 
 # ------------------------------------------------------------------------------- checkpoints
