@@ -83,17 +83,33 @@ def test_schedules_decay_over_the_iterations_held_within_each(name: str) -> None
         assert rate(jnp.asarray(5, jnp.int32)).dtype == jnp.float32
 
 
-def test_the_learner_schedules_over_the_runs_iterations() -> None:
+def test_a_linear_schedule_starts_at_the_rate_and_then_decays() -> None:
+    """In the compiled iteration: the first iteration of a linear schedule is the constant
+    rate's, bit for bit (iteration 0 runs at ``learning_rate``); the second is not."""
     from uuv_marl.agents.jax_train import make_learner
 
     cfg = load_train_config(ROOT / "configs" / "residual_ppo_jax.yaml")
-    cfg = with_overrides(cfg, algorithm={"copies": 4, "total_timesteps": 1000,
-                                         "hyperparameters": dict(cfg.algorithm.hyperparameters,
-                                                                 n_steps=5, batch_size=40,
-                                                                 lr_schedule="linear")})
-    ppo = make_learner(cfg)
-    assert ppo.samples == 80 and ppo.iterations == math.ceil(1000 / 80)
-    assert ppo.s.lr_schedule == "linear"
+    hp = dict(cfg.algorithm.hyperparameters, n_steps=5, batch_size=40, n_epochs=2)
+    params = {}
+    for name in ("constant", "linear"):
+        run = with_overrides(cfg, env={"config": "challenge_current",
+                                       "overrides": {"max_cycles": 100}},
+                             algorithm={"copies": 4, "total_timesteps": 320,
+                                        "hyperparameters": dict(hp, lr_schedule=name)},
+                             eval={"after": 0.5})
+        ppo = make_learner(run)
+        assert ppo.samples == 80 and ppo.iterations == 4 and ppo.s.lr_schedule == name
+        with backend.x64(ppo.env.xp):
+            state = ppo.init()
+            first, _ = ppo.iteration(state)
+            after_one = {k: np.asarray(v) for k, v in first.params.items()}
+            second, _ = ppo.iteration(first)
+            params[name] = (after_one, {k: np.asarray(v) for k, v in second.params.items()})
+    for k, value in params["constant"][0].items():
+        np.testing.assert_array_equal(params["linear"][0][k], value, err_msg=k)
+        assert value.dtype == np.float32
+    assert not all(np.array_equal(params["linear"][1][k], v)
+                   for k, v in params["constant"][1].items())
 
 
 @pytest.mark.parametrize(("trainer", "value", "needle"), [
