@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from uuv_marl.agents.sb3_files import algorithm_class
 from uuv_marl.baselines.controllers import VARIANTS
 from uuv_marl.baselines.evaluation import EvalSettings, scenario
 
@@ -35,7 +36,10 @@ REFERENCE_VARIANT = "smdo_apf"
 #: the PPO hyperparameters trainer jax implements (uuv_marl.agents.jax_ppo.DEFAULTS, SB3's names)
 JAX_HYPERPARAMETERS = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma",
                        "gae_lambda", "clip_range", "normalize_advantage", "ent_coef", "vf_coef",
-                       "max_grad_norm")
+                       "max_grad_norm", "lr_schedule")
+#: ``algorithm.hyperparameters.lr_schedule`` (trainer jax, uuv_marl.agents.jax_ppo.learning_rate):
+#: the learning rate over the run's iterations, constant (default) or decaying to 0
+LR_SCHEDULES = ("constant", "linear", "cosine")
 
 
 @dataclass(frozen=True)
@@ -213,12 +217,6 @@ def _hint(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp).replace("typing.", ""))
 
 
-def _algorithm_class(name: str) -> type:
-    from stable_baselines3 import PPO, SAC
-
-    return {"ppo": PPO, "sac": SAC}[name]
-
-
 #: SB3 hyperparameters whose values we can check at load time: (kind, low, high, low open)
 #: with kind "int", "float", "bool", or "float|null"; SB3 itself checks little and fails
 #: (or trains on NaN) long after the start otherwise
@@ -254,6 +252,10 @@ def _check_hyperparameter(key: str, value: Any) -> None:
     if key == "ent_coef" and isinstance(value, str):
         ok = value == "auto" or (value.startswith("auto_") and _is_float(value[5:]))
         require(ok, field_name, value, "a number >= 0, 'auto' or 'auto_<initial value>' (SAC)")
+        return
+    if key == "lr_schedule":
+        require(isinstance(value, str) and value in LR_SCHEDULES, field_name, value,
+                f"one of {list(LR_SCHEDULES)} (the learning rate over the run's iterations)")
         return
     if key == "target_entropy" and isinstance(value, str):
         require(value == "auto", field_name, value, "'auto' or a finite number")
@@ -332,9 +334,13 @@ def validate(cfg: TrainConfig) -> None:
         _validate_jax(cfg)
         allowed = sorted(JAX_HYPERPARAMETERS)
     else:
-        allowed = sorted(set(inspect.signature(_algorithm_class(a.name).__init__).parameters)
+        allowed = sorted(set(inspect.signature(algorithm_class(a.name)).parameters)
                          - {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
                             "verbose", "device", "_init_setup_model"})
+    require("lr_schedule" not in a.hyperparameters or cfg.trainer == "jax",
+            "algorithm.hyperparameters.lr_schedule", a.hyperparameters.get("lr_schedule"),
+            "no such key with trainer sb3 (lr_schedule is trainer jax's; SB3 takes a schedule "
+            "function as learning_rate)")
     for key in a.hyperparameters:
         what = "a PPO hyperparameter of trainer jax" if cfg.trainer == "jax" else \
             f"a {a.name.upper()} argument"
@@ -420,8 +426,9 @@ def as_dict(cfg: TrainConfig) -> dict[str, Any]:
     return to_dict(cfg)
 
 
-def with_overrides(cfg: TrainConfig, **sections: Mapping[str, Any]) -> TrainConfig:
-    """A copy with section keys replaced, e.g. ``logging={"run_dir": ...}``; validated."""
+def with_overrides(cfg: TrainConfig, **sections: Mapping[str, Any] | int | str) -> TrainConfig:
+    """A copy with section keys replaced, e.g. ``logging={"run_dir": ...}``, or top-level
+    values (``seed=1``, ``trainer="jax"``); validated."""
     data = as_dict(cfg)
     for name, values in sections.items():
         if isinstance(values, Mapping):
