@@ -10,6 +10,7 @@ Every field below is required unless it has a default.
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import inspect
 import math
 import typing
@@ -413,12 +414,31 @@ def train_config(data: Mapping[str, Any], **overrides: Any) -> TrainConfig:
     return cfg
 
 
+def bundled_train_configs() -> list[str]:
+    """The names of the bundled training configs (``configs/*.yaml`` with an ``algorithm``
+    section; installed, package data of ``uuv_marl.configs``)."""
+    root = importlib.resources.files("uuv_marl.configs")
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml")
+                  and "algorithm" in (read_yaml(Path(str(p))) or {}))
+
+
+def train_config_path(name: str | Path) -> Path:
+    """A YAML path as it is, or a bundled training config by name (``residual_ppo_jax``), so
+    ``uuv-marl train --config residual_ppo_jax`` works wherever the package is installed."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    names = bundled_train_configs()
+    if str(name) in names:
+        return Path(str(importlib.resources.files("uuv_marl.configs") / f"{name}.yaml"))
+    raise ConfigError("--config", str(name), f"an existing YAML file or a bundled training "
+                                             f"config: {names}")
+
+
 def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
-    """Read ``path`` (YAML) strictly; see :func:`train_config`."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("--config", str(path), "an existing YAML file")
-    return train_config(read_yaml(path), **overrides)
+    """Read ``path`` (YAML, or a bundled name: :func:`train_config_path`) strictly; see
+    :func:`train_config`."""
+    return train_config(read_yaml(train_config_path(path)), **overrides)
 
 
 def as_dict(cfg: TrainConfig) -> dict[str, Any]:

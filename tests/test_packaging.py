@@ -89,3 +89,14 @@ def test_cli_runs_a_program_under_its_command_name(capsys: pytest.CaptureFixture
     assert stop.value.code == 0
     out = capsys.readouterr().out
     assert out.startswith("usage: uuv-marl eval") and "--wide" in out
+
+
+def test_training_configs_load_by_bundled_name() -> None:
+    from uuv_marl.agents.config import as_dict, bundled_train_configs, load_train_config
+
+    assert {"residual_ppo", "residual_ppo_jax", "mappo_challenge"} <= set(bundled_train_configs())
+    by_name = load_train_config("residual_ppo_jax")
+    by_path = load_train_config(ROOT / "configs" / "residual_ppo_jax.yaml")
+    assert as_dict(by_name) == as_dict(by_path)
+    with pytest.raises(ConfigError, match=r"--config: got 'paper_3d'.*residual_ppo_jax"):
+        load_train_config("paper_3d")  # a scenario, not a training config
