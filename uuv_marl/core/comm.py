@@ -25,7 +25,7 @@ channel c (0 neighbours, 1 leader), and ``-1 - c`` for the chain's stationary st
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import array_api_compat
 import numpy as np
@@ -39,9 +39,25 @@ from uuv_marl.config import (
     UniformDelay,
 )
 from uuv_marl.core import backend, rng
+from uuv_marl.core.features import Feature, LeaderView, NeighbourView, Slots, clip
+
+if TYPE_CHECKING:
+    from uuv_marl.core.sim import Derived, Sim, State
 
 COMM_STREAM = 0x636F6D6D  # "comm"
 DRAWS_PER_STEP = 8  # counters per step: 3 per channel
+
+COMM_INFO_KEYS = (
+    "links_up", "messages_received", "message_age", "leader_link_up", "leader_message_age",
+    "lambda2",
+)
+"""The info keys added when communication is enabled (``Sim.info_keys``): links_up the
+links of i in the current graph (configured graph within the communication range);
+messages_received the neighbour messages newer than the held ones that reached i this step;
+message_age the mean age (s) of the messages i holds from its configured neighbours;
+leader_link_up θ_i and the leader within range; leader_message_age θ_i times the age (s) of
+i's leader message; lambda2 the algebraic connectivity λ2 of the current graph (the same for
+every vehicle of a copy)."""
 
 
 class ChannelState(NamedTuple):
@@ -161,13 +177,18 @@ class Channel:
         return xp.astype(steps - st.stamp, self.dtype) * dt
 
 
-class Comm:
-    """The neighbour channel and the leader's broadcast of a scenario (any backend).
+class Comm(Feature):
+    """The neighbour channel and the leader's broadcast of a scenario (any backend), the
+    communication world feature (:mod:`uuv_marl.core.features`).
 
     The simulator's ``State.comm`` is the flat tuple of both channels' states (neighbours
     first), so the partial reset and the pytree code see one level of arrays. The methods
-    take the namespace ``xp`` as an argument (so a Comm pickles with its Sim).
+    take the namespace ``xp`` (or the Sim) as an argument (so a Comm pickles with its Sim).
     """
+
+    name = "communication"
+    field = "comm"
+    info_keys = COMM_INFO_KEYS
 
     def __init__(self, cfg: Config, adjacency: np.ndarray, leader_access: np.ndarray, xp: Any,
                  dtype: Any, device: Any, dt: float) -> None:
@@ -176,6 +197,23 @@ class Comm:
         self.neighbours = Channel(comm.neighbours, adjacency, 0, xp, dtype, device)
         self.leader = Channel(comm.leader, leader_access[:, None], 1, xp, dtype, device)
         self.ranged = comm.neighbours.range is not None
+        n = adjacency.shape[0]
+
+        def c(x: np.ndarray) -> Any:
+            return backend.asarray(xp, np.array(x, dtype=np.float64), dtype, device)
+
+        self.base_degree = c(np.maximum(adjacency.sum(axis=1), 1.0)[:, None])  # (N, 1)
+        self.adj_pairs = c(adjacency[:, :, None])  # (N, N, 1)
+        lap = np.diag(adjacency.sum(axis=1)) - adjacency
+        self.lambda2_fixed = float(np.linalg.eigvalsh(lap)[1]) if n > 1 else 0.0
+
+    @classmethod
+    def build(cls, sim: Sim) -> Comm | None:
+        """The communication of ``sim``'s scenario, None when it is off."""
+        if not sim.cfg.communication.enabled:
+            return None
+        return cls(sim.cfg, sim.formation.adjacency, sim.formation.leader_access, sim.xp,
+                   sim.dtype, sim.device, sim.dt)
 
     @staticmethod
     def key(xp: Any, ekey: Any) -> Any:
@@ -194,25 +232,72 @@ class Comm:
         lead_dist = xp.sqrt(xp.sum(gap * gap, axis=1))[:, None]  # (N, 1, B)
         return xp.concat(sent, axis=1), der.dist, lead, lead_dist
 
-    def start(self, xp: Any, ekey: Any, p: Any, der: Any,
-              sent: tuple[Any, Any]) -> tuple[Any, ...]:
-        """Both channels at step 0 of new episodes: true positions p (N, D, B) (for the
-        ranges), ``sent`` the position and velocity (N, D, B) each vehicle sends (what it
-        measures of itself)."""
-        key = self.key(xp, ekey)
-        mine, dist, lead, lead_dist = self._inputs(xp, p, der, sent)
-        return (*self.neighbours.start(xp, key, mine, dist),
-                *self.leader.start(xp, key, lead, lead_dist))
+    def start(self, sim: Sim, state: State, der: Derived) -> State:
+        """Both channels at step 0 of new episodes: every receiver holds the messages of
+        step 0 (the true positions for the ranges, each vehicle sending what it measures of
+        itself, ``sim.own``)."""
+        xp = sim.xp
+        key = self.key(xp, state.ekey)
+        mine, dist, lead, lead_dist = self._inputs(xp, state.p, der, sim.own(state))
+        return self.put(state, (*self.neighbours.start(xp, key, mine, dist),
+                                *self.leader.start(xp, key, lead, lead_dist)))
 
-    def step(self, xp: Any, comm: tuple[Any, ...], ekey: Any, steps: Any, p: Any, der: Any,
-             sent: tuple[Any, Any]) -> tuple[Any, ...]:
-        """Both channels after the messages of step ``steps`` (B,) were sent (arguments as
-        :meth:`start`)."""
-        key = self.key(xp, ekey)
-        nb, ld = self.split(comm)
-        mine, dist, lead, lead_dist = self._inputs(xp, p, der, sent)
-        return (*self.neighbours.step(xp, nb, key, steps, mine, dist),
-                *self.leader.step(xp, ld, key, steps, lead, lead_dist))
+    def step(self, sim: Sim, old: State, new: State, der: Derived) -> State:
+        """Both channels after the messages of step ``new.steps`` were sent."""
+        xp = sim.xp
+        key = self.key(xp, new.ekey)
+        nb, ld = self.split(old.comm)
+        mine, dist, lead, lead_dist = self._inputs(xp, new.p, der, sim.own(new))
+        return self.put(new, (*self.neighbours.step(xp, nb, key, new.steps, mine, dist),
+                              *self.leader.step(xp, ld, key, new.steps, lead, lead_dist)))
+
+    def leader_view(self, sim: Sim, state: State, der: Derived,
+                    own: tuple[Any, Any]) -> LeaderView:
+        """The leader as i last received it: errors from the held leader message, θ_i
+        times the leader's link being up, the message's age."""
+        xp, d, ocfg = sim.xp, sim.d, sim.cfg.observation
+        ld = self.split(state.comm)[1]
+        msg = ld.held[:, 0]  # (N, 3D, B): p_l, v_l, g_l as last received
+        p_own, v_own = own
+        return LeaderView(clip(xp, p_own - msg[:, :d] - sim.offsets, ocfg.position_bound),
+                          clip(xp, v_own - msg[:, d:2 * d], ocfg.velocity_bound),
+                          clip(xp, msg[:, 2 * d:], ocfg.velocity_bound),
+                          sim.theta * xp.astype(ld.up, sim.dtype),
+                          sim.theta * self.leader.age(xp, ld, state.steps, sim.dt))
+
+    def neighbour_view(self, sim: Sim, state: State, der: Derived,
+                       slots: Slots) -> NeighbourView:
+        """The neighbours as i last received them: ê_pj = p̂_j - p_l - ε_j, ê_vj = v̂_j - v_l
+        from the held messages, the links up now, the messages' ages."""
+        xp, d, ocfg = sim.xp, sim.d, sim.cfg.observation
+        nb = self.split(state.comm)[0]
+        held = nb.held  # (N, N, 2D, B): p_j, v_j as i last received them
+        other_p = slots.pairs(clip(xp, held[:, :, :d] - der.leader_p[None, None]
+                                   - sim.offsets[None], ocfg.position_bound))
+        other_v = slots.pairs(clip(xp, held[:, :, d:] - der.leader_v[None, None],
+                                   ocfg.velocity_bound))
+        age = slots.pairs(self.neighbours.age(xp, nb, state.steps, sim.dt)) * slots.link
+        return NeighbourView(slots.pairs(xp.astype(nb.up, sim.dtype)), other_p, other_v, age)
+
+    def terms(self, sim: Sim, state: State, der: Derived) -> dict[str, Any]:
+        """The COMM_INFO_KEYS terms, each (N, B)."""
+        xp, n = sim.xp, sim.n
+        nb, ld = self.split(state.comm)
+        if self.ranged:  # (N, B): the same for every vehicle of a copy
+            lam = xp.astype(algebraic_connectivity(xp, nb.up), sim.dtype)[None] \
+                + sim.zeros((n, 1))
+        else:
+            lam = sim.zeros((n, state.t.shape[0])) + self.lambda2_fixed
+        age = self.neighbours.age(xp, nb, state.steps, self.dt)
+        return {
+            "links_up": xp.sum(xp.astype(nb.up, sim.dtype), axis=1),
+            "messages_received": xp.sum(xp.astype(nb.fresh, sim.dtype), axis=1),
+            "message_age": xp.sum(age * self.adj_pairs, axis=1) / self.base_degree,
+            "leader_link_up": sim.theta[:, 0] * xp.astype(ld.up, sim.dtype)[:, 0],
+            "leader_message_age": sim.theta[:, 0] * self.leader.age(xp, ld, state.steps,
+                                                                     self.dt)[:, 0],
+            "lambda2": lam,
+        }
 
 
 def algebraic_connectivity(xp: Any, up: Any) -> Any:
@@ -229,4 +314,5 @@ def algebraic_connectivity(xp: Any, up: Any) -> Any:
     return xp.maximum(xp.linalg.eigvalsh(xp.permute_dims(lap, (2, 0, 1)))[:, 1], 0.0)
 
 
-__all__ = ["COMM_STREAM", "Channel", "ChannelState", "Comm", "algebraic_connectivity"]
+__all__ = ["COMM_INFO_KEYS", "COMM_STREAM", "Channel", "ChannelState", "Comm",
+           "algebraic_connectivity"]

@@ -27,16 +27,29 @@ method, so an Obstacles pickles with its Sim.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from uuv_marl.config import OBSTACLE_KINDS, PATH_SAMPLES, PLACEMENT_DRAWS, Config
 from uuv_marl.core import backend, rng
+from uuv_marl.core.features import Feature
 from uuv_marl.core.leaders import leader_state
 from uuv_marl.errors import ConfigError
 
+if TYPE_CHECKING:
+    from uuv_marl.core.sim import Derived, Sim, State
+
 OBST_STREAM = 0x6F627374  # "obst"
+
+OBSTACLE_INFO_KEYS = (
+    "obstacle_contact", "obstacle_events", "min_obstacle_distance", "reward_obstacle",
+)
+"""The info keys added when obstacles are enabled (``Sim.info_keys``): obstacle_contact the
+obstacles i is in contact with (signed distance to the surface <= r_c); obstacle_events the
+fleet's vehicle-obstacle pairs entering contact this step (the same for every vehicle);
+min_obstacle_distance the signed distance from i to the nearest obstacle surface (m, capped at
+position_bound); reward_obstacle -w_c times obstacle_contact (added to the reward)."""
 
 
 class ObstacleState(NamedTuple):
@@ -112,8 +125,9 @@ def segment_distance(xp: Any, x: Any, a: Any, b: Any, radial: Any) -> Any:
     return xp.min(d, axis=1)
 
 
-class Obstacles:
-    """The pure functions of a scenario's obstacles (see the module docstring).
+class Obstacles(Feature):
+    """The pure functions of a scenario's obstacles (see the module docstring), the obstacle
+    world feature (:mod:`uuv_marl.core.features`).
 
     Args:
         cfg: a validated Config with ``obstacles.enabled``.
@@ -122,9 +136,15 @@ class Obstacles:
             dtype and device.
     """
 
+    name = "obstacles"
+    field = "obst"
+    info_keys = OBSTACLE_INFO_KEYS
+
     def __init__(self, cfg: Config, start: np.ndarray, xp: Any, dtype: Any,
                  device: Any) -> None:
         ocfg = cfg.obstacles
+        self.can_terminate = bool(cfg.terminate_on_collision)  # a contact ends the episode
+        self.weight, self.bound = cfg.reward.collision, cfg.observation.position_bound
         self.dtype, self.device = dtype, device
         self.n, self.s, self.o, self.m = cfg.n_vehicles, cfg.n_spatial, ocfg.count, ocfg.observed
         self.r_c = float(cfg.collision_radius)
@@ -169,12 +189,24 @@ class Obstacles:
             b = np.concatenate([path[1:], start])
             self.seg_a, self.seg_b = c(a[:, :, None]), c(b[:, :, None])
 
+    @classmethod
+    def build(cls, sim: Sim) -> Obstacles | None:
+        """The obstacles of ``sim``'s scenario, None when there are none."""
+        if not sim.cfg.obstacles.enabled:
+            return None
+        return cls(sim.cfg, sim.start_np[:, :sim.s], sim.xp, sim.dtype, sim.device)
+
     @staticmethod
     def key(xp: Any, ekey: Any) -> Any:
         """The placement draws' key of episode keys ``ekey`` (B,)."""
         return rng.splitmix64(xp, ekey ^ OBST_STREAM)
 
-    def start(self, xp: Any, ekey: Any, p: Any) -> tuple[Any, Any, Any, Any]:
+    def place(self, sim: Sim, state: State) -> State:
+        """The obstacles of new episodes (keys ``state.ekey``) for the vehicles at their
+        start ``state.p``: ``State.obst`` (no event at reset)."""
+        return self.put(state, self.initial(sim.xp, state.ekey, state.p))
+
+    def initial(self, xp: Any, ekey: Any, p: Any) -> tuple[Any, Any, Any, Any]:
         """The obstacles of new episodes (keys ``ekey`` (B,)) for vehicles at p (N, D, B):
         the :class:`ObstacleState` fields as a tuple (no event at reset)."""
         b = ekey.shape[0]
@@ -230,13 +262,61 @@ class Obstacles:
                 f"({PLACEMENT_DRAWS} draws failed)")
         return c, r
 
-    def step(self, xp: Any, obst: tuple[Any, ...], sd: Any) -> tuple[Any, Any, Any, Any]:
-        """The obstacles' state after a step whose vehicles are at signed distances ``sd``
-        (N, O, B): the new contacts and the pairs that entered contact."""
-        st = ObstacleState(*obst)
-        contact = sd <= self.r_c
+    def step(self, sim: Sim, old: State, new: State, der: Derived) -> State:
+        """The obstacles' state after a step whose vehicles are at the signed distances
+        ``der.obst_distance`` (N, O, B): the new contacts and the pairs that entered contact."""
+        xp = sim.xp
+        st = ObstacleState(*old.obst)
+        contact = der.obst_distance <= self.r_c
         entered = xp.logical_and(contact, xp.logical_not(st.contact))
-        return st.center, st.radius, contact, xp.sum(entered, axis=(0, 1), dtype=xp.int64)
+        return self.put(new, (st.center, st.radius, contact,
+                              xp.sum(entered, axis=(0, 1), dtype=xp.int64)))
+
+    def surface_of(self, sim: Sim, state: State, p: Any) -> tuple[Any, Any]:
+        """Signed distances (N, O, B) and normals (N, O, S, B) from positions p (N, D, B) to
+        the obstacles of ``state``."""
+        obst = ObstacleState(*state.obst)
+        return surface(sim.xp, p[:, :self.s], obst.center, obst.radius, self.geo)
+
+    def derive(self, sim: Sim, state: State, der: Derived) -> Derived:
+        """``der`` with the true signed distances and normals to every obstacle."""
+        sd, normal = self.surface_of(sim, state, state.p)
+        return der._replace(obst_distance=sd, obst_normal=normal)
+
+    def head(self, sim: Sim, state: State, der: Derived,
+             own: tuple[Any, Any]) -> dict[str, Any]:
+        """The obstacle fields of the head, each (N, size, B): the nearest obstacles as the
+        vehicle sees them from its own position (measured, when a feature measures it)."""
+        xp, n = sim.xp, self.n
+        sd, normal = der.obst_distance, der.obst_normal
+        if own[0] is not state.p:  # a measured position: the obstacles seen from there
+            sd, normal = self.surface_of(sim, state, own[0])
+        flag, dist, normal = self.observed(xp, sd, normal)
+        return {"obstacle_flag": flag, "obstacle_distance": dist,
+                "obstacle_normal": xp.reshape(normal, (n, -1, normal.shape[-1]))}
+
+    def bounds(self) -> dict[str, float]:
+        """The obstacle distances of the Box: ±``range``."""
+        return {"obstacle_range": self.range}
+
+    def terms(self, sim: Sim, state: State, der: Derived) -> dict[str, Any]:
+        """The OBSTACLE_INFO_KEYS terms, each (N, B)."""
+        xp = sim.xp
+        obst = ObstacleState(*state.obst)
+        contact = xp.sum(obst.contact, axis=1, dtype=sim.dtype)
+        return {
+            "obstacle_contact": contact,
+            "obstacle_events": xp.astype(obst.events, sim.dtype)[None] + sim.zeros((self.n, 1)),
+            "min_obstacle_distance": xp.minimum(xp.min(der.obst_distance, axis=1), self.bound),
+            "reward_obstacle": -self.weight * contact,
+        }
+
+    def terminated(self, sim: Sim, state: State) -> Any:
+        """(B,) bool a vehicle in contact with an obstacle, with ``terminate_on_collision``
+        (else None)."""
+        if not self.can_terminate:
+            return None
+        return sim.xp.any(ObstacleState(*state.obst).contact, axis=(0, 1))
 
     def observed(self, xp: Any, sd: Any, normal: Any) -> tuple[Any, Any, Any]:
         """The observation's obstacle slots from sd (N, O, B) and normals (N, O, S, B): flag
@@ -253,5 +333,5 @@ class Obstacles:
         return flag, dist, normal * flag[:, :, None]
 
 
-__all__ = ["OBST_STREAM", "Geometry", "ObstacleState", "Obstacles", "nearest_point",
-           "segment_distance", "surface"]
+__all__ = ["OBSTACLE_INFO_KEYS", "OBST_STREAM", "Geometry", "ObstacleState", "Obstacles",
+           "nearest_point", "segment_distance", "surface"]

@@ -21,24 +21,37 @@ however often it is observed, and the other random numbers are unchanged.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import array_api_compat
 
 from uuv_marl.config import Config
 from uuv_marl.core import rng
+from uuv_marl.core.features import Feature, RelativeView, Slots, clip
+
+if TYPE_CHECKING:
+    from uuv_marl.core.sim import Derived, Sim, State
 
 SENSE_STREAM = 0x73656E73  # "sens"
 DRAWS_PER_STEP = 4
 
 
-class Sensing:
-    """The pure functions of a scenario's sensors (see the module docstring); the namespace
-    ``xp`` is an argument of every method, so a Sensing pickles with its Sim."""
+class Sensing(Feature):
+    """The pure functions of a scenario's sensors (see the module docstring), the sensing
+    world feature (:mod:`uuv_marl.core.features`); the namespace ``xp`` (or the Sim) is an
+    argument of every method, so a Sensing pickles with its Sim."""
+
+    name = "sensing"
+    field = "sense"
 
     def __init__(self, cfg: Config, dtype: Any) -> None:
         self.cfg, self.dtype = cfg.sensing, dtype
         self.n, self.s = cfg.n_vehicles, cfg.n_spatial
+
+    @classmethod
+    def build(cls, sim: Sim) -> Sensing | None:
+        """The sensors of ``sim``'s scenario, None when sensing is off."""
+        return cls(sim.cfg, sim.dtype) if sim.cfg.sensing.enabled else None
 
     @staticmethod
     def key(xp: Any, ekey: Any) -> Any:
@@ -60,29 +73,43 @@ class Sensing:
         return self._add(xp, p[:, :self.s], key,
                          ((-1, pos.bias), (steps * DRAWS_PER_STEP, pos.noise)))
 
-    def start(self, xp: Any, ekey: Any, p: Any) -> tuple[Any]:
-        """The sensors' state at step 0 of new episodes: the first fix."""
+    def start(self, sim: Sim, state: State, der: Derived) -> State:
+        """The sensors' state at step 0 of new episodes: the first fix, in a 1-tuple."""
+        xp, ekey = sim.xp, state.ekey
         steps = xp.zeros(ekey.shape, dtype=xp.int64, device=array_api_compat.device(ekey))
-        return (self._fix(xp, self.key(xp, ekey), steps, p),)
+        return self.put(state, (self._fix(xp, self.key(xp, ekey), steps, state.p),))
 
-    def step(self, xp: Any, sense: tuple[Any, ...], ekey: Any, steps: Any,
-             p: Any) -> tuple[Any]:
-        """The sensors' state at step ``steps`` (B,) (positions p (N, D, B)): a new fix where
-        ``steps`` is a multiple of ``interval``, else the held one."""
-        fresh = self._fix(xp, self.key(xp, ekey), steps, p)
+    def step(self, sim: Sim, old: State, new: State, der: Derived) -> State:
+        """The sensors' state at step ``new.steps``: a new fix where it is a multiple of
+        ``interval``, else the held one."""
+        xp, steps = sim.xp, new.steps
+        fresh = self._fix(xp, self.key(xp, new.ekey), steps, new.p)
         interval = self.cfg.position.interval
         if interval == 1:
-            return (fresh,)
-        return (xp.where(steps % interval == 0, fresh, sense[0]),)
+            return self.put(new, (fresh,))
+        return self.put(new, (xp.where(steps % interval == 0, fresh, old.sense[0]),))
 
-    def own(self, xp: Any, sense: tuple[Any, ...], ekey: Any, steps: Any, p: Any,
-            v: Any) -> tuple[Any, Any]:
-        """Measured own position and velocity (N, D, B) at step ``steps`` (true p, v)."""
-        key, vel, s = self.key(xp, ekey), self.cfg.velocity, self.s
+    def own(self, sim: Sim, state: State) -> tuple[Any, Any]:
+        """Measured own position and velocity (N, D, B) at step ``state.steps``: the held
+        fix on the spatial axes, the noisy, biased velocity."""
+        xp, p, v = sim.xp, state.p, state.v
+        key, vel, s = self.key(xp, state.ekey), self.cfg.velocity, self.s
         v_s = self._add(xp, v[:, :s], key, ((-2, vel.bias),
-                                            (steps * DRAWS_PER_STEP + 1, vel.noise)))
-        return (xp.concat([sense[0], p[:, s:]], axis=1),
+                                            (state.steps * DRAWS_PER_STEP + 1, vel.noise)))
+        return (xp.concat([state.sense[0], p[:, s:]], axis=1),
                 xp.concat([v_s, v[:, s:]], axis=1))
+
+    def relative_view(self, sim: Sim, state: State, der: Derived, slots: Slots) -> RelativeView:
+        """The slots through the relative sensor: noisy d_ij and v_i - v_j per ordered pair
+        (the latter clipped to twice the velocity bound), the distance of the measured d_ij."""
+        xp, s = sim.xp, self.s
+        true_v = (state.v[:, None, :s] - state.v[None, :, :s]
+                  if sim.layout.rel_velocity else None)
+        rel, rel_v = self.relative(xp, state.ekey, state.steps, der.rel, true_v)
+        rel = slots.pairs(rel)
+        if rel_v is not None:
+            rel_v = clip(xp, slots.pairs(rel_v), 2 * sim.cfg.observation.velocity_bound)
+        return RelativeView(xp.sqrt(xp.sum(rel * rel, axis=2))[:, :, None], rel, rel_v)
 
     def relative(self, xp: Any, ekey: Any, steps: Any, rel: Any,
                  rel_v: Any = None) -> tuple[Any, Any]:

@@ -10,8 +10,14 @@ functions of explicit state, with no hidden state of their own:
     derive(state)                  -> Derived    leader, errors, pair geometry, contacts
     observe(state, der)            -> (N, F, B)  per-vehicle observations (uuv_marl.obs layout)
     reward_terms(state, der)       -> dict of (N, B) per-vehicle metrics and reward terms
-    env_step(state, action)        -> StepOut    the whole RL step with same-step autoreset
+    outputs(state, der)            -> Transition what the RL interface reports of a state
+    transition(state, action)      -> Transition the non-resetting RL step
+    env_step(state, action)        -> StepOut    transition + same-step autoreset
     autoreset(state, done)         -> State      reset only if some copy is done
+
+World features (communication, sensing, obstacles: :mod:`uuv_marl.core.features`) are built
+from :data:`FEATURES` and called in a loop; reward terms come from
+:data:`uuv_marl.core.rewards.REWARD_TERMS`.
 
 Layout: every array is batch-last, copies on the last axis — (N, D, B) for vehicle
 quantities, (N, N, B) for pairs, (B,) per copy — because the hot loops then run over
@@ -29,21 +35,32 @@ Units: positions m (angles rad), velocities m/s, τ and ω m/s^2, t s.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
 from uuv_marl.config import START_DRAWS, Config
 from uuv_marl.core import backend, rng
-from uuv_marl.core.comm import Comm, algebraic_connectivity
+from uuv_marl.core.comm import COMM_INFO_KEYS, Comm
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
+from uuv_marl.core.features import (
+    Feature,
+    FeatureBuilder,
+    LeaderView,
+    NeighbourView,
+    RelativeView,
+    Slots,
+    clip,
+    provided,
+)
 from uuv_marl.core.leaders import Leader, leader_state
-from uuv_marl.core.obstacles import Obstacles, ObstacleState, surface
+from uuv_marl.core.obstacles import OBSTACLE_INFO_KEYS, Obstacles
 from uuv_marl.core.plants import PLANTS
+from uuv_marl.core.rewards import METRIC_KEYS, REWARD_TERMS, is_reward, metrics
 from uuv_marl.core.sensing import Sensing
 from uuv_marl.errors import ConfigError
 from uuv_marl.formation import build
-from uuv_marl.obs import ObsLayout
+from uuv_marl.obs import HEAD, ObsLayout
 
 INFO_KEYS = (
     "formation_error", "velocity_error", "collisions", "collision_events", "min_distance",
@@ -52,27 +69,15 @@ INFO_KEYS = (
 )
 """Per-vehicle numeric info keys, the same at reset and at every step."""
 
-COMM_INFO_KEYS = (
-    "links_up", "messages_received", "message_age", "leader_link_up", "leader_message_age",
-    "lambda2",
-)
-"""The info keys added when communication is enabled (``Sim.info_keys``): links_up the
-links of i in the current graph (configured graph within the communication range);
-messages_received the neighbour messages newer than the held ones that reached i this step;
-message_age the mean age (s) of the messages i holds from its configured neighbours;
-leader_link_up θ_i and the leader within range; leader_message_age θ_i times the age (s) of
-i's leader message; lambda2 the algebraic connectivity λ2 of the current graph (the same for
-every vehicle of a copy)."""
-
-OBSTACLE_INFO_KEYS = (
-    "obstacle_contact", "obstacle_events", "min_obstacle_distance", "reward_obstacle",
-)
-"""The info keys added when obstacles are enabled (``Sim.info_keys``): obstacle_contact the
-obstacles i is in contact with (signed distance to the surface <= r_c); obstacle_events the
-fleet's vehicle-obstacle pairs entering contact this step (the same for every vehicle);
-min_obstacle_distance the signed distance from i to the nearest obstacle surface (m, capped at
-position_bound); reward_obstacle -w_c times obstacle_contact (added to the reward)."""
-
+FEATURES: dict[str, FeatureBuilder] = {
+    "sensing": Sensing.build,
+    "communication": Comm.build,
+    "obstacles": Obstacles.build,
+}
+"""The world features by name, ``build(sim) -> Feature | None`` (None: off in this config), in
+the order ``Sim`` calls their hooks (sensing first: the others read the measured state; the
+infos list their keys in this order). A new feature is one file and one line here
+(:mod:`uuv_marl.core.features`)."""
 
 
 class State(NamedTuple):
@@ -88,7 +93,8 @@ class State(NamedTuple):
     communication is off; sense: the sensors' state (:class:`uuv_marl.core.sensing.Sensing`:
     the held position fix (N, S, B) in a 1-tuple), None when sensing is off; obst: the
     obstacles (the fields of :class:`uuv_marl.core.obstacles.ObstacleState` as a tuple:
-    centres, radii, contacts, new contact events), None when obstacles are off.
+    centres, radii, contacts, new contact events), None when obstacles are off; extra: the
+    state of every other world feature by name (:meth:`uuv_marl.core.features.Feature.get`).
     """
 
     p: Any
@@ -108,6 +114,7 @@ class State(NamedTuple):
     comm: Any = None
     sense: Any = None
     obst: Any = None
+    extra: Any = None
 
 
 class Derived(NamedTuple):
@@ -128,11 +135,36 @@ class Derived(NamedTuple):
     obst_normal: Any = None
 
 
+class Transition(NamedTuple):
+    """What the RL interface reports of a state (:meth:`Sim.outputs`), e.g. the state after
+    one non-resetting step (:meth:`Sim.transition`). Batch-last, B copies, N vehicles:
+
+    state: the :class:`State`; derived: its :class:`Derived`; obs (N, F, B) the per-vehicle
+    observations (:mod:`uuv_marl.obs` layout; with ``out``: that (B, N, F) array);
+    reward (N, B) the sum of the weighted ``reward_*`` terms; terms: dict of (N, B) per
+    ``Sim.info_keys`` (metrics in m, m/s, counts; reward terms); terminated (B,) bool a
+    vehicle left the pitch envelope or (``terminate_on_collision``) a contact; truncated (B,)
+    bool the episode reached ``max_cycles`` and did not terminate; done = terminated or
+    truncated.
+    """
+
+    state: State
+    derived: Derived
+    obs: Any
+    reward: Any
+    terms: dict[str, Any]
+    terminated: Any
+    truncated: Any
+    done: Any
+
+
 class StepOut(NamedTuple):
-    """One RL step: state after autoreset; obs (N, F, B) of the new state; reward (N, B);
-    terminated, truncated, done (B,) bool; infos (N, B) per INFO_KEYS; final_obs (N, F, B)
-    the observation before autoreset (equal to obs where not done; None when not asked for);
-    last_state the state before autoreset."""
+    """One RL step (:meth:`Sim.env_step`): state after autoreset; obs (N, F, B) of the new
+    state; reward (N, B); terminated, truncated, done (B,) bool; infos (N, B) per
+    ``Sim.info_keys``; final_obs (N, F, B) the observation before autoreset (equal to obs
+    where not done; None when not asked for); last_state the state before autoreset; derived
+    the :class:`Derived` of ``state`` (the returned one). With ``out``, obs is that (B, N, F)
+    array and final_obs a (B, N, F) array of its dtype."""
 
     state: State
     obs: Any
@@ -143,10 +175,10 @@ class StepOut(NamedTuple):
     infos: dict[str, Any]
     final_obs: Any
     last_state: State
+    derived: Any = None
 
 
-def _clip(xp: Any, x: Any, bound: Any) -> Any:
-    return xp.minimum(xp.maximum(x, -bound), bound)
+F = TypeVar("F", bound=Feature)
 
 
 class Sim:
@@ -188,9 +220,6 @@ class Sim:
         adj = self.formation.adjacency
         pair = np.arange(n)[:, None] * n + self.others_np  # flat (i, j) of each slot
         link = adj.reshape(-1)[pair]
-        self.obs_low, self.obs_high = self.layout.bounds(
-            cfg.observation.velocity_bound, cfg.observation.position_bound, self.tau_max_np,
-            self.sensing_radius, cfg.observation.velocity_bound, cfg.max_cycles * self.dt)
         c = self._const
         self.offsets = c(self.formation.offsets[:, :, None])  # (N, D, 1)
         self.theta = c(self.formation.leader_access[:, None, None])  # (N, 1, 1)
@@ -205,16 +234,6 @@ class Sim:
         self.upper = backend.asarray(xp, np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None],
                                      device=device)
         self.others_np.setflags(write=False)
-        self.comm = (Comm(cfg, adj, self.formation.leader_access, xp, self.dtype, device,
-                          self.dt) if cfg.communication.enabled else None)
-        self.info_keys = INFO_KEYS + (COMM_INFO_KEYS if self.comm else ())
-        self.sense = Sensing(cfg, self.dtype) if cfg.sensing.enabled else None
-        self.obstacles: Obstacles | None = None
-        if self.comm:
-            self.base_degree = c(np.maximum(adj.sum(axis=1), 1.0)[:, None])  # (N, 1)
-            self.adj_pairs = c(adj[:, :, None])  # (N, N, 1)
-            lap = np.diag(adj.sum(axis=1)) - adj
-            self.lambda2_fixed = float(np.linalg.eigvalsh(lap)[1]) if n > 1 else 0.0
         self.self_inf = c(np.where(np.eye(n, dtype=bool), np.inf, 0.0)[:, :, None])
         ini = cfg.initial
         if isinstance(ini.positions, str):  # the formation slots around the leader's start
@@ -224,14 +243,26 @@ class Sim:
         else:
             base = np.broadcast_to(np.asarray(ini.positions, dtype=np.float64), (n, d))
         self.start_base = c(np.ascontiguousarray(base)[:, :, None])  # (N, D, 1)
-        if cfg.obstacles.enabled:
-            self.obstacles = Obstacles(cfg, np.asarray(base)[:, :self.s], xp, self.dtype,
-                                       device)
-            self.info_keys = self.info_keys + OBSTACLE_INFO_KEYS
-            self.obs_low, self.obs_high = self.layout.bounds(
-                cfg.observation.velocity_bound, cfg.observation.position_bound,
-                self.tau_max_np, self.sensing_radius, cfg.observation.velocity_bound,
-                cfg.max_cycles * self.dt, self.obstacles.range)
+        self.start_np = np.array(base)  # (N, D) host copy (the obstacles' clearance)
+        self.rewards = tuple(REWARD_TERMS.items())
+        self.features = tuple(f for f in (make(self) for make in FEATURES.values())
+                              if f is not None)
+        self.comm: Comm | None = self.feature(Comm)
+        self.sense: Sensing | None = self.feature(Sensing)
+        self.obstacles: Obstacles | None = self.feature(Obstacles)
+        self.info_keys = (METRIC_KEYS + tuple(k for k, _ in self.rewards) + ("out_of_envelope",)
+                          + tuple(k for f in self.features for k in f.info_keys))
+        bounds: dict[str, float] = {}
+        for f in self.features:
+            bounds |= f.bounds()
+        self.obs_low, self.obs_high = self.layout.bounds(
+            cfg.observation.velocity_bound, cfg.observation.position_bound, self.tau_max_np,
+            self.sensing_radius, cfg.observation.velocity_bound, cfg.max_cycles * self.dt,
+            **bounds)
+
+    def feature(self, kind: type[F]) -> F | None:
+        """The active feature of class ``kind`` (None when the config leaves it off)."""
+        return next((f for f in self.features if isinstance(f, kind)), None)
 
     def __getstate__(self) -> dict[str, Any]:  # namespaces are modules: pickle their name
         state = dict(self.__dict__)
@@ -267,7 +298,7 @@ class Sim:
             ekey=keys, dist=tuple(None if not term.random else zero for term in self.terms),
             contact=self.zeros((self.n, self.n, b), xp.bool),
             new_events=self.zeros((b,), xp.int64), nu=zero,
-            out_of_envelope=self.zeros((self.n, b), xp.bool))
+            out_of_envelope=self.zeros((self.n, b), xp.bool), extra={})
         return self._start(blank)
 
     def _start(self, state: State) -> State:
@@ -291,14 +322,12 @@ class Sim:
                              steps=self.zeros((b,), xp.int64), episode=episode, ekey=ekey,
                              dist=dist, nu=nu, out_of_envelope=oob,
                              new_events=self.zeros((b,), xp.int64))
-        if self.obstacles is not None:
-            new = new._replace(obst=self.obstacles.start(xp, ekey, p0))
+        for f in self.features:  # what the derived quantities read (the obstacles)
+            new = f.place(self, new)
         der = self.derive(new)
-        sense = None if self.sense is None else self.sense.start(xp, ekey, p0)
-        new = new._replace(contact=der.contact, sense=sense)
-        if self.comm is not None:
-            new = new._replace(comm=self.comm.start(xp, ekey, p0, der, self.own(new)))
-        return new
+        for f in self.features:
+            new = f.start(self, new, der)
+        return new._replace(contact=der.contact)
 
     def reset(self, state: State, mask: Any) -> State:
         """Start the next episode of the copies where ``mask`` (B,) is True; others unchanged."""
@@ -306,14 +335,16 @@ class Sim:
         mask = backend.asarray(xp, mask, xp.bool, self.device)
         fresh = self._start(state)
 
-        def pick(new: Any, old: Any) -> Any:
+        def pick(new: Any, old: Any) -> Any:  # every array of a field (tuples, dicts, None)
             if new is None:
                 return None
+            if isinstance(new, tuple):
+                return tuple(pick(a, b) for a, b in zip(new, old, strict=True))
+            if isinstance(new, dict):
+                return {k: pick(v, old[k]) for k, v in new.items()}
             return xp.where(mask, new, old)
 
-        return State(*(tuple(pick(a, b) for a, b in zip(new_f, old_f, strict=True))
-                       if isinstance(new_f, tuple) else pick(new_f, old_f)
-                       for new_f, old_f in zip(fresh, state, strict=True)))
+        return State(*(pick(new_f, old_f) for new_f, old_f in zip(fresh, state, strict=True)))
 
     def _initial_positions(self, ekey: Any) -> Any:
         """(N, D, B) start positions: explicit, or formation slots + uniform spread, redrawn
@@ -389,13 +420,8 @@ class Sim:
                              t=xp.astype(steps, self.dtype) * dt,  # no drift from additions
                              dist=dist, nu=nu, out_of_envelope=oob)
         der = self.derive(new)
-        if self.sense is not None:
-            new = new._replace(sense=self.sense.step(xp, state.sense, new.ekey, steps, p))
-        if self.comm is not None:
-            new = new._replace(comm=self.comm.step(xp, state.comm, new.ekey, steps, p, der,
-                                                   self.own(new)))
-        if self.obstacles is not None:
-            new = new._replace(obst=self.obstacles.step(xp, state.obst, der.obst_distance))
+        for f in self.features:
+            new = f.step(self, state, new, der)
         entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
         events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         return new._replace(contact=der.contact, new_events=events), der
@@ -428,17 +454,10 @@ class Sim:
         e_v = state.v - lv[None]
         rel, dist = self._pairs(state.p)
         contact = xp.logical_and(dist <= 2.0 * self.cfg.collision_radius, self.off_diag)
-        if self.obstacles is None:
-            return Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
-        sd, normal = self._obstacle_surface(state, state.p)
-        return Derived(lp, lv, la, e_p, e_v, rel, dist, contact, sd, normal)
-
-    def _obstacle_surface(self, state: State, p: Any) -> tuple[Any, Any]:
-        """Signed distances (N, O, B) and normals (N, O, S, B) from positions p (N, D, B) to
-        the obstacles of ``state``."""
-        assert self.obstacles is not None
-        obst = ObstacleState(*state.obst)
-        return surface(self.xp, p[:, :self.s], obst.center, obst.radius, self.obstacles.geo)
+        der = Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
+        for f in self.features:
+            der = f.derive(self, state, der)
+        return der
 
     def omega(self, state: State) -> Any:
         """The configured disturbance ω(t) of every vehicle now, (N, D, B) m/s^2 (for scores;
@@ -462,11 +481,10 @@ class Sim:
 
     def own(self, state: State) -> tuple[Any, Any]:
         """What each vehicle measures of its own position and velocity, (N, D, B) each: the
-        truth without sensing, else the held position fix and the noisy, biased velocity
-        (:mod:`uuv_marl.core.sensing`)."""
-        if self.sense is None:
-            return state.p, state.v
-        return self.sense.own(self.xp, state.sense, state.ekey, state.steps, state.p, state.v)
+        truth (``state.p``, ``state.v`` themselves) unless a feature measures them (sensing:
+        the held position fix and the noisy, biased velocity, :mod:`uuv_marl.core.sensing`)."""
+        measured = provided(self.features, "own", self, state)
+        return (state.p, state.v) if measured is None else measured
 
     def slot_indices(self, der: Derived) -> Any:
         """(N, K, B) int64 index j of the vehicle in each observation slot (capped K only:
@@ -495,61 +513,38 @@ class Sim:
         position fix and velocity sensor), the neighbour terms are the neighbours' own
         measurements (what they send), and the proximity slots see the relative sensor.
         """
-        xp, n, k = self.xp, self.n, self.layout.n_slots
+        xp, n = self.xp, self.n
         b = state.t.shape[0]
         ocfg = self.cfg.observation
         pb, vb = ocfg.position_bound, ocfg.velocity_bound
-        p_own, v_own = self.own(state)
-        if self.sense is None:
-            e_p, e_v = _clip(xp, der.e_p, pb), _clip(xp, der.e_v, vb)
-        else:
-            e_p = _clip(xp, p_own - der.leader_p[None] - self.offsets, pb)
-            e_v = _clip(xp, v_own - der.leader_v[None], vb)
-        theta = self.theta
-        if self.comm is None:
-            lead_p, lead_v, lead_a = e_p, e_v, _clip(xp, der.leader_a, vb)[None]
-            age: Any = xp.zeros((n, 0, b), dtype=self.dtype, device=self.device)
-        else:
-            ld = self.comm.split(state.comm)[1]
-            msg, d = ld.held[:, 0], self.d  # (N, 3D, B): p_l, v_l, g_l as last received
-            lead_p = _clip(xp, p_own - msg[:, :d] - self.offsets, pb)
-            lead_v = _clip(xp, v_own - msg[:, d:2 * d], vb)
-            lead_a = _clip(xp, msg[:, 2 * d:], vb)
-            age = theta * self.comm.leader.age(xp, ld, state.steps, self.dt)
-            theta = theta * xp.astype(ld.up, self.dtype)
-        head = {
-            "own_velocity": _clip(xp, v_own, vb),
-            "last_control": _clip(xp, state.tau, self.tau_max),
-            "leader_flag": theta,
-            "leader_pos_error": theta * lead_p,
-            "leader_vel_error": theta * lead_v,
-            "leader_acceleration": theta * lead_a,
-            "leader_age": age,
-        } | self._obstacle_fields(state, der, p_own, b)
+        own = self.own(state)
+        p_own, v_own = own
+        e_p = clip(xp, p_own - der.leader_p[None] - self.offsets, pb)
+        e_v = clip(xp, v_own - der.leader_v[None], vb)
+        lead = provided(self.features, "leader_view", self, state, der, own)
+        if lead is None:  # the true leader, instantaneous
+            lead = LeaderView(e_p, e_v, clip(xp, der.leader_a, vb)[None], self.theta,
+                              self.zeros((n, 0, b)))
+        empty = self.zeros((n, 0, b))
+        head = dict.fromkeys((f.name for f in HEAD), empty) | {
+            "own_velocity": clip(xp, v_own, vb),
+            "last_control": clip(xp, state.tau, self.tau_max),
+            "leader_flag": lead.flag,
+            "leader_pos_error": lead.flag * lead.p,
+            "leader_vel_error": lead.flag * lead.v,
+            "leader_acceleration": lead.flag * lead.a,
+            "leader_age": lead.age,
+        }
+        for f in self.features:
+            head |= f.head(self, state, der, own)
         slots: dict[str, Any] = {}
-        if k:
+        if self.layout.n_slots:
             slots = self._slot_fields(state, der, e_p, e_v, b)
         return self.layout.assemble(xp, head, slots, n, b, out)
 
-    def _obstacle_fields(self, state: State, der: Derived, p_own: Any, b: int
-                         ) -> dict[str, Any]:
-        """The obstacle fields of the head, each (N, size, B) (size 0 without obstacles):
-        the nearest obstacles as the vehicle sees them from its own (measured) position."""
-        xp, n = self.xp, self.n
-        if self.obstacles is None:
-            empty = xp.zeros((n, 0, b), dtype=self.dtype, device=self.device)
-            return {"obstacle_flag": empty, "obstacle_distance": empty, "obstacle_normal": empty}
-        if self.sense is None:
-            sd, normal = der.obst_distance, der.obst_normal
-        else:
-            sd, normal = self._obstacle_surface(state, p_own)
-        flag, dist, normal = self.obstacles.observed(xp, sd, normal)
-        return {"obstacle_flag": flag, "obstacle_distance": dist,
-                "obstacle_normal": xp.reshape(normal, (n, -1, b))}
-
-    def _slot_fields(self, state: State, der: Derived, e_p: Any, e_v: Any,
-                     b: int) -> dict[str, Any]:
-        """The neighbour-slot fields, each (N, K, size, B) (see :mod:`uuv_marl.obs`)."""
+    def _slots(self, der: Derived, b: int) -> Slots:
+        """How the observation slots pick their vehicles (capped K: per copy, by
+        :meth:`slot_indices`; else every other vehicle in index order)."""
         xp, n, k = self.xp, self.n, self.layout.n_slots
         if self.capped:
             j = self.slot_indices(der)  # (N, K, B)
@@ -576,144 +571,77 @@ class Sim:
         def pairs(x: Any) -> Any:  # (N, N, F, B) or (N, N, B) -> (N, K, F, B) at the slots
             return gather_pair(xp.reshape(x, (n * n, -1, b)))
 
-        if self.comm is None:
-            other_p, other_v = gather(e_p), gather(e_v)
-            age = xp.zeros((n, k, 0, b), dtype=self.dtype, device=self.device)
-        else:
-            ocfg, d = self.cfg.observation, self.d
-            nb = self.comm.split(state.comm)[0]
-            held = nb.held  # (N, N, 2D, B): p_j, v_j as i last received them
-            other_p = pairs(_clip(xp, held[:, :, :d] - der.leader_p[None, None]
-                                  - self.offsets[None], ocfg.position_bound))
-            other_v = pairs(_clip(xp, held[:, :, d:] - der.leader_v[None, None],
-                                  ocfg.velocity_bound))
-            age = pairs(self.comm.neighbours.age(xp, nb, state.steps, self.dt)) * link
-            link = pairs(xp.astype(nb.up, self.dtype))
-        s, rel_v = self.s, None
-        if self.sense is None:
-            dist = gather_pair(xp.reshape(der.dist, (n * n, 1, b)))  # (N, K, 1, B)
-            rel = gather_pair(xp.reshape(der.rel, (n * n, s, b)))
-            if self.layout.rel_velocity:
-                rel_v = e_v[:, None, :s] - gather(e_v[:, :s])
-        else:  # the relative sensor: noisy d_ij and v_i - v_j per ordered pair
-            true_v = (state.v[:, None, :s] - state.v[None, :, :s]
-                      if self.layout.rel_velocity else None)
-            rel, rel_v = self.sense.relative(xp, state.ekey, state.steps, der.rel, true_v)
-            rel = pairs(rel)
-            if rel_v is not None:
-                rel_v = _clip(xp, pairs(rel_v), 2 * self.cfg.observation.velocity_bound)
-            dist = xp.sqrt(xp.sum(rel * rel, axis=2))[:, :, None]
-        near = xp.astype(dist <= self.sensing_radius, self.dtype)
+        return Slots(gather, pairs, link)
+
+    def _slot_fields(self, state: State, der: Derived, e_p: Any, e_v: Any,
+                     b: int) -> dict[str, Any]:
+        """The neighbour-slot fields, each (N, K, size, B) (see :mod:`uuv_marl.obs`)."""
+        xp, n, k, s = self.xp, self.n, self.layout.n_slots, self.s
+        sl = self._slots(der, b)
+        nb = provided(self.features, "neighbour_view", self, state, der, sl)
+        if nb is None:  # the neighbours' true errors, instantaneous
+            nb = NeighbourView(sl.link, sl.gather(e_p), sl.gather(e_v),
+                               self.zeros((n, k, 0, b)))
+        rv = provided(self.features, "relative_view", self, state, der, sl)
+        if rv is None:  # the true geometry
+            rv = RelativeView(sl.pairs(der.dist), sl.pairs(der.rel),
+                              e_v[:, None, :s] - sl.gather(e_v[:, :s])
+                              if self.layout.rel_velocity else None)
+        near = xp.astype(rv.dist <= self.sensing_radius, self.dtype)
         return {
-            "link": link,
-            "rel_pos_error": (e_p[:, None] - other_p) * link,
-            "rel_vel_error": (e_v[:, None] - other_v) * link,
+            "link": nb.link,
+            "rel_pos_error": (e_p[:, None] - nb.p) * nb.link,
+            "rel_vel_error": (e_v[:, None] - nb.v) * nb.link,
             "near": near,
-            "rel_position": rel * near,
-            "rel_velocity": (rel_v * near if self.layout.rel_velocity else
-                             xp.zeros((n, k, 0, b), dtype=self.dtype, device=self.device)),
-            "age": age,
+            "rel_position": rv.rel * near,
+            "rel_velocity": (rv.rel_v * near if self.layout.rel_velocity else
+                             self.zeros((n, k, 0, b))),
+            "age": nb.age,
         }
 
     # ------------------------------------------------------------------ reward
     def reward_terms(self, state: State, der: Derived) -> dict[str, Any]:
-        """Per-vehicle metrics and weighted reward terms, each (N, B) (INFO_KEYS).
-
-        formation/velocity error ‖e_p‖, ‖e_v‖ (all D channels, as the paper); collisions c_i
-        the vehicles in contact with i; collision_events the fleet's pairs entering contact this
-        step (the same for every vehicle); min_distance to the nearest other vehicle (capped at
-        position_bound); rewards -w_f‖e_p‖, -w_v‖e_v‖, -w_u‖τ/τ_max‖², -w_c c_i, -w_p h_i.
+        """Per-vehicle metrics and weighted reward terms, each (N, B), keyed by
+        ``info_keys``: the metrics of :func:`uuv_marl.core.rewards.metrics`, the registered
+        reward terms (:data:`uuv_marl.core.rewards.REWARD_TERMS`: by default -w_f‖e_p‖,
+        -w_v‖e_v‖, -w_u‖τ/τ_max‖², -w_c c_i, -w_p h_i), out_of_envelope, then every active
+        feature's terms.
         """
-        xp, w, cfg = self.xp, self.cfg.reward, self.cfg
-        n, b = self.n, state.t.shape[0]
-        form = xp.sqrt(xp.sum(der.e_p * der.e_p, axis=1))
-        vel = xp.sqrt(xp.sum(der.e_v * der.e_v, axis=1))
-        u = state.tau / self.tau_max
-        effort = xp.sum(u * u, axis=1)
-        coll = xp.sum(der.contact, axis=1, dtype=self.dtype)
-        masked = der.dist + self.self_inf
-        pb = cfg.observation.position_bound
-        min_d = xp.minimum(xp.min(masked, axis=1), pb) if n > 1 else \
-            xp.full((n, b), pb, dtype=self.dtype, device=self.device)
-        events = xp.astype(state.new_events, self.dtype)[None] + self.zeros((n, 1))
-        if w.proximity:  # hinge inside the safety radius: 0 at r_s, 1 at contact (2 r_c)
-            r_s, r_c = cfg.safety_radius, cfg.collision_radius
-            hinge = xp.clip((r_s - masked) / (r_s - 2 * r_c), 0.0, 1.0)
-            prox = -w.proximity * xp.sum(hinge, axis=1)
-        else:
-            prox = self.zeros((n, b))
-        return {
-            "formation_error": form,
-            "velocity_error": vel,
-            "collisions": coll,
-            "collision_events": events,
-            "min_distance": min_d,
-            "reward_formation": -w.formation * form,
-            "reward_velocity": -w.velocity * vel,
-            "reward_effort": -w.effort * effort,
-            "reward_collision": -w.collision * coll,
-            "reward_proximity": prox,
-            "out_of_envelope": xp.astype(state.out_of_envelope, self.dtype),
-        } | (self._comm_terms(state) if self.comm is not None else {}) \
-            | (self._obstacle_terms(state, der) if self.obstacles is not None else {})
-
-    def _obstacle_terms(self, state: State, der: Derived) -> dict[str, Any]:
-        """The OBSTACLE_INFO_KEYS terms, each (N, B)."""
-        xp = self.xp
-        obst = ObstacleState(*state.obst)
-        contact = xp.sum(obst.contact, axis=1, dtype=self.dtype)
-        pb = self.cfg.observation.position_bound
-        return {
-            "obstacle_contact": contact,
-            "obstacle_events": xp.astype(obst.events, self.dtype)[None] + self.zeros((self.n, 1)),
-            "min_obstacle_distance": xp.minimum(xp.min(der.obst_distance, axis=1), pb),
-            "reward_obstacle": -self.cfg.reward.collision * contact,
-        }
-
-    def _comm_terms(self, state: State) -> dict[str, Any]:
-        """The COMM_INFO_KEYS terms, each (N, B)."""
-        xp, comm = self.xp, self.comm
-        assert comm is not None
-        nb, ld = comm.split(state.comm)
-        if comm.ranged:  # (N, B): the same for every vehicle of a copy
-            lam = xp.astype(algebraic_connectivity(xp, nb.up), self.dtype)[None] \
-                + self.zeros((self.n, 1))
-        else:
-            lam = self.zeros((self.n, state.t.shape[0])) + self.lambda2_fixed
-        age = comm.neighbours.age(xp, nb, state.steps, self.dt)
-        return {
-            "links_up": xp.sum(xp.astype(nb.up, self.dtype), axis=1),
-            "messages_received": xp.sum(xp.astype(nb.fresh, self.dtype), axis=1),
-            "message_age": xp.sum(age * self.adj_pairs, axis=1) / self.base_degree,
-            "leader_link_up": self.theta[:, 0] * xp.astype(ld.up, self.dtype)[:, 0],
-            "leader_message_age": self.theta[:, 0] * comm.leader.age(xp, ld, state.steps,
-                                                                      self.dt)[:, 0],
-            "lambda2": lam,
-        }
+        m = metrics(self, state, der)
+        terms = m | {key: term(self, state, der, m) for key, term in self.rewards}
+        terms["out_of_envelope"] = self.xp.astype(state.out_of_envelope, self.dtype)
+        for f in self.features:
+            terms |= f.terms(self, state, der)
+        return terms
 
     @staticmethod
     def total_reward(terms: dict[str, Any]) -> Any:
-        """r = the sum of the weighted terms (with obstacles, their collision term too)."""
-        total = (terms["reward_formation"] + terms["reward_velocity"] + terms["reward_effort"]
-                 + terms["reward_collision"] + terms["reward_proximity"])
-        return total + terms["reward_obstacle"] if "reward_obstacle" in terms else total
+        """r = the sum of the weighted ``reward_*`` terms, in their order (with obstacles,
+        their collision term too)."""
+        total: Any = None
+        for key, value in terms.items():  # a left fold: the same bits as a + b + c ...
+            if is_reward(key):
+                total = value if total is None else total + value
+        return total
 
     @property
     def can_terminate(self) -> bool:
-        """Whether :meth:`terminated` can ever be true (the nonlinear plant's envelope, or
-        ``terminate_on_collision``)."""
-        return self.plant.can_terminate or bool(self.cfg.terminate_on_collision)
+        """Whether :meth:`terminated` can ever be true (the nonlinear plant's envelope,
+        ``terminate_on_collision``, or a feature that ends episodes)."""
+        return (self.plant.can_terminate or bool(self.cfg.terminate_on_collision)
+                or any(f.can_terminate for f in self.features))
 
     def terminated(self, state: State) -> Any:
         """(B,) bool: a vehicle left the pitch envelope, or (terminate_on_collision) a contact
-        (with another vehicle or an obstacle)."""
+        (with another vehicle or, through its feature, an obstacle)."""
         xp = self.xp
         ended = xp.any(state.out_of_envelope, axis=0)
         if self.cfg.terminate_on_collision:
             ended = xp.logical_or(ended, xp.any(state.contact, axis=(0, 1)))
-            if self.obstacles is not None:
-                ended = xp.logical_or(ended, xp.any(ObstacleState(*state.obst).contact,
-                                                    axis=(0, 1)))
+        for f in self.features:
+            more = f.terminated(self, state)
+            if more is not None:
+                ended = xp.logical_or(ended, more)
         return ended
 
     def truncated(self, state: State) -> Any:
@@ -741,33 +669,71 @@ class Sim:
                                 state)
         return self.reset(state, done) if bool(xp.any(done)) else state
 
-    def env_step(self, state: State, action: Any, final_obs: bool = True) -> StepOut:
-        """Step under normalized actions (N, D, B), score, observe, autoreset ended copies.
+    def outputs(self, state: State, der: Derived | None = None, out: Any = None) -> Transition:
+        """What the RL interface reports of ``state`` (``der``: its :meth:`derive`, computed
+        when None): observation, reward terms and reward, termination and truncation (see
+        :class:`Transition`); the one place these are composed, after a step and at a reset.
 
-        Ended copies start their next episode in the same call. ``final_obs``: also return
-        the observation before the autoreset (equal to ``obs`` where not done); without it
-        ``final_obs`` is None and a caller that needs it computes ``observe_state(last_state)``
-        only when some copy is done (one observation less per step on JAX). Pure: on JAX this
-        whole function jits into one program.
+        ``out``: a (B, N, F) numpy/torch array the observation is written into
+        (:meth:`observe`).
         """
         xp = self.xp
-        last, der = self.step_derive(state, self.scale_action(action))
-        terms = self.reward_terms(last, der)
-        reward = self.total_reward(terms)
-        terminated = self.terminated(last)
-        truncated = xp.logical_and(self.truncated(last), xp.logical_not(terminated))
-        done = xp.logical_or(terminated, truncated)
-        state = self.autoreset(last, done)
-        obs = self.observe(last, der) if state is last else self.observe_state(state)
-        final = None
-        if final_obs:
-            if state is last:  # numpy/torch without an ended copy
-                final = obs
-            elif backend.is_jax(xp):
-                final = xp.where(done, self.observe(last, der), obs)
-            else:
-                final = self.observe(last, der)
-        return StepOut(state, obs, reward, terminated, truncated, done, terms, final, last)
+        der = self.derive(state) if der is None else der
+        terms = self.reward_terms(state, der)
+        terminated = self.terminated(state)
+        truncated = xp.logical_and(self.truncated(state), xp.logical_not(terminated))
+        return Transition(state, der, self.observe(state, der, out=out),
+                          self.total_reward(terms), terms, terminated, truncated,
+                          xp.logical_or(terminated, truncated))
+
+    def transition(self, state: State, action: Any, out: Any = None) -> Transition:
+        """One non-resetting RL step of every copy, Gymnasium-style.
+
+        Args:
+            state: the current :class:`State` (B copies, batch-last).
+            action: normalized actions (N, D, B) in [-1, 1] (finite; values outside are
+                clipped): τ_i = τ_max,i ⊙ clip(a_i, -1, 1) m/s^2 (rad/s^2 on the angular
+                channels), world frame, each vehicle at its own saturation
+                (:meth:`scale_action`, the one place actions are scaled).
+            out: optional (B, N, F) numpy/torch array the observation is written into.
+
+        Returns:
+            :class:`Transition` of the state after dt: obs (N, F, B) (each vehicle's own
+            row, :mod:`uuv_marl.obs`), reward (N, B), terms (N, B) per ``info_keys``,
+            terminated / truncated / done (B,) bool. A copy that ended stays ended: the
+            caller resets it (:meth:`env_step` does, in the same call). Pure: jits on JAX.
+        """
+        return self.outputs(*self.step_derive(state, self.scale_action(action)), out=out)
+
+    def env_step(self, state: State, action: Any, final_obs: bool = True,
+                 out: Any = None) -> StepOut:
+        """:meth:`transition` under normalized actions (N, D, B), then :meth:`autoreset`:
+        ended copies start their next episode in the same call (the one autoreset; like
+        Brax's ``AutoResetWrapper`` around a plain step).
+
+        ``final_obs``: also return the observation before the autoreset (equal to ``obs``
+        where not done); without it ``final_obs`` is None and a caller that needs it computes
+        ``observe_state(last_state)`` only when some copy is done (one observation less per
+        step on JAX). ``out``: a (B, N, F) numpy/torch array ``obs`` is written into
+        (``final_obs`` is then a copy of the pre-reset one where a copy ended). Pure: on
+        JAX this whole function jits into one program.
+        """
+        xp = self.xp
+        tr = self.transition(state, action, out=out)
+        last = tr.state
+        state = self.autoreset(last, tr.done)
+        final = tr.obs if final_obs else None
+        if state is last:  # numpy/torch without an ended copy
+            obs, der = tr.obs, tr.derived
+        else:
+            der = self.derive(state)
+            if out is not None and final_obs:
+                final = xp.asarray(tr.obs, copy=True)
+            obs = self.observe(state, der, out=out)
+            if final_obs and backend.is_jax(xp):
+                final = xp.where(tr.done, tr.obs, obs)
+        return StepOut(state, obs, tr.reward, tr.terminated, tr.truncated, tr.done, tr.terms,
+                       final, last, der)
 
 
 def initial_keys(seeds: Any) -> np.ndarray:
@@ -776,5 +742,5 @@ def initial_keys(seeds: Any) -> np.ndarray:
                     dtype=np.uint64).view(np.int64)
 
 
-__all__ = ["COMM_INFO_KEYS", "INFO_KEYS", "OBSTACLE_INFO_KEYS", "Derived", "Sim", "State",
-           "StepOut", "initial_keys"]
+__all__ = ["COMM_INFO_KEYS", "FEATURES", "INFO_KEYS", "OBSTACLE_INFO_KEYS", "Derived", "Sim",
+           "State", "StepOut", "Transition", "initial_keys"]

@@ -1,0 +1,100 @@
+"""The per-vehicle metrics and the reward terms, one function per term, any backend.
+
+:func:`metrics` gives the info metrics every reward term may read (each (N, B), batch-last):
+formation_error ‖e_p‖ and velocity_error ‖e_v‖ (all D channels, as the paper), collisions c_i
+the vehicles in contact with i, collision_events the fleet's pairs entering contact this step
+(the same for every vehicle), min_distance to the nearest other vehicle (m, capped at
+``observation.position_bound``).
+
+A reward term is a function ``term(sim, state, der, metrics) -> (N, B)``, registered in
+:data:`REWARD_TERMS` under its info key (``reward_<name>``, in the order the infos list them);
+the reward is the sum of every ``reward_*`` term (:meth:`uuv_marl.core.sim.Sim.total_reward`).
+A new built-in term is one function plus one line in :data:`REWARD_TERMS` (the Sim reads the
+registry when it is built; ``Sim.info_keys`` then lists the new key).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from uuv_marl.core.sim import Derived, Sim, State
+
+Metrics = dict[str, Any]
+RewardTerm = Callable[["Sim", "State", "Derived", Metrics], Any]
+
+METRIC_KEYS = ("formation_error", "velocity_error", "collisions", "collision_events",
+               "min_distance")
+"""The keys of :func:`metrics`, in order."""
+
+
+def _masked_distance(sim: Sim, der: Derived) -> Any:
+    """(N, N, B) pair distances with +inf on the diagonal."""
+    return der.dist + sim.self_inf
+
+
+def metrics(sim: Sim, state: State, der: Derived) -> Metrics:
+    """The METRIC_KEYS metrics of ``state``, each (N, B) (see the module docstring)."""
+    xp, n, b = sim.xp, sim.n, state.t.shape[0]
+    pb = sim.cfg.observation.position_bound
+    min_d = xp.minimum(xp.min(_masked_distance(sim, der), axis=1), pb) if n > 1 else \
+        xp.full((n, b), pb, dtype=sim.dtype, device=sim.device)
+    return {
+        "formation_error": xp.sqrt(xp.sum(der.e_p * der.e_p, axis=1)),
+        "velocity_error": xp.sqrt(xp.sum(der.e_v * der.e_v, axis=1)),
+        "collisions": xp.sum(der.contact, axis=1, dtype=sim.dtype),
+        "collision_events": xp.astype(state.new_events, sim.dtype)[None] + sim.zeros((n, 1)),
+        "min_distance": min_d,
+    }
+
+
+def formation(sim: Sim, state: State, der: Derived, m: Metrics) -> Any:
+    """-w_f ‖e_p‖."""
+    return -sim.cfg.reward.formation * m["formation_error"]
+
+
+def velocity(sim: Sim, state: State, der: Derived, m: Metrics) -> Any:
+    """-w_v ‖e_v‖."""
+    return -sim.cfg.reward.velocity * m["velocity_error"]
+
+
+def effort(sim: Sim, state: State, der: Derived, m: Metrics) -> Any:
+    """-w_u ‖τ/τ_max‖² (each vehicle at its own saturation)."""
+    u = state.tau / sim.tau_max
+    return -sim.cfg.reward.effort * sim.xp.sum(u * u, axis=1)
+
+
+def collision(sim: Sim, state: State, der: Derived, m: Metrics) -> Any:
+    """-w_c c_i."""
+    return -sim.cfg.reward.collision * m["collisions"]
+
+
+def proximity(sim: Sim, state: State, der: Derived, m: Metrics) -> Any:
+    """-w_p h_i, the hinge h_i = Σ_j clip((r_s - d_ij) / (r_s - 2 r_c), 0, 1) inside the
+    safety radius (0 at r_s, 1 at contact); zeros when ``reward.proximity`` is 0."""
+    cfg, w = sim.cfg, sim.cfg.reward.proximity
+    if not w:
+        return sim.zeros((sim.n, state.t.shape[0]))
+    r_s, r_c = cfg.safety_radius, cfg.collision_radius
+    hinge = sim.xp.clip((r_s - _masked_distance(sim, der)) / (r_s - 2 * r_c), 0.0, 1.0)
+    return -w * sim.xp.sum(hinge, axis=1)
+
+
+REWARD_TERMS: dict[str, RewardTerm] = {
+    "reward_formation": formation,
+    "reward_velocity": velocity,
+    "reward_effort": effort,
+    "reward_collision": collision,
+    "reward_proximity": proximity,
+}
+"""The reward terms by info key, in the infos' order (see the module docstring)."""
+
+
+def is_reward(key: str) -> bool:
+    """Whether the info term ``key`` is a weighted term of the reward."""
+    return key.startswith("reward_")
+
+
+__all__ = ["METRIC_KEYS", "REWARD_TERMS", "Metrics", "RewardTerm", "collision", "effort",
+           "formation", "is_reward", "metrics", "proximity", "velocity"]
