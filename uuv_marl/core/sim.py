@@ -93,8 +93,9 @@ class State(NamedTuple):
     communication is off; sense: the sensors' state (:class:`uuv_marl.core.sensing.Sensing`:
     the held position fix (N, S, B) in a 1-tuple), None when sensing is off; obst: the
     obstacles (the fields of :class:`uuv_marl.core.obstacles.ObstacleState` as a tuple:
-    centres, radii, contacts, new contact events), None when obstacles are off; extra: the
-    state of every other world feature by name (:meth:`uuv_marl.core.features.Feature.get`).
+    centres, radii, contacts, new contact events), None when obstacles are off; extra: a dict of
+    every other world feature's state by name (:meth:`uuv_marl.core.features.Feature.get`),
+    None when no such feature is active.
     """
 
     p: Any
@@ -298,7 +299,7 @@ class Sim:
             ekey=keys, dist=tuple(None if not term.random else zero for term in self.terms),
             contact=self.zeros((self.n, self.n, b), xp.bool),
             new_events=self.zeros((b,), xp.int64), nu=zero,
-            out_of_envelope=self.zeros((self.n, b), xp.bool), extra={})
+            out_of_envelope=self.zeros((self.n, b), xp.bool))
         return self._start(blank)
 
     def _start(self, state: State) -> State:
