@@ -74,12 +74,15 @@ def compile_namespace() -> Any:
 
 
 def _map_state(fn: Callable[[torch.Tensor], torch.Tensor], state: State) -> State:
-    """Apply ``fn`` to every tensor of a State (the ``dist`` tuple may hold None)."""
+    """Apply ``fn`` to every tensor of a State (the ``dist`` tuple may hold None; the other
+    features' states are in the ``extra`` dict)."""
     def one(x: Any) -> Any:
         if x is None:
             return None
         if isinstance(x, tuple):
             return tuple(one(y) for y in x)
+        if isinstance(x, dict):
+            return {k: one(y) for k, y in x.items()}
         return fn(x)
     return State(*(one(f) for f in state))
 
@@ -194,15 +197,10 @@ class FormationTorchRLEnv(EnvBase):
         return torch.device(self.device)
 
     def _core_step(self, state: State, action: torch.Tensor) -> tuple[Any, ...]:
-        """One non-resetting step of the core on normalized actions (N, D, B)."""
-        sim = self.sim
-        state = sim.step(state, sim.scale_action(action))
-        der = sim.derive(state)
-        terms = sim.reward_terms(state, der)
-        reward = sim.total_reward(terms)
-        terminated = sim.terminated(state)
-        truncated = torch.logical_and(sim.truncated(state), torch.logical_not(terminated))
-        return state, sim.observe(state, der), reward, terminated, truncated, terms
+        """One non-resetting step of the core on normalized actions (N, D, B)
+        (:meth:`uuv_marl.core.Sim.transition`)."""
+        tr = self.sim.transition(state, action)
+        return tr.state, tr.obs, tr.reward, tr.terminated, tr.truncated, tr.terms
 
     def _output(self, obs: torch.Tensor, terms: dict[str, torch.Tensor],
                 terminated: torch.Tensor, truncated: torch.Tensor,
@@ -241,13 +239,8 @@ class FormationTorchRLEnv(EnvBase):
                 if mask is None:
                     mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
                 self._state = sim.reset(self._state, mask)
-            state = self._state
-            der = sim.derive(state)
-            terms = sim.reward_terms(state, der)
-            terminated = sim.terminated(state)
-            truncated = torch.logical_and(sim.truncated(state), torch.logical_not(terminated))
-            obs = sim.observe(state, der)
-        return self._output(obs, terms, terminated, truncated)
+            first = sim.outputs(self._state)
+        return self._output(first.obs, first.terms, first.terminated, first.truncated)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._state is None:

@@ -1,10 +1,11 @@
 """The batched fleet on numpy: B copies of N vehicles, the (B, N, ·) view of the core.
 
 ``Fleet`` holds one explicit :class:`uuv_marl.core.State` (``sim_state``) and calls the pure
-functions of :class:`uuv_marl.core.Sim` on the numpy backend; it computes no physics itself.
-The PettingZoo env is ``Fleet(cfg, 1)``; the vector env and the batched evaluations use the
-same class with B in the thousands; other backends use ``Sim`` directly
-(:mod:`uuv_marl.backends`).
+functions of :class:`uuv_marl.core.Sim` on the numpy backend; it computes no physics itself and
+composes no RL step: :meth:`Fleet.transition` is ``Sim.transition`` (the PettingZoo env's
+step, ``Fleet(cfg, 1)``), :meth:`Fleet.env_step` is ``Sim.env_step`` (the numpy vector env's
+shards, B in the thousands), :meth:`Fleet.step` the physics alone (the batched evaluations);
+other backends use ``Sim`` directly.
 
 Public arrays are batch first and float64: p, v, tau (B, N, D); t (B,) s; steps (B,) int64;
 e_p, e_v (B, N, D); leader_p/v/a (B, D); dist (B, N, N); contact (B, N, N) bool. They are
@@ -18,11 +19,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from uuv_marl.config import Config, check_memory
-from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, initial_keys
+from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, StepOut, Transition, initial_keys
 
 SeedLike = int | Sequence[int] | None
 
-__all__ = ["INFO_KEYS", "Fleet", "SeedLike", "check_action", "seed_sequences"]
+__all__ = ["INFO_KEYS", "Fleet", "SeedLike", "batch_first", "check_action", "seed_sequences"]
 
 
 def seed_sequences(seed: SeedLike, batch: int) -> list[np.random.SeedSequence]:
@@ -79,9 +80,12 @@ def check_action(action: np.ndarray, expected: tuple[int, int, int],
 _FIRST = {k: (k - 1, *range(k - 1)) for k in range(1, 6)}
 
 
-def _first(x: np.ndarray) -> np.ndarray:
+def batch_first(x: np.ndarray) -> np.ndarray:
     """Batch-last (..., B) -> batch-first (B, ...) view (transpose: cheaper than moveaxis)."""
     return x.transpose(_FIRST[x.ndim])
+
+
+_first = batch_first
 
 
 def _last(x: np.ndarray) -> np.ndarray:
@@ -188,11 +192,43 @@ class Fleet:
     def step(self, action: np.ndarray, names: Sequence[str] | None = None) -> None:
         """Advance every copy by dt under normalized actions (B, N, D).
 
-        Finite actions outside [-1, 1] are clipped to the Box; τ = τ_max ⊙ clip(a). Bad
-        actions raise ValueError naming the agent (``names[i]``, default ``uuv_i``).
+        Finite actions outside [-1, 1] are clipped to the Box; τ = τ_max ⊙ clip(a)
+        (:meth:`uuv_marl.core.Sim.scale_action`). Bad actions raise ValueError naming the
+        agent (``names[i]``, default ``uuv_i``).
         """
         a = self.check_action(action, names)
-        self.apply(np.minimum(np.maximum(a, -1.0), 1.0) * self.tau_max)
+        self.sim_state, der = self.sim.step_derive(self.sim_state,
+                                                   self.sim.scale_action(_last(a)))
+        self._refresh(der)
+
+    def _obs_out(self, dtype: type) -> np.ndarray:
+        return np.empty((self.batch, self.n, self.layout.size), dtype=dtype)
+
+    def transition(self, action: np.ndarray, names: Sequence[str] | None = None,
+                   dtype: type = np.float32) -> Transition:
+        """One non-resetting RL step under normalized actions (B, N, D)
+        (:meth:`uuv_marl.core.Sim.transition`); the fleet holds the new state. The
+        Transition is the core's, batch-last, except ``obs``: (B, N, obs_dim) of ``dtype``.
+        Bad actions raise ValueError as in :meth:`step`."""
+        a = self.check_action(action, names)
+        tr = self.sim.transition(self.sim_state, _last(a), out=self._obs_out(dtype))
+        self.sim_state = tr.state
+        self._refresh(tr.derived)
+        return tr
+
+    def env_step(self, action: np.ndarray, names: Sequence[str] | None = None,
+                 out: np.ndarray | None = None) -> StepOut:
+        """:meth:`transition` plus the same-step autoreset of the ended copies
+        (:meth:`uuv_marl.core.Sim.env_step`); the fleet holds the state after it. ``obs`` is
+        written into ``out`` (B, N, obs_dim) (a new float32 array when None); ``final_obs`` is
+        ``obs`` itself where no copy ended, else a copy of the observation before the reset;
+        the other fields are the core's, batch-last."""
+        a = self.check_action(action, names)
+        res = self.sim.env_step(self.sim_state, _last(a), final_obs=True,
+                                out=self._obs_out(np.float32) if out is None else out)
+        self.sim_state = res.state
+        self._refresh(res.derived)
+        return res
 
     def apply(self, tau: np.ndarray) -> None:
         """Advance by dt under physical controls τ (B, N, D) m/s^2, already within ±τ_max."""
@@ -269,7 +305,7 @@ class Fleet:
         ``dtype`` to write into (returned).
         """
         if out is None:
-            out = np.empty((self.batch, self.n, self.layout.size), dtype=dtype)
+            out = self._obs_out(dtype)
         return self.sim.observe(self.sim_state, self.der, out=out)
 
     def state(self) -> np.ndarray:

@@ -43,32 +43,25 @@ from gymnasium.vector import AutoresetMode
 from uuv_marl.config import Config, check_memory, load_config
 from uuv_marl.core import backend as bk
 from uuv_marl.core.sim import Sim, State, initial_keys
-from uuv_marl.fleet import Fleet, SeedLike, check_action, seed_sequences
+from uuv_marl.fleet import Fleet, SeedLike, batch_first, check_action, seed_sequences
 
 StepResult = tuple[Any, Any, Any, Any, dict[str, Any]]
 LAYOUTS = ("batch_first", "batch_last")
 
 
 def _step_fleet(fleet: Fleet, actions: np.ndarray, obs: np.ndarray) -> StepResult:
-    """Step one fleet and autoreset its ended copies, writing observations into ``obs``.
+    """Step one fleet and autoreset its ended copies (:meth:`Fleet.env_step`), writing
+    observations into ``obs``.
 
     The vector env's step for one shard; ``final_observation`` is in the infos only when a
     copy ended.
     """
-    fleet.step(actions)
-    terms = fleet.reward_terms()
-    rewards = Fleet.total_reward(terms)
-    terminated = fleet.terminated.copy()
-    truncated = fleet.truncated & ~terminated
-    done = terminated | truncated
-    infos: dict[str, np.ndarray] = {k: terms[k] for k in fleet.sim.info_keys}
-    infos["done"] = done
-    fleet.observe(out=obs)
-    if done.any():
-        infos["final_observation"] = obs.copy()
-        fleet.reset(mask=done)
-        fleet.observe(out=obs)
-    return obs, rewards, terminated, truncated, infos
+    out = fleet.env_step(actions, out=obs)
+    infos: dict[str, np.ndarray] = {k: batch_first(out.infos[k]) for k in fleet.sim.info_keys}
+    infos["done"] = out.done
+    if out.done.any():
+        infos["final_observation"] = out.final_obs
+    return obs, batch_first(out.reward), out.terminated, out.truncated, infos
 
 
 class _Compiled:
@@ -124,10 +117,9 @@ class _Compiled:
     def reset(self, seeds: list[np.random.SeedSequence]) -> tuple[Any, dict[str, Any]]:
         with bk.x64(self.xp):
             self.state = self._place(self.sim.init(initial_keys(seeds)))
-            der = self.sim.derive(self.state)
-            terms = self.sim.reward_terms(self.state, der)
-            return (self._out(self.sim.observe(self.state, der)),
-                    {k: self._out(terms[k]) for k in self.sim.info_keys})
+            first = self.sim.outputs(self.state)
+            return (self._out(first.obs),
+                    {k: self._out(first.terms[k]) for k in self.sim.info_keys})
 
     def step(self, action: Any) -> StepResult:
         if self.state is None:

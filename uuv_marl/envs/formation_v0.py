@@ -169,14 +169,11 @@ class FormationParallelEnv(ParallelEnv):
         if self._needs_reset:
             raise RuntimeError("step() called before reset() or after the episode ended; "
                                "call reset() first")
-        self.fleet.step(self._action_array(actions), self.possible_agents)
-        terms = self.fleet.reward_terms(batch_last=True)
-        reward = Fleet.total_reward(terms)[:, 0]
-        term = bool(self.fleet.terminated[0])
-        trunc = bool(self.fleet.truncated[0]) and not term
-        obs = self._obs()
-        infos = self._infos(terms)
-        rewards = dict(zip(self.possible_agents, reward.tolist(), strict=True))
+        tr = self.fleet.transition(self._action_array(actions), self.possible_agents)
+        term, trunc = bool(tr.terminated[0]), bool(tr.truncated[0])
+        obs = {a: tr.obs[0, i] for i, a in enumerate(self.possible_agents)}
+        infos = self._infos(tr.terms)
+        rewards = dict(zip(self.possible_agents, tr.reward[:, 0].tolist(), strict=True))
         terminations = {a: term for a in self.possible_agents}
         truncations = {a: trunc for a in self.possible_agents}
         if term or trunc:
