@@ -238,10 +238,11 @@ def test_sections_live_with_their_code() -> None:
 
 GROUND = ["uuv_marl/ranges.py", "uuv_marl/schema.py", "uuv_marl/yaml_io.py",
           "uuv_marl/memory.py"]
-# core/sim.py is left out: another branch restructures it (it still imports the config)
-CORE = ["uuv_marl/core/__init__.py", "uuv_marl/core/backend.py", "uuv_marl/core/rng.py",
+CORE = ["uuv_marl/core/__init__.py", "uuv_marl/core/sim.py", "uuv_marl/core/backend.py",
+        "uuv_marl/core/rng.py",
         "uuv_marl/core/leaders.py", "uuv_marl/core/disturbances.py", "uuv_marl/core/plants.py",
-        "uuv_marl/core/comm.py", "uuv_marl/core/sensing.py", "uuv_marl/core/obstacles.py"]
+        "uuv_marl/core/comm.py", "uuv_marl/core/sensing.py", "uuv_marl/core/obstacles.py",
+        "uuv_marl/core/features.py", "uuv_marl/core/rewards.py"]
 
 
 def _runtime_imports(path: pathlib.Path) -> set[str]:

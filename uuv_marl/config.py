@@ -93,6 +93,7 @@ from uuv_marl.core.sensing import (
     SensingConfig,
     VelocitySensorConfig,
 )
+from uuv_marl.core.sim import START_DRAWS
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.memory import (
     BYTES_PER_PAIR,
@@ -354,7 +355,6 @@ def load_config(config: str | Path | Mapping[str, Any] | Config = "paper_3d",
 # sections above (a component declares its own next to its schema, :mod:`uuv_marl.ranges`)
 # --------------------------------------------------------------------------------------------
 MAX_CYCLES = 10**9
-START_DRAWS = 1000  # the fleet's redraws of random initial positions at reset
 MAX_VEHICLES = 10**6  # a hard cap before the memory estimate (which is then the real bound)
 
 declare("", {

@@ -35,11 +35,10 @@ Units: positions m (angles rad), velocities m/s, τ and ω m/s^2, t s.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import numpy as np
 
-from uuv_marl.config import START_DRAWS, Config
 from uuv_marl.core import backend, rng
 from uuv_marl.core.comm import COMM_INFO_KEYS, Comm
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
@@ -61,6 +60,13 @@ from uuv_marl.core.sensing import Sensing
 from uuv_marl.errors import ConfigError
 from uuv_marl.formation import build
 from uuv_marl.obs import HEAD, ObsLayout
+
+if TYPE_CHECKING:
+    from uuv_marl.config import Config
+
+#: the fleet's redraws of random initial positions at reset (config.validate refuses a
+#: min_separation that this many draws would almost surely not meet)
+START_DRAWS = 1000
 
 INFO_KEYS = (
     "formation_error", "velocity_error", "collisions", "collision_events", "min_distance",
