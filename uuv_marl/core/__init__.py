@@ -1,40 +1,29 @@
 """The simulator core: pure functions over explicit state on numpy, JAX or torch.
 
-See :mod:`uuv_marl.core.sim` (the step), :mod:`uuv_marl.core.backend` (namespaces),
-:mod:`uuv_marl.core.rng` (counter-based noise), :mod:`uuv_marl.core.leaders`,
-:mod:`uuv_marl.core.disturbances` and :mod:`uuv_marl.core.plants` (the registered component
-kinds, each with its config schema).
+See :mod:`uuv_marl.core.sim` (the step: ``transition``, ``env_step``), :mod:`uuv_marl.core.
+features` (the world-feature hooks), :mod:`uuv_marl.core.rewards` (the reward terms),
+:mod:`uuv_marl.core.backend` (namespaces), :mod:`uuv_marl.core.rng` (counter-based noise),
+:mod:`uuv_marl.core.leaders`, :mod:`uuv_marl.core.disturbances` and
+:mod:`uuv_marl.core.plants` (the registered component kinds, each with its config schema).
 
-The names of :mod:`uuv_marl.core.sim` are imported on first use (PEP 562): the component
-modules hold the config schemas that :mod:`uuv_marl.config` composes, so importing one of
-them must not import the simulator, which itself imports :mod:`uuv_marl.config`.
+The core is the ground floor: it imports :mod:`uuv_marl.config` only for type hints
+(tests/test_components.py checks), and the config module composes the schemas it holds.
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
-
 from uuv_marl.core.backend import BACKENDS, namespace
+from uuv_marl.core.sim import (
+    COMM_INFO_KEYS,
+    FEATURES,
+    INFO_KEYS,
+    Derived,
+    Sim,
+    State,
+    StepOut,
+    Transition,
+    initial_keys,
+)
 
-if TYPE_CHECKING:
-    from uuv_marl.core.sim import (
-        COMM_INFO_KEYS,
-        INFO_KEYS,
-        Derived,
-        Sim,
-        State,
-        StepOut,
-        initial_keys,
-    )
-
-__all__ = ["BACKENDS", "COMM_INFO_KEYS", "INFO_KEYS", "Derived", "Sim", "State", "StepOut",
-           "initial_keys", "namespace"]
-_SIM_NAMES = ("COMM_INFO_KEYS", "INFO_KEYS", "Derived", "Sim", "State", "StepOut",
-              "initial_keys")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _SIM_NAMES:
-        return getattr(importlib.import_module("uuv_marl.core.sim"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__all__ = ["BACKENDS", "COMM_INFO_KEYS", "FEATURES", "INFO_KEYS", "Derived", "Sim", "State",
+           "StepOut", "Transition", "initial_keys", "namespace"]
