@@ -53,7 +53,7 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
             series["leader_p"].append(fleet.leader_p)
             if fleet.obstacle_distance is not None:
                 series["obstacle_distance"].append(fleet.obstacle_distance)
-            series["tau"].append(np.clip(action, -1, 1) * fleet.tau_max)
+            series["tau"].append(fleet.scale_action(action))
         if k < steps:
             fleet.step(action)
             end = np.where((end == steps) & fleet.terminated, k + 1, end)

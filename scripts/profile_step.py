@@ -34,7 +34,7 @@ def run(argv: list[str] | None = None) -> int:
     vec.reset(seed=0)
     f = vec.fleet
     act = np.random.default_rng(0).uniform(-1, 1, vec.action_space.shape)
-    tau = np.clip(act, -1, 1) * f.tau_max
+    tau = f.scale_action(act)
     total = per_call(lambda: vec.step(act), args.steps)
     parts = {
         "physics (disturbance, exact step, errors, pair geometry)": lambda: f.apply(tau),

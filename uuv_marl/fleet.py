@@ -189,6 +189,11 @@ class Fleet:
         """Validate normalized actions (B, N, D): see :func:`check_action`."""
         return check_action(action, (self.batch, self.n, self.d), names)
 
+    def scale_action(self, action: np.ndarray) -> np.ndarray:
+        """τ (B, N, D) in m/s² of normalized actions (B, N, D), unchecked: the one scaling,
+        :meth:`uuv_marl.core.Sim.scale_action`, in the batch-first layout."""
+        return np.ascontiguousarray(np.moveaxis(self.sim.scale_action(_last(action)), -1, 0))
+
     def step(self, action: np.ndarray, names: Sequence[str] | None = None) -> None:
         """Advance every copy by dt under normalized actions (B, N, D).
 
