@@ -88,9 +88,8 @@ def check_imports_from_site_packages() -> None:
 
 
 def check_package_data() -> None:
-    from uuv_marl.models import available, path
-
     from uuv_marl.config import load_config
+    from uuv_marl.models import available, path
 
     names = sorted(p.name[:-5] for p in importlib.resources.files("uuv_marl.configs").iterdir()
                    if p.name.endswith(".yaml"))

@@ -7,6 +7,7 @@ import time
 from typing import Any
 
 import torch
+
 from uuv_marl.agents.config import load_train_config, with_overrides
 from uuv_marl.agents.train import make_env, make_model
 
@@ -42,7 +43,6 @@ def jax_ppo_steps_per_second(iterations: int = 5, config: str = "configs/residua
     action_repeat, as for :func:`ppo_steps_per_second`. ``devices`` > 1 needs as many JAX
     devices in this process (``XLA_FLAGS=--xla_force_host_platform_device_count``)."""
     from uuv_marl.agents.jax_train import make_learner
-
     from uuv_marl.core import backend
 
     cfg = with_overrides(load_train_config(config), jax={"devices": devices})

@@ -38,7 +38,6 @@ from typing import Any, NamedTuple
 
 from uuv_marl.agents.global_state import global_state, state_size
 from uuv_marl.baselines.compiled import ClosedLoop
-
 from uuv_marl.config import Config
 from uuv_marl.core import backend, initial_keys
 from uuv_marl.fleet import seed_sequences

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from uuv_marl.agents.jax_ppo import mlp
 
+from uuv_marl.agents.jax_ppo import mlp
 from uuv_marl.errors import ArtifactError
 from uuv_marl.io import atomic_write_bytes, atomic_write_text
 

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
+
 from uuv_marl.agents.config import LR_SCHEDULES
 from uuv_marl.agents.jax_env import EnvCarry, ResidualJaxEnv
 

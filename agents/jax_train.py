@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 from tqdm import tqdm
+
 from uuv_marl.agents.config import TrainConfig
 from uuv_marl.agents.evaluate import learner_spaces
 from uuv_marl.agents.jax_env import COUNTS, ResidualJaxEnv
@@ -46,7 +47,6 @@ from uuv_marl.agents.runs import (
     write_run_files,
     write_state,
 )
-
 from uuv_marl.core import backend
 from uuv_marl.errors import ArtifactError, ConfigError
 from uuv_marl.io import atomic_write_bytes

@@ -20,7 +20,6 @@ from typing import Any
 
 from uuv_marl.baselines.benchmark import Builder, NotApplicable, variant_builder
 from uuv_marl.baselines.controllers import variant_names
-
 from uuv_marl.config import Config
 from uuv_marl.errors import ConfigError, ScriptParser
 from uuv_marl.plugins import load_plugins_of

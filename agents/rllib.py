@@ -63,9 +63,9 @@ from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN
 from ray.tune.registry import register_env
+
 from uuv_marl.agents.config import TrainConfig, as_dict, train_config
 from uuv_marl.agents.evaluate import base_controller
-
 from uuv_marl.envs import formation_v0
 from uuv_marl.errors import require
 from uuv_marl.residual import ResidualParallelEnv

@@ -40,11 +40,11 @@ from typing import Any
 
 import numpy as np
 import yaml
+
 from uuv_marl.agents.config import TrainConfig, as_dict
 from uuv_marl.agents.evaluate import reference_controller, residual_policy, score
 from uuv_marl.agents.sb3_files import read_model_data
 from uuv_marl.baselines.evaluation import aggregate
-
 from uuv_marl.config import Config, from_mapping, read_yaml, to_dict
 from uuv_marl.errors import ArtifactError, ConfigError
 from uuv_marl.io import atomic_write_text, csv_value, strict_json

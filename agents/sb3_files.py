@@ -23,6 +23,7 @@ from uuv_marl.errors import ArtifactError
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
+
     from uuv_marl.agents.config import TrainConfig
 
 # What executes code when loaded (docs/SECURITY.md):

@@ -54,8 +54,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data.tensor_specs import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs.common import EnvBase
-from uuv_marl.agents.global_state import global_state
 
+from uuv_marl.agents.global_state import global_state
 from uuv_marl.config import Config, load_config
 from uuv_marl.core import Sim, State, initial_keys, namespace
 from uuv_marl.core.backend import torch_compile_namespace

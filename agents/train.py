@@ -23,6 +23,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm import tqdm
+
 from uuv_marl.agents.config import TrainConfig
 from uuv_marl.agents.evaluate import base_controller
 from uuv_marl.agents.runs import (
@@ -46,7 +47,6 @@ from uuv_marl.agents.sb3_files import (
     normalizer_bytes,
     normalizer_path,
 )
-
 from uuv_marl.config import Config, check_memory
 from uuv_marl.errors import ArtifactError
 from uuv_marl.io import atomic_write_bytes

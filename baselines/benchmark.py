@@ -35,10 +35,10 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from uuv_marl.baselines.controllers import FormationController, variant_names
-from uuv_marl.baselines.evaluation import check_series_memory, observing_for, score_policy
 
 from uuv_marl import metrics
+from uuv_marl.baselines.controllers import FormationController, variant_names
+from uuv_marl.baselines.evaluation import check_series_memory, observing_for, score_policy
 from uuv_marl.config import Config
 from uuv_marl.errors import require
 from uuv_marl.tasks import METRICS, OBSTACLE_METRICS, RANKABLE, Task

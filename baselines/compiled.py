@@ -19,8 +19,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from uuv_marl.baselines.controllers import ControllerParams, act, controller_params, init_state
 
+from uuv_marl.baselines.controllers import ControllerParams, act, controller_params, init_state
 from uuv_marl.config import Config
 from uuv_marl.core import Sim, backend, initial_keys, namespace
 from uuv_marl.fleet import SeedLike, seed_sequences

@@ -44,6 +44,7 @@ from typing import Any, Union, cast
 
 import array_api_compat
 import numpy as np
+
 from uuv_marl.baselines import safety
 from uuv_marl.baselines.law import (
     APF,
@@ -68,7 +69,6 @@ from uuv_marl.baselines.observers import (  # the observer registry: one line pe
 )
 from uuv_marl.baselines.observers import register_observer as register_observer
 from uuv_marl.baselines.safety import SafetyParams, safety_params
-
 from uuv_marl.config import Config, from_mapping, strict_params
 from uuv_marl.core.backend import array_namespace
 from uuv_marl.errors import ConfigError, require

@@ -14,6 +14,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+from uuv_marl import metrics
 from uuv_marl.baselines import safety
 from uuv_marl.baselines.controllers import (
     FILTER_SUFFIX,
@@ -22,8 +24,6 @@ from uuv_marl.baselines.controllers import (
     variant_names,
 )
 from uuv_marl.baselines.rollout import rollout
-
-from uuv_marl import metrics
 from uuv_marl.config import Config, load_config, memory_limit
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.streaming import Scorer

@@ -58,8 +58,8 @@ from typing import Any, NamedTuple, Union
 
 import array_api_compat
 import numpy as np
-from uuv_marl.baselines.law import vehicle_limits
 
+from uuv_marl.baselines.law import vehicle_limits
 from uuv_marl.config import strict_params
 from uuv_marl.core.backend import array_namespace, is_jax
 from uuv_marl.errors import ConfigError, require

@@ -255,7 +255,6 @@ def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: i
     Gauss-Markov current: four counter-based normals per channel and step)."""
     from uuv_marl.baselines.compiled import ClosedLoop
     from uuv_marl.baselines.evaluation import EvalSettings, scenario
-
     from uuv_marl.config import load_config
 
     cfg = load_config("paper_3d", max_cycles=10**9)
@@ -313,7 +312,6 @@ def bench_stage(name: str, batch: int, dtype: str, quick: bool, repeats: int,
     from uuv_marl.baselines import safety
     from uuv_marl.baselines.compiled import ClosedLoop
     from uuv_marl.baselines.controllers import command, init_state
-
     from uuv_marl.config import load_config
 
     over: dict[str, Any] = {"observation": {"relative_velocity": True}}
@@ -501,7 +499,6 @@ def bench_legacy(path: str, batches: list[int], threads: int) -> dict[str, float
 # ------------------------------------------------------------------ evaluation and training
 def bench_eval() -> dict[str, float]:
     from uuv_marl.baselines.evaluation import DEFAULT_VARIANTS, EvalSettings, evaluate
-
     from uuv_marl.config import load_config
 
     cfg = load_config("paper_3d")

@@ -34,7 +34,6 @@ from typing import Any
 
 from uuv_marl.agents.policy_spec import builder, policy_parser
 from uuv_marl.baselines.benchmark import leaderboard, reading_of, run_suite, to_markdown
-
 from uuv_marl.errors import ConfigError, int_option, require, script_main
 from uuv_marl.io import (
     atomic_write_text,

@@ -22,12 +22,12 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
+
 from uuv_marl.agents.config import load_train_config, reference_variant
 from uuv_marl.agents.evaluate import load_model, residual_policy
 from uuv_marl.baselines.controllers import FILTER_SUFFIX, FormationController, controller_config
 from uuv_marl.baselines.diagnostics import error_budget, format_budget
 from uuv_marl.baselines.evaluation import score_policy
-
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.residual import ResidualPolicy
 

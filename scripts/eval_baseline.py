@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from tqdm import tqdm
+
 from uuv_marl.baselines import figures
 from uuv_marl.baselines.controllers import variant_names
 from uuv_marl.baselines.evaluation import (
@@ -36,7 +37,6 @@ from uuv_marl.baselines.evaluation import (
     format_table,
     scenario,
 )
-
 from uuv_marl.config import check_memory, load_config, to_dict
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir, csv_value, strict_json

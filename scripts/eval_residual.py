@@ -28,10 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from uuv_marl.agents.config import load_train_config, with_settings
 from uuv_marl.agents.evaluate import MODEL_FILES, compare, differences, load_model
 from uuv_marl.baselines.evaluation import aggregate, format_table
-
 from uuv_marl.errors import ConfigError, ScriptParser, float_option, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
 

@@ -39,8 +39,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from uuv_marl.agents.runs import baseline_error  # noqa: E402
 
+from uuv_marl.agents.runs import baseline_error  # noqa: E402
 from uuv_marl.errors import ConfigError, ScriptParser, script_main  # noqa: E402
 from uuv_marl.io import atomic_write_bytes, check_output_file  # noqa: E402
 

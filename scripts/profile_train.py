@@ -78,9 +78,9 @@ def run(argv: list[str] | None = None) -> int:
 
     import jax
     import jax.numpy as jnp
+
     from uuv_marl.agents.config import load_train_config
     from uuv_marl.agents.jax_train import make_learner
-
     from uuv_marl.core import backend, rng
 
     cfg = load_train_config(args.config)

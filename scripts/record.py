@@ -25,7 +25,6 @@ from pathlib import Path
 
 from uuv_marl.agents.policy_spec import builder, policy_parser
 from uuv_marl.baselines.benchmark import NotApplicable
-
 from uuv_marl.config import load_config
 from uuv_marl.errors import ConfigError, float_option, int_option, script_main
 from uuv_marl.tasks import get_task

@@ -25,9 +25,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
 from uuv_marl.agents.config import load_train_config
 from uuv_marl.agents.runs import baseline_error, read_csv_rows
-
 from uuv_marl.errors import ConfigError, ScriptParser, script_main
 from uuv_marl.io import atomic_write_text, check_output_file, strict_json
 

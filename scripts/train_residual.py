@@ -36,7 +36,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from uuv_marl.agents.config import load_train_config, with_overrides, with_settings
-
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.io import check_output_dir
 

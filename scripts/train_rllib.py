@@ -32,6 +32,7 @@ from typing import Any
 
 import ray
 import torch
+
 from uuv_marl.agents.config import load_train_config, with_overrides
 from uuv_marl.agents.rllib import (
     episode_return,
@@ -42,7 +43,6 @@ from uuv_marl.agents.rllib import (
     register_envs,
 )
 from uuv_marl.agents.runs import write_config
-
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir
 

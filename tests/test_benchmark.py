@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+
+from uuv_marl import metrics
 from uuv_marl.agents.policy_spec import builder
 from uuv_marl.baselines.benchmark import (
     NotApplicable,
@@ -22,8 +24,6 @@ from uuv_marl.baselines.benchmark import (
 )
 from uuv_marl.baselines.controllers import ZeroPolicy
 from uuv_marl.baselines.evaluation import score_policy
-
-from uuv_marl import metrics
 from uuv_marl.config import Config
 from uuv_marl.errors import ConfigError
 from uuv_marl.tasks import METRICS, Task, make_task

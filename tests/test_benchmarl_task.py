@@ -20,6 +20,7 @@ if importlib.util.find_spec("benchmarl") is None:
                 "docs/GUIDE.md)", allow_module_level=True)
 
 import torch  # noqa: E402
+
 from uuv_marl.agents.benchmarl_task import (  # noqa: E402
     ENV_NAME,
     TASK_IDS,
@@ -29,7 +30,6 @@ from uuv_marl.agents.benchmarl_task import (  # noqa: E402
     register,
 )
 from uuv_marl.agents.torchrl_env import FormationTorchRLEnv  # noqa: E402
-
 from uuv_marl.fleet import Fleet  # noqa: E402
 from uuv_marl.tasks import get_task, task_ids  # noqa: E402
 

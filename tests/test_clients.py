@@ -27,10 +27,10 @@ from typing import Any
 
 import pytest
 import yaml
-from uuv_marl.agents.config import as_dict, load_train_config, with_overrides
-from uuv_marl.baselines.controllers import FormationController
 
 from uuv_marl import formation_v0
+from uuv_marl.agents.config import as_dict, load_train_config, with_overrides
+from uuv_marl.baselines.controllers import FormationController
 from uuv_marl.fleet import INFO_KEYS
 from uuv_marl.residual import ResidualParallelEnv
 
@@ -96,6 +96,7 @@ def local_ray() -> Iterator[ModuleType]:
     """One local Ray (2 CPUs) for the RLlib tests of this module."""
     pytest.importorskip("ray.rllib")
     import ray
+
     from uuv_marl.agents.rllib import register_envs
 
     started = not ray.is_initialized()

@@ -10,9 +10,9 @@ import pickle
 
 import numpy as np
 import pytest
-from uuv_marl.baselines.law import Gains, centralized_consensus, consensus
 
 from uuv_marl import load_config
+from uuv_marl.baselines.law import Gains, centralized_consensus, consensus
 from uuv_marl.config import ConfigError, to_dict
 from uuv_marl.core import COMM_INFO_KEYS, INFO_KEYS, Sim, initial_keys
 from uuv_marl.core.comm import Channel, algebraic_connectivity

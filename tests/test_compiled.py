@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from uuv_marl import load_config
 from uuv_marl.baselines.compiled import ClosedLoop
 from uuv_marl.baselines.controllers import FormationController, StackedPolicy
 from uuv_marl.baselines.rollout import rollout
-
-from uuv_marl import load_config
 from uuv_marl.core import backend
 
 STEPS = 300

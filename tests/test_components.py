@@ -18,9 +18,9 @@ import gymnasium
 import numpy as np
 import pettingzoo
 import pytest
-from uuv_marl.baselines import observers
 
 from uuv_marl import config, ranges, schema, tasks
+from uuv_marl.baselines import observers
 from uuv_marl.core import Sim, backend, disturbances, initial_keys, leaders, namespace, plants
 from uuv_marl.errors import ConfigError, require
 
@@ -169,7 +169,6 @@ class DifferenceParams:
 
 def test_a_new_observer_is_one_file_and_one_line(registries: None) -> None:
     from uuv_marl.baselines.controllers import FormationController, controller_config
-
     from uuv_marl.fleet import Fleet
 
     observers.register_observer("difference", DifferenceParams, DifferenceState)

@@ -34,6 +34,7 @@ from functools import cache
 
 import numpy as np
 import pytest
+
 from uuv_marl.baselines.controllers import (
     VARIANTS,
     FormationController,
@@ -42,7 +43,6 @@ from uuv_marl.baselines.controllers import (
     controller_params,
     init_state,
 )
-
 from uuv_marl.config import load_config
 from uuv_marl.fleet import Fleet
 from uuv_marl.potential import pairwise_differences, potential, repulsion, zeta

@@ -12,6 +12,7 @@ import copy
 import numpy as np
 import pytest
 from recorder import Recorder
+
 from uuv_marl.baselines.controllers import (
     VARIANTS,
     DictPolicy,
@@ -21,7 +22,6 @@ from uuv_marl.baselines.controllers import (
 from uuv_marl.baselines.law import Gains, avoidance, centralized_consensus, consensus
 from uuv_marl.baselines.observers import smdo_step
 from uuv_marl.baselines.rollout import rollout
-
 from uuv_marl.config import load_config
 from uuv_marl.envs import formation_v0
 from uuv_marl.errors import ConfigError

@@ -4,10 +4,10 @@ formation error, and each vehicle-step lands in the first part whose condition h
 from __future__ import annotations
 
 import numpy as np
+
 from uuv_marl.baselines.controllers import FormationController
 from uuv_marl.baselines.diagnostics import PARTS, error_budget
 from uuv_marl.baselines.evaluation import EvalSettings, scenario, score_policy
-
 from uuv_marl.config import load_config
 
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from uuv_marl.baselines.controllers import FormationController, StackedPolicy
-from uuv_marl.baselines.evaluation import EvalSettings, evaluate, scenario, score_policy
 
 from uuv_marl import load_config
+from uuv_marl.baselines.controllers import FormationController, StackedPolicy
+from uuv_marl.baselines.evaluation import EvalSettings, evaluate, scenario, score_policy
 from uuv_marl.errors import ConfigError
 
 

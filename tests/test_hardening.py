@@ -727,6 +727,7 @@ def _crafted_model(tmp_path: Path, cfg: Any, marker: Path) -> Path:
 
 def test_crafted_model_zip_is_not_executed(tmp_path: Path) -> None:
     from stable_baselines3 import PPO
+
     from uuv_marl.agents.evaluate import load_model
 
     cfg = _small(tmp_path / "run")

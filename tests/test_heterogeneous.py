@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from uuv_marl import load_config
 from uuv_marl.baselines.controllers import FormationController, controller_params
 from uuv_marl.baselines.diagnostics import error_budget
 from uuv_marl.baselines.law import normalize, vehicle_limits
 from uuv_marl.baselines.rollout import rollout
 from uuv_marl.baselines.safety import SafetyParams, apply
-
-from uuv_marl import load_config
 from uuv_marl.core import Sim, initial_keys
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet

@@ -14,9 +14,9 @@ jax = pytest.importorskip("jax")
 pytest.importorskip("optax")
 
 import jax.numpy as jnp  # noqa: E402
+
 from uuv_marl.agents.config import load_train_config, with_overrides  # noqa: E402
 from uuv_marl.agents.jax_ppo import PPOSettings, learning_rate, optimizer  # noqa: E402
-
 from uuv_marl.core import backend  # noqa: E402
 from uuv_marl.errors import ConfigError  # noqa: E402
 

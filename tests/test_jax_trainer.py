@@ -20,6 +20,8 @@ import pytest
 jax = pytest.importorskip("jax")
 
 from tiny_runs import tiny_jax  # noqa: E402
+
+from uuv_marl import load_config  # noqa: E402
 from uuv_marl.agents.config import load_train_config, with_overrides  # noqa: E402
 from uuv_marl.agents.evaluate import compare, load_model  # noqa: E402
 from uuv_marl.agents.jax_env import ResidualJaxEnv  # noqa: E402
@@ -28,8 +30,6 @@ from uuv_marl.agents.runs import EVAL_FIELDS, read_csv_rows  # noqa: E402
 from uuv_marl.baselines.compiled import ClosedLoop  # noqa: E402
 from uuv_marl.baselines.controllers import FormationController  # noqa: E402
 from uuv_marl.baselines.evaluation import EvalSettings  # noqa: E402
-
-from uuv_marl import load_config  # noqa: E402
 from uuv_marl.core import backend  # noqa: E402
 from uuv_marl.errors import ArtifactError, ConfigError  # noqa: E402
 from uuv_marl.residual import ResidualVectorEnv  # noqa: E402

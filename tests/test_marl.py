@@ -20,6 +20,8 @@ import pytest
 jax = pytest.importorskip("jax")
 
 from tiny_runs import tiny_jax  # noqa: E402
+
+from uuv_marl import load_config  # noqa: E402
 from uuv_marl.agents.config import REFERENCE_VARIANT, load_train_config, with_overrides  # noqa: E402
 from uuv_marl.agents.evaluate import base_controller, compare, load_model, score  # noqa: E402
 from uuv_marl.agents.jax_env import ResidualJaxEnv  # noqa: E402
@@ -27,8 +29,6 @@ from uuv_marl.agents.jax_train import make_learner, train_jax  # noqa: E402
 from uuv_marl.agents.runs import read_csv_rows  # noqa: E402
 from uuv_marl.baselines.controllers import FormationController, ZeroPolicy  # noqa: E402
 from uuv_marl.baselines.evaluation import EvalSettings  # noqa: E402
-
-from uuv_marl import load_config  # noqa: E402
 from uuv_marl.core import backend  # noqa: E402
 from uuv_marl.envs import formation_v0  # noqa: E402
 from uuv_marl.errors import ConfigError  # noqa: E402

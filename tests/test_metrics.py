@@ -369,7 +369,6 @@ def test_safety_summary_closed_forms() -> None:
 
 def test_evaluation_tables_carry_the_safety_figures() -> None:
     from uuv_marl.baselines.evaluation import EvalSettings, aggregate, evaluate, format_table
-
     from uuv_marl.config import load_config
 
     cfg = load_config("paper_3d", max_cycles=1500)  # without the APF the fleet collides

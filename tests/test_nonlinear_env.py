@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from uuv_marl.baselines.controllers import FormationController
 
 from uuv_marl import formation_v0, load_config
+from uuv_marl.baselines.controllers import FormationController
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet
 

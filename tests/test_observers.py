@@ -21,6 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+
 from uuv_marl.baselines.observers import (
     NDOParams,
     SMDOParams,
@@ -34,7 +35,6 @@ from uuv_marl.baselines.observers import (
     sto_init,
     sto_step,
 )
-
 from uuv_marl.errors import ConfigError
 
 SHAPE = (3, 4, 5)

@@ -10,12 +10,12 @@ import math
 
 import numpy as np
 import pytest
+
+from uuv_marl import load_config, metrics
 from uuv_marl.baselines import safety
 from uuv_marl.baselines.controllers import controller_params
 from uuv_marl.baselines.evaluation import EvalSettings, evaluate
 from uuv_marl.baselines.law import APF, obstacle_avoidance
-
-from uuv_marl import load_config, metrics
 from uuv_marl.config import PATH_SAMPLES, ConfigError
 from uuv_marl.core import Sim, backend, initial_keys, namespace
 from uuv_marl.core.leaders import leader_state
@@ -444,7 +444,6 @@ def test_backends_equal_numpy(name):
 
 def test_streamed_scores_equal_the_recorded_ones():
     from uuv_marl.baselines.evaluation import evaluate_streamed
-
     from uuv_marl.tasks import make_task
 
     task = make_task("ObstacleField", episodes=6, horizon=1500)

@@ -31,11 +31,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from recorder import Recorder
+
+from uuv_marl import metrics
 from uuv_marl.baselines.controllers import FormationController
 from uuv_marl.baselines.evaluation import EvalSettings, evaluate
 from uuv_marl.baselines.rollout import rollout
-
-from uuv_marl import metrics
 from uuv_marl.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]

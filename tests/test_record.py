@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 from PIL import Image
-from uuv_marl.baselines.controllers import FormationController, ZeroPolicy
 
+from uuv_marl.baselines.controllers import FormationController, ZeroPolicy
 from uuv_marl.config import load_config
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet

@@ -15,10 +15,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
+
 from uuv_marl.agents.sb3_adapter import BatchedVecEnv
 from uuv_marl.baselines.controllers import FormationController
 from uuv_marl.baselines.rollout import rollout
-
 from uuv_marl.envs.formation_v0 import FormationParallelEnv
 from uuv_marl.residual import ResidualParallelEnv, ResidualVectorEnv, residual_action
 from uuv_marl.vector import FormationVectorEnv

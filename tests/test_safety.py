@@ -60,6 +60,7 @@ def test_filter_solves_the_qp():
     """Against scipy's SLSQP on random feasible problems: same minimizer (the QP is strictly
     convex), every constraint and the box satisfied."""
     from scipy.optimize import minimize
+
     from uuv_marl.baselines.safety import SafetyParams, apply, constraints
 
     rng = np.random.default_rng(0)
@@ -110,7 +111,6 @@ def test_filter_leaves_a_safe_command_alone_and_brakes_when_infeasible():
 
 def test_filter_config_is_strict():
     from uuv_marl.baselines.controllers import controller_params
-
     from uuv_marl.errors import ConfigError
 
     with pytest.raises(ConfigError) as err:

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from uuv_marl.baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
 
 from uuv_marl import metrics
+from uuv_marl.baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
 from uuv_marl.config import load_config
 from uuv_marl.errors import ConfigError
 from uuv_marl.streaming import Sample, Scorer

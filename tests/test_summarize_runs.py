@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from uuv_marl.agents.runs import EVAL_FIELDS, write_csv_rows
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "summarize_runs.py"

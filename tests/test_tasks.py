@@ -9,9 +9,9 @@ import gymnasium
 import numpy as np
 import pettingzoo
 import pytest
-from uuv_marl.baselines.evaluation import EvalSettings, episode_seeds, scenario
 
 from uuv_marl import tasks
+from uuv_marl.baselines.evaluation import EvalSettings, episode_seeds, scenario
 from uuv_marl.config import load_config, to_dict
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet

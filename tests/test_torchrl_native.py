@@ -10,9 +10,9 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torchrl import collectors  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
-from uuv_marl.agents.torchrl_env import FormationTorchRLEnv  # noqa: E402
 
 from uuv_marl import load_config  # noqa: E402
+from uuv_marl.agents.torchrl_env import FormationTorchRLEnv  # noqa: E402
 from uuv_marl.core import INFO_KEYS, initial_keys  # noqa: E402
 from uuv_marl.fleet import Fleet  # noqa: E402
 from uuv_marl.vector import FormationVectorEnv  # noqa: E402

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 import torch
 import yaml
+
 from uuv_marl.agents.config import as_dict, load_train_config, train_config, with_overrides
 from uuv_marl.agents.evaluate import compare, load_model
 from uuv_marl.agents.train import make_env, make_model, train
 from uuv_marl.baselines.evaluation import EvalSettings
-
 from uuv_marl.errors import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "residual_ppo.yaml"

@@ -34,7 +34,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from uuv_marl.baselines.controllers import register_observer
-
 from uuv_marl.errors import require
 
 
