@@ -22,7 +22,6 @@ from typing import Any
 from uuv_marl.agents.sb3_files import algorithm_class
 from uuv_marl.baselines.controllers import VARIANTS
 from uuv_marl.baselines.evaluation import EvalSettings, scenario
-
 from uuv_marl.config import Config, check_memory, from_mapping, load_config, read_yaml, to_dict
 from uuv_marl.errors import ConfigError, require
 
@@ -58,7 +57,8 @@ class ResidualSection:
     ``safety_filter``: train (and evaluate) behind the safety filter (``uuv_marl.baselines.safety``,
     its settings in the scenario's ``controller.safety``): the learner's action is filtered
     before it is applied, and the vehicles sense each other within ``sensing_radius`` (m;
-    None: r_s) for the filter. The learner sees the default observation either way.
+    None: r_s) for the filter. The learner reads the scenario without that extra sensing
+    either way (:meth:`TrainConfig.learner_scenario`: message ages and obstacle slots kept).
 
     ``variant: null``: learning from scratch, no law underneath — the base action is zero
     (``uuv_marl.baselines.controllers.ZeroPolicy``; the variant ``none`` is the consensus law, not
@@ -192,6 +192,15 @@ class TrainConfig:
             return run_cfg
         return load_config(run_cfg, observation={"relative_velocity": True,
                                                  "sensing_radius": self.residual.sensing_radius})
+
+    def learner_scenario(self) -> Config:
+        """The scenario whose observation the learner reads in training: :meth:`env_scenario`
+        without the filter's extra sensing (:func:`uuv_marl.residual.unfiltered`), i.e.
+        :meth:`run_scenario`'s layout, message ages and obstacle slots included."""
+        from uuv_marl.residual import unfiltered
+
+        return unfiltered(self.env_scenario()) if self.residual.safety_filter \
+            else self.run_scenario()
 
 
 def reference_variant(cfg: TrainConfig) -> str:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from uuv_marl.agents.config import TrainConfig, reference_variant
 from uuv_marl.agents.sb3_files import (
     algorithm_class,
@@ -27,7 +28,6 @@ from uuv_marl.agents.sb3_files import (
 )
 from uuv_marl.baselines.controllers import FILTER_SUFFIX, FormationController, ZeroPolicy
 from uuv_marl.baselines.evaluation import EvalSettings, score_policy
-
 from uuv_marl.config import Config, load_config
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet
@@ -79,8 +79,8 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
                     safety: bool = False) -> ResidualPolicy:
     """The trained residual on top of a fresh baseline controller, deterministic actions;
     ``safety``: the safety filter after the residual (``run_cfg`` then observes relative
-    velocities, perhaps over a larger sensing radius; the learner sees the default
-    observation it was trained on)."""
+    velocities, perhaps over a larger sensing radius); the learner reads ``run_cfg`` as the
+    observation it was trained on (:meth:`TrainConfig.learner_scenario`)."""
     d = run_cfg.n_dof
 
     def residual_fn(obs: np.ndarray) -> np.ndarray:
@@ -93,7 +93,7 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
     if safety:
         from uuv_marl.baselines.safety import SafetyFilter
         filt = SafetyFilter(run_cfg)
-    view, low, high = learner_view(run_cfg)
+    view, low, high = learner_view(run_cfg, trained=cfg.learner_scenario())
     return ResidualPolicy(base_controller(cfg, run_cfg), residual_fn, r.alpha,
                           r.augment, r.action_repeat, low, high, d,
                           run_cfg.observation.velocity_bound, learner_view=view, safety=filt)

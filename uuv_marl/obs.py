@@ -199,6 +199,14 @@ class ObsLayout:
         limited to it.
         What a model trained on the default observation reads (numpy; bit for bit,
         tests/test_safety.py, tests/test_comm.py)."""
+        return self.as_layout(obs, ObsLayout(self.n_dof, self.n_spatial, self.n_slots), radius)
+
+    def as_layout(self, obs: Any, target: ObsLayout, radius: float | None = None) -> Any:
+        """Observations (..., size) of this layout as ``target`` shows them: ``target`` has a
+        subset of this layout's fields (each at this size or absent, e.g. this layout with
+        the relative velocities a safety filter adds, and ``target`` without them); with
+        ``radius``, ``near`` and ``rel_position`` limited to it. ValueError when ``target``
+        is not such a sub-layout."""
         out = np.array(obs, dtype=np.asarray(obs).dtype)
         if radius is not None:
             parts = self.split(out)  # views into out
@@ -207,17 +215,21 @@ class ObsLayout:
             flag = np.where(inside, parts.near, 0.0)
             parts.near[...] = flag
             rp *= flag[..., None]
-        if not (self.rel_velocity or self.message_age or self.obstacles):
+        if target == self:
             return out
-        return out[..., self._default_columns]
+        return out[..., self._columns_of(target)]
 
-    @functools.cached_property
-    def _default_columns(self) -> np.ndarray:
-        """Indices of this layout's entries that the default layout (no optional field) has."""
-        default = ObsLayout(self.n_dof, self.n_spatial, self.n_slots)
+    @functools.lru_cache(maxsize=8)  # noqa: B019  (layouts are few, small and immutable)
+    def _columns_of(self, target: ObsLayout) -> np.ndarray:
+        """Indices of this layout's entries that the sub-layout ``target`` has."""
+        bad = [f.name for f in HEAD + SLOT if target.size_of(f) not in (0, self.size_of(f))]
+        if bad or (target.n_dof, target.n_spatial, target.n_slots) != (
+                self.n_dof, self.n_spatial, self.n_slots):
+            raise ValueError(f"target layout: got one with fields {bad or 'D, S, K'} of other "
+                             "sizes; allowed: a layout with a subset of this layout's fields")
 
         def kept(fields: tuple[Field, ...]) -> list[int]:
-            return [i for f, a, b in self.offsets(fields) if default.size_of(f)
+            return [i for f, a, b in self.offsets(fields) if target.size_of(f)
                     for i in range(a, b)]
 
         slot = np.asarray(kept(SLOT), dtype=np.int64)

@@ -47,8 +47,9 @@ Safety filter (vector env and policy)
     ``safety(obs, clip(a_base + α·a, -1, 1), estimate)``: the filter comes last, the env
     applies and reports (``last_control``) the filtered action, and the base controller's
     observer reads it from there. The env then observes relative velocities (the filter
-    needs them) and the learner sees the default observation (:func:`learner_view`), so a
-    model trained behind the filter runs without it, and the other way round.
+    needs them) and the learner reads the scenario without them (:func:`learner_view` of
+    :func:`unfiltered`: message ages and obstacle slots kept), so a model trained behind the
+    filter runs without it, and the other way round.
 
 Training counts (vector env)
     ``counts``: collision events (pairs entering contact), episodes ended and physics steps
@@ -71,33 +72,49 @@ from uuv_marl.vector import FormationVectorEnv
 SeedLike = int | list[int] | None
 
 
-def learner_view(cfg: Any) -> tuple[Callable[[np.ndarray], np.ndarray] | None, np.ndarray,
-                                    np.ndarray]:
-    """What a learner trained on the default observation reads in scenario ``cfg``:
-    ``(view, low, high)`` with ``view(obs)`` the conversion (None when ``cfg`` observes the
-    default layout already; otherwise relative velocities dropped and the proximity slots
-    limited to r_s, :meth:`uuv_marl.obs.ObsLayout.as_default`; message ages and obstacle
-    slots dropped) and the default layout's per-vehicle bounds."""
+def unfiltered(cfg: Any) -> Any:
+    """``cfg`` without what the safety filter adds to the observation (relative velocities,
+    a sensing radius beyond r_s): the scenario a learner behind the filter reads."""
     from uuv_marl.config import load_config
+
+    return load_config(cfg, observation={"relative_velocity": False, "sensing_radius": None})
+
+
+def default_observation(cfg: Any) -> Any:
+    """``cfg`` observed through the default layout: no relative velocities, message ages or
+    obstacle slots (what the shipped model, trained on ``challenge_current``, reads)."""
+    from uuv_marl.config import load_config
+
+    off = {"loss": {"kind": "none"}, "delay": {"kind": "none"}, "range": None}
+    return load_config(unfiltered(cfg), communication={"neighbours": off, "leader": off},
+                       obstacles={"fixed": [], "random": {"count": 0}, "nearest": None})
+
+
+def learner_view(cfg: Any, trained: Any = None
+                 ) -> tuple[Callable[[np.ndarray], np.ndarray] | None, np.ndarray, np.ndarray]:
+    """What a learner reads in scenario ``cfg``: ``(view, low, high)``.
+
+    ``trained``: the scenario whose observation the learner was trained on (its layout and
+    bounds); None: the default layout (:func:`default_observation`). ``view(obs)`` converts
+    ``cfg``'s observation (..., F) to that layout (:meth:`uuv_marl.obs.ObsLayout.as_layout`:
+    the fields the learner never saw dropped, the proximity slots limited to r_s), or is None
+    when ``cfg`` observes that layout already; ``low``, ``high``: that layout's per-vehicle
+    bounds. A learner trained on a communication or obstacle scenario keeps its message ages
+    and obstacle slots; one trained on the default observation reads without them.
+    """
     from uuv_marl.obs import ObsLayout
 
-    ob = cfg.observation
-    if not ob.relative_velocity and ob.sensing_radius is None and not cfg.communication.enabled \
-            and not cfg.obstacles.enabled:
-        fleet = Fleet(cfg, 1)
-        return None, fleet.obs_low, fleet.obs_high
-    off = {"loss": {"kind": "none"}, "delay": {"kind": "none"}, "range": None}
-    default = Fleet(load_config(cfg, observation={"relative_velocity": False,
-                                                  "sensing_radius": None},
-                                communication={"neighbours": off, "leader": off},
-                                obstacles={"fixed": [], "random": {"count": 0},
-                                           "nearest": None}), 1)
-    layout, r_s = ObsLayout.of(cfg), float(cfg.safety_radius)
+    target = default_observation(cfg) if trained is None else trained
+    layout, target_layout = ObsLayout.of(cfg), ObsLayout.of(target)
+    bounds = Fleet(target, 1)
+    if layout == target_layout and cfg.observation.sensing_radius is None:
+        return None, bounds.obs_low, bounds.obs_high
+    r_s = float(cfg.safety_radius)
 
     def view(obs: np.ndarray) -> np.ndarray:
-        return layout.as_default(obs, r_s)
+        return layout.as_layout(obs, target_layout, r_s)
 
-    return view, default.obs_low, default.obs_high
+    return view, bounds.obs_low, bounds.obs_high
 
 
 def residual_action(base_action: np.ndarray, residual: np.ndarray, alpha: float) -> np.ndarray:
@@ -339,7 +356,8 @@ class ResidualVectorEnv:
     controller copies (``controller.reset(B, mask=done)``).
 
     ``safety``: a filter after the residual (module docstring); ``vec`` must then observe
-    relative velocities, and the learner sees the default observation. ``counts``: the
+    relative velocities, and the learner reads the scenario without them
+    (:func:`unfiltered`). ``counts``: the
     training counts (module docstring).
     """
 
@@ -352,8 +370,8 @@ class ResidualVectorEnv:
         self.num_envs, self.n_agents, self.agents = vec.num_envs, vec.n_agents, vec.agents
         if safety is None:
             self.view, low, high = None, vec.fleet.obs_low, vec.fleet.obs_high
-        else:
-            self.view, low, high = learner_view(vec.cfg)
+        else:  # the learner reads the scenario as it is without the filter's extra sensing
+            self.view, low, high = learner_view(vec.cfg, trained=unfiltered(vec.cfg))
         self.core = ResidualCore(controller, self.alpha, augment, low, high, vec.fleet.d,
                                  vec.cfg.observation.velocity_bound)
         self.single_observation_space = self.core.space()
