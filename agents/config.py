@@ -468,10 +468,12 @@ def with_overrides(cfg: TrainConfig, **sections: Mapping[str, Any] | int | str) 
 
 
 def with_settings(cfg: TrainConfig, settings: list[str]) -> TrainConfig:
-    """A copy with ``dotted.key=value`` settings applied (each value read as YAML, e.g.
-    ``residual.safety_filter=false``, ``env.overrides.controller.feedforward=true``), then
-    validated once. ConfigError names a malformed setting or a path that is not a mapping."""
-    import yaml
+    """A copy with ``dotted.key=value`` settings applied (each value read as YAML by the
+    config files' own strict reader, :func:`uuv_marl.yaml_io.parse_yaml`: ``1e-3`` is a
+    float, ``010`` the int 10, ``yes`` a string; e.g. ``residual.safety_filter=false``,
+    ``env.overrides.controller.feedforward=true``), then validated once. ConfigError names a
+    malformed setting or a path that is not a mapping."""
+    from uuv_marl.yaml_io import parse_yaml
 
     data = as_dict(cfg)
     for setting in settings:
@@ -479,9 +481,10 @@ def with_settings(cfg: TrainConfig, settings: list[str]) -> TrainConfig:
         path = key.strip().split(".")
         require(bool(sep) and all(path), "--set", setting, "dotted.key=value")
         try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ConfigError("--set", setting, "a YAML value after '='") from None
+            value = parse_yaml(text, "--set")
+        except ConfigError as err:
+            raise ConfigError("--set", setting, f"a YAML value after '=' ({err.allowed})"
+                              ) from None
         node = data
         for depth, name in enumerate(path[:-1]):
             child = node.get(name, {})

@@ -317,3 +317,14 @@ def test_fleet_size_override() -> None:
         assert env.possible_agents == [f"uuv_{i}" for i in range(8)]
         obs, _ = env.reset(seed=0)
         assert len(obs) == 8
+
+
+def test_yaml_numbers_and_booleans_resolve_as_in_yaml_1_2() -> None:
+    from uuv_marl.yaml_io import parse_yaml
+
+    got = parse_yaml("a: 010\nb: 1e-3\nc: yes\nd: off\ne: true\nf: 0o17\ng: 0x1F\nh: -7\n")
+    assert got == {"a": 10, "b": 1e-3, "c": "yes", "d": "off", "e": True, "f": 15, "g": 31,
+                   "h": -7}
+    with pytest.raises(ConfigError) as err:  # a word where a boolean goes is refused by name
+        load_config("paper_3d", observation={"relative_velocity": "yes"})
+    assert err.value.field.endswith("relative_velocity")

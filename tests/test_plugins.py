@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import pathlib
 import pickle
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -290,3 +291,28 @@ def test_graph_and_offset_presets_are_plug_ins():
     with pytest.raises(ConfigError) as err:
         load_config("formation_2d", formation={"offsets": "spiral"})
     assert err.value.field == "formation.offsets" and "column" in err.value.allowed
+
+
+@pytest.mark.parametrize("code, raised", [
+    ("def broken(:\n", "SyntaxError"),
+    ("raise RuntimeError('the plug-in failed')\n", "RuntimeError: the plug-in failed"),
+    ("import no_such_dependency_here\n", "ModuleNotFoundError"),
+])
+def test_a_plugin_that_raises_is_a_config_error_naming_it(tmp_path, code, raised):
+    bad = tmp_path / f"bad_plugin_{abs(hash(code))}.py"
+    bad.write_text(code)
+    with pytest.raises(ConfigError, match=raised) as err:
+        load_plugin(str(bad))
+    assert err.value.field == "--plugin" and err.value.value == str(bad)
+    assert bad.stem not in sys.modules  # a failed import leaves nothing behind
+
+
+def test_script_plugin_failures_are_one_line_and_exit_2(tmp_path, capsys):
+    from uuv_marl.scripts import eval_baseline
+
+    taken = tmp_path / "ramp_again.py"  # registers a disturbance kind that exists already
+    taken.write_text(EXAMPLE.read_text())
+    for spec in (str(tmp_path / "missing.py"), "no_such_module_here", str(taken)):
+        assert eval_baseline.main(["--plugin", spec, "--no-figures"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: --plugin: got"), err

@@ -204,3 +204,17 @@ def test_settings_override_dotted_keys_and_name_bad_ones() -> None:
         with pytest.raises(ConfigError) as err:
             with_settings(cfg, [bad])
         assert err.value.field.startswith(field), (bad, err.value.field)
+
+
+def test_settings_read_numbers_and_words_as_the_config_files_do() -> None:
+    # YAML 1.1 (PyYAML) reads 1e-3 as a string, 010 as 8 and yes as True
+    from uuv_marl.agents.config import with_settings
+
+    cfg = load_train_config(CONFIG)
+    out = with_settings(cfg, ["algorithm.hyperparameters.learning_rate=1e-3",
+                              "algorithm.copies=08"])
+    assert out.algorithm.hyperparameters["learning_rate"] == 1e-3
+    assert out.algorithm.copies == 8
+    with pytest.raises(ConfigError) as err:
+        with_settings(cfg, ["residual.safety_filter=yes"])  # a word, not a boolean
+    assert err.value.field.endswith("residual.safety_filter") and err.value.value == "yes"

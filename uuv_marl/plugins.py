@@ -31,6 +31,7 @@ from uuv_marl import formation
 from uuv_marl.core.disturbances import register_disturbance
 from uuv_marl.core.leaders import register_leader
 from uuv_marl.core.plants import register_plant
+from uuv_marl.errors import ConfigError
 from uuv_marl.ranges import Range
 
 __all__ = ["Range", "load_plugin", "load_plugins_of", "register_disturbance", "register_graph",
@@ -74,30 +75,51 @@ def load_plugin(spec: str) -> ModuleType:
     """Import a plug-in module (which registers its kinds on import): a dotted module name
     (``my_pkg.my_observer``) or the path of a ``.py`` file, imported under its file name so
     that configs and objects that refer to it pickle. Importing runs the file's code: load
-    only files you trust (docs/SECURITY.md)."""
+    only files you trust (docs/SECURITY.md).
+
+    Every failure is a :class:`~uuv_marl.errors.ConfigError` on ``--plugin`` (the scripts
+    print it as one line, exit 2): a missing file or module, a module name already taken, and
+    an exception the plug-in's own code raises on import (a syntax error, a name it registers
+    that is taken), named with its type and message."""
     if not spec.endswith(".py"):
-        try:
-            return importlib.import_module(spec)
-        except ImportError as err:
-            raise ValueError(f"plugin: got {spec!r}; allowed: an importable module name or a "
-                             f".py file ({err})") from None
+        if importlib.util.find_spec(spec.split(".")[0]) is None:
+            raise ConfigError("--plugin", spec, "an importable module name or a .py file "
+                              f"(no module named {spec.split('.')[0]!r})")
+        return _run_plugin(spec, lambda: importlib.import_module(spec))
     path = Path(spec)
     if not path.is_file():
-        raise ValueError(f"plugin: got {spec!r}; allowed: an existing .py file or a module name")
+        raise ConfigError("--plugin", spec, "an existing .py file or a module name")
     name = path.stem
     if name in sys.modules:
         loaded = getattr(sys.modules[name], "__file__", None)
         if loaded and Path(loaded).resolve() == path.resolve():
             return sys.modules[name]
-        raise ValueError(f"plugin: got {spec!r}; its module name {name!r} is already taken by "
-                         f"{loaded or 'a built-in module'}")
+        raise ConfigError("--plugin", spec, f"a file whose module name is free; {name!r} is "
+                                            f"already taken by {loaded or 'a built-in module'}")
     module_spec = importlib.util.spec_from_file_location(name, path)
     assert module_spec is not None and module_spec.loader is not None
     module = importlib.util.module_from_spec(module_spec)
+    loader = module_spec.loader
     sys.modules[name] = module
+
+    def run() -> ModuleType:
+        try:
+            loader.exec_module(module)
+        except BaseException:
+            del sys.modules[name]
+            raise
+        return module
+
+    return _run_plugin(spec, run)
+
+
+def _run_plugin(spec: str, load: Callable[[], ModuleType]) -> ModuleType:
+    """``load()``, with what the plug-in's code raises turned into ConfigError on --plugin
+    (KeyboardInterrupt and SystemExit pass)."""
     try:
-        module_spec.loader.exec_module(module)
-    except BaseException:
-        del sys.modules[name]
-        raise
-    return module
+        return load()
+    except ConfigError as err:
+        raise ConfigError("--plugin", spec, f"a plug-in that loads; it raised: {err}") from err
+    except Exception as err:
+        raise ConfigError("--plugin", spec, f"a plug-in that loads; importing it raised "
+                                            f"{type(err).__name__}: {err}") from err

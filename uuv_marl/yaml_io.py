@@ -1,8 +1,9 @@
 """YAML: strict and bounded, floats as in YAML 1.2.
 
 :func:`parse_yaml` and :func:`read_yaml` are PyYAML's SafeLoader plus: a duplicate key is an
-error (naming both lines), ``1e-2`` is a float (YAML 1.2; PyYAML's YAML 1.1 reads it as a
-string), nesting is at most MAX_DEPTH levels, aliases expand to at most MAX_ALIAS_NODES extra
+error (naming both lines), numbers and booleans resolve as in YAML 1.2 (``1e-2`` is a float,
+``010`` the int 10, ``yes`` the string "yes"; PyYAML's YAML 1.1 reads them as a string, 8 and
+True), nesting is at most MAX_DEPTH levels, aliases expand to at most MAX_ALIAS_NODES extra
 values, a file is at most MAX_YAML_BYTES of UTF-8. Every error is a
 :class:`~uuv_marl.errors.ConfigError` naming the file and line.
 """
@@ -37,6 +38,24 @@ _FLOAT = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*(?:[eE][-+]?[0-9]+)
     |\.(?:nan|NaN|NAN))$""", re.X)
 
 
+# YAML 1.1 also reads a leading zero as octal (``010`` is 8), ``1:30`` as sexagesimal (90) and
+# ``yes``/``no``/``on``/``off`` as booleans: a value written as a number or a word arrives as
+# something else, silently. Ints and booleans resolve as in YAML 1.2's core schema instead:
+# decimal ints (``010`` is 10; ``1_000`` is 1000), ``0o`` octal and ``0x`` hex; booleans only
+# true/false (in three spellings), so ``yes`` stays the string "yes" and a bool field
+# refuses it by name.
+_INT = re.compile(r"^(?:[-+]?[0-9][0-9_]*|0o[0-7]+|0x[0-9a-fA-F]+)$")
+_BOOL = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
+_YAML12_TAGS = ("tag:yaml.org,2002:float", "tag:yaml.org,2002:int", "tag:yaml.org,2002:bool")
+
+
+def _construct_int(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> int:
+    text = str(loader.construct_scalar(node)).replace("_", "")  # 1_000 is 1000
+    if text.startswith(("0o", "0x")):
+        return int(text[2:], 8 if text[1] == "o" else 16)
+    return int(text, 10)
+
+
 class _StrictLoader(yaml.SafeLoader):
     """SafeLoader plus: duplicate keys are errors, YAML 1.2 floats, bounded nesting depth.
 
@@ -45,7 +64,7 @@ class _StrictLoader(yaml.SafeLoader):
     """
 
     yaml_implicit_resolvers = {
-        first: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:float"]
+        first: [(tag, rx) for tag, rx in resolvers if tag not in _YAML12_TAGS]
         for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
     }
 
@@ -88,6 +107,11 @@ class _StrictLoader(yaml.SafeLoader):
 
 for _first in "-+0123456789.":
     _StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, [_first])
+for _first in "-+0123456789":
+    _StrictLoader.add_implicit_resolver("tag:yaml.org,2002:int", _INT, [_first])
+for _first in "tTfF":
+    _StrictLoader.add_implicit_resolver("tag:yaml.org,2002:bool", _BOOL, [_first])
+_StrictLoader.add_constructor("tag:yaml.org,2002:int", _construct_int)
 # the float resolver must come before the int one for each first character (as in PyYAML),
 # otherwise "1.5" would be tried as int first; int's regex rejects a dot, so order only
 # matters for clarity, but keep float first as SafeLoader does
