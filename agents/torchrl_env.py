@@ -58,7 +58,7 @@ from torchrl.envs.common import EnvBase
 from uuv_marl.agents.global_state import global_state
 from uuv_marl.config import Config, load_config
 from uuv_marl.core import Sim, State, initial_keys, namespace
-from uuv_marl.core.backend import torch_compile_namespace
+from uuv_marl.core.backend import check_real_action, torch_compile_namespace
 from uuv_marl.fleet import Fleet, SeedLike, seed_sequences
 
 __all__ = ["FormationTorchRLEnv"]
@@ -246,6 +246,7 @@ class FormationTorchRLEnv(EnvBase):
         if self._state is None:
             raise RuntimeError("FormationTorchRLEnv.step before reset(): call env.reset() first")
         action = tensordict.get((self.group, "action"))
+        check_real_action(action)
         action = action.to(device=self.device, dtype=self.dtype).permute(1, 2, 0).contiguous()
         start = time.perf_counter() if self.compile_step and self.compile_seconds is None \
             else None

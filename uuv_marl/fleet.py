@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from uuv_marl.config import Config, check_memory
+from uuv_marl.core.backend import check_real_action
 from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, StepOut, Transition, initial_keys
 
 SeedLike = int | Sequence[int] | None
@@ -56,10 +57,12 @@ def seed_sequences(seed: SeedLike, batch: int) -> list[np.random.SeedSequence]:
 
 def check_action(action: np.ndarray, expected: tuple[int, int, int],
                  names: Sequence[str] | None = None) -> np.ndarray:
-    """Normalized actions (B, N, D) as float64, or ValueError: wrong shape, NaN or inf.
+    """Normalized actions (B, N, D) as float64, or ValueError: boolean or complex, wrong
+    shape, NaN or inf.
 
     The error names the agent (``names[i]``, default ``uuv_i``) and the copy.
     """
+    check_real_action(action)
     try:
         action = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as err:

@@ -32,6 +32,7 @@ from typing import Any
 
 from uuv_marl.config import Config, load_config
 from uuv_marl.core import Sim, State, namespace
+from uuv_marl.core.backend import check_real_action
 
 
 class FunctionalEnv:
@@ -93,6 +94,7 @@ class FunctionalEnv:
             raise ValueError(f"action: got shape {tuple(action.shape)}; allowed: "
                              f"({self.n_agents}, {self.n_dof}) in [-1, 1] (one copy; vmap for "
                              "more)")
+        check_real_action(action)
         act = xp.astype(action, self.sim.dtype)[:, :, None]
         out = self.sim.env_step(state, act, final_obs=True)
         info = {k: v[:, 0] for k, v in out.infos.items()}

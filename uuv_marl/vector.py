@@ -298,6 +298,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         xp = self._compiled.xp  # type: ignore[union-attr]
         shape = tuple(self.action_space.shape or ())
         actions = xp.asarray(actions)
+        bk.check_real_action(actions)
         if tuple(actions.shape) != shape:
             raise ValueError(f"action: got shape {tuple(actions.shape)}; allowed: {shape} "
                              f"({self.layout}) in [-1, 1]")

@@ -198,3 +198,20 @@ def to_numpy(x: Any) -> np.ndarray:
     if hasattr(x, "detach"):  # torch
         return x.detach().cpu().numpy()
     return np.asarray(x)
+
+
+
+def check_real_action(action: Any) -> None:
+    """ValueError when ``action`` (numpy, JAX or torch; a tracer too) is boolean or complex:
+    a boolean array would act as 0/1 and a complex one lose its imaginary part, silently.
+    The dtype only, so free under jit; other non-numbers fail where they are cast."""
+    dtype = getattr(action, "dtype", None)
+    if dtype is None:
+        try:
+            dtype = np.asarray(action).dtype
+        except (TypeError, ValueError):
+            return  # ragged or odd input: the caller's cast names it
+    name = str(dtype)
+    if "bool" in name or "complex" in name:
+        raise ValueError(f"action: got dtype {name}; allowed: real numbers (a float or integer "
+                         "dtype) in [-1, 1]")

@@ -79,6 +79,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
 from uuv_marl.config import Config, load_config
+from uuv_marl.core.backend import check_real_action
 from uuv_marl.fleet import Fleet
 
 
@@ -154,6 +155,10 @@ class FormationParallelEnv(ParallelEnv):
                              f"needs one: {self.agents}")
         out = np.empty((1, self.cfg.n_vehicles, self.cfg.n_dof))
         for agent, act in actions.items():
+            try:
+                check_real_action(act)
+            except ValueError as err:
+                raise ValueError(f"action for agent {agent}: {err}") from None
             try:
                 arr = np.asarray(act, dtype=np.float64)
             except (TypeError, ValueError):
