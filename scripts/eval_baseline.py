@@ -25,7 +25,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from uuv_marl.baselines import figures
-from uuv_marl.baselines.controllers import variant_names
+from uuv_marl.baselines.controllers import FILTER_SUFFIX, variant_names
 from uuv_marl.baselines.evaluation import (
     COLUMNS,
     DEFAULT_VARIANTS,
@@ -92,6 +92,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                 "(the recorded rollout is float64)")
     if len(set(args.variants)) != len(args.variants):
         p.error(f"argument --variants: got {args.variants}; allowed: each variant once")
+    if args.sensing_radius is not None and not any(v.endswith(FILTER_SUFFIX)
+                                                   for v in args.variants):
+        p.error(f"argument --sensing-radius: got {args.sensing_radius}; allowed: only with a "
+                f"'{FILTER_SUFFIX}' variant (the safety filter's range; the other variants' "
+                "APF acts within r_s whatever the sensing radius)")
     return args
 
 

@@ -73,7 +73,11 @@ def parse_args(argv: list[str] | None = None) -> Args:
                    help="override one key of the training config (dotted path, YAML value), "
                         "e.g. a scenario the model was not trained on: "
                         "env.overrides.n_vehicles=8; repeatable")
-    return Args(**vars(p.parse_args(argv)))
+    args = p.parse_args(argv)
+    if args.sensing_radius is not None and not args.safety_filter:
+        p.error(f"argument --sensing-radius: got {args.sensing_radius}; allowed: only with "
+                "--safety-filter (the filter's range)")
+    return Args(**vars(args))
 
 
 def evaluate_one(path: Path, args: Args) -> dict:

@@ -791,3 +791,22 @@ def test_every_bundled_config_still_loads() -> None:
             load_train_config(path)
         else:
             assert isinstance(load_config(path), Config)
+
+
+def test_sensing_radius_without_the_filter_is_refused(capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    # accepted before and meaningless: only the safety filter reads beyond r_s
+    from uuv_marl.scripts import eval_baseline, eval_residual
+
+    with pytest.raises(SystemExit) as stop:
+        eval_baseline.parse_args(["--variants", "smdo_apf", "smdo", "--sensing-radius", "2.0"])
+    assert stop.value.code == 2
+    assert "--sensing-radius: got 2.0; allowed: only with a '+cbf' variant" in \
+        capsys.readouterr().err
+    assert eval_baseline.parse_args(["--variants", "smdo_apf", "smdo+cbf", "--sensing-radius",
+                                     "2.0"]).sensing_radius == 2.0
+    with pytest.raises(SystemExit) as stop:
+        eval_residual.parse_args(["--model", "m.zip", "--sensing-radius", "2.0"])
+    assert stop.value.code == 2 and "only with --safety-filter" in capsys.readouterr().err
+    assert eval_residual.parse_args(["--model", "m.zip", "--safety-filter", "--sensing-radius",
+                                     "2.0"]).sensing_radius == 2.0
