@@ -38,8 +38,7 @@ def jax_ppo_steps_per_second(iterations: int = 5, config: str = "configs/residua
                              copies: int | None = None, devices: int = 1) -> dict[str, Any]:
     """Vehicle decisions per second of the JAX trainer's PPO iterations (env, base controller,
     rollout, GAE and update: :meth:`uuv_marl.agents.jax_ppo.PPO.iteration`), after the compiling
-    first
-    iteration; no evaluation, checkpoints or logging. physics agent-steps/s = decisions/s ×
+    first iteration; no evaluation, checkpoints or logging. physics agent-steps/s = decisions/s ×
     action_repeat, as for :func:`ppo_steps_per_second`. ``devices`` > 1 needs as many JAX
     devices in this process (``XLA_FLAGS=--xla_force_host_platform_device_count``)."""
     from uuv_marl.agents.jax_train import make_learner

@@ -6,8 +6,7 @@ environment. Here the environment is ``uuv_marl``, one enum member per registere
 (:func:`uuv_marl.tasks.task_ids`, e.g. ``ChallengeCurrent-v0`` → member
 ``CHALLENGECURRENT_V0``, BenchMARL name ``uuv_marl/challengecurrent_v0``), and a task's env is
 the native batched TorchRL env :class:`uuv_marl.agents.torchrl_env.FormationTorchRLEnv` on the
-task's
-scenario (randomization included, :meth:`uuv_marl.tasks.Task.scenario`): B copies on one
+task's scenario (randomization included, :meth:`uuv_marl.tasks.Task.scenario`): B copies on one
 device, group ``agents``, continuous actions in [-1, 1]^D (τ = τ_max ⊙ a: learning from
 scratch, no law underneath), with the global state ``"state"`` of the PettingZoo env's
 ``state()`` (:mod:`uuv_marl.agents.global_state`), which BenchMARL's MAPPO critic reads (IPPO's

@@ -22,7 +22,15 @@ from typing import Any
 from uuv_marl.agents.sb3_files import algorithm_class
 from uuv_marl.baselines.controllers import VARIANTS
 from uuv_marl.baselines.evaluation import EvalSettings, scenario
-from uuv_marl.config import Config, check_memory, from_mapping, load_config, read_yaml, to_dict
+from uuv_marl.config import (
+    Config,
+    check_memory,
+    config_path,
+    from_mapping,
+    load_config,
+    read_yaml,
+    to_dict,
+)
 from uuv_marl.errors import ConfigError, require
 
 ALGORITHMS = ("ppo", "sac")
@@ -151,10 +159,9 @@ class TrainConfig:
     """The whole training YAML (see the module docstring).
 
     ``trainer``: ``sb3`` (Stable-Baselines3 over the batched numpy env,
-    :mod:`uuv_marl.agents.train`)
-    or ``jax`` (PPO compiled end to end with the env on JAX, :mod:`uuv_marl.agents.jax_train`: the
-    algorithm section's PPO hyperparameters mean the same, ``algorithm.copies`` is typically
-    hundreds to thousands).
+    :mod:`uuv_marl.agents.train`) or ``jax`` (PPO compiled end to end with the env on JAX,
+    :mod:`uuv_marl.agents.jax_train`: the algorithm section's PPO hyperparameters mean the same,
+    ``algorithm.copies`` is typically hundreds to thousands).
     """
 
     env: EnvSection
@@ -439,7 +446,7 @@ def train_config_path(name: str | Path) -> Path:
         return path
     names = bundled_train_configs()
     if str(name) in names:
-        return Path(str(importlib.resources.files("uuv_marl.configs") / f"{name}.yaml"))
+        return config_path(str(name))  # the scenario configs' own bundled lookup
     raise ConfigError("--config", str(name), f"an existing YAML file or a bundled training "
                                              f"config: {names}")
 

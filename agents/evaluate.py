@@ -1,9 +1,8 @@
 """Evaluate a trained residual against the pure baseline on the same held-out seeds.
 
 Both run through :func:`uuv_marl.baselines.evaluation.score_policy` on one batch of
-``eval.episodes``
-copies of the randomized scenario (:meth:`uuv_marl.agents.config.TrainConfig.run_scenario`, the
-same as
+``eval.episodes`` copies of the randomized scenario
+(:meth:`uuv_marl.agents.config.TrainConfig.run_scenario`, the same as
 ``scripts/eval_baseline.py --episodes``) with the same per-copy seeds, so copy i of the
 residual and copy i of the baseline see the same initial state and the same currents, and the
 scores are the baseline evaluation's.
@@ -111,8 +110,8 @@ def learner_spaces(cfg: TrainConfig, run_cfg: Config) -> tuple[Any, Any]:
 
 def load_model(path: str | Path, cfg: TrainConfig) -> Any:
     """Load a trained model and check it fits ``cfg`` (ConfigError otherwise): an SB3 .zip,
-    or the JAX trainer's .npz (:mod:`uuv_marl.agents.jax_policy`, checked against the config's
-    spaces).
+    or the JAX trainer's .npz (:mod:`uuv_marl.agents.jax_policy`, checked against the
+    config's spaces).
 
     Nothing in the zip is unpickled (:func:`uuv_marl.agents.sb3_files.load_sb3`): the policy
     class, spaces and schedules come from ``cfg``; the stored spaces are compared with the config's

@@ -8,8 +8,8 @@ observation bounds (``space_low``, ``space_high`` (F',)); ``model.json`` says wh
 
 :class:`NumpyPolicy` is the deterministic policy (the mean action, clipped to [-1, 1]) as a
 small numpy MLP with SB3's ``predict`` signature, so
-:func:`uuv_marl.agents.evaluate.residual_policy`,
-the held-out evaluation and ``scripts/eval_residual.py`` use it like an SB3 model.
+:func:`uuv_marl.agents.evaluate.residual_policy`, the held-out evaluation and
+``scripts/eval_residual.py`` use it like an SB3 model.
 """
 
 from __future__ import annotations

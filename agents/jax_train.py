@@ -1,9 +1,9 @@
 """``trainer: jax``: residual PPO compiled end to end on JAX, with the SB3 trainer's run files.
 
 The env (:mod:`uuv_marl.agents.jax_env`) and the learner (:mod:`uuv_marl.agents.jax_ppo`) run as
-one jitted
-program per PPO iteration; the host only loops over iterations, evaluates, checkpoints and
-logs. The run directory is the one of :mod:`uuv_marl.agents.runs` (shared with trainer sb3)::
+one jitted program per PPO iteration; the host only loops over iterations, evaluates,
+checkpoints and logs. The run directory is the one of :mod:`uuv_marl.agents.runs` (shared with
+trainer sb3)::
 
     config.yaml, scenario.yaml, baseline.json, eval.csv   as with trainer sb3 (same columns)
     tb/run_1/              TensorBoard scalars (train/*, eval/*, time/*) if a writer exists

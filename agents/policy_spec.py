@@ -45,9 +45,8 @@ def policy_parser(description: str | None, argv: list[str] | None,
 
 
 def model_builder(path: Path, config: Path | None) -> Builder:
-    """The builder of a trained residual (uuv_marl.agents.evaluate): runs a task whose learner
-    spaces
-    equal the model's, NotApplicable otherwise."""
+    """The builder of a trained residual (uuv_marl.agents.evaluate): runs a task whose
+    learner spaces equal the model's, NotApplicable otherwise."""
     if not path.is_file():
         raise ConfigError("--policy", str(path), "an existing SB3 .zip model file")
     cfg_path = config or path.parent / "config.yaml"

@@ -56,8 +56,8 @@ EVAL_FIELDS = ("timesteps", "wall_s", "mean_formation_error", "iae_formation",
 ROW_SCALARS = {**{k: f"eval/{k}" for k in EVAL_FIELDS[2:-2]},
                "train_collision_events": "train/collision_events",
                "train_episodes": "train/episodes"}
-#: what ``overwrite`` removes: only this project's run files, never anything else the folder
-#: holds
+#: what ``overwrite`` removes: only this project's run files, never anything else the
+#: folder holds
 RUN_FILES = ("config.yaml", "scenario.yaml", "baseline.json", "eval.csv", "model.zip",
              "model_vecnormalize.npz", "model_vecnormalize.pkl", "model.npz", "model.json",
              "checkpoints", "tb")

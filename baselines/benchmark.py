@@ -53,8 +53,7 @@ FORMATS: dict[str, str] = {
     "tv_rate": "{:.1f}", "terminated": "{:.2f}",
 }
 #: the safety filter's per-episode figures (uuv_marl.baselines.safety.figures), in the JSON rows of
-#a
-#: policy that has them: share of vehicle-steps changed, mean ‖Δu‖, infeasible vehicle-steps
+#: a policy that has them: share of vehicle-steps changed, mean ‖Δu‖, infeasible vehicle-steps
 FILTER_KEYS = ("filter_rate", "filter_delta", "infeasible_steps")
 #: the reading block of a markdown leaderboard, kept when the file is rewritten
 READING = ("<!-- reading -->", "<!-- /reading -->")

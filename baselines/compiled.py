@@ -124,10 +124,10 @@ class ClosedLoop:
               ) -> list[dict[str, np.ndarray]]:
         """Run ``scorer.n_samples - 1`` steps without autoreset, streaming every sample into
         ``scorer`` (:mod:`uuv_marl.streaming`): the scores of
-        :func:`uuv_marl.baselines.rollout.rollout`
-        + :func:`uuv_marl.metrics.summarize` without recording a series. Returns one dict of
-        (batch / len(variants),) scores per variant, in order (``estimation_rms`` for the
-        variants with an observer). ``progress``: a tqdm-like bar updated once per sample."""
+        :func:`uuv_marl.baselines.rollout.rollout` + :func:`uuv_marl.metrics.summarize` without
+        recording a series. Returns one dict of (batch / len(variants),) scores per variant, in
+        order (``estimation_rms`` for the variants with an observer). ``progress``: a tqdm-like bar
+        updated once per sample."""
         sample = self._sampler(scorer)
         xp, e, b = self.xp, self.block, self.batch
         with backend.x64(xp):

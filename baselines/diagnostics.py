@@ -42,8 +42,8 @@ def error_budget(series: Mapping[str, np.ndarray], dt: float, tau_max: float | n
 
     Args:
         series: ``e_p``, ``tau``, ``omega`` (T, B, N, D) as
-        :func:`uuv_marl.baselines.rollout.rollout`
-            records them (``tau[k]`` applied over [t_k, t_k+1)).
+            :func:`uuv_marl.baselines.rollout.rollout` records them (``tau[k]`` applied over [t_k,
+            t_k+1)).
         dt: step (s). tau_max: saturation (m/s^2), scalar, (D,) or (N, D) (per vehicle).
             gain: the observer's switching gain K (m/s^2), scalar or (D,). after: end of
             the transient (s).

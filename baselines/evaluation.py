@@ -210,9 +210,9 @@ def evaluate_streamed(cfg: Config, variants: Sequence[str], settings: EvalSettin
                       backend: str = "numpy", dtype: str = "float64", traces: bool = True,
                       progress: Any = None) -> tuple[Scores, Scores]:
     """:func:`evaluate` on the compiled closed loop
-    (:class:`uuv_marl.baselines.compiled.ClosedLoop`)
-    with streamed scores (:mod:`uuv_marl.streaming`): no series is recorded, so memory stays
-    O(B·N²) whatever the episode length, and on JAX the step is one jitted program.
+    (:class:`uuv_marl.baselines.compiled.ClosedLoop`) with streamed scores
+    (:mod:`uuv_marl.streaming`): no series is recorded, so memory stays O(B·N²) whatever the episode
+    length, and on JAX the step is one jitted program.
 
     The same copies, seeds and scores as :func:`evaluate` (equal to rounding in float64).
     ``traces``: the copy-0 series for the figures, from a recorded numpy float64 rollout of

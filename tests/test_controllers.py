@@ -1,6 +1,6 @@
 """Tests for uuv_marl.baselines.controllers and uuv_marl.baselines.law: the decentralized law, its
-locality, the
-observer's input, parameter validation, the PettingZoo adapter and zero-disturbance behaviour.
+locality, the observer's input, parameter validation, the PettingZoo adapter and zero-disturbance
+behaviour.
 
 Runtime: a few full 30 s episodes of the paper scenario (about 1 s each) and short runs.
 """

@@ -184,8 +184,7 @@ def test_supersuit_route_runs() -> None:
     ignores the seed, so runs are not reproducible) and it reports truncation as termination
     (no ``TimeLimit.truncated``, so value bootstrapping at time limits is lost). The main path
     is :class:`uuv_marl.agents.sb3_adapter.BatchedVecEnv` over the batched simulator. This only
-    shows
-    the PettingZoo wrapper works with the ecosystem's standard route.
+    shows the PettingZoo wrapper works with the ecosystem's standard route.
     """
     ss = pytest.importorskip("supersuit")
     from stable_baselines3 import PPO

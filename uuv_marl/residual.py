@@ -3,8 +3,8 @@
 A learner adds a residual ``a ∈ [-1, 1]^D`` to a base controller's normalized action. The
 base controller is any object with ``reset(batch, seed=None, mask=None)`` and
 ``act(obs) -> (B, N, D)`` normalized actions
-(``uuv_marl.baselines.controllers.FormationController`` or
-a learned policy); this module never imports it.
+(``uuv_marl.baselines.controllers.FormationController`` or a learned policy); this module
+never imports it.
 
 Applied control
     ``a_applied = clip(a_base + α·a, -1, 1)``, i.e. τ = sat(τ_base + α τ_max a) with the
@@ -16,8 +16,7 @@ Base controller input
     The base controller sees the fleet's observation at full precision (float64, as in the
     batched evaluations of ``baselines``); the learner sees the env's float32 observation. So
     with ``a ≡ 0`` the trajectories equal the pure baseline's (``uuv_marl.baselines.rollout``) bit
-    for
-    bit.
+    for bit.
 
 Observation space (learner)
     The env's per-vehicle Box, optionally (``augment=True``) followed by the base action

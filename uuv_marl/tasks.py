@@ -8,9 +8,9 @@ A :class:`Task` is data: a bundled config name plus overrides (validated through
 ``current_sigma`` m/s², correlation time 10 s: the randomization of ``eval_baseline.py
 --episodes``), the held-out seed set (episode ``i`` is seeded with
 ``held_out_seeds(seed, episodes)[i]``, 32-bit words of ``SeedSequence(seed)``, all >= 2**16:
-disjoint from the small integer seeds training copies use, ``uuv_marl.agents.config.EvalSection``),
-and
-``rank``: the leaderboard metrics (:data:`METRICS`) that order policies on it.
+disjoint from the small integer seeds training copies use,
+``uuv_marl.agents.config.EvalSection``), and ``rank``: the leaderboard metrics (:data:`METRICS`)
+that order policies on it.
 
 Every registered task also gets Gymnasium and PettingZoo ids (``uuv_marl/<Name>-v<version>``)
 that build its scenario, randomization included::

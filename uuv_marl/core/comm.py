@@ -36,10 +36,8 @@ from uuv_marl.core import backend, rng
 from uuv_marl.core.features import Feature, LeaderView, NeighbourView, Slots, clip
 
 if TYPE_CHECKING:
-    from uuv_marl.core.sim import Derived, Sim, State
-
-if TYPE_CHECKING:
     from uuv_marl.config import Config
+    from uuv_marl.core.sim import Derived, Sim, State
 
 
 # --------------------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ from uuv_marl.schema import Matrix
 
 if TYPE_CHECKING:
     from uuv_marl.config import Config, ObservationConfig
+    from uuv_marl.core.sim import Derived, Sim, State
 
 
 # --------------------------------------------------------------------------------------------
@@ -137,9 +138,6 @@ ranges.declare("obstacles", {
     "sensing_radius": (0.0, 1e4, "m", True),
 })
 # --------------------------------------------------------------------------------------------
-
-if TYPE_CHECKING:
-    from uuv_marl.core.sim import Derived, Sim, State
 
 OBST_STREAM = 0x6F627374  # "obst"
 

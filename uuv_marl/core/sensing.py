@@ -31,10 +31,8 @@ from uuv_marl.core import rng
 from uuv_marl.core.features import Feature, RelativeView, Slots, clip
 
 if TYPE_CHECKING:
-    from uuv_marl.core.sim import Derived, Sim, State
-
-if TYPE_CHECKING:
     from uuv_marl.config import Config
+    from uuv_marl.core.sim import Derived, Sim, State
 
 
 # --------------------------------------------------------------------------------------------
