@@ -1,5 +1,7 @@
-"""A policy named on a command line: a baseline variant, a trained residual model .zip, or
-``module:callable`` (``scripts/benchmark.py`` and ``scripts/record.py`` ``--policy``).
+"""A policy named on a command line: a baseline variant, a trained residual (an SB3
+``model.zip`` or a JAX trainer's ``model.npz``; with ``+cbf`` appended, behind the safety
+filter), or ``module:callable`` (``scripts/benchmark.py`` and ``scripts/record.py``
+``--policy``).
 
 :func:`builder` turns the name into a :data:`uuv_marl.baselines.benchmark.Builder`, ``build(cfg) ->
 (run_cfg, policy)`` for a task's scenario ``cfg``; a bad name is a ConfigError naming
@@ -19,13 +21,14 @@ from pathlib import Path
 from typing import Any
 
 from uuv_marl.baselines.benchmark import Builder, NotApplicable, variant_builder
-from uuv_marl.baselines.controllers import variant_names
-from uuv_marl.config import Config
+from uuv_marl.baselines.controllers import FILTER_SUFFIX, variant_names
+from uuv_marl.config import Config, load_config
 from uuv_marl.errors import ConfigError, ScriptParser
 from uuv_marl.plugins import load_plugins_of
 
-POLICY_HELP = (f"a variant from {variant_names()}, the path of a residual model .zip, or "
-               "module:callable (a factory (cfg) -> batched policy)")
+MODEL_KINDS = "an SB3 model.zip or a JAX trainer's model.npz, +cbf: behind the safety filter"
+POLICY_HELP = (f"a variant from {variant_names()}, the path of a trained residual ({MODEL_KINDS}), "
+               "or module:callable (a factory (cfg) -> batched policy)")
 
 
 def policy_parser(description: str | None, argv: list[str] | None,
@@ -44,16 +47,18 @@ def policy_parser(description: str | None, argv: list[str] | None,
     return p
 
 
-def model_builder(path: Path, config: Path | None) -> Builder:
-    """The builder of a trained residual (uuv_marl.agents.evaluate): runs a task whose
-    learner spaces equal the model's, NotApplicable otherwise."""
+def model_builder(path: Path, config: Path | None, safety: bool = False) -> Builder:
+    """The builder of a trained residual (uuv_marl.agents.evaluate), an SB3 ``.zip`` or the
+    JAX trainer's ``.npz``: runs a task whose learner spaces equal the model's, NotApplicable
+    otherwise; ``safety``: behind the safety filter (the task's scenario then observes
+    relative velocities, an observation-only change the learner does not see)."""
     if not path.is_file():
-        raise ConfigError("--policy", str(path), "an existing SB3 .zip model file")
+        raise ConfigError("--policy", str(path), f"an existing model file ({MODEL_KINDS})")
     cfg_path = config or path.parent / "config.yaml"
     if not cfg_path.is_file():
         raise ConfigError("--model-config", str(cfg_path), "an existing training YAML "
                           "(default: config.yaml next to the model)")
-    from uuv_marl.agents.config import load_train_config  # torch and SB3 only for a model
+    from uuv_marl.agents.config import load_train_config  # torch and SB3 only for a .zip
     from uuv_marl.agents.evaluate import check_spaces, learner_spaces, load_model, residual_policy
 
     train_cfg = load_train_config(cfg_path)
@@ -65,7 +70,10 @@ def model_builder(path: Path, config: Path | None) -> Builder:
         except ConfigError:
             raise NotApplicable(f"its spaces differ from the model's, trained on "
                                 f"{train_cfg.scenario().name}") from None
-        return cfg, residual_policy(train_cfg, model, cfg)
+        run_cfg = cfg
+        if safety and not cfg.observation.relative_velocity:
+            run_cfg = load_config(cfg, observation={"relative_velocity": True})
+        return run_cfg, residual_policy(train_cfg, model, run_cfg, safety=safety)
 
     return build
 
@@ -94,8 +102,9 @@ def builder(spec: str, model_config: Path | None = None) -> Builder:
     """A --policy value's builder (ConfigError naming --policy for a bad one)."""
     if spec in variant_names():
         return variant_builder(spec)
-    if spec.endswith(".zip"):
-        return model_builder(Path(spec), model_config)
+    model, plus, rest = spec.partition(FILTER_SUFFIX)
+    if model.endswith((".zip", ".npz")) and not rest:
+        return model_builder(Path(model), model_config, safety=bool(plus))
     if ":" in spec and all(part.isidentifier() for part in spec.split(":")[0].split(".")):
         return factory_builder(spec)
     raise ConfigError("--policy", spec, POLICY_HELP)

@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("eval_baseline", "the paper's comparisons: every baseline variant, one table"),
     "benchmark": ("benchmark", "score policies on the benchmark tasks, write a leaderboard"),
     "train": ("train_residual", "train a residual policy (PPO/SAC on SB3, or PPO on JAX)"),
+    "grid": ("train_grid", "train and score methods on every task: the learned leaderboard"),
     "eval-residual": ("eval_residual", "a trained residual against its law, held-out seeds"),
     "error-budget": ("error_budget", "where the formation error comes from"),
     "summarize": ("summarize_runs", "one line per training run"),

@@ -213,7 +213,8 @@ def strict_params(cls: type, given: Mapping[str, Any], path: str) -> Any:
 
 
 def from_mapping(cls: type, data: Any, path: str = "") -> Any:
-    """Build dataclass ``cls`` from a mapping, rejecting unknown keys and wrong types.
+    """Build dataclass ``cls`` from a mapping, rejecting unknown keys, wrong types and
+    missing required keys.
 
     ``path`` is the dotted name of the mapping in error messages ("" at the top level).
     """
@@ -228,6 +229,10 @@ def from_mapping(cls: type, data: Any, path: str = "") -> Any:
         require(isinstance(key, str) and key in names, prefix + str(key), data[key],
                 f"a known key: one of {names}")
     kwargs = {key: _coerce(data[key], hints[key], prefix + str(key)) for key in data}
+    for f in dataclasses.fields(cls):
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        require(not (f.init and required and f.name not in data), prefix + f.name,
+                "<missing>", "a value; this key is required")
     return cls(**kwargs)
 
 

@@ -1,0 +1,199 @@
+"""The learned leaderboard's grid (uuv_marl.agents.grid) and its statistics (grid_stats)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from uuv_marl.agents import grid as grid_mod
+from uuv_marl.agents import grid_stats
+from uuv_marl.agents.config import as_dict, load_train_config, with_overrides
+from uuv_marl.baselines.benchmark import ranked
+from uuv_marl.baselines.controllers import variant_names
+from uuv_marl.config import to_dict
+from uuv_marl.errors import ArtifactError, ConfigError
+from uuv_marl.tasks import get_task, held_out_seeds, make_task
+
+ROOT = Path(__file__).resolve().parents[1]
+BOARD = ROOT / "docs" / "leaderboard" / "leaderboard.json"
+
+
+def test_every_law_is_the_tasks_top_ranked_analytical_variant_without_the_filter() -> None:
+    grid = grid_mod.load_grid()
+    board = grid_stats.load_leaderboard(BOARD)
+    for task_id, entry in grid.tasks.items():
+        rows = {p: r[task_id] for p, r in board["results"].items()
+                if p in variant_names() and not p.endswith("+cbf")}
+        assert entry.law == ranked(get_task(task_id), rows)[0], task_id
+
+
+def _write(tmp_path: Path, **changes: object) -> Path:
+    data = yaml.safe_load((ROOT / "configs" / "grid.yaml").read_text())
+    data.update(changes)
+    path = tmp_path / "grid.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize(("changes", "field"), [
+    ({"budget": 0}, "grid.budget"),
+    ({"colour": 1}, "grid.colour"),
+    ({"tasks": {"NoSuchTask-v0": {"law": "smdo_apf"}}}, "task"),
+    ({"tasks": {"Fleet16-v0": {"law": "smdo_apf+cbf"}}}, "grid.tasks.Fleet16-v0.law"),
+    ({"tasks": {"Fleet16": {"law": "smdo_apf"}}}, "grid.tasks"),
+    ({"methods": {"residual": {"config": "residual_ppo_jax", "seeds": 0, "authority": 2.0}}},
+     "grid.methods.residual.seeds"),
+    ({"methods": {"residual": {"config": "residual_ppo_jax", "seeds": 1}}},
+     "grid.methods.residual.authority"),
+])
+def test_a_bad_grid_is_refused_naming_the_field(tmp_path: Path, changes: dict,
+                                                field: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        grid_mod.load_grid(_write(tmp_path, **changes))
+    assert err.value.field.startswith(field), err.value
+
+
+def test_cells_come_seed_by_seed_and_restrictions_are_checked() -> None:
+    grid = grid_mod.load_grid()
+    todo = grid_mod.cells(grid, methods=["residual", "mappo"])
+    assert len(todo) == len(grid.tasks) * (5 + 3)
+    first_seed_one = next(i for i, c in enumerate(todo) if c.seed == 1)
+    assert {c.task for c in todo[:first_seed_one]} == set(grid.tasks)
+    assert grid_mod.cells(grid, ["ChallengeCurrent"], ["ippo"], [7]) == [
+        grid_mod.Cell("ChallengeCurrent-v0", "ippo", 7)]
+    with pytest.raises(ConfigError, match="--methods"):
+        grid_mod.cells(grid, methods=["dqn"])
+    with pytest.raises(ConfigError, match="--tasks"):
+        grid_mod.cells(grid, tasks=["NonlinearBlueROV2"])
+
+
+def test_a_cell_trains_on_its_tasks_scenario_with_the_grids_budget(tmp_path: Path) -> None:
+    grid = grid_mod.load_grid()
+    task = get_task("PaperFormation3D-v0")
+    cfg = grid_mod.cell_config(grid, grid_mod.Cell(task.short_id, "residual", 3), tmp_path)
+    want = to_dict(task.scenario(reward={"proximity": 2.0}))  # + the method's reward override
+    assert to_dict(cfg.run_scenario()) == want
+    assert cfg.residual.variant == "smdo_apf" and cfg.seed == 3
+    assert cfg.residual.alpha == pytest.approx(2.0 / 60.0)  # 2 m/s^2 of tau_max = 60
+    assert cfg.algorithm.total_timesteps == grid.budget and cfg.algorithm.max_wall_minutes is None
+    assert cfg.logging.run_dir == str(tmp_path / task.short_id / "residual" / "seed3")
+    validation = held_out_seeds(cfg.eval.seed, cfg.eval.episodes)
+    assert not set(validation) & set(task.seeds())
+    scratch = grid_mod.cell_config(grid, grid_mod.Cell(task.short_id, "mappo", 0), tmp_path)
+    assert scratch.residual.variant is None and scratch.algorithm.critic == "central"
+
+
+def _tiny_grid(tmp_path: Path) -> Path:
+    """A grid of one task and method whose training takes seconds."""
+    base = load_train_config("residual_ppo_jax")
+    hp = dict(base.algorithm.hyperparameters, n_steps=2, batch_size=32, n_epochs=1)
+    tiny = with_overrides(base, algorithm={"copies": 8, "hyperparameters": hp})
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(as_dict(tiny)))
+    return _write(tmp_path, budget=64, curve_points=1, validation={"episodes": 2, "seed": 10000},
+                  methods={"residual": {"config": str(tmp_path / "tiny.yaml"), "seeds": 2,
+                                        "authority": 2.0}},
+                  tasks={"ChallengeCurrent-v0": {"law": "sto_apf"}})
+
+
+@pytest.fixture
+def small_tasks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The grid's tasks with 2 held-out episodes of 60 steps (scoring in seconds)."""
+    monkeypatch.setattr(grid_mod, "get_task",
+                        lambda t: make_task(get_task(t), episodes=2, horizon=60, after=0.1))
+
+
+def test_the_grid_runs_scores_and_resumes_without_redoing_a_cell(
+        tmp_path: Path, small_tasks: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    path, out = _tiny_grid(tmp_path), tmp_path / "out"
+    grid = grid_mod.load_grid(path)
+    todo = grid_mod.cells(grid)
+    scores = grid_mod.run_grid(path, todo, out, workers=0)
+    assert set(scores) == set(todo)
+    for cell, score in scores.items():
+        assert set(score["rows"]) == {"residual", "residual+cbf"}
+        assert score["rows"]["residual"]["episodes"] == 2
+        assert score["digest"] == grid_mod.digest(grid_mod.cell_config(grid, cell, out))
+        assert (cell.folder(out) / "model.npz").is_file()
+    first = grid_mod.read_score(todo[0].folder(out))
+
+    def no_training(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a finished cell was trained again")
+
+    monkeypatch.setattr("uuv_marl.agents.jax_train.train_jax", no_training)
+    assert grid_mod.run_grid(path, todo, out, workers=0) == scores  # read back
+    (todo[0].folder(out) / "score.json").unlink()  # trained, not scored: scored, not trained
+    again = grid_mod.run_grid(path, todo[:1], out, workers=0)[todo[0]]
+    def timeless(rows: dict) -> dict:
+        return {k: {m: v for m, v in r.items() if m != "wall_time"} for k, r in rows.items()}
+
+    assert timeless(again["rows"]) == timeless(first["rows"]) and again["resumed"]
+    changed = _write(tmp_path, **{**yaml.safe_load(path.read_text()), "budget": 128})
+    with pytest.raises(ArtifactError, match="another --out"):
+        grid_mod.run_grid(changed, todo, out, workers=0)
+
+
+def test_a_damaged_score_is_named(tmp_path: Path) -> None:
+    (tmp_path / "score.json").write_text("{not json")
+    with pytest.raises(ArtifactError, match="score.json"):
+        grid_mod.read_score(tmp_path)
+    (tmp_path / "score.json").write_text('{"cell": {}}')
+    with pytest.raises(ArtifactError, match="digest"):
+        grid_mod.read_score(tmp_path)
+
+
+def test_iqm_is_the_25_percent_trimmed_mean() -> None:
+    scipy_stats = pytest.importorskip("scipy.stats")
+    x = np.random.default_rng(1).normal(size=(7, 5))
+    assert grid_stats.iqm(x) == pytest.approx(scipy_stats.trim_mean(x, 0.25, axis=None))
+    assert grid_stats.iqm(np.array([0.0, 1.0, 2.0, 100.0])) == pytest.approx(1.5)
+
+
+def test_the_stratified_bootstrap_resamples_runs_within_each_task() -> None:
+    x = np.random.default_rng(2).normal(size=(5, 4))
+    point, low, high = grid_stats.iqm_interval(x)
+    assert low <= point <= high and low < high
+    assert grid_stats.iqm_interval(x) == (point, low, high)  # seeded: reproducible
+    # runs identical within each task: every replicate is the matrix itself
+    same = np.tile(np.array([[0.1, 0.2, 0.3, 0.9]]), (5, 1))
+    p, lo, hi = grid_stats.iqm_interval(same)
+    assert lo == pytest.approx(p) and hi == pytest.approx(p)
+
+
+def test_the_performance_profile_falls_with_tau() -> None:
+    x = np.random.default_rng(3).uniform(-0.5, 0.8, size=(5, 6))
+    prof = grid_stats.profile(x)
+    frac = np.asarray(prof["fraction"])
+    assert np.all(np.diff(frac) <= 0) and frac[0] == 1.0 and frac[-1] <= 1.0
+    assert np.all(np.asarray(prof["low"]) <= frac + 1e-12)
+    assert np.all(frac <= np.asarray(prof["high"]) + 1e-12)
+
+
+def test_statistics_compare_with_the_tasks_best_entry(tmp_path: Path) -> None:
+    grid = grid_mod.Grid(1, 1, grid_mod.Validation(2, 10000), {},
+                         {"ChallengeCurrent-v0": grid_mod.TaskEntry("sto_apf")})
+    board = grid_stats.load_leaderboard(BOARD)
+    law, row = grid_stats.best_law(board, "ChallengeCurrent-v0")
+    best = row["mean_formation_error"]
+    scores = {grid_mod.Cell("ChallengeCurrent-v0", "residual", s): {
+        "rows": {"residual": {"mean_formation_error": best * f, "safety_rate": 1.0,
+                              "events_per_1000": 0.0}},
+        "train_wall_s": 1.0, "score_wall_s": 1.0} for s, f in enumerate([0.5, 0.6, 0.7])}
+    stats = grid_stats.statistics(grid, scores, board)
+    entry = stats["tasks"]["ChallengeCurrent-v0"]
+    assert entry["best_law"] == law and entry["solved_below"] == pytest.approx(0.85 * best)
+    r = entry["rows"]["residual"]
+    assert r["iqm_error"] == pytest.approx(0.6 * best) and r["solved"]
+    assert stats["aggregate"]["residual"]["iqm_improvement"] == pytest.approx(0.4)
+    assert "ChallengeCurrent-v0" in grid_stats.markdown(stats)
+    assert "solved" in grid_stats.text_table(stats)
+
+
+def test_the_script_names_a_bad_option(capsys: pytest.CaptureFixture[str]) -> None:
+    from uuv_marl.scripts import train_grid
+
+    assert train_grid.main(["--methods", "dqn", "--summarize"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --methods") and "Traceback" not in err
