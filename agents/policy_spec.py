@@ -60,13 +60,15 @@ def model_builder(path: Path, config: Path | None, safety: bool = False) -> Buil
                           "(default: config.yaml next to the model)")
     from uuv_marl.agents.config import load_train_config  # torch and SB3 only for a .zip
     from uuv_marl.agents.evaluate import check_spaces, learner_spaces, load_model, residual_policy
+    from uuv_marl.residual import unfiltered
 
     train_cfg = load_train_config(cfg_path)
     model = load_model(path, train_cfg)
 
     def build(cfg: Config) -> tuple[Config, Any]:
         try:
-            check_spaces(model, *learner_spaces(train_cfg, cfg), f"model {path.name}")
+            # the learner reads the scenario without the filter's sensing (learner_view)
+            check_spaces(model, *learner_spaces(train_cfg, unfiltered(cfg)), f"model {path.name}")
         except ConfigError:
             raise NotApplicable(f"its spaces differ from the model's, trained on "
                                 f"{train_cfg.scenario().name}") from None

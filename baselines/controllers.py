@@ -341,6 +341,8 @@ class FormationController:
         #: with the safety filter (``<variant>+cbf``): per copy (B,), summed over the calls,
         #: the vehicles it changed, ‖Δu‖ (m/s^2) and the infeasible vehicles
         self.filter_stats: dict[str, np.ndarray] | None = None
+        #: with the safety filter: the last step's :class:`uuv_marl.baselines.safety.Filtered`
+        self.filter_last: Any = None
         self._law = dataclasses.replace(self.pure, safety=None)
         self.estimate: np.ndarray | None = None
 
@@ -388,6 +390,7 @@ class FormationController:
         """The safety filter after the law (as in :func:`command`), counting what it did."""
         out = safety_stage(self.pure, self.pure.layout.split(obs), tau, estimate)
         self.filter_stats = safety.count(self.filter_stats, out)
+        self.filter_last = out
         return out.tau
 
 

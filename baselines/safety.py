@@ -273,7 +273,8 @@ class SafetyFilter:
     ``filter(obs, action, estimate) -> action``, with ``obs`` in the layout of ``cfg``
     (which must observe relative velocities) and ``estimate`` the vehicles' disturbance
     estimates (zeros without an observer). ``filter_stats``: what it did per copy
-    (:func:`count`; None until the first call or after :meth:`reset`)."""
+    (:func:`count`; None until the first call or after :meth:`reset`); ``last``: the last
+    call's :class:`Filtered`."""
 
     def __init__(self, cfg: Any, params: SafetyParams | None = None) -> None:
         from uuv_marl.obs import ObsLayout
@@ -287,6 +288,8 @@ class SafetyFilter:
         self.r_c, self.n_spatial = float(cfg.collision_radius), cfg.n_spatial
         self.tau_max = vehicle_limits(cfg)
         self.filter_stats: dict[str, np.ndarray] | None = None
+        #: the last call's :class:`Filtered` (None before the first)
+        self.last: Filtered | None = None
 
     def reset(self) -> None:
         """Forget the counts (a new rollout)."""
@@ -298,4 +301,5 @@ class SafetyFilter:
                     np.asarray(action, dtype=np.float64) * high, np.asarray(estimate),
                     self.r_c, self.tau_max, self.n_spatial)
         self.filter_stats = count(self.filter_stats, out)
+        self.last = out
         return out.tau / high

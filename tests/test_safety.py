@@ -174,3 +174,42 @@ def test_learner_view_strips_the_relative_velocities_exactly():
                        - plain.sim.layout.split(plain.observe(np.float64)).near.sum())
     assert farther > 0  # the 2 m sensing radius saw vehicles the default 0.8 m did not
 
+
+
+def test_the_braking_bound_and_the_range_it_needs_invert_each_other() -> None:
+    from uuv_marl.baselines.filter_audit import braking, entry_speed, sensing_radius_for
+    from uuv_marl.baselines.safety import SafetyParams
+
+    cfg = load_config("challenge_current")
+    params = SafetyParams(brake_fraction=1.0, buffer=0.05)
+    a, d_s = braking(params, cfg)
+    assert a == pytest.approx(2.0 * 4.0) and d_s == pytest.approx(2 * cfg.collision_radius + 0.05)
+    assert entry_speed(params, cfg, 2.0) == pytest.approx(np.sqrt(2 * a * (2.0 - d_s)))
+    assert sensing_radius_for(params, cfg, entry_speed(params, cfg, 2.0)) == pytest.approx(2.0)
+    assert entry_speed(params, cfg, d_s / 2) == 0.0  # inside D_s nothing can stop
+
+
+def test_the_audit_counts_the_evaluations_events_and_names_what_failed() -> None:
+    """Saturation (tau_max 1.5 m/s^2) behind the filter collides in episodes 4 and 5 of its
+    held-out set: the audit sees the same events as the evaluation, each with a pair that
+    entered the 0.8 m range closing faster than it could stop and infeasible filter problems."""
+    from uuv_marl.baselines.benchmark import variant_builder
+    from uuv_marl.baselines.evaluation import score_policy
+    from uuv_marl.baselines.filter_audit import audit
+    from uuv_marl.baselines.safety import safety_params
+    from uuv_marl.tasks import make_task
+
+    task = make_task("Saturation", episodes=6, horizon=600)
+    cfg, policy = variant_builder("smdo+cbf")(task.scenario())
+    scores, _ = score_policy(cfg, policy, task.settings)
+    cfg, policy = variant_builder("smdo+cbf")(task.scenario())
+    report = audit(cfg, policy, task.settings, safety_params(cfg.controller.get("safety")),
+                   batch=4)  # two batches
+    per_episode = np.bincount([e["episode"] for e in report["events"]], minlength=6)
+    assert per_episode.tolist() == np.asarray(scores["collision_events"]).tolist()
+    assert sum(per_episode) >= 1
+    for event in report["events"]:
+        assert "entry" in event["violated"]
+        assert event["closing_speed"] > report["entry_speed"]
+    assert report["fastest_entry"] > report["entry_speed"]
+    assert report["r_sense_needed"] > report["r_sense"]

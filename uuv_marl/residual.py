@@ -222,6 +222,12 @@ class ResidualPolicy:
         """The safety filter's per-copy counts (None without a filter or before a step)."""
         return None if self.safety is None else self.safety.filter_stats
 
+    @property
+    def filter_last(self) -> Any:
+        """The safety filter's last :class:`uuv_marl.baselines.safety.Filtered` (None without
+        a filter or before a step)."""
+        return None if self.safety is None else self.safety.last
+
     def reset(self, batch: int, seed: int | None = None, mask: np.ndarray | None = None) -> None:
         if mask is not None:
             raise ValueError("mask: ResidualPolicy resets all copies at once (mask=None)")
