@@ -53,8 +53,9 @@ FORMATS: dict[str, str] = {
     "tv_rate": "{:.1f}", "terminated": "{:.2f}",
 }
 #: the safety filter's per-episode figures (uuv_marl.baselines.safety.figures), in the JSON rows of
-#: a policy that has them: share of vehicle-steps changed, mean ‖Δu‖, infeasible vehicle-steps
-FILTER_KEYS = ("filter_rate", "filter_delta", "infeasible_steps")
+#: a policy that has them: share of vehicle-steps changed, mean ‖Δu‖, infeasible vehicle-steps,
+#: vehicle-steps outside the guarantee (a pair in range that can no longer stop)
+FILTER_KEYS = ("filter_rate", "filter_delta", "infeasible_steps", "unstoppable_steps")
 #: the reading block of a markdown leaderboard, kept when the file is rewritten
 READING = ("<!-- reading -->", "<!-- /reading -->")
 

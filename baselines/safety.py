@@ -115,12 +115,16 @@ class Filtered(NamedTuple):
     """The filter's output: ``tau`` (B, N, D) within ±τ_max; ``changed`` (B, N) bool, the
     vehicles whose (saturated) command it changed; ``delta`` (B, N) ‖u − clip(u_ref)‖
     (m/s^2), the change beyond the saturation the plant applies anyway; ``infeasible``
-    (B, N) bool, the vehicles that fell back to maximum braking."""
+    (B, N) bool, the vehicles that fell back to maximum braking; ``unstoppable`` (B, N)
+    bool, the vehicles with a neighbour in range whose pair barrier is negative, h < 0: the
+    pair can no longer stop before D_s at the assumed braking, outside the guarantee (it
+    entered the range too fast, or an earlier step broke an assumption)."""
 
     tau: Array
     changed: Array
     delta: Array
     infeasible: Array
+    unstoppable: Array
 
 
 Limits = Union[tuple[float, ...], tuple[tuple[float, ...], ...]]
@@ -136,20 +140,37 @@ def constraints(params: SafetyParams, parts: ObsParts, estimate: Array, r_c: flo
     fleet (a vehicle does not observe its neighbour's limits; the fleet's weakest is a
     design constant each one knows)."""
     xp = array_namespace(parts.rel_position)
-    dp, dv = parts.rel_position, parts.rel_velocity  # (B, N, K, S), zero outside r_s
-    near = parts.near > 0.5
-    a_v = params.brake_fraction * float(np.min(np.asarray(tau_max)[..., :n_spatial]))
-    a = 2.0 * a_v
-    d_s = 2.0 * r_c + params.buffer
-    d = xp.sqrt(xp.sum(dp * dp, axis=-1))
-    safe_d = xp.where(near, d, 1.0)  # no division by 0 in the unused slots
-    n = dp / safe_d[..., None]
-    ddot = xp.sum(n * dv, axis=-1)
+    near, safe_d, n, ddot, a, d_s = _pairs(params, parts, r_c, tau_max, n_spatial)
+    dv = parts.rel_velocity
     c = _braking(xp, params, safe_d, ddot, a, d_s) \
         - (xp.sum(dv * dv, axis=-1) - ddot * ddot) / safe_d
     w_hat = xp.sum(n * estimate[..., None, :n_spatial], axis=-1)
     b = 0.5 * c - w_hat + params.margin
     return xp.where(near[..., None], n, 0.0), xp.where(near, b, -math.inf)
+
+
+def _pairs(params: SafetyParams, parts: ObsParts, r_c: float, tau_max: Limits, n_spatial: int
+           ) -> tuple[Array, Array, Array, Array, float, float]:
+    """The slots' pair geometry: in range (B, N, K) bool, distance d (1 outside the range),
+    unit normal n (B, N, K, S), ḋ, the pair's braking authority a = 2 a_v and D_s."""
+    xp = array_namespace(parts.rel_position)
+    dp, dv = parts.rel_position, parts.rel_velocity  # (B, N, K, S), zero outside r_s
+    near = parts.near > 0.5
+    a_v = params.brake_fraction * float(np.min(np.asarray(tau_max)[..., :n_spatial]))
+    d = xp.sqrt(xp.sum(dp * dp, axis=-1))
+    safe_d = xp.where(near, d, 1.0)  # no division by 0 in the unused slots
+    n = dp / safe_d[..., None]
+    return near, safe_d, n, xp.sum(n * dv, axis=-1), 2.0 * a_v, 2.0 * r_c + params.buffer
+
+
+def unstoppable(params: SafetyParams, parts: ObsParts, r_c: float, tau_max: Limits,
+                n_spatial: int) -> Array:
+    """(B, N) bool: the vehicles with a neighbour in range whose pair barrier h = sqrt(2 a
+    (d − D_s)) + ḋ is negative (d ≤ D_s included): outside the guarantee."""
+    xp = array_namespace(parts.rel_position)
+    near, d, _, ddot, a, d_s = _pairs(params, parts, r_c, tau_max, n_spatial)
+    h = xp.sqrt(2.0 * a * xp.maximum(d - d_s, 0.0)) + ddot
+    return xp.any(near & (h < 0.0), axis=-1)
 
 
 def _braking(xp: Any, params: SafetyParams, d: Array, ddot: Array, a: float | Array,
@@ -217,6 +238,7 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
     if parts.obstacle_flag.shape[-1]:  # one more half-space per observed obstacle
         on, ob = obstacle_constraints(params, parts, estimate, r_c, tau_max, s)
         normals, bounds = xp.concat([normals, on], axis=-2), xp.concat([bounds, ob], axis=-1)
+    outside = unstoppable(params, parts, r_c, tau_max, s)
     slack = bounds - xp.sum(normals * u_ref[..., None, :s], axis=-1)
     # the QP's target is the policy's command itself; when every clipped command is safe
     # that is the answer (the box's projection, inside the constraints), else project τ
@@ -229,7 +251,7 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
                            lambda: u_ref[..., :s])
     elif not bool(xp.any(slack > 0)):
         zero = xp.zeros(u_ref.shape[:-1], dtype=tau.dtype)
-        return Filtered(u_ref, zero > 0, zero, zero > 0)
+        return Filtered(u_ref, zero > 0, zero, zero > 0, outside)
     else:
         u_s = project(tau[..., :s], normals, bounds, high[..., :s], params.iterations)
     if normals.shape[-2]:
@@ -242,7 +264,7 @@ def apply(params: SafetyParams, parts: ObsParts, tau: Array, estimate: Array, r_
         infeasible = xp.zeros(u_s.shape[:-1], dtype=xp.bool)
     u = xp.concat([u_s, u_ref[..., s:]], axis=-1)
     delta = xp.sqrt(xp.sum((u - u_ref) ** 2, axis=-1))
-    return Filtered(u, delta > 1e-9, delta, infeasible)
+    return Filtered(u, delta > 1e-9, delta, infeasible, outside)
 
 
 def count(stats: dict[str, np.ndarray] | None, out: Filtered) -> dict[str, np.ndarray]:
@@ -251,10 +273,12 @@ def count(stats: dict[str, np.ndarray] | None, out: Filtered) -> dict[str, np.nd
     the number of calls, each (B,) numpy."""
     b = out.tau.shape[0]
     if stats is None or stats["calls"].shape[0] != b:
-        stats = {k: np.zeros(b) for k in ("changed", "delta", "infeasible", "calls")}
+        stats = {k: np.zeros(b) for k in ("changed", "delta", "infeasible", "unstoppable",
+                                          "calls")}
     stats["changed"] += np.asarray(out.changed).sum(axis=-1)
     stats["delta"] += np.asarray(out.delta).sum(axis=-1)
     stats["infeasible"] += np.asarray(out.infeasible).sum(axis=-1)
+    stats["unstoppable"] += np.asarray(out.unstoppable).sum(axis=-1)
     stats["calls"] += 1
     return stats
 
@@ -262,10 +286,12 @@ def count(stats: dict[str, np.ndarray] | None, out: Filtered) -> dict[str, np.nd
 def figures(stats: dict[str, np.ndarray], n_vehicles: int) -> dict[str, np.ndarray]:
     """Per-copy scores from :func:`count`'s totals: ``filter_rate`` the fraction of
     vehicle-steps changed (beyond saturation), ``filter_delta`` the mean ‖Δu‖ per
-    vehicle-step (m/s^2), ``infeasible_steps`` the vehicle-steps of maximum braking."""
+    vehicle-step (m/s^2), ``infeasible_steps`` the vehicle-steps of maximum braking,
+    ``unstoppable_steps`` the vehicle-steps outside the guarantee (:func:`unstoppable`)."""
     steps = np.maximum(stats["calls"], 1) * n_vehicles
     return {"filter_rate": stats["changed"] / steps, "filter_delta": stats["delta"] / steps,
-            "infeasible_steps": stats["infeasible"].copy()}
+            "infeasible_steps": stats["infeasible"].copy(),
+            "unstoppable_steps": stats["unstoppable"].copy()}
 
 
 class SafetyFilter:

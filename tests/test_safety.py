@@ -212,4 +212,7 @@ def test_the_audit_counts_the_evaluations_events_and_names_what_failed() -> None
         assert "entry" in event["violated"]
         assert event["closing_speed"] > report["entry_speed"]
     assert report["fastest_entry"] > report["entry_speed"]
+    # the filter reports it itself: vehicle-steps outside the guarantee where events happen
+    outside = np.asarray(scores["unstoppable_steps"])
+    assert np.all(outside[per_episode > 0] > 0)
     assert report["r_sense_needed"] > report["r_sense"]
