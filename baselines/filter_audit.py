@@ -83,6 +83,7 @@ class _Pairs:
         self.flags = {k: np.zeros(shape, bool) for k in ASSUMPTIONS}
         self.closing = np.zeros(shape)  # m/s, closing speed at entry
         self.fastest = 0.0  # m/s, the fastest closing speed of any pair entering the range
+        self.worst = np.zeros(shape)  # m/s^2, largest |n^T e| of either vehicle since entry
 
 
 def _step(pairs: _Pairs, p: np.ndarray, v: np.ndarray, err: np.ndarray,
@@ -101,12 +102,15 @@ def _step(pairs: _Pairs, p: np.ndarray, v: np.ndarray, err: np.ndarray,
     entered = in_range & ~pairs.in_range
     for flag in pairs.flags.values():
         flag[entered] = False
+    pairs.worst[entered] = 0.0
     pairs.closing[entered] = -ddot[entered]
     if entered.any():
         pairs.fastest = max(pairs.fastest, float((-ddot[entered]).max()))
     pairs.flags["entry"] |= entered & (-ddot > v_entry)
     along = np.abs((unit * err[:, :, None]).sum(-1))  # |n^T e_i| (B, N, N)
-    pairs.flags["estimate"] |= in_range & ((along > margin) | (along.transpose(0, 2, 1) > margin))
+    both = np.maximum(along, along.transpose(0, 2, 1))
+    pairs.worst = np.where(in_range, np.maximum(pairs.worst, both), pairs.worst)
+    pairs.flags["estimate"] |= in_range & (both > margin)
     pairs.flags["feasible"] |= in_range & (infeasible[:, :, None] | infeasible[:, None])
     missed = in_range.sum(-1) > seen  # (B, N): a vehicle in range without a slot
     pairs.flags["slots"] |= in_range & (missed[:, :, None] | missed[:, None])
@@ -123,7 +127,7 @@ def audit(cfg: Config, policy: Any, settings: EvalSettings, params: SafetyParams
     :class:`uuv_marl.baselines.safety.Filtered`) on the held-out episodes of
     ``settings`` in batches of ``batch`` and trace its contact events (module docstring):
     ``{"episodes", "events": [{"episode", "seed", "step", "pair", "closing_speed",
-    "violated": [...]}], "counts": {assumption or "discrete": events}, "entry_speed",
+    "estimation_error": the largest |nᵀe| since entry (m/s²), "violated": [...]}], "counts": {assumption or "discrete": events}, "entry_speed",
     "r_sense", "fastest_entry": the fastest closing speed of any pair entering the range
     (m/s), "r_sense_needed": the range from which that pair could have stopped (m)}``."""
     seeds = episode_seeds(settings)
@@ -153,6 +157,7 @@ def audit(cfg: Config, policy: Any, settings: EvalSettings, params: SafetyParams
                 violated = [a for a, f in pairs.flags.items() if f[b, i, j]]
                 events.append({"episode": start + b, "seed": chunk[b], "step": k,
                                "pair": [i, j], "closing_speed": float(pairs.closing[b, i, j]),
+                               "estimation_error": float(pairs.worst[b, i, j]),
                                "violated": violated or ["discrete"]})
             if k < cfg.max_cycles:
                 fleet.step(action)

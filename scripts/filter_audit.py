@@ -46,6 +46,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help="base seed of the held-out episodes (SeedSequence words)")
     p.add_argument("--sensing-radius", type=float_option(0.0), default=None,
                    help="range of the filter's neighbour slots (m; default r_s)")
+    p.add_argument("--margin", type=float_option(0.0), default=None,
+                   help="the filter's margin delta (m/s^2; default: the scenario's "
+                        "controller.safety.margin)")
     p.add_argument("--batch", type=int_option(1, 10**5), default=256,
                    help="episodes run at once")
     p.add_argument("--json", type=Path, default=None, help="write the events and counts here")
@@ -78,6 +81,9 @@ def run(argv: list[str] | None = None) -> int:
     cfg = observing_for(scenario(base, settings), ["smdo+cbf"])  # relative velocities
     if args.sensing_radius is not None:
         cfg = load_config(cfg, observation={"sensing_radius": args.sensing_radius})
+    if args.margin is not None:
+        safety = dict(cfg.controller.get("safety") or {}, margin=args.margin)
+        cfg = load_config(cfg, controller={"safety": safety})
     run_cfg, policy = builder(spec, args.model_config)(cfg)
     params = safety_params(run_cfg.controller.get("safety"))
     start = time.perf_counter()
