@@ -39,7 +39,13 @@ from typing import Any
 
 import yaml
 
-from uuv_marl.agents.config import TrainConfig, as_dict, load_train_config, train_config
+from uuv_marl.agents.config import (
+    TrainConfig,
+    as_dict,
+    load_train_config,
+    train_config,
+    with_settings,
+)
 from uuv_marl.baselines.controllers import FILTER_SUFFIX, VARIANTS
 from uuv_marl.config import _merge as merge_overrides
 from uuv_marl.config import config_path, read_yaml
@@ -62,11 +68,14 @@ class Validation:
 class Method:
     """A learner: its bundled training ``config``, the number of training ``seeds`` (0, 1,
     ...) and its ``authority`` (m/s²): the residual or the whole action reaches at most
-    ``min(1, authority / max τ_max)`` of τ_max (``residual.alpha``)."""
+    ``min(1, authority / max τ_max)`` of τ_max (``residual.alpha``); ``set``: ``dotted.key=
+    value`` changes of the cell's config, applied last (an ablation is a method with a
+    ``set``, e.g. ``algorithm.hyperparameters.gamma=0.99``)."""
 
     config: str
     seeds: int
     authority: float
+    set: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -188,7 +197,8 @@ def cell_config(grid: Grid, cell: Cell, out: Path) -> TrainConfig:
     data["logging"] = dict(data["logging"], run_dir=str(cell.folder(out)),
                            checkpoint_every=every, tensorboard=False, progress_bar=False)
     data["seed"] = cell.seed
-    return train_config(data)
+    cfg = train_config(data)
+    return with_settings(cfg, list(method.set)) if method.set else cfg
 
 
 def digest(cfg: TrainConfig) -> str:

@@ -13,6 +13,7 @@ bootstrap confidence intervals and performance profiles, rliable) are printed an
 Examples:
     python scripts/train_grid.py                                  # the whole grid
     python scripts/train_grid.py --methods residual --seeds 0 1 --tasks ChallengeCurrent
+    python scripts/train_grid.py --tasks MessageDelay --methods mappo --seeds 0 --show-config
     python scripts/train_grid.py --summarize --markdown docs/LEARNED.md \\
         --json docs/learned/grid.json --figure docs/learned/curves.png
     python scripts/train_grid.py --address ray://head:10001 --out /shared/grid
@@ -46,6 +47,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--workers", type=int_option(0, 4096), default=os.cpu_count() or 1,
                    help="local Ray workers, one CPU each (0: no Ray, one cell at a time)")
     p.add_argument("--address", default=None, help="a Ray cluster to run on")
+    p.add_argument("--show-config", action="store_true",
+                   help="print the training config of each selected cell (YAML) and stop")
     p.add_argument("--summarize", action="store_true",
                    help="train nothing: the statistics of the finished cells")
     p.add_argument("--leaderboard", type=Path, default=Path("docs/leaderboard/leaderboard.json"),
@@ -73,6 +76,16 @@ def run(argv: list[str] | None = None) -> int:
 
     grid = load_grid(args.grid)
     todo = cells(grid, args.tasks, args.methods, args.seeds)
+    if args.show_config:
+        import yaml
+
+        from uuv_marl.agents.config import as_dict
+        from uuv_marl.agents.grid import cell_config
+
+        for cell in todo:
+            print(f"# {cell.task} {cell.method} seed {cell.seed}")
+            print(yaml.safe_dump(as_dict(cell_config(grid, cell, args.out)), sort_keys=False))
+        return 0
     for path, option in ((args.markdown, "--markdown"), (args.json, "--json"),
                          (args.figure, "--figure")):
         if path is not None:

@@ -84,6 +84,12 @@ def test_a_cell_trains_on_its_tasks_scenario_with_the_grids_budget(tmp_path: Pat
     assert not set(validation) & set(task.seeds())
     scratch = grid_mod.cell_config(grid, grid_mod.Cell(task.short_id, "mappo", 0), tmp_path)
     assert scratch.residual.variant is None and scratch.algorithm.critic == "central"
+    ablation = grid_mod.Grid(grid.budget, 1, grid.validation, {"mappo_local": grid_mod.Method(
+        "mappo_challenge", 1, 4.0, ("algorithm.critic=local",))}, grid.tasks)
+    local = grid_mod.cell_config(ablation, grid_mod.Cell(task.short_id, "mappo_local", 0),
+                                 tmp_path)
+    assert local.algorithm.critic == "local"
+    assert grid_mod.digest(local) != grid_mod.digest(scratch)
 
 
 def _tiny_grid(tmp_path: Path) -> Path:
@@ -197,3 +203,13 @@ def test_the_script_names_a_bad_option(capsys: pytest.CaptureFixture[str]) -> No
     assert train_grid.main(["--methods", "dqn", "--summarize"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: --methods") and "Traceback" not in err
+
+
+def test_the_script_shows_a_cells_training_config(capsys: pytest.CaptureFixture[str]) -> None:
+    from uuv_marl.scripts import train_grid
+
+    assert train_grid.main(["--tasks", "MessageDelay", "--methods", "mappo", "--seeds", "0",
+                            "--show-config"]) == 0
+    shown = yaml.safe_load(capsys.readouterr().out)
+    assert shown["env"]["config"] == "comm_delay" and shown["residual"]["variant"] is None
+    assert shown["algorithm"]["total_timesteps"] == grid_mod.load_grid().budget

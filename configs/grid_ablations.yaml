@@ -1,0 +1,41 @@
+# What limits MAPPO from scratch: one change at a time to configs/mappo_challenge.yaml, on the
+# challenge and the paper's 3-D task, one seed each (a screening; the grid's statistics need
+# more), the budget and validation of configs/grid.yaml (uuv_marl.agents.grid).
+# Reproduce: python scripts/train_grid.py --grid configs/grid_ablations.yaml \
+#                --out runs/grid_ablations --workers 1
+budget: 2000000
+curve_points: 4
+validation:
+  episodes: 16
+  seed: 10000
+methods:
+  mappo:                 # the grid's MAPPO: central critic, reward normalized, 4 m/s^2
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+  ippo:                  # critic input: the vehicle's own observation
+    config: ippo_challenge
+    seeds: 1
+    authority: 4.0
+  mappo_raw_reward:      # reward scale: no running normalization of the return
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["algorithm.normalize_reward=false"]
+  mappo_authority2:      # action scale: half the authority
+    config: mappo_challenge
+    seeds: 1
+    authority: 2.0
+  mappo_gamma99:         # horizon: gamma 0.99 (100 decisions = 10 s) instead of 0.97
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["algorithm.hyperparameters.gamma=0.99"]
+  mappo_repeat20:        # horizon: 0.2 s decisions instead of 0.1 s
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["residual.action_repeat=20"]
+tasks:
+  ChallengeCurrent-v0: {law: sto_apf}
+  PaperFormation3D-v0: {law: smdo_apf}
