@@ -10,13 +10,11 @@ covered without a new test.
 from __future__ import annotations
 
 import base64
-import importlib.util
 import json
 import math
 import os
 import pickle
 import stat
-import sys
 import time
 import zipfile
 from pathlib import Path
@@ -25,6 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from script_helpers import load_script, one_line_error
 
 from uuv_marl.config import (
     MAX_ALIAS_NODES,
@@ -432,16 +431,8 @@ def test_strict_json_has_no_nan_or_infinity() -> None:
     assert math.isnan(restored["b"][1]) and "non_finite" not in restored
 
 
-def _script(name: str) -> Any:
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
-    sys.modules[name] = module  # dataclasses in the scripts resolve their module
-    spec.loader.exec_module(module)  # type: ignore[union-attr]
-    return module
-
-
 def test_results_json_is_strict_and_csv_consistent(tmp_path: Path) -> None:
-    script = _script("eval_baseline")
+    script = load_script("eval_baseline")
     summary = {"apf": {"settling_time": {"mean": math.inf, "std": math.nan,
                                          "values": [math.inf, 1.0]},
                        "final_formation_error": {"mean": 0.5, "std": 0.1, "values": [0.4, 0.6]}}}
@@ -474,24 +465,8 @@ def test_output_path_checks(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------------------------
 # scripts: one line "error: ..." and exit 2, before any work
 # --------------------------------------------------------------------------------------------
-def _one_line_error(capsys: pytest.CaptureFixture, main: Any, argv: list[str],
-                    *needles: str) -> None:
-    start = time.perf_counter()
-    try:
-        rc = main(argv)
-    except SystemExit as stop:  # argparse errors exit from inside parse_args
-        rc = stop.code
-    elapsed = time.perf_counter() - start
-    err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2, (argv, rc, err)
-    assert len(err) == 1 and err[0].startswith("error: "), (argv, err)
-    for needle in needles:
-        assert needle in err[0], (argv, needle, err[0])
-    assert elapsed < 20, (argv, elapsed)  # refused before the work
-
-
 def test_eval_baseline_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    main = _script("eval_baseline").main
+    main = load_script("eval_baseline").main
     afile = tmp_path / "taken"
     afile.write_text("x")
     bad_yaml = tmp_path / "bad.yaml"
@@ -506,11 +481,11 @@ def test_eval_baseline_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture) 
         (["--out", str(afile)], str(afile)), (["--out", str(afile / "sub")], str(afile)),
     ]
     for argv, needle in cases:
-        _one_line_error(capsys, main, argv, needle)
+        one_line_error(capsys, main, argv, needle)
 
 
 def test_train_residual_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    main = _script("train_residual").main
+    main = load_script("train_residual").main
     cfg = ROOT / "configs" / "residual_ppo.yaml"
     data = yaml.safe_load(cfg.read_text())
     data["algorithm"]["hyperparameters"]["gamma"] = 1.5
@@ -531,12 +506,12 @@ def test_train_residual_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture)
          "latest.zip"),
     ]
     for argv, needle in cases:
-        _one_line_error(capsys, main, argv, needle)
+        one_line_error(capsys, main, argv, needle)
     assert (taken / "eval.csv").read_text() == "old"  # nothing touched
 
 
 def test_eval_residual_and_plot_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    ev = _script("eval_residual").main
+    ev = load_script("eval_residual").main
     model = tmp_path / "m.zip"
     model.write_bytes(b"PK not really")
     (tmp_path / "config.yaml").write_text((ROOT / "configs" / "residual_ppo.yaml").read_text())
@@ -547,16 +522,16 @@ def test_eval_residual_and_plot_bad_input(tmp_path: Path, capsys: pytest.Capture
         (["--model", str(model), "--json", str(tmp_path)], "--json"),
         (["--model", str(model)], "m.zip"),  # not a zip: ArtifactError naming the file
     ]:
-        _one_line_error(capsys, ev, argv, needle)
-    plot = _script("plot_learning_curves").main
+        one_line_error(capsys, ev, argv, needle)
+    plot = load_script("plot_learning_curves").main
     (tmp_path / "run").mkdir()
-    _one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path / "c.png")],
+    one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path / "c.png")],
                     "eval.csv")
     (tmp_path / "run" / "eval.csv").write_text("timesteps,mean_formation_error,collision_events"
                                                "\n1,abc,0\n")
-    _one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path / "c.png")],
+    one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path / "c.png")],
                     "mean_formation_error")
-    _one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path)], "--out")
+    one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path)], "--out")
     # the results page: the comparison panels from eval_residual's JSON
     (tmp_path / "run" / "eval.csv").write_text("timesteps,mean_formation_error,collision_events"
                                                "\n1,0.9,0\n2,0.5,1\n")
@@ -570,12 +545,12 @@ def test_eval_residual_and_plot_bad_input(tmp_path: Path, capsys: pytest.Capture
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"run/model.zip": {"baseline": {}}}))
-    _one_line_error(capsys, plot, [str(tmp_path / "run"), "--eval", str(bad), "--out",
+    one_line_error(capsys, plot, [str(tmp_path / "run"), "--eval", str(bad), "--out",
                                    str(tmp_path / "x.png")], "bad.json")
 
 
 def test_plot_both_axes_and_references(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    plot = _script("plot_learning_curves")
+    plot = load_script("plot_learning_curves")
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "eval.csv").write_text("timesteps,wall_s,mean_formation_error,"
                                                "collision_events\n1,5.0,90.0,0\n2,9.0,5.0,1\n")
@@ -594,17 +569,17 @@ def test_plot_both_axes_and_references(tmp_path: Path, capsys: pytest.CaptureFix
     for argv, needle in [(["--reference", str(ref)], "--reference"),
                          (["--reference", "x=" + str(tmp_path / "none.json")], "none.json"),
                          (["--target", "100"], "--target")]:
-        _one_line_error(capsys, plot.main, [str(tmp_path / "run"), *argv, "--out", str(out)],
+        one_line_error(capsys, plot.main, [str(tmp_path / "run"), *argv, "--out", str(out)],
                         needle)
 
 
 def test_train_rllib_options_are_validated_at_parse_time(capsys: pytest.CaptureFixture) -> None:
     pytest.importorskip("ray")
-    main = _script("train_rllib").main
+    main = load_script("train_rllib").main
     for argv, needle in [(["--iterations", "0"], "--iterations"),
                          (["--num-env-runners", "-1"], "--num-env-runners"),
                          (["--num-cpus", "0"], "--num-cpus"), (["--seed", "-1"], "--seed")]:
-        _one_line_error(capsys, main, argv, needle)
+        one_line_error(capsys, main, argv, needle)
 
 
 # --------------------------------------------------------------------------------------------

@@ -175,36 +175,53 @@ def _nearest_existing(path: Path) -> Path:
     return Path(".")
 
 
-def _writable_dir(folder: Path) -> bool:
-    return folder.is_dir() and os.access(folder, os.W_OK | os.X_OK)
+def _write_problem(folder: Path) -> str | None:
+    """Why nothing can be written in ``folder`` (None: a probe file was created and removed).
+
+    A real write, not ``os.access``: root passes every permission test, and neither sees a
+    read-only mount, a pseudo file system (``/proc``, ``/sys``) or a full quota.
+    """
+    if not folder.is_dir():
+        return f"{folder} is not a directory"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".uuv_marl_probe.", dir=folder)
+    except OSError as err:
+        return f"{folder} is not writable ({err.strerror})"
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(probe)
+    return None
 
 
 def check_output_file(path: str | Path, option: str) -> Path:
     """Refuse, before any work, an output file that cannot be written (ConfigError naming
-    ``option`` and the user's path): a directory, a read-only file, or a folder that cannot be
-    created or written. An existing regular file is fine (it is replaced)."""
+    ``option`` and the user's path): a directory, something that is not a regular file (a
+    FIFO or a device: the atomic replace would swap it for a file), a read-only file, or a
+    folder that cannot be created or written (tested by writing a probe file there). An
+    existing regular file is fine (it is replaced)."""
     path = Path(path)
     require_msg = "a file path whose folder exists (or can be created) and is writable"
     if path.is_dir():
         raise ConfigError(option, str(path), f"{require_msg}; this is a directory")
+    if path.exists() and not path.is_file():
+        raise ConfigError(option, str(path), f"{require_msg}; this is not a regular file")
     if path.exists() and not os.access(path, os.W_OK):
         raise ConfigError(option, str(path), f"{require_msg}; this file is not writable")
-    base = _nearest_existing(path.parent)
-    if not _writable_dir(base):
-        what = "is not a directory" if not base.is_dir() else "is not writable"
-        raise ConfigError(option, str(path), f"{require_msg}; {base} {what}")
+    problem = _write_problem(_nearest_existing(path.parent))
+    if problem:
+        raise ConfigError(option, str(path), f"{require_msg}; {problem}")
     return path
 
 
 def check_output_dir(path: str | Path, option: str) -> Path:
     """Refuse, before any work, an output folder that cannot be written (ConfigError naming
-    ``option`` and the user's path): an existing file, or a non-writable place."""
+    ``option`` and the user's path): an existing file, or a place where a probe file cannot
+    be written."""
     path = Path(path)
     require_msg = "a folder that exists (or can be created) and is writable"
     if path.exists() and not path.is_dir():
         raise ConfigError(option, str(path), f"{require_msg}; this is an existing file")
-    base = _nearest_existing(path)
-    if not _writable_dir(base):
-        what = "is not a directory" if not base.is_dir() else "is not writable"
-        raise ConfigError(option, str(path), f"{require_msg}; {base} {what}")
+    problem = _write_problem(_nearest_existing(path))
+    if problem:
+        raise ConfigError(option, str(path), f"{require_msg}; {problem}")
     return path
