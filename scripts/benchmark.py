@@ -33,13 +33,20 @@ from pathlib import Path
 from typing import Any
 
 from uuv_marl.agents.policy_spec import builder, policy_parser
-from uuv_marl.baselines.benchmark import leaderboard, reading_of, run_suite, to_markdown
-from uuv_marl.errors import ConfigError, int_option, require, script_main
+from uuv_marl.baselines.benchmark import (
+    FORMATS,
+    leaderboard,
+    reading_of,
+    run_suite,
+    to_markdown,
+)
+from uuv_marl.errors import ArtifactError, ConfigError, int_option, require, script_main
 from uuv_marl.io import (
     atomic_write_text,
     check_output_dir,
     check_output_file,
-    from_strict_json,
+    read_json_file,
+    read_text_file,
     strict_json,
 )
 from uuv_marl.tasks import Task, get_task, make_task, task_ids
@@ -83,15 +90,54 @@ def chosen_tasks(args: argparse.Namespace) -> list[Task]:
     return out
 
 
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _row_ok(row: Any) -> bool:
+    """A leaderboard row: ``{"skipped": why}`` or a number for every metric."""
+    if not isinstance(row, dict):
+        return False
+    return isinstance(row.get("skipped"), str) or all(_number(row.get(k)) for k in FORMATS)
+
+
+def _shape_problem(doc: Any) -> str | None:
+    """What makes ``doc`` no leaderboard.json of this script (None: it is one)."""
+    if not isinstance(doc, dict):
+        return "the top level is not an object"
+    for key, kind in (("command", str), ("tasks", dict), ("results", dict)):
+        if not isinstance(doc.get(key), kind):
+            return f'"{key}" is missing or not a {kind.__name__}'
+    if not _number(doc.get("wall_time")):
+        return '"wall_time" is missing or not a number'
+    for policy, rows in doc["results"].items():
+        if not isinstance(rows, dict) or set(rows) != set(doc["tasks"]):
+            return f'"results.{policy}" does not hold one row per task of "tasks"'
+        bad = [t for t, row in rows.items() if not _row_ok(row)]
+        if bad:
+            return f'"results.{policy}.{bad[0]}" is not a row of numbers or {{"skipped"}}'
+    updates = doc.get("updates", [])
+    if not isinstance(updates, list) or not all(
+            isinstance(u, dict) and isinstance(u.get("command"), str)
+            and isinstance(u.get("tasks"), list) for u in updates):
+        return '"updates" is not a list of {"command", "tasks", "wall_time"}'
+    return None
+
+
 def earlier_run(path: Path, policies: list[str]) -> dict[str, Any]:
-    """The leaderboard JSON that ``--update`` extends; ConfigError unless it exists and was
-    run with exactly ``policies``."""
+    """The leaderboard JSON that ``--update`` extends; ConfigError unless it exists, is a
+    leaderboard.json of this script (ArtifactError naming what is wrong) and was run with
+    exactly ``policies``."""
     if not path.is_file():
         raise ConfigError("--update", str(path), "an existing leaderboard.json in --out")
-    doc = from_strict_json(path.read_text(encoding="utf-8"))
+    what = "a leaderboard.json written by scripts/benchmark.py"
+    doc = read_json_file(path, what)
+    problem = _shape_problem(doc)
+    if problem:
+        raise ArtifactError(str(path), f"<{problem}>", what)
     require(sorted(doc["results"]) == sorted(policies), "--policy", " ".join(policies),
             f"the policies of {path}: {' '.join(doc['results'])}")
-    return doc
+    return dict(doc)
 
 
 def updated(previous: dict[str, Any], tasks: list[Task], results: dict[str, dict],
@@ -136,6 +182,8 @@ def run(argv: list[str] | None = None) -> int:
               f"safe {row['safety_rate']:.3f}  {row['wall_time']:.1f} s", flush=True)
 
     previous = earlier_run(out / "leaderboard.json", list(policies)) if args.update else None
+    reading = (reading_of(read_text_file(md_path, "a UTF-8 markdown file (its reading is kept)"))
+               if md_path.is_file() else "")
     results = run_suite(tasks, policies, report)
     wall, n_ran = time.perf_counter() - start, len(tasks)
     if previous is None:
@@ -147,7 +195,6 @@ def run(argv: list[str] | None = None) -> int:
         shown = {**doc, "command": "\n".join(
             [doc["command"]] + [f"# then the rows of {', '.join(u['tasks'])} by:\n{u['command']}"
                                 for u in doc["updates"]])}
-    reading = reading_of(md_path.read_text(encoding="utf-8")) if md_path.is_file() else ""
     markdown = to_markdown(shown, tasks, reading)
     out.mkdir(parents=True, exist_ok=True)
     md_path.parent.mkdir(parents=True, exist_ok=True)

@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 from script_helpers import ROOT, load_script, one_line_error
 
+from uuv_marl.io import from_strict_json, strict_json
+
 TRAIN_YAML = ROOT / "configs" / "residual_ppo.yaml"
 
 
@@ -55,3 +57,49 @@ def test_unwritable_outputs_are_refused_up_front(tmp_path: Path,
         for name, argv, option in _output_cases(tmp_path, place):
             one_line_error(capsys, load_script(name).main, argv, option, str(place),
                            seconds=5)
+
+
+def _leaderboard(**changes: object) -> str:
+    doc = from_strict_json((ROOT / "docs" / "leaderboard" / "leaderboard.json").read_text())
+    doc.update(changes)
+    return strict_json(doc)
+
+
+UPDATE = ["--policy", "smdo_apf", "--tasks", "ObstacleField", "--update", "--out", "{d}"]
+MARKDOWN = ["--policy", "smdo_apf", "--tasks", "ObstacleField", "--out", "{d}",
+            "--markdown", "{d}/LB.md"]
+
+#: (case, script, {file under the temporary folder: content}, argv ({d}: the folder), needles)
+DAMAGED_FILES: list[tuple[str, str, dict[str, str | bytes], list[str], tuple[str, ...]]] = [
+    ("update-not-json", "benchmark", {"leaderboard.json": "{oops"}, UPDATE,
+     ("leaderboard.json", "not JSON")),
+    ("update-not-utf8", "benchmark", {"leaderboard.json": b"\xff\xfe{}"}, UPDATE,
+     ("leaderboard.json", "not UTF-8")),
+    ("update-a-list", "benchmark", {"leaderboard.json": "[1, 2]"}, UPDATE,
+     ("leaderboard.json", "top level")),
+    ("update-foreign", "benchmark", {"leaderboard.json": '{"results": {}}'}, UPDATE,
+     ("leaderboard.json", '"command"')),
+    ("update-bad-row", "benchmark",
+     {"leaderboard.json": _leaderboard(results={"smdo_apf": {"ObstacleField": "x"}})}, UPDATE,
+     ("leaderboard.json", "results.smdo_apf")),
+    ("update-bad-updates", "benchmark", {"leaderboard.json": _leaderboard(updates={"a": 1})},
+     UPDATE, ("leaderboard.json", '"updates"')),
+    ("markdown-not-utf8", "benchmark", {"LB.md": b"# board\n\xff\n"}, MARKDOWN,
+     ("LB.md", "not UTF-8")),
+]
+
+
+@pytest.mark.parametrize("case,script,files,argv,needles", DAMAGED_FILES,
+                         ids=[c[0] for c in DAMAGED_FILES])
+def test_damaged_files_name_the_file(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                     case: str, script: str, files: dict[str, str | bytes],
+                                     argv: list[str], needles: tuple[str, ...]) -> None:
+    for name, content in files.items():
+        path = tmp_path / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(content)
+    one_line_error(capsys, load_script(script).main,
+                   [a.replace("{d}", str(tmp_path)) for a in argv], *needles, seconds=5)

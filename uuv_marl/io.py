@@ -11,6 +11,9 @@ Strict JSON: :func:`strict_json` never writes ``NaN`` / ``Infinity`` (not JSON; 
 reject them); a non-finite number becomes ``null`` and its dotted path is listed with its
 meaning (``"inf"``, ``"-inf"``, ``"nan"``) under the top-level key ``"non_finite"``.
 
+Reading: :func:`read_text_file` / :func:`read_json_file` turn an unreadable, non-UTF-8 or
+non-JSON file into an ArtifactError naming it (the scripts' one line ``error: ...``).
+
 Path checks: :func:`check_output_file` / :func:`check_output_dir` let a script refuse an
 unwritable ``--out`` / ``--json`` before it spends minutes on the work, naming the user's path.
 """
@@ -27,7 +30,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-from uuv_marl.errors import ConfigError
+from uuv_marl.errors import ArtifactError, ConfigError
 
 
 def _umask() -> int:
@@ -139,7 +142,13 @@ def from_strict_json(text: str) -> dict[str, Any]:
     """The mapping :func:`strict_json` wrote, its non-finite numbers restored from
     ``non_finite`` (which is dropped). Keys may contain dots (a model path): each dotted path
     is resolved against the keys that exist."""
-    data = json.loads(text)
+    return restore_non_finite(json.loads(text))
+
+
+def restore_non_finite(data: Any) -> Any:
+    """``data`` (parsed strict JSON) with the numbers its ``non_finite`` map lists restored,
+    and the map dropped (in place); KeyError, IndexError, TypeError or ValueError when the
+    map names no value."""
     flags = data.pop("non_finite", {}) if isinstance(data, dict) else {}
     for path, token in flags.items():
         node, rest = data, path
@@ -157,6 +166,32 @@ def from_strict_json(text: str) -> dict[str, Any]:
                 break
             node = node[where]
     return data
+
+
+def read_text_file(path: str | Path, what: str) -> str:
+    """The UTF-8 text of ``path``; ArtifactError naming the file and ``what`` it should be
+    when it cannot be read or is not UTF-8 (with the byte offset)."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise ArtifactError(str(path), f"<byte {err.start}: not UTF-8>", what) from None
+    except OSError as err:
+        raise ArtifactError(str(path), f"<unreadable: {err.strerror}>", what) from None
+
+
+def read_json_file(path: str | Path, what: str) -> Any:
+    """The JSON of ``path`` (strict JSON's ``non_finite`` restored, :func:`from_strict_json`;
+    the NaN / Infinity of older files read too); ArtifactError naming the file and ``what``
+    it should be when it does not read or parse."""
+    text = read_text_file(path, what)
+    try:
+        data = json.loads(text)
+    except ValueError as err:  # json.JSONDecodeError
+        raise ArtifactError(str(path), f"<not JSON: {err}>", what) from None
+    try:
+        return restore_non_finite(data)
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError):
+        raise ArtifactError(str(path), "<a non_finite map that names no value>", what) from None
 
 
 def csv_value(x: Any) -> Any:
