@@ -34,6 +34,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import shutil
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,7 @@ from uuv_marl.agents.sb3_files import read_model_data
 from uuv_marl.baselines.evaluation import aggregate
 from uuv_marl.config import Config, from_mapping, read_yaml, to_dict
 from uuv_marl.errors import ArtifactError, ConfigError
-from uuv_marl.io import atomic_write_text, csv_value, strict_json
+from uuv_marl.io import atomic_write_text, csv_value, read_json_file, read_text_file, strict_json
 
 EVAL_FIELDS = ("timesteps", "wall_s", "mean_formation_error", "iae_formation",
                "final_formation_error", "collision_events", "min_distance", "control_effort",
@@ -67,33 +68,115 @@ RESUMABLE = {("algorithm", "total_timesteps"), ("algorithm", "max_wall_minutes")
              ("logging", "progress_bar"), ("torch_threads",)}
 
 
+# ------------------------------------------------------------------------------- checks
+def _finite(value: Any) -> float | None:
+    """``value`` (a number or its text, not a bool) as a finite float, else None."""
+    if isinstance(value, bool):
+        return None
+    try:
+        number = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _count(value: Any) -> int | None:
+    """``value`` as a whole number >= 0, else None."""
+    number = _finite(value)
+    return int(number) if number is not None and number >= 0 and number == int(number) else None
+
+
+def _nonnegative(value: Any) -> float | None:
+    """``value`` as a finite float >= 0, else None."""
+    number = _finite(value)
+    return number if number is not None and number >= 0 else None
+
+
 # ------------------------------------------------------------------------------- baseline.json
 def baseline_error(run: Path) -> float | None:
     """The baseline's held-out mean formation error of ``run`` (m): None when the run has no
-    baseline.json or its mean is null; ConfigError names a file of another layout."""
+    baseline.json or its mean is null (not finite); ArtifactError names a file of another
+    layout and the field."""
     path = run / "baseline.json"
     if not path.is_file():
         return None
-    try:
-        value = json.loads(path.read_text(encoding="utf-8"))["mean_formation_error"]["mean"]
-    except (ValueError, KeyError, TypeError) as err:
-        raise ConfigError(str(path), "<unreadable>",
-                          f"a baseline.json of scripts/train_residual.py ({err})") from None
-    return float(value) if isinstance(value, (int, float)) else None
+    what = 'a baseline.json of scripts/train_residual.py ({"mean_formation_error": {"mean"}})'
+    data = read_json_file(path, what)
+    score = data.get("mean_formation_error") if isinstance(data, dict) else None
+    if not isinstance(score, dict) or "mean" not in score:
+        raise ArtifactError(f"{path}: mean_formation_error.mean", "<missing>", what)
+    value = score["mean"]
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return None  # strict JSON's null; NaN / Infinity of older files
+    if _nonnegative(value) is None:
+        raise ArtifactError(f"{path}: mean_formation_error.mean", value,
+                            "a finite number >= 0 (m), or null")
+    return float(value)
 
 
 # ------------------------------------------------------------------------------- eval.csv
+#: eval.csv columns that are finite numbers >= 0 (min_distance may also be inf: no pair)
+_FINITE_SCORES = ("mean_formation_error", "iae_formation", "final_formation_error",
+                  "collision_events", "control_effort")
+
+
+def _cell_problem(column: str, text: str, old_layout: bool) -> str | None:
+    """What is wrong with one eval.csv cell (None: nothing)."""
+    if column == "timesteps" or column.startswith("train_"):
+        if old_layout and column.startswith("train_") and text == "":
+            return None
+        return None if _count(text) is not None else "a whole number >= 0"
+    if column == "wall_s" or column in _FINITE_SCORES:
+        return None if _nonnegative(text) is not None else "a finite number >= 0"
+    try:
+        ok = float(text) >= 0  # min_distance: inf allowed, nan is not >= 0
+    except ValueError:
+        ok = False
+    return None if ok else "a number >= 0 (inf allowed)"
+
+
+def _row_problem(row: dict[str | None, Any], old_layout: bool, last: int
+                 ) -> tuple[str, Any, str] | None:
+    """(column, value, what is allowed) of what is wrong with one eval.csv row, or None."""
+    if None in row:
+        return "cells", row[None], "as many cells as the header (one row per line)"
+    if any(v is None for v in row.values()):
+        return "cells", "<a truncated row>", "as many cells as the header"
+    for column in EVAL_FIELDS:
+        problem = _cell_problem(column, row[column], old_layout) if column in row else None
+        if problem:
+            return column, row[column], problem
+    if int(float(row["timesteps"])) <= last:  # checked above
+        return "timesteps", row["timesteps"], f"more than the row before ({last})"
+    return None
+
+
 def read_csv_rows(path: Path) -> list[dict[str, str]]:
-    """The rows of eval.csv ([] when absent); ArtifactError names a file of another layout.
-    A file of the older layout, without the training counts, reads with them empty."""
+    """The rows of eval.csv ([] when absent), every cell checked: the header, whole numbers
+    >= 0 for timesteps (increasing) and the counts, finite numbers >= 0 for wall_s and the
+    scores, no missing or extra cell. ArtifactError names the file, the line and the column.
+    A file of the older layout, without the training counts, reads with them empty. The one
+    reader of eval.csv: the trainers' resume bookkeeping and the scripts use it."""
     if not path.is_file():
         return []
-    with open(path, encoding="utf-8", newline="") as fh:
-        reader = csv.DictReader(fh)
+    what = "an eval.csv of scripts/train_residual.py"
+    reader = csv.DictReader(io.StringIO(read_text_file(path, f"{what} (UTF-8)"), newline=""))
+    rows: list[dict[str, str]] = []
+    try:
         names = tuple(reader.fieldnames or ())
         if names and names not in (EVAL_FIELDS, EVAL_FIELDS[:-2]):
-            raise ArtifactError(str(path), reader.fieldnames, f"the columns {list(EVAL_FIELDS)}")
-        return [{k: row.get(k, "") for k in EVAL_FIELDS} for row in reader]
+            raise ArtifactError(f"{path}: header", list(names),
+                                f"the columns {list(EVAL_FIELDS)}")
+        for row in reader:
+            last = int(float(rows[-1]["timesteps"])) if rows else -1
+            problem = _row_problem(row, names != EVAL_FIELDS, last)  # type: ignore[arg-type]
+            if problem:
+                column, value, allowed = problem
+                raise ArtifactError(f"{path}: line {reader.line_num}, {column}", value, allowed)
+            rows.append({k: row.get(k, "") for k in EVAL_FIELDS})
+    except csv.Error as err:
+        raise ArtifactError(str(path), "<not CSV>", f"{what} ({err})") from None
+    return rows
 
 
 def write_csv_rows(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -204,17 +287,32 @@ def write_state(folder: Path, timesteps: int, counts: dict[str, int],
     atomic_write_text(folder / "latest.json", json.dumps(state))
 
 
+def _state_problem(state: Any) -> tuple[str, Any, str] | None:
+    """(key, value, what is allowed) of what is wrong with a latest.json, or None."""
+    if not isinstance(state, dict):
+        return ".", "<not an object>", 'a JSON object {"timesteps": N, ...}'
+    if "timesteps" not in state:
+        return "timesteps", "<missing>", "a whole number >= 0"
+    for key, value in state.items():
+        if key == "wall_s" and _nonnegative(value) is None:
+            return key, value, "a finite number of seconds >= 0"
+        if (key == "timesteps" or key.startswith("train_")) and _count(value) is None:
+            return key, value, "a whole number >= 0"
+    return None
+
+
 def read_state(folder: Path, ext: str = ".zip") -> dict[str, Any]:
-    """checkpoints/latest.json (:func:`write_state`); ArtifactError names it when it does not
-    read, and says whether the older checkpoint is usable."""
+    """checkpoints/latest.json (:func:`write_state`), every field checked; ArtifactError
+    names it and the field when it does not read, and says whether the older checkpoint is
+    usable."""
     path = folder / "latest.json"
-    try:
-        state = json.loads(path.read_text(encoding="utf-8"))
-        int(state["timesteps"])
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise ArtifactError(str(path), "<unreadable>",
-                            f'a JSON object {{"timesteps": N}} ({err}); '
-                            f"{older_checkpoint_note(folder, ext)}") from None
+    note = older_checkpoint_note(folder, ext)
+    what = f'a JSON object {{"timesteps": N, "wall_s": s, "train_<count>": n}}; {note}'
+    state = read_json_file(path, what)
+    problem = _state_problem(state)
+    if problem:
+        key, value, allowed = problem
+        raise ArtifactError(f"{path}: {key}", value, f"{allowed}; {note}")
     return dict(state)
 
 

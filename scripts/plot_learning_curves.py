@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Learning curves of residual runs, and optionally the held-out comparison, in one PNG.
+"""Learning curves of residual runs, and optionally the held-out comparison, in one figure.
 
 Reads RUN_DIR/eval.csv (written by scripts/train_residual.py at every evaluation) and
 RUN_DIR/baseline.json (the baseline on the same held-out copies) of each run, and draws one
@@ -28,7 +28,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import csv
 import io
 import json
 import sys
@@ -40,37 +39,48 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from uuv_marl.agents.runs import baseline_error  # noqa: E402
+from uuv_marl.agents.runs import baseline_error, read_csv_rows  # noqa: E402
 from uuv_marl.errors import ConfigError, ScriptParser, script_main  # noqa: E402
 from uuv_marl.io import atomic_write_bytes, check_output_file  # noqa: E402
-
-
-def _float(text: str | None, where: str, column: str) -> float:
-    """A CSV cell as a float ('inf' / 'nan' included); ConfigError names file and column."""
-    try:
-        return float(text)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ConfigError(where, text, f"a number in column {column}") from None
 
 
 def read_run(run: Path, x: str = "timesteps"
              ) -> tuple[list[float], list[float], list[float], float | None]:
     """(x: timesteps or wall_s, mean formation error, collision events, baseline error) of
-    one run."""
+    one run, through the one checked reader of eval.csv (``runs.read_csv_rows``: finite
+    numbers >= 0, naming the file, line and column otherwise)."""
     path = run / "eval.csv"
     if not path.is_file():
         raise ConfigError(str(run), "<no eval.csv>", "a run folder of scripts/train_residual.py "
                           "(with eval.csv)")
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except (UnicodeDecodeError, csv.Error) as err:
-        raise ConfigError(str(path), "<unreadable>", f"a UTF-8 CSV file ({err})") from None
-    base = baseline_error(run)
-    where = str(path)
-    return ([_float(r.get(x), where, x) for r in rows],
-            [_float(r.get("mean_formation_error"), where, "mean_formation_error") for r in rows],
-            [_float(r.get("collision_events"), where, "collision_events") for r in rows], base)
+    rows = read_csv_rows(path)
+    columns = (x, "mean_formation_error", "collision_events")
+    xs, err, coll = ([float(r[c]) for r in rows] for c in columns)
+    return xs, err, coll, baseline_error(run)
+
+
+def figure_format(path: Path) -> str:
+    """The image format ``path``'s suffix names (``.png``, ``.pdf``, ``.svg``, ``.jpg``, ...);
+    ConfigError naming ``--out`` for a suffix matplotlib cannot write."""
+    formats = plt.figure().canvas.get_supported_filetypes()
+    plt.close("all")
+    suffix = path.suffix.lower().lstrip(".")
+    if suffix not in formats:
+        raise ConfigError("--out", str(path), "a file whose suffix names a format matplotlib "
+                          f"writes: {', '.join('.' + f for f in sorted(formats))}")
+    return suffix
+
+
+def check_log_y(run: Path, errors: list[float], references: list[tuple[str, float]]) -> None:
+    """``--log-y``: every formation error of ``run`` and every reference level > 0
+    (ConfigError naming the file and line, or the reference)."""
+    for i, value in enumerate(errors):
+        if value <= 0:
+            raise ConfigError(f"{run / 'eval.csv'}: line {i + 2}, mean_formation_error", value,
+                              "> 0 with --log-y (a log scale has no place for it)")
+    for label, level in references:
+        if level <= 0:
+            raise ConfigError("--reference", f"{label}={level}", "> 0 with --log-y")
 
 
 def read_eval(path: Path) -> tuple[str, dict[str, dict[str, dict[str, float]]]]:
@@ -160,7 +170,8 @@ def curves(ax: Any, axc: Any, names: list[str], runs: list[tuple], references: l
 def run(argv: list[str] | None = None) -> int:
     p = ScriptParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("runs", nargs="+", type=Path, help="run folders with eval.csv")
-    p.add_argument("--out", type=Path, required=True, help="PNG path")
+    p.add_argument("--out", type=Path, required=True,
+                   help="image path; its suffix names the format (.png, .pdf, .svg, .jpg, ...)")
     p.add_argument("--eval", type=Path, nargs="+", default=[], metavar="JSON",
                    help="eval_residual.py --json files: add the held-out comparison panels")
     p.add_argument("--x", choices=["timesteps", "wall_s"], nargs="+", default=["timesteps"],
@@ -175,6 +186,7 @@ def run(argv: list[str] | None = None) -> int:
     p.add_argument("--title", default="learning curves (held-out episodes during training)")
     args = p.parse_args(argv)
     check_output_file(args.out, "--out")
+    fmt = figure_format(args.out)
     if not 0 <= args.target < 100:
         p.error(f"argument --target: got {args.target:g}; allowed: 0 <= PCT < 100")
     xs = list(dict.fromkeys(args.x))
@@ -182,6 +194,9 @@ def run(argv: list[str] | None = None) -> int:
     runs = {x: [read_run(r, x) for r in args.runs] for x in xs}
     evals = [read_eval(path) for path in args.eval]
     references = [read_reference(text) for text in args.reference]
+    if args.log_y:
+        for run_dir, (_, errors, _, _) in zip(args.runs, runs[xs[0]], strict=True):
+            check_log_y(run_dir, errors, references)
     cols = len(xs) + bool(evals)
     fig = plt.figure(figsize=(7 * len(xs) + 5 * bool(evals), 6))
     grid = fig.add_gridspec(2, cols, height_ratios=[3, 1],
@@ -202,7 +217,7 @@ def run(argv: list[str] | None = None) -> int:
                        else "training wall time [s] (evaluations and compilation included)")
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
+    fig.savefig(buf, format=fmt, dpi=120)
     plt.close(fig)
     atomic_write_bytes(args.out, buf.getvalue())
     print(f"wrote {args.out}")

@@ -53,7 +53,8 @@ def summarize_run(run: Path) -> dict[str, float]:
                                ("mean_formation_error", "train_collision_events",
                                 "train_episodes"))
     return {"timesteps": float(last["timesteps"]), "wall_s": float(last["wall_s"]),
-            "error": error, "baseline": base, "change_%": 100 * (error - base) / base,
+            "error": error, "baseline": base,
+            "change_%": 100 * (error - base) / base if base else float("nan"),
             "train_events": events, "train_episodes": episodes,
             "events_per_1k": 1000 * events / max(episodes, 1.0)}
 

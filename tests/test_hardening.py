@@ -25,6 +25,7 @@ import pytest
 import yaml
 from script_helpers import load_script, one_line_error
 
+from uuv_marl.agents.runs import EVAL_FIELDS, write_csv_rows
 from uuv_marl.config import (
     MAX_ALIAS_NODES,
     Config,
@@ -510,6 +511,14 @@ def test_train_residual_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture)
     assert (taken / "eval.csv").read_text() == "old"  # nothing touched
 
 
+def _eval_csv(run: Path, *rows: tuple) -> None:
+    """run/eval.csv with rows (timesteps, wall_s, mean_formation_error, collision_events),
+    the other columns 1."""
+    columns = ("timesteps", "wall_s", "mean_formation_error", "collision_events")
+    write_csv_rows(run / "eval.csv", [dict.fromkeys(EVAL_FIELDS, 1)
+                                      | dict(zip(columns, r, strict=True)) for r in rows])
+
+
 def test_eval_residual_and_plot_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     ev = load_script("eval_residual").main
     model = tmp_path / "m.zip"
@@ -527,14 +536,12 @@ def test_eval_residual_and_plot_bad_input(tmp_path: Path, capsys: pytest.Capture
     (tmp_path / "run").mkdir()
     one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path / "c.png")],
                     "eval.csv")
-    (tmp_path / "run" / "eval.csv").write_text("timesteps,mean_formation_error,collision_events"
-                                               "\n1,abc,0\n")
+    _eval_csv(tmp_path / "run", (1, 1.0, "abc", 0))
     one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path / "c.png")],
                     "mean_formation_error")
     one_line_error(capsys, plot, [str(tmp_path / "run"), "--out", str(tmp_path)], "--out")
     # the results page: the comparison panels from eval_residual's JSON
-    (tmp_path / "run" / "eval.csv").write_text("timesteps,mean_formation_error,collision_events"
-                                               "\n1,0.9,0\n2,0.5,1\n")
+    _eval_csv(tmp_path / "run", (1, 1.0, 0.9, 0), (2, 2.0, 0.5, 1))
     score = {"mean": 0.5, "std": 0.1, "values": [0.4, 0.6]}
     both = {"baseline": {"mean_formation_error": score, "collision_events": score},
             "residual": {"mean_formation_error": score, "collision_events": score}}
@@ -552,8 +559,7 @@ def test_eval_residual_and_plot_bad_input(tmp_path: Path, capsys: pytest.Capture
 def test_plot_both_axes_and_references(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     plot = load_script("plot_learning_curves")
     (tmp_path / "run").mkdir()
-    (tmp_path / "run" / "eval.csv").write_text("timesteps,wall_s,mean_formation_error,"
-                                               "collision_events\n1,5.0,90.0,0\n2,9.0,5.0,1\n")
+    _eval_csv(tmp_path / "run", (1, 5.0, 90.0, 0), (2, 9.0, 5.0, 1))
     score = {"mean_formation_error": {"mean": 0.5, "std": 0.1, "values": [0.4, 0.6]},
              "collision_events": {"mean": 0.0, "std": 0.0, "values": [0, 0]}}
     worse = {k: dict(v, mean=0.7) for k, v in score.items()}
@@ -633,7 +639,7 @@ def test_run_dir_resume_and_damaged_checkpoints(tmp_path: Path) -> None:
 
     # a killed session evaluated past its last checkpoint: that row is redone, not repeated
     with open(run / "eval.csv", "a", encoding="utf-8") as fh:
-        fh.write(",".join([str(steps[-1] + 256), "1.0"] + ["0.5"] * 6) + "\n")
+        fh.write(",".join([str(steps[-1] + 256), "1.0"] + ["0.5"] * 6 + ["0", "8"]) + "\n")
     last_wall = float(rows[-1]["wall_s"])
     train(with_overrides(cfg, algorithm={"total_timesteps": 2048}), resume=True)
     rows = _rows(run)

@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 from script_helpers import ROOT, load_script, one_line_error
 
+from uuv_marl.agents.runs import EVAL_FIELDS, read_state, resume_rows
+from uuv_marl.errors import ArtifactError
 from uuv_marl.io import from_strict_json, strict_json
 
 TRAIN_YAML = ROOT / "configs" / "residual_ppo.yaml"
@@ -65,6 +67,37 @@ def _leaderboard(**changes: object) -> str:
     return strict_json(doc)
 
 
+def _eval_csv(*cells: str, header: str = ",".join(EVAL_FIELDS)) -> str:
+    """An eval.csv: the header, a good row, and one row of ``cells`` (the rest of a good
+    row filled in), if given."""
+    good = ["100", "5.0", "0.5", "0.6", "0.4", "0", "1.2", "30.0", "0", "10"]
+    rows = [good] + ([[*cells, *good[len(cells):]]] if cells else [])
+    return "\n".join([header, *(",".join(r) for r in rows)]) + "\n"
+
+
+BASELINE = '{"mean_formation_error": {"mean": 0.7, "std": 0.1}}'
+#: (case, eval.csv, what the error names)
+BAD_EVAL_CSV = [
+    ("header", _eval_csv(header="a,b,c"), "header"),
+    ("text", _eval_csv("200", "6.0", "abc"), "mean_formation_error"),
+    ("nan-wall", _eval_csv("200", "nan"), "wall_s"),
+    ("inf-timesteps", _eval_csv("inf"), "timesteps"),
+    ("nan-mean", _eval_csv("200", "6.0", "nan"), "mean_formation_error"),
+    ("inf-mean", _eval_csv("200", "6.0", "inf"), "mean_formation_error"),
+    ("negative-count", _eval_csv(*"200 6 .5 .6 .4 0 1.2 30 -3".split()),
+     "train_collision_events"),
+    ("fraction-count", _eval_csv(*"200 6 .5 .6 .4 0 1.2 30 0 2.5".split()), "train_episodes"),
+    ("backwards", _eval_csv("50"), "timesteps"),
+    ("truncated", _eval_csv() + "200,6.0,0.5\n", "truncated"),
+    ("extra-cell", _eval_csv() + ",".join(["200"] + ["1"] * 10) + "\n", "cells"),
+    ("not-utf8", _eval_csv().encode() + b"\xff\n", "not UTF-8"),
+]
+#: (case, baseline.json, what the error names)
+BAD_BASELINE = [("not-json", "{", "not JSON"), ("a-list", "[]", "mean_formation_error"),
+                ("no-mean", '{"mean_formation_error": 1}', "mean_formation_error.mean"),
+                ("text-mean", '{"mean_formation_error": {"mean": "x"}}', "'x'"),
+                ("negative", '{"mean_formation_error": {"mean": -1}}', "-1")]
+
 UPDATE = ["--policy", "smdo_apf", "--tasks", "ObstacleField", "--update", "--out", "{d}"]
 MARKDOWN = ["--policy", "smdo_apf", "--tasks", "ObstacleField", "--out", "{d}",
             "--markdown", "{d}/LB.md"]
@@ -86,6 +119,17 @@ DAMAGED_FILES: list[tuple[str, str, dict[str, str | bytes], list[str], tuple[str
      UPDATE, ("leaderboard.json", '"updates"')),
     ("markdown-not-utf8", "benchmark", {"LB.md": b"# board\n\xff\n"}, MARKDOWN,
      ("LB.md", "not UTF-8")),
+    *[(f"{script}-{case}", script, {"eval.csv": text, "baseline.json": BASELINE}, argv,
+       ("eval.csv", needle)) for case, text, needle in BAD_EVAL_CSV
+      for script, argv in (("summarize_runs", ["{d}"]),
+                           ("plot_learning_curves", ["{d}", "--out", "{d}/c.png"]))],
+    ("log-y-zero", "plot_learning_curves",
+     {"eval.csv": _eval_csv("200", "6.0", "0"), "baseline.json": BASELINE},
+     ["{d}", "--log-y", "--out", "{d}/c.png"], ("line 3", "mean_formation_error", "--log-y")),
+    ("out-suffix", "plot_learning_curves", {"eval.csv": _eval_csv(), "baseline.json": BASELINE},
+     ["{d}", "--out", "{d}/c.xyz"], ("--out", "c.xyz", ".png")),
+    *[(f"baseline-{case}", "summarize_runs", {"eval.csv": _eval_csv(), "baseline.json": text},
+       ["{d}"], ("baseline.json", needle)) for case, text, needle in BAD_BASELINE],
 ]
 
 
@@ -103,3 +147,37 @@ def test_damaged_files_name_the_file(tmp_path: Path, capsys: pytest.CaptureFixtu
             path.write_text(content)
     one_line_error(capsys, load_script(script).main,
                    [a.replace("{d}", str(tmp_path)) for a in argv], *needles, seconds=5)
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("{", "not JSON"), ("[1]", "not an object"), ('{"wall_s": 1}', "timesteps"),
+    ('{"timesteps": 10, "wall_s": NaN}', "wall_s"), ('{"timesteps": -5}', "timesteps"),
+    ('{"timesteps": 10, "train_episodes": 1.5}', "train_episodes"),
+    ('{"timesteps": true}', "timesteps")])
+def test_corrupt_latest_json_is_an_artifact_error(tmp_path: Path, text: str,
+                                                  needle: str) -> None:
+    (tmp_path / "latest.json").write_text(text)
+    with pytest.raises(ArtifactError, match="latest.json") as info:
+        read_state(tmp_path)
+    assert needle in str(info.value) and "no older checkpoint" in str(info.value)
+
+
+@pytest.mark.parametrize("case,text,needle", BAD_EVAL_CSV, ids=[c[0] for c in BAD_EVAL_CSV])
+def test_resume_reads_eval_csv_through_the_same_checks(tmp_path: Path, case: str,
+                                                       text: str | bytes, needle: str) -> None:
+    path = tmp_path / "eval.csv"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    with pytest.raises(ArtifactError, match=needle):
+        resume_rows(tmp_path, 150, {"timesteps": 150})
+    assert path.read_bytes() == (text if isinstance(text, bytes) else text.encode())
+
+
+@pytest.mark.parametrize("suffix,magic", [(".jpg", b"\xff\xd8\xff"), (".pdf", b"%PDF"),
+                                          (".PNG", b"\x89PNG"), (".svg", b"<?xml")])
+def test_plot_writes_the_format_its_suffix_names(tmp_path: Path, suffix: str,
+                                                 magic: bytes) -> None:
+    (tmp_path / "eval.csv").write_text(_eval_csv("200"))
+    out = tmp_path / f"curves{suffix}"
+    assert load_script("plot_learning_curves").main([str(tmp_path), "--log-y",
+                                                     "--out", str(out)]) == 0
+    assert out.read_bytes().startswith(magic)
