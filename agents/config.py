@@ -264,7 +264,10 @@ HYPERPARAMETERS: dict[str, tuple[str, float, float, bool]] = {
 MAX_TRAIN_SEED = 2**32 - 1  # SB3 seeds numpy's legacy RandomState, which needs < 2**32
 
 
-def _check_hyperparameter(key: str, value: Any) -> None:
+def check_hyperparameter(key: str, value: Any) -> None:
+    """ConfigError naming ``algorithm.hyperparameters.<key>`` unless ``value`` is in its
+    range (:data:`HYPERPARAMETERS`; ent_coef, lr_schedule and target_entropy by their
+    words); the check of the training YAML and of a model zip's data entries."""
     field_name = f"algorithm.hyperparameters.{key}"
     if key == "ent_coef" and isinstance(value, str):
         ok = value == "auto" or (value.startswith("auto_") and _is_float(value[5:]))
@@ -363,7 +366,7 @@ def validate(cfg: TrainConfig) -> None:
             f"a {a.name.upper()} argument"
         require(key in allowed, f"algorithm.hyperparameters.{key}", a.hyperparameters[key],
                 f"{what}: one of {allowed}")
-        _check_hyperparameter(key, a.hyperparameters[key])
+        check_hyperparameter(key, a.hyperparameters[key])
     require(1 <= e.episodes <= 10**6, "eval.episodes", e.episodes, "an integer in [1, 1000000]")
     require(0 <= e.seed <= 2**64 - 1, "eval.seed", e.seed, "an integer in [0, 2**64 - 1]")
     require(e.every >= 0, "eval.every", e.every, "an integer >= 0 (timesteps; 0: end only)")

@@ -49,7 +49,7 @@ from uuv_marl.agents.runs import (
 )
 from uuv_marl.core import backend
 from uuv_marl.errors import ArtifactError, ConfigError
-from uuv_marl.io import atomic_write_bytes
+from uuv_marl.io import atomic_write_bytes, load_npz
 
 
 @dataclass
@@ -104,27 +104,34 @@ def save_checkpoint(state: TrainState, folder: Path, timesteps: int, wall_s: flo
 
 def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
                     ) -> tuple[TrainState, dict[str, Any]]:
-    """The state saved in checkpoints/latest.npz, checked leaf by leaf against ``template``
-    (shapes and dtypes of this config) and against latest.json's timesteps."""
+    """The state saved in checkpoints/latest.npz (archive limits and array headers checked
+    before reading, :func:`uuv_marl.io.load_npz`), checked leaf by leaf against ``template``
+    (names, shapes and dtypes of this config; the learner's numbers finite) and against
+    latest.json's timesteps."""
     import jax
 
     path = folder / "latest.npz"
     leaves, treedef = jax.tree_util.tree_flatten(template)
     meta = read_state(folder, ".npz")
     steps = int(meta["timesteps"])
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            saved = [data[f"leaf{i:04d}"] for i in range(len(leaves))]
-            extra = len(data.files) - len(leaves)
-    except (OSError, ValueError, KeyError, TypeError, EOFError) as err:
-        raise ArtifactError(str(path), "<unreadable>", f"a checkpoint of trainer jax ({err}); "
-                            f"{older_checkpoint_note(folder, '.npz')}") from None
+    what = f"a checkpoint of trainer jax; {older_checkpoint_note(folder, '.npz')}"
+    data = load_npz(path, what)  # archive limits and array headers checked first
+    names = [f"leaf{i:04d}" for i in range(len(leaves))]
+    if sorted(data) != names:
+        raise ArtifactError(str(path), sorted(data)[:4], f"{what} (arrays {names[0]} ... "
+                            f"{names[-1]}: the state of this config)")
+    saved = [data[name] for name in names]
+    # the learner's leaves come first (NamedTuple order) and must be finite; the copies'
+    # state may hold inf by design (e.g. "never" trackers)
+    learner = len(jax.tree_util.tree_leaves(template[:6]))
     for i, (old, new) in enumerate(zip(saved, leaves, strict=True)):
-        if old.shape != tuple(new.shape) or old.dtype != np.dtype(new.dtype) or extra:
+        if old.shape != tuple(new.shape) or old.dtype != np.dtype(new.dtype):
             raise ArtifactError(str(path), f"array {i}: {old.shape} {old.dtype}",
                                 f"the training state of this config ({tuple(new.shape)} "
                                 f"{np.dtype(new.dtype)}): the checkpoint is of another config "
                                 "(copies, network, scenario)")
+        if i < learner and old.dtype.kind == "f" and not np.isfinite(old).all():
+            raise ArtifactError(str(path), f"array {i}: not finite", what)
     state = ppo.place(jax.tree_util.tree_unflatten(treedef, saved))
     per_iteration = ppo.s.n_epochs * (ppo.samples // ppo.s.batch_size)
     if int(np.asarray(state.adam_t)) * ppo.samples != steps * per_iteration:
@@ -173,8 +180,12 @@ def train_jax(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -
     """Train per ``cfg`` (``trainer: jax``); ``resume`` / ``overwrite`` as
     :func:`uuv_marl.agents.runs.prepare_run_dir`."""
     run_dir = Path(cfg.logging.run_dir)
-    prepare_run_dir(cfg, run_dir, resume, overwrite)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    with prepare_run_dir(cfg, run_dir, resume, overwrite):  # locked for the whole run
+        return _train_jax(cfg, run_dir, resume)
+
+
+def _train_jax(cfg: TrainConfig, run_dir: Path, resume: bool) -> JaxRun:
+    """The run of :func:`train_jax` in its prepared, locked ``run_dir``."""
     start = time.time()
     ppo = make_learner(cfg)
     run_cfg = cfg.env_scenario()

@@ -31,10 +31,12 @@ non-finite mean is null; NaN / Infinity of older runs read too).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -48,7 +50,14 @@ from uuv_marl.agents.sb3_files import read_model_data
 from uuv_marl.baselines.evaluation import aggregate
 from uuv_marl.config import Config, from_mapping, read_yaml, to_dict
 from uuv_marl.errors import ArtifactError, ConfigError
-from uuv_marl.io import atomic_write_text, csv_value, read_json_file, read_text_file, strict_json
+from uuv_marl.io import (
+    atomic_write_text,
+    csv_value,
+    load_npz,
+    read_json_file,
+    read_text_file,
+    strict_json,
+)
 
 EVAL_FIELDS = ("timesteps", "wall_s", "mean_formation_error", "iae_formation",
                "final_formation_error", "collision_events", "min_distance", "control_effort",
@@ -237,9 +246,7 @@ def checkpoint_files(folder: Path, stem: str, ext: str = ".zip") -> list[Path]:
 
 
 def _read_npz(path: Path) -> None:
-    with np.load(path, allow_pickle=False) as data:
-        for name in data.files:
-            data[name]  # noqa: B018  # every member decompresses (CRC checked)
+    load_npz(path, "a checkpoint of trainer jax")  # every member decompresses (CRC checked)
 
 
 def _intact(folder: Path, stem: str, ext: str = ".zip") -> int | None:
@@ -251,7 +258,7 @@ def _intact(folder: Path, stem: str, ext: str = ".zip") -> int | None:
         else:
             read_model_data(folder / f"{stem}.zip")
         state = json.loads((folder / f"{stem}.json").read_text(encoding="utf-8"))
-        return int(state["timesteps"])
+        return None if _state_problem(state) else int(state["timesteps"])
     except (ConfigError, OSError, ValueError, KeyError, TypeError, EOFError):
         return None
 
@@ -336,13 +343,87 @@ def _saved_config(path: Path) -> dict[str, Any]:
         return data
 
 
-def prepare_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
-    """Enforce "one run per directory" (see the module docstring); ConfigError otherwise."""
+# ------------------------------------------------------------------------------- the lock
+LOCK_FILE = ".lock"
+#: the run-directory locks this process holds, by resolved folder
+_HELD: dict[Path, RunLock] = {}
+
+
+class RunLock:
+    """An exclusive, non-blocking ``flock`` on ``run_dir/.lock`` (holding the holder's pid),
+    held while a trainer uses the folder; released by :meth:`release`, on leaving a ``with``
+    block, or by the kernel when the process ends (a lock file left by a dead process blocks
+    nothing). Where ``fcntl`` does not exist (Windows) nothing is locked."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / LOCK_FILE
+        self._fh: Any = None
+        key = run_dir.resolve()
+        if key in _HELD:  # a run of this process that ended (trainers are synchronous)
+            _HELD.pop(key).release()
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - Windows
+            return
+        fh = open(self.path, "a+", encoding="utf-8")  # noqa: SIM115  # held for the run
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            holder = fh.read(32).strip() or "?"
+            fh.close()
+            raise ConfigError("logging.run_dir", str(run_dir),
+                              f"a folder no other trainer uses; this run directory is in use "
+                              f"by pid {holder} (its lock {self.path}): wait for it, or use "
+                              "another --run-dir") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        self._fh = fh
+        _HELD[key] = self
+
+    def release(self) -> None:
+        """Unlock (closing the file releases the flock); the lock file stays, harmless."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self) -> RunLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def prepare_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool
+                    ) -> RunLock:
+    """Enforce "one run per directory" (see the module docstring); ConfigError otherwise.
+    Creates ``run_dir`` and returns its :class:`RunLock`, taken before anything is checked
+    or removed: a second trainer or a ``--resume`` beside a running one fails at once. The
+    caller holds it for the whole run (``with prepare_run_dir(...):``)."""
     if resume and overwrite:
         raise ConfigError("--resume/--overwrite", "both", "at most one of them")
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError("logging.run_dir", str(run_dir), "a directory; this is a file")
-    contents = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
+    existed = run_dir.is_dir()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(run_dir)
+    try:
+        _check_run_dir(cfg, run_dir, resume, overwrite)
+    except BaseException:
+        lock.release()
+        if not existed:  # refused: leave no folder behind
+            with contextlib.suppress(OSError):
+                lock.path.unlink()
+                run_dir.rmdir()
+        raise
+    return lock
+
+
+def _check_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
+    """The checks and removals of :func:`prepare_run_dir`, under its lock."""
+    contents = sorted(p.name for p in run_dir.iterdir() if p.name != LOCK_FILE)
     if resume:
         ext = checkpoint_ext(cfg)
         latest = run_dir / "checkpoints" / f"latest{ext}"

@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 
-from uuv_marl.errors import ArtifactError
+from uuv_marl.errors import ArtifactError, ConfigError
+from uuv_marl.io import check_archive, load_npz
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -37,7 +38,6 @@ if TYPE_CHECKING:
 # config, and the two spaces stored in the file are read with an allow-list unpickler that can
 # only build Boxes and numpy arrays (used to tell a model of another config apart).
 
-MAX_ZIP_MEMBER = 256 * 2**20  # bytes: a model of this project is ~1 MB; refuse zip bombs
 MAX_DATA_JSON = 16 * 2**20
 
 _SAFE_GLOBALS = {
@@ -74,14 +74,9 @@ def stored_space(data: dict[str, Any], key: str) -> gym.spaces.Box | None:
 
 def read_model_data(path: Path) -> dict[str, Any]:
     """The "data" JSON of an SB3 zip, checked for size and integrity (ArtifactError)."""
+    check_archive(path, "an SB3 model .zip")  # sizes from the directory: no zip bomb
     try:
         with zipfile.ZipFile(path) as archive:
-            infos = archive.infolist()
-            big = [i.filename for i in infos if i.file_size > MAX_ZIP_MEMBER]
-            if big:
-                raise ArtifactError(str(path), f"member {big[0]}",
-                                    f"an SB3 model whose members are at most {MAX_ZIP_MEMBER} "
-                                    "bytes uncompressed")
             bad = archive.testzip()  # CRC of every member: a truncated copy fails here
             if bad is not None:
                 raise ArtifactError(str(path), f"corrupt member {bad}", "an intact SB3 .zip")
@@ -107,6 +102,85 @@ def read_model_data(path: Path) -> dict[str, Any]:
     return data
 
 
+# ------------------------------------------------------------------------------- data entries
+# SB3's ``load`` applies every entry of the data JSON to the model (``__dict__.update``): a
+# crafted zip could set ``batch_size: 0`` (an endless loop), ``n_steps: 1e8`` (a rollout
+# buffer of 155 GiB) or replace a method (``predict: 1``). The plain (not pickled) entries are
+# therefore checked against an allow-list with ranges, and the rest is refused.
+_BIG = 2**63 - 1
+
+
+def _int_in(low: int, high: int, null: bool = False) -> Any:
+    def ok(v: Any) -> bool:
+        return (v is None and null) or (isinstance(v, int) and not isinstance(v, bool)
+                                        and low <= v <= high)
+    return ok, f"an integer in [{low}, {high}]" + (" or null" if null else "")
+
+
+def _flag(v: Any) -> bool:
+    return isinstance(v, bool)
+
+
+def _unset(v: Any) -> bool:  # entries SB3 pickles once set (buffers, last observations)
+    return v is None or v == []
+
+
+def _progress(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and -1e9 <= v <= 1.0
+
+
+def _time(v: Any) -> bool:  # 0.0 before the first learn(), then time.time_ns()
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= _BIG
+
+
+def _entropy(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= 1e6
+
+
+#: plain data entries that are not hyperparameters: (check, what is allowed)
+DATA_ENTRIES: dict[str, tuple[Any, str]] = {
+    "verbose": _int_in(0, 2), "seed": _int_in(0, 2**64 - 1, null=True),
+    "start_time": (_time, "a time >= 0 (ns)"), "n_envs": _int_in(1, 2**22),
+    **dict.fromkeys(("num_timesteps", "_total_timesteps", "_num_timesteps_at_start",
+                     "_episode_num", "_n_updates"), _int_in(0, 10**15)),
+    "_stats_window_size": _int_in(1, 10**6),
+    "_current_progress_remaining": (_progress, "a number <= 1"),
+    "tensorboard_log": (lambda v: v is None or (isinstance(v, str) and len(v) < 4096),
+                        "a path or null"),
+    "policy_kwargs": (lambda v: isinstance(v, dict), "a mapping (replaced by the config's)"),
+    **dict.fromkeys(("rollout_buffer_kwargs", "replay_buffer_kwargs"),
+                    (lambda v: v == {}, "{} (no buffer options are set by this project)")),
+    **dict.fromkeys(("optimize_memory_usage", "use_sde_at_warmup"), (_flag, "true or false")),
+    "target_entropy": (_entropy, "a number in [-1e6, 1e6]"),
+    **dict.fromkeys(("_last_obs", "_last_episode_starts", "_last_original_obs",
+                     "ep_info_buffer", "ep_success_buffer", "action_noise", "batch_norm_stats",
+                     "batch_norm_stats_target"), (_unset, "null (or pickled: replaced)")),
+}
+
+
+def check_model_data(path: Path, data: dict[str, Any]) -> None:
+    """Refuse (ArtifactError naming the file and the key) a plain data entry that is not
+    in :data:`DATA_ENTRIES` or the documented hyperparameters, or out of its range."""
+    from uuv_marl.agents.config import HYPERPARAMETERS, check_hyperparameter
+
+    for key, value in data.items():
+        if isinstance(value, dict) and ":serialized:" in value:
+            continue  # replaced through custom_objects: never unpickled
+        where = f"{path}: data.{key}"
+        if key in HYPERPARAMETERS or key == "ent_coef":
+            try:
+                check_hyperparameter(key, value)
+            except ConfigError as err:
+                raise ArtifactError(where, value, err.allowed) from None
+        elif key in DATA_ENTRIES:
+            ok, allowed = DATA_ENTRIES[key]
+            if not ok(value):
+                raise ArtifactError(where, value, allowed)
+        else:
+            raise ArtifactError(where, value, "an entry SB3 saves for PPO or SAC (an unknown "
+                                "key would be set on the model: it could replace a method)")
+
+
 def load_sb3(cls: Any, path: str | Path, known: dict[str, Any], **kwargs: Any) -> Any:
     """``cls.load(path, custom_objects=...)`` with nothing in the file unpickled.
 
@@ -118,6 +192,7 @@ def load_sb3(cls: Any, path: str | Path, known: dict[str, Any], **kwargs: Any) -
     """
     path = Path(path)
     data = read_model_data(path)
+    check_model_data(path, data)
     custom = {key: known.get(key) for key, item in data.items()
               if isinstance(item, dict) and ":serialized:" in item}
     custom.update({k: v for k, v in known.items() if k in data})
@@ -161,15 +236,13 @@ def load_normalizer(env: Any, path: Path) -> None:
     ArtifactError names the file when it is truncated, not .npz, holds objects or non-finite
     numbers, or does not fit ``env``.
     """
+    what = "an intact .npz of VecNormalize statistics (ret_mean, ret_var, ret_count, returns)"
+    npz = load_npz(path, what)
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            mean, var, count = (np.asarray(npz[k], dtype=np.float64)
-                                for k in ("ret_mean", "ret_var", "ret_count"))
-            returns = np.asarray(npz["returns"], dtype=np.float64)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
-        raise ArtifactError(str(path), "<unreadable>",
-                            "an intact .npz of VecNormalize statistics (ret_mean, ret_var, "
-                            f"ret_count, returns): {type(err).__name__}: {str(err)[:200]}"
+        mean, var, count, returns = (np.asarray(npz[k], dtype=np.float64)
+                                     for k in ("ret_mean", "ret_var", "ret_count", "returns"))
+    except (KeyError, ValueError, TypeError) as err:
+        raise ArtifactError(str(path), f"<{type(err).__name__}: {str(err)[:200]}>", what
                             ) from None
     ok = (mean.shape == np.shape(env.ret_rms.mean) and var.shape == np.shape(env.ret_rms.var)
           and count.shape == () and returns.shape == np.shape(env.returns)
@@ -192,12 +265,27 @@ def algorithm_class(name: str) -> type[BaseAlgorithm]:
     return classes[name]
 
 
+def policy_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """The SB3 ``policy_kwargs`` of ``cfg``: its network (and PPO's initial log-std)."""
+    a = cfg.algorithm
+    kwargs: dict[str, Any] = {"net_arch": list(a.net_arch)}
+    if a.name == "ppo":
+        kwargs["log_std_init"] = a.log_std_init
+    return kwargs
+
+
 def known_objects(cfg: TrainConfig, obs_space: Any, act_space: Any) -> dict[str, Any]:
-    """What :func:`load_sb3` puts in place of the zip's pickled entries: rebuilt from the
-    config, so a crafted zip cannot run code through them."""
+    """What :func:`load_sb3` puts in place of the zip's pickled entries, and of the plain
+    entries that size the model (network, copies, n_steps, batch_size): rebuilt from the
+    config, so a crafted zip can neither run code through them nor allocate at will."""
     cls = algorithm_class(cfg.algorithm.name)
     known: dict[str, Any] = {"policy_class": cls.policy_aliases["MlpPolicy"],
-                             "observation_space": obs_space, "action_space": act_space}
+                             "observation_space": obs_space, "action_space": act_space,
+                             "policy_kwargs": policy_kwargs(cfg),
+                             "n_envs": cfg.algorithm.copies * cfg.run_scenario().n_vehicles}
+    # the sizes that allocate (the rollout buffer) come from the config, not the file
+    hp = cfg.algorithm.hyperparameters
+    known.update({k: hp[k] for k in ("n_steps", "batch_size") if k in hp})
     if cfg.algorithm.name == "ppo":  # a float: PPO._setup_model turns it into a schedule
         known["clip_range"] = float(cfg.algorithm.hyperparameters.get("clip_range", 0.2))
     return known

@@ -46,6 +46,7 @@ from uuv_marl.agents.sb3_files import (
     load_sb3,
     normalizer_bytes,
     normalizer_path,
+    policy_kwargs,
 )
 from uuv_marl.config import Config, check_memory
 from uuv_marl.errors import ArtifactError
@@ -83,13 +84,10 @@ def make_env(cfg: TrainConfig, copies: int | None = None) -> VecEnv:
 def make_model(cfg: TrainConfig, env: VecEnv, tb_dir: Path | None) -> BaseAlgorithm:
     """A fresh SB3 model, seeded with ``cfg.seed`` (which also seeds the env copies)."""
     a = cfg.algorithm
-    policy_kwargs: dict[str, Any] = {"net_arch": list(a.net_arch)}
-    if a.name == "ppo":
-        policy_kwargs["log_std_init"] = a.log_std_init
     return algorithm_class(a.name)(
         "MlpPolicy", env, seed=cfg.seed, device="cpu", verbose=0,
         tensorboard_log=None if tb_dir is None else str(tb_dir),
-        policy_kwargs=policy_kwargs, **dict(a.hyperparameters))
+        policy_kwargs=policy_kwargs(cfg), **dict(a.hyperparameters))
 
 
 # ------------------------------------------------------------------------------- saving
@@ -275,8 +273,12 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> Ba
     ``overwrite`` replace the run in a non-empty ``logging.run_dir``."""
     torch.set_num_threads(cfg.torch_threads)
     run_dir = Path(cfg.logging.run_dir)
-    prepare_run_dir(cfg, run_dir, resume, overwrite)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    with prepare_run_dir(cfg, run_dir, resume, overwrite):  # locked for the whole run
+        return _train(cfg, run_dir, resume)
+
+
+def _train(cfg: TrainConfig, run_dir: Path, resume: bool) -> BaseAlgorithm:
+    """The run of :func:`train` in its prepared, locked ``run_dir``."""
     start = time.time()
     env = make_env(cfg)
     tb = run_dir / "tb" if cfg.logging.tensorboard else None

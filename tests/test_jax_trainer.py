@@ -173,7 +173,9 @@ def test_a_model_of_another_config_is_refused(tmp_path: Path) -> None:
     from uuv_marl.agents.jax_policy import save_policy
 
     cfg = load_train_config(CONFIG)
-    params = {"pi0_w": np.zeros((7, 2)), "pi0_b": np.zeros(2), "log_std": np.zeros(3)}
+    params = {"pi0_w": np.zeros((7, 2)), "pi0_b": np.zeros(2), "pi1_w": np.zeros((2, 3)),
+              "pi1_b": np.zeros(3), "vf0_w": np.zeros((7, 2)), "vf0_b": np.zeros(2),
+              "vf1_w": np.zeros((2, 1)), "vf1_b": np.zeros(1), "log_std": np.zeros(3)}
     save_policy(tmp_path / "m.npz", params, np.zeros(7), np.ones(7), 0, (2,))
     with pytest.raises(ConfigError, match="observation space"):
         load_model(tmp_path / "m.npz", cfg)

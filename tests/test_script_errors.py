@@ -4,15 +4,26 @@ bad input; each script's ``main(argv)`` runs in-process."""
 
 from __future__ import annotations
 
+import io
+import json
+import math
 import os
+import subprocess
+import sys
+import time
+import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 from script_helpers import ROOT, load_script, one_line_error
 
+import uuv_marl.io as uuv_io
+from uuv_marl.agents.jax_policy import load_policy, save_policy
 from uuv_marl.agents.runs import EVAL_FIELDS, read_state, resume_rows
+from uuv_marl.agents.sb3_files import read_model_data
 from uuv_marl.errors import ArtifactError
-from uuv_marl.io import from_strict_json, strict_json
+from uuv_marl.io import from_strict_json, load_npz, strict_json
 
 TRAIN_YAML = ROOT / "configs" / "residual_ppo.yaml"
 
@@ -181,3 +192,219 @@ def test_plot_writes_the_format_its_suffix_names(tmp_path: Path, suffix: str,
     assert load_script("plot_learning_curves").main([str(tmp_path), "--log-y",
                                                      "--out", str(out)]) == 0
     assert out.read_bytes().startswith(magic)
+
+
+# --------------------------------------------------------------------------------------------
+# model files: checked entry by entry, archive sizes before anything is decompressed
+# --------------------------------------------------------------------------------------------
+def _params(f: int = 5, h: int = 8, d: int = 3) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(0)
+    shapes = {"pi0_w": (f, h), "pi0_b": (h,), "pi1_w": (h, d), "pi1_b": (d,),
+              "vf0_w": (7, h), "vf0_b": (h,), "vf1_w": (h, 4), "vf1_b": (4,), "log_std": (d,)}
+    return {k: rng.normal(size=s).astype(np.float32) for k, s in shapes.items()}
+
+
+def _save(folder: Path, params: dict[str, np.ndarray], **meta: object) -> Path:
+    path = folder / "model.npz"
+    save_policy(path, params, -np.ones(5), np.ones(5), 10, (8,))
+    np.savez(path, **params, space_low=-np.ones(5, np.float32),  # keep the dtypes as given
+             space_high=np.ones(5, np.float32))
+    if meta:
+        data = json.loads(path.with_suffix(".json").read_text())
+        path.with_suffix(".json").write_text(json.dumps({**data, **meta}))
+    return path
+
+
+def _drop(name: str) -> dict[str, np.ndarray]:
+    return {k: v for k, v in _params().items() if k != name}
+
+
+#: (case, parameters, model.json changes, what the error names)
+BAD_MODELS = [
+    ("missing-layer", _drop("pi1_b"), {}, "pi1_b"),
+    ("extra-layer", {**_params(), "pi2_w": np.zeros((3, 3), np.float32)}, {}, "pi2_w"),
+    ("wrong-shape", {**_params(), "pi0_w": np.zeros((5, 9), np.float32)}, {}, "pi0_w"),
+    ("vf-chain", {**_params(), "vf1_w": np.zeros((9, 4), np.float32)}, {}, "vf1_w"),
+    ("nan-weight", {**_params(), "pi1_w": np.full((8, 3), np.nan, np.float32)}, {}, "pi1_w"),
+    ("inf-log-std", {**_params(), "log_std": np.full(3, np.inf, np.float32)}, {}, "log_std"),
+    ("int-weights", {**_params(), "pi0_b": np.zeros(8, np.int64)}, {}, "pi0_b"),
+    ("nan-timesteps", _params(), {"timesteps": math.nan}, "timesteps"),
+    ("negative-timesteps", _params(), {"timesteps": -1}, "timesteps"),
+    ("net-arch", _params(), {"net_arch": [0]}, "net_arch"),
+    ("huge-net-arch", _params(), {"net_arch": [10**9]}, "net_arch"),
+    ("foreign", _params(), {"format": "x"}, "format"),
+]
+
+
+def test_a_good_jax_model_loads(tmp_path: Path) -> None:
+    policy = load_policy(_save(tmp_path, _params()))
+    action, _ = policy.predict(np.zeros((2, 5), np.float32))
+    assert action.shape == (2, 3) and policy.num_timesteps == 10
+
+
+@pytest.mark.parametrize("case,params,meta,needle", BAD_MODELS, ids=[c[0] for c in BAD_MODELS])
+def test_bad_jax_models_name_the_entry(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                       case: str, params: dict, meta: dict,
+                                       needle: str) -> None:
+    model = _save(tmp_path, params, **meta)
+    (tmp_path / "config.yaml").write_text((ROOT / "configs" / "residual_ppo_jax.yaml").read_text())
+    one_line_error(capsys, load_script("eval_residual").main, ["--model", str(model)],
+                   "model.", needle, seconds=5)
+
+
+def _npy_header(shape: tuple[int, ...]) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False,
+                                               "shape": shape})
+    return buf.getvalue()
+
+
+def test_npz_header_cannot_allocate_more_than_the_file_holds(tmp_path: Path) -> None:
+    path = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(path, "w") as archive:  # 8 GB declared, 16 bytes given
+        archive.writestr("a.npy", _npy_header((10**9,)) + b"\0" * 16)
+    start = time.perf_counter()
+    with pytest.raises(ArtifactError, match="bomb.npz.*a.npy"):
+        load_npz(path, "a test array")
+    assert time.perf_counter() - start < 1.0
+
+
+def test_npz_objects_and_other_members_are_refused(tmp_path: Path) -> None:
+    path = tmp_path / "obj.npz"
+    np.savez(path, a=np.array([{"x": 1}], dtype=object))
+    with pytest.raises(ArtifactError, match="object"):
+        load_npz(path, "a test array")
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("data", b"{}")
+    with pytest.raises(ArtifactError, match="not an .npy"):
+        load_npz(path, "a test array")
+
+
+@pytest.mark.parametrize("limit,member", [("MAX_ARCHIVE_BYTES", False),
+                                          ("MAX_ARCHIVE_MEMBER", True)])
+def test_archive_sizes_are_read_from_the_directory(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   limit: str, member: bool) -> None:
+    path = tmp_path / "big.zip"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
+        for name in ("data", "policy.pth") if not member else ("data",):
+            archive.writestr(name, b"\0" * 2**20)  # 1 MiB each, a few KB compressed
+    path.with_suffix(".json").write_text(json.dumps(
+        {"format": "uuv_marl.jax_ppo", "version": 1, "timesteps": 0, "net_arch": [8]}))
+    monkeypatch.setattr(uuv_io, limit, 2**20 + (2**19 if not member else -1))
+
+    def no_inflating(*args: object, **kwargs: object) -> None:
+        raise AssertionError("decompressed before the sizes were checked")
+
+    monkeypatch.setattr(zipfile.ZipFile, "open", no_inflating)
+    for load in (read_model_data, lambda p: load_npz(p, "x"), lambda p: load_policy(p)):
+        with pytest.raises(ArtifactError, match="big.zip.*uncompressed"):
+            load(path)
+
+
+@pytest.mark.parametrize("loader", ["model", "checkpoint"])
+def test_truncated_jax_files_are_artifact_errors(tmp_path: Path, loader: str) -> None:
+    path = _save(tmp_path, _params())
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ArtifactError, match="model.npz.*not an intact zip"):
+        load_policy(path) if loader == "model" else load_npz(path, "a checkpoint")
+
+
+SHIPPED = ROOT / "models" / "residual_ppo_challenge"
+
+
+def _crafted_zip(folder: Path, **entries: object) -> Path:
+    """The shipped model with its data entries changed (or added)."""
+    path = folder / "model.zip"
+    with zipfile.ZipFile(SHIPPED / "model.zip") as src, zipfile.ZipFile(path, "w") as dst:
+        for info in src.infolist():
+            raw = src.read(info)
+            if info.filename == "data":
+                raw = json.dumps({**json.loads(raw), **entries}).encode()
+            dst.writestr(info, raw)
+    (folder / "config.yaml").write_text((SHIPPED / "config.yaml").read_text())
+    return path
+
+
+#: (case, data entries, what the error names)
+BAD_DATA = [("batch-size-0", {"batch_size": 0}, "data.batch_size"),
+            ("n-steps-1e8", {"n_steps": 1e8}, "data.n_steps"),
+            ("predict", {"predict": 1}, "data.predict"), ("learn", {"learn": 1}, "data.learn"),
+            ("gamma", {"gamma": 2.0}, "data.gamma"),
+            ("buffer-kwargs", {"rollout_buffer_kwargs": {"buffer_size": 10**12}},
+             "data.rollout_buffer_kwargs"),
+            ("n-envs", {"n_envs": 10**9}, "data.n_envs"),
+            ("policy-kwargs", {"policy_kwargs": [1]}, "data.policy_kwargs")]
+
+
+@pytest.mark.parametrize("case,entries,needle", BAD_DATA, ids=[c[0] for c in BAD_DATA])
+def test_sb3_data_entries_are_checked_before_they_are_applied(
+        tmp_path: Path, capsys: pytest.CaptureFixture, case: str, entries: dict,
+        needle: str) -> None:
+    model = _crafted_zip(tmp_path, **entries)
+    one_line_error(capsys, load_script("eval_residual").main, ["--model", str(model)],
+                   "model.zip", needle, seconds=10)
+
+
+def test_sizes_of_a_model_come_from_the_config(tmp_path: Path) -> None:
+    from uuv_marl.agents.config import load_train_config
+    from uuv_marl.agents.evaluate import load_model
+
+    model = _crafted_zip(tmp_path, n_steps=4096, policy_kwargs={"net_arch": [4096] * 8})
+    cfg = load_train_config(tmp_path / "config.yaml")
+    loaded = load_model(model, cfg)
+    assert loaded.n_steps == cfg.algorithm.hyperparameters["n_steps"]
+    assert loaded.policy_kwargs["net_arch"] == list(cfg.algorithm.net_arch)
+
+
+# --------------------------------------------------------------------------------------------
+# the run-directory lock
+# --------------------------------------------------------------------------------------------
+HOLD = ("import fcntl, os, sys, time\n"
+        "f = open(sys.argv[1], 'a+'); fcntl.flock(f, fcntl.LOCK_EX); f.write(str(os.getpid()))\n"
+        "f.flush(); print('held', flush=True); time.sleep(60)\n")
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="fcntl")
+def test_a_locked_run_dir_is_refused_at_once(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "eval.csv").write_text("x")
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run / ".lock")],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        main = load_script("train_residual").main
+        for extra in ([], ["--resume"], ["--overwrite"]):
+            one_line_error(capsys, main, ["--config", str(TRAIN_YAML), "--run-dir", str(run),
+                                          *extra], "run directory is in use by pid "
+                           f"{holder.pid}", seconds=10)
+        assert (run / "eval.csv").read_text() == "x"  # --overwrite removed nothing
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="fcntl")
+def test_the_lock_is_released_and_a_stale_lock_file_blocks_nothing(tmp_path: Path) -> None:
+    import fcntl
+
+    from uuv_marl.agents.config import load_train_config, with_overrides
+    from uuv_marl.agents.runs import prepare_run_dir
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / ".lock").write_text("999999999\n")  # left by a process that died
+    cfg = with_overrides(load_train_config(TRAIN_YAML), logging={"run_dir": str(run)})
+    with prepare_run_dir(cfg, run, resume=False, overwrite=False) as lock:
+        assert (run / ".lock").read_text().strip() == str(os.getpid())
+        with open(run / ".lock") as other, pytest.raises(OSError):
+            fcntl.flock(other.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    assert lock.path == run / ".lock"
+    with open(run / ".lock") as other:  # released
+        fcntl.flock(other.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    with pytest.raises(ArtifactError):  # a refused resume leaves no new folder behind
+        prepare_run_dir(cfg, tmp_path / "new", resume=True, overwrite=False)
+    assert not (tmp_path / "new").exists()

@@ -14,6 +14,12 @@ meaning (``"inf"``, ``"-inf"``, ``"nan"``) under the top-level key ``"non_finite
 Reading: :func:`read_text_file` / :func:`read_json_file` turn an unreadable, non-UTF-8 or
 non-JSON file into an ArtifactError naming it (the scripts' one line ``error: ...``).
 
+Archives: :func:`check_archive` reads a zip's central directory and refuses, before anything
+is decompressed, more than :data:`MAX_ARCHIVE_BYTES` uncompressed in all, a member over
+:data:`MAX_ARCHIVE_MEMBER` or more than :data:`MAX_ARCHIVE_MEMBERS` members (a zip bomb);
+:func:`load_npz` then reads each ``.npy`` member's header and refuses an array whose shape x
+dtype size exceeds what the member holds, or any object dtype, before allocating it.
+
 Path checks: :func:`check_output_file` / :func:`check_output_dir` let a script refuse an
 unwritable ``--out`` / ``--json`` before it spends minutes on the work, naming the user's path.
 """
@@ -26,9 +32,12 @@ import math
 import os
 import stat
 import tempfile
+import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
+
+import numpy as np
 
 from uuv_marl.errors import ArtifactError, ConfigError
 
@@ -260,3 +269,84 @@ def check_output_dir(path: str | Path, option: str) -> Path:
     if problem:
         raise ConfigError(option, str(path), f"{require_msg}; {problem}")
     return path
+
+
+# ------------------------------------------------------------------------------- archives
+#: the most bytes every member of one zip / npz may inflate to together (a model of this
+#: project is about 1 MB, a trainer-jax checkpoint a few MB)
+MAX_ARCHIVE_BYTES = 512 * 2**20
+#: the most bytes one member may inflate to
+MAX_ARCHIVE_MEMBER = 256 * 2**20
+#: the most members one archive may have
+MAX_ARCHIVE_MEMBERS = 4096
+
+
+def _archive_error(path: Path, value: Any, what: str, problem: str) -> ArtifactError:
+    return ArtifactError(str(path), value, f"{what}; {problem}")
+
+
+def check_archive(path: str | Path, what: str) -> list[zipfile.ZipInfo]:
+    """The members of the zip ``path`` from its central directory (nothing is decompressed),
+    ArtifactError naming the file when it is no zip (truncated), or inflates beyond the
+    limits above (the sizes the directory declares bound what decompression may produce:
+    ``zipfile`` stops at the declared size and checks the CRC)."""
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            infos = archive.infolist()
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:
+        raise _archive_error(path, "<not an intact zip>", what,
+                             f"{type(err).__name__}: {err} (truncated, or another kind of "
+                             "file)") from None
+    if len(infos) > MAX_ARCHIVE_MEMBERS:
+        raise _archive_error(path, f"{len(infos)} members", what,
+                             f"at most {MAX_ARCHIVE_MEMBERS} members")
+    big = [i for i in infos if i.file_size > MAX_ARCHIVE_MEMBER]
+    if big:
+        raise _archive_error(path, f"member {big[0].filename}: {big[0].file_size} bytes", what,
+                             f"members of at most {MAX_ARCHIVE_MEMBER} bytes uncompressed")
+    total = sum(i.file_size for i in infos)
+    if total > MAX_ARCHIVE_BYTES:
+        raise _archive_error(path, f"{total} bytes uncompressed", what,
+                             f"at most {MAX_ARCHIVE_BYTES} bytes uncompressed in all")
+    return infos
+
+
+def _npy_array(fh: IO[bytes], info: zipfile.ZipInfo) -> np.ndarray:
+    """One ``.npy`` member: its header checked (no object dtype; shape x itemsize within
+    the member's declared size) before the array is allocated and read."""
+    version = np.lib.format.read_magic(fh)
+    header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+              else np.lib.format.read_array_header_2_0)
+    shape, fortran, dtype = header(fh)
+    if dtype.hasobject:
+        raise ValueError(f"{info.filename}: an object array (pickle), refused")
+    nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if nbytes > info.file_size - fh.tell():
+        raise ValueError(f"{info.filename}: a header of shape {shape} {dtype} "
+                         f"({nbytes} bytes) in a member of {info.file_size} bytes")
+    data = bytearray(fh.read(nbytes))  # writable, like np.load's arrays
+    if len(data) != nbytes:
+        raise ValueError(f"{info.filename}: {len(data)} of {nbytes} bytes")
+    array = np.frombuffer(data, dtype=dtype)
+    return array.reshape(shape[::-1]).transpose() if fortran else array.reshape(shape)
+
+
+def load_npz(path: str | Path, what: str) -> dict[str, np.ndarray]:
+    """Every array of the ``.npz`` ``path`` ({name: array}), with
+    :func:`check_archive`'s limits and each member's header checked before anything is
+    allocated; nothing is unpickled. ArtifactError names the file (and member) otherwise."""
+    path = Path(path)
+    infos = check_archive(path, what)
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in infos:
+                if not info.filename.endswith(".npy"):
+                    raise ValueError(f"{info.filename}: not an .npy member")
+                with archive.open(info) as fh:
+                    arrays[info.filename[:-4]] = _npy_array(fh, info)
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as err:
+        raise _archive_error(path, "<unreadable>", what,
+                             f"{type(err).__name__}: {err}") from None
+    return arrays
