@@ -408,3 +408,38 @@ def test_the_lock_is_released_and_a_stale_lock_file_blocks_nothing(tmp_path: Pat
     with pytest.raises(ArtifactError):  # a refused resume leaves no new folder behind
         prepare_run_dir(cfg, tmp_path / "new", resume=True, overwrite=False)
     assert not (tmp_path / "new").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# close(): every view refuses step and reset afterwards
+# --------------------------------------------------------------------------------------------
+def _view(name: str) -> tuple[object, object, object]:
+    """(env, its step call, its reset call) of the numpy view ``name``."""
+    from uuv_marl.envs.formation_v0 import env, parallel_env
+    from uuv_marl.vector import FormationVectorEnv
+    from uuv_marl.wrappers import CentralizedFormationEnv
+
+    if name == "parallel":
+        par = parallel_env()
+        zeros = {a: np.zeros(5, np.float32) for a in par.possible_agents}
+        return par, lambda: par.step(zeros), par.reset
+    if name == "aec":
+        aec = env()
+        return aec, lambda: aec.step(np.zeros(5, np.float32)), aec.reset
+    if name == "gymnasium":
+        one = CentralizedFormationEnv()
+        return one, lambda: one.step(np.zeros(one.action_space.shape, np.float32)), one.reset
+    vec = FormationVectorEnv(num_envs=2)
+    return vec, lambda: vec.step(np.zeros((2, 4, 5), np.float32)), vec.reset
+
+
+@pytest.mark.parametrize("name", ["parallel", "aec", "gymnasium", "vector"])
+def test_every_view_refuses_step_and_reset_after_close(name: str) -> None:
+    view, step, reset = _view(name)
+    reset()  # type: ignore[operator]
+    step()  # type: ignore[operator]
+    view.close()  # type: ignore[attr-defined]
+    for call, fn in (("step", step), ("reset", reset)):
+        with pytest.raises(RuntimeError, match=f"{call}\\(\\) called on a closed"):
+            fn()  # type: ignore[operator]
+    view.close()  # type: ignore[attr-defined]  # closing twice is fine

@@ -78,6 +78,13 @@ class ArtifactError(ConfigError):
     file, what is wrong and, for checkpoints, whether an older one can be used instead."""
 
 
+def check_open(closed: bool, call: str, view: str) -> None:
+    """Every view's ``close()`` convention: ``step`` / ``reset`` after ``close()`` raise
+    RuntimeError naming the call and the view (instead of running on released resources)."""
+    if closed:
+        raise RuntimeError(f"{call}() called on a closed {view}; create a new one")
+
+
 # ------------------------------------------------------------------------------- scripts
 class ScriptParser(argparse.ArgumentParser):
     """argparse with the scripts' error convention: one line ``error: ...`` on stderr, exit 2

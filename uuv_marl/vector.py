@@ -43,6 +43,7 @@ from gymnasium.vector import AutoresetMode
 from uuv_marl.config import Config, check_memory, load_config
 from uuv_marl.core import backend as bk
 from uuv_marl.core.sim import Sim, State, initial_keys
+from uuv_marl.errors import check_open
 from uuv_marl.fleet import Fleet, SeedLike, batch_first, check_action, seed_sequences
 
 StepResult = tuple[Any, Any, Any, Any, dict[str, Any]]
@@ -249,8 +250,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         return np.concatenate(parts)
 
     def _check_open(self, call: str) -> None:
-        if self.closed:
-            raise RuntimeError(f"{call}() called on a closed FormationVectorEnv; create a new one")
+        check_open(self.closed, call, "FormationVectorEnv")
 
     def reset(self, *, seed: SeedLike = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:

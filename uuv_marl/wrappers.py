@@ -17,6 +17,7 @@ import numpy as np
 from gymnasium import spaces
 
 from uuv_marl.config import Config
+from uuv_marl.errors import check_open
 
 
 class CentralizedFormationEnv(gym.Env):
@@ -45,11 +46,13 @@ class CentralizedFormationEnv(gym.Env):
         return {k: float(np.mean([infos[a][k] for a in self._agents])) for k in keys}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_open(self._par.closed, "reset", "CentralizedFormationEnv")
         super().reset(seed=seed)
         obs, infos = self._par.reset(seed=seed, options=options)
         return self._joint(obs), self._info(infos)
 
     def step(self, action: np.ndarray):
+        check_open(self._par.closed, "step", "CentralizedFormationEnv")
         act = np.asarray(action, dtype=np.float64)
         if act.shape != self.action_space.shape:
             raise ValueError(f"action: got shape {act.shape}; allowed: "

@@ -76,10 +76,12 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from pettingzoo.utils import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from uuv_marl.config import Config, load_config
 from uuv_marl.core.backend import check_real_action
+from uuv_marl.errors import check_open
 from uuv_marl.fleet import Fleet
 
 
@@ -109,6 +111,7 @@ class FormationParallelEnv(ParallelEnv):
         self._renderer: Any = None  # uuv_marl.render.Renderer, made on the first render
         self._frame: dict[str, Any] = {}  # the last recorded state's time and contacts
         self._needs_reset = True
+        self.closed = False
 
     # PettingZoo wants the same object back every call: the dicts above hold one Box each
     def observation_space(self, agent: str) -> spaces.Box:
@@ -132,6 +135,7 @@ class FormationParallelEnv(ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, float]]]:
+        check_open(self.closed, "reset", "FormationParallelEnv")
         self.fleet.reset(seed=None if seed is None else [seed])
         self.agents = list(self.possible_agents)
         self._needs_reset = False
@@ -171,6 +175,7 @@ class FormationParallelEnv(ParallelEnv):
         return out
 
     def step(self, actions: Mapping[str, Any]):
+        check_open(self.closed, "step", "FormationParallelEnv")
         if self._needs_reset:
             raise RuntimeError("step() called before reset() or after the episode ended; "
                                "call reset() first")
@@ -225,6 +230,20 @@ class FormationParallelEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self.closed = True
+
+
+class FormationAECEnv(parallel_to_aec_wrapper):
+    """PettingZoo's AEC conversion of the parallel env, with the close() convention on every
+    agent's step (the conversion reaches the parallel env only on the last agent's)."""
+
+    def step(self, action: Any) -> None:
+        check_open(self.env.closed, "step", "FormationAECEnv")
+        super().step(action)
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> None:
+        check_open(self.env.closed, "reset", "FormationAECEnv")
+        super().reset(seed=seed, options=options)
 
 
 def parallel_env(config: str | Mapping[str, Any] | Config = "paper_3d",
@@ -236,7 +255,8 @@ def parallel_env(config: str | Mapping[str, Any] | Config = "paper_3d",
 def raw_env(config: str | Mapping[str, Any] | Config = "paper_3d",
             render_mode: str | None = None, **overrides: Any):
     """The AEC env converted from the parallel one (no extra wrappers)."""
-    return parallel_to_aec(parallel_env(config, render_mode=render_mode, **overrides))
+    return OrderEnforcingWrapper(FormationAECEnv(parallel_env(config, render_mode=render_mode,
+                                                                **overrides)))
 
 
 def env(config: str | Mapping[str, Any] | Config = "paper_3d",
