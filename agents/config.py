@@ -353,17 +353,17 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.trainer == "jax":
         _validate_jax(cfg)
         allowed = sorted(JAX_HYPERPARAMETERS)
-    else:
+    else:  # the documented hyperparameters the algorithm takes; never SB3's internals
+        # (rollout_buffer_class / _kwargs, replay_buffer_*, action_noise, ...)
         allowed = sorted(set(inspect.signature(algorithm_class(a.name)).parameters)
-                         - {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
-                            "verbose", "device", "_init_setup_model"})
+                         & (set(HYPERPARAMETERS) | {"target_entropy"}))
     require("lr_schedule" not in a.hyperparameters or cfg.trainer == "jax",
             "algorithm.hyperparameters.lr_schedule", a.hyperparameters.get("lr_schedule"),
             "no such key with trainer sb3 (lr_schedule is trainer jax's; SB3 takes a schedule "
             "function as learning_rate)")
     for key in a.hyperparameters:
         what = "a PPO hyperparameter of trainer jax" if cfg.trainer == "jax" else \
-            f"a {a.name.upper()} argument"
+            f"a documented {a.name.upper()} hyperparameter (not an SB3 internal)"
         require(key in allowed, f"algorithm.hyperparameters.{key}", a.hyperparameters[key],
                 f"{what}: one of {allowed}")
         check_hyperparameter(key, a.hyperparameters[key])

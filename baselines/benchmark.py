@@ -39,7 +39,7 @@ import numpy as np
 from uuv_marl import metrics
 from uuv_marl.baselines.controllers import FormationController, variant_names
 from uuv_marl.baselines.evaluation import check_series_memory, observing_for, score_policy
-from uuv_marl.config import Config
+from uuv_marl.config import Config, check_memory
 from uuv_marl.errors import require
 from uuv_marl.tasks import METRICS, OBSTACLE_METRICS, RANKABLE, Task
 
@@ -95,6 +95,13 @@ def row_of(scores: Mapping[str, np.ndarray]) -> Row:
     return row
 
 
+def check_task_memory(cfg: Config, episodes: int) -> None:
+    """ConfigError unless one batch of ``episodes`` copies of ``cfg`` fits in memory: the
+    fleet (:func:`uuv_marl.config.check_memory`) and its recorded series."""
+    check_memory(cfg, episodes)
+    check_series_memory(cfg, episodes, 1)
+
+
 def run_task(task: Task, build: Builder) -> Row:
     """One leaderboard row: ``build``'s policy on the task's episodes (one batch), with
     ``episodes`` and ``wall_time`` (s, building included); ``{"skipped": reason}`` when the
@@ -105,7 +112,7 @@ def run_task(task: Task, build: Builder) -> Row:
         run_cfg, policy = build(cfg)
     except NotApplicable as why:
         return {"skipped": str(why)}
-    check_series_memory(run_cfg, task.episodes, 1)
+    check_task_memory(run_cfg, task.episodes)
     scores, _ = score_policy(run_cfg, policy, task.settings)
     return {**row_of(scores), "episodes": task.episodes,
             "wall_time": time.perf_counter() - start}

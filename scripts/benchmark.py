@@ -35,6 +35,7 @@ from typing import Any
 from uuv_marl.agents.policy_spec import builder, policy_parser
 from uuv_marl.baselines.benchmark import (
     FORMATS,
+    check_task_memory,
     leaderboard,
     reading_of,
     run_suite,
@@ -167,6 +168,12 @@ def run(argv: list[str] | None = None) -> int:
             print(f"{t.id}  ({t.config}, {t.episodes} episodes x {t.horizon} steps)\n"
                   f"    {t.doc}")
         return 0
+    for task in tasks:  # before the first rollout: every batch fits in memory
+        try:
+            check_task_memory(task.scenario(), task.episodes)
+        except ConfigError as err:
+            raise ConfigError("--episodes" if args.episodes else task.short_id,
+                              task.episodes, f"{err.field}: {err.allowed}") from None
     out = check_output_dir(args.out, "--out")
     md_path = check_output_file(args.markdown or out / "leaderboard.md", "--markdown")
     policies = {spec: builder(spec, args.model_config) for spec in args.policy}

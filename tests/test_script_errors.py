@@ -443,3 +443,30 @@ def test_every_view_refuses_step_and_reset_after_close(name: str) -> None:
         with pytest.raises(RuntimeError, match=f"{call}\\(\\) called on a closed"):
             fn()  # type: ignore[operator]
     view.close()  # type: ignore[attr-defined]  # closing twice is fine
+
+
+# --------------------------------------------------------------------------------------------
+# options that reach internals, batches that cannot fit
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("key", ["rollout_buffer_kwargs={}", "rollout_buffer_class=null",
+                                 "replay_buffer_kwargs={}", "action_noise=null",
+                                 "_init_setup_model=false"])
+def test_set_keys_reaching_sb3_internals_are_refused(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture,
+                                                     key: str) -> None:
+    name = key.partition("=")[0]
+    argv = ["--config", str(TRAIN_YAML), "--run-dir", str(tmp_path / "run"),
+            "--set", f"algorithm.hyperparameters.{key}"]
+    one_line_error(capsys, load_script("train_residual").main, argv,
+                   f"algorithm.hyperparameters.{name}", "not an SB3 internal", seconds=10)
+    assert not (tmp_path / "run").exists()
+
+
+def test_benchmark_refuses_a_batch_that_cannot_fit(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("UUV_MARL_MEMORY_LIMIT_GB", "0.05")
+    one_line_error(capsys, load_script("benchmark").main,
+                   ["--policy", "smdo_apf", "--episodes", "5000", "--out", str(tmp_path / "b")],
+                   "--episodes", "5000", "fits in memory", seconds=10)
+    assert not (tmp_path / "b").exists()
