@@ -117,7 +117,7 @@ def baseline_error(run: Path) -> float | None:
     value = score["mean"]
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return None  # strict JSON's null; NaN / Infinity of older files
-    if _nonnegative(value) is None:
+    if isinstance(value, str) or _nonnegative(value) is None:
         raise ArtifactError(f"{path}: mean_formation_error.mean", value,
                             "a finite number >= 0 (m), or null")
     return float(value)
@@ -301,9 +301,10 @@ def _state_problem(state: Any) -> tuple[str, Any, str] | None:
     if "timesteps" not in state:
         return "timesteps", "<missing>", "a whole number >= 0"
     for key, value in state.items():
-        if key == "wall_s" and _nonnegative(value) is None:
+        number = None if isinstance(value, str) else value  # JSON numbers, not their text
+        if key == "wall_s" and _nonnegative(number) is None:
             return key, value, "a finite number of seconds >= 0"
-        if (key == "timesteps" or key.startswith("train_")) and _count(value) is None:
+        if (key == "timesteps" or key.startswith("train_")) and _count(number) is None:
             return key, value, "a whole number >= 0"
     return None
 
@@ -313,13 +314,16 @@ def read_state(folder: Path, ext: str = ".zip") -> dict[str, Any]:
     names it and the field when it does not read, and says whether the older checkpoint is
     usable."""
     path = folder / "latest.json"
-    note = older_checkpoint_note(folder, ext)
-    what = f'a JSON object {{"timesteps": N, "wall_s": s, "train_<count>": n}}; {note}'
-    state = read_json_file(path, what)
-    problem = _state_problem(state)
-    if problem:
-        key, value, allowed = problem
-        raise ArtifactError(f"{path}: {key}", value, f"{allowed}; {note}")
+    try:
+        state = read_json_file(path, 'a JSON object {"timesteps": N, "wall_s": s, '
+                                     '"train_<count>": n}')
+        problem = _state_problem(state)
+        if problem:
+            key, value, allowed = problem
+            raise ArtifactError(f"{path}: {key}", value, allowed)
+    except ArtifactError as err:  # only then: is the older checkpoint usable?
+        raise ArtifactError(err.field, err.value, f"{err.allowed}; "
+                            f"{older_checkpoint_note(folder, ext)}") from None
     return dict(state)
 
 

@@ -106,7 +106,7 @@ BAD_EVAL_CSV = [
 #: (case, baseline.json, what the error names)
 BAD_BASELINE = [("not-json", "{", "not JSON"), ("a-list", "[]", "mean_formation_error"),
                 ("no-mean", '{"mean_formation_error": 1}', "mean_formation_error.mean"),
-                ("text-mean", '{"mean_formation_error": {"mean": "x"}}', "'x'"),
+                ("text-mean", '{"mean_formation_error": {"mean": "0.5"}}', "'0.5'"),
                 ("negative", '{"mean_formation_error": {"mean": -1}}', "-1")]
 
 UPDATE = ["--policy", "smdo_apf", "--tasks", "ObstacleField", "--update", "--out", "{d}"]
@@ -164,7 +164,7 @@ def test_damaged_files_name_the_file(tmp_path: Path, capsys: pytest.CaptureFixtu
     ("{", "not JSON"), ("[1]", "not an object"), ('{"wall_s": 1}', "timesteps"),
     ('{"timesteps": 10, "wall_s": NaN}', "wall_s"), ('{"timesteps": -5}', "timesteps"),
     ('{"timesteps": 10, "train_episodes": 1.5}', "train_episodes"),
-    ('{"timesteps": true}', "timesteps")])
+    ('{"timesteps": true}', "timesteps"), ('{"timesteps": "10"}', "timesteps")])
 def test_corrupt_latest_json_is_an_artifact_error(tmp_path: Path, text: str,
                                                   needle: str) -> None:
     (tmp_path / "latest.json").write_text(text)
