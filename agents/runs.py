@@ -372,7 +372,7 @@ class RunLock:
         fh = open(self.path, "a+", encoding="utf-8")  # noqa: SIM115  # held for the run
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except BlockingIOError:
             fh.seek(0)
             holder = fh.read(32).strip() or "?"
             fh.close()
@@ -380,6 +380,9 @@ class RunLock:
                               f"a folder no other trainer uses; this run directory is in use "
                               f"by pid {holder} (its lock {self.path}): wait for it, or use "
                               "another --run-dir") from None
+        except OSError:  # a file system without flock (some network mounts): not locked
+            fh.close()
+            return
         fh.seek(0)
         fh.truncate()
         fh.write(f"{os.getpid()}\n")
