@@ -68,8 +68,16 @@ def test_unwritable_outputs_are_refused_up_front(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture) -> None:
     for place in _places(tmp_path):
         for name, argv, option in _output_cases(tmp_path, place):
-            one_line_error(capsys, load_script(name).main, argv, option, str(place),
-                           seconds=5)
+            one_line_error(capsys, load_script(name).main, argv, option, str(place))
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs")
+def test_a_fifo_is_no_output_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    one_line_error(capsys, load_script("summarize_runs").main,
+                   [str(tmp_path), "--json", str(fifo)], "--json", "not a regular file")
+    assert fifo.exists() and not fifo.is_file()  # neither opened (it would block) nor replaced
 
 
 def _leaderboard(**changes: object) -> str:
@@ -157,7 +165,7 @@ def test_damaged_files_name_the_file(tmp_path: Path, capsys: pytest.CaptureFixtu
         else:
             path.write_text(content)
     one_line_error(capsys, load_script(script).main,
-                   [a.replace("{d}", str(tmp_path)) for a in argv], *needles, seconds=5)
+                   [a.replace("{d}", str(tmp_path)) for a in argv], *needles)
 
 
 @pytest.mark.parametrize("text,needle", [
@@ -249,7 +257,7 @@ def test_bad_jax_models_name_the_entry(tmp_path: Path, capsys: pytest.CaptureFix
     model = _save(tmp_path, params, **meta)
     (tmp_path / "config.yaml").write_text((ROOT / "configs" / "residual_ppo_jax.yaml").read_text())
     one_line_error(capsys, load_script("eval_residual").main, ["--model", str(model)],
-                   "model.", needle, seconds=5)
+                   "model.", needle)
 
 
 def _npy_header(shape: tuple[int, ...]) -> bytes:
@@ -344,7 +352,7 @@ def test_sb3_data_entries_are_checked_before_they_are_applied(
         needle: str) -> None:
     model = _crafted_zip(tmp_path, **entries)
     one_line_error(capsys, load_script("eval_residual").main, ["--model", str(model)],
-                   "model.zip", needle, seconds=10)
+                   "model.zip", needle)
 
 
 def test_sizes_of_a_model_come_from_the_config(tmp_path: Path) -> None:
@@ -380,7 +388,7 @@ def test_a_locked_run_dir_is_refused_at_once(tmp_path: Path,
         for extra in ([], ["--resume"], ["--overwrite"]):
             one_line_error(capsys, main, ["--config", str(TRAIN_YAML), "--run-dir", str(run),
                                           *extra], "run directory is in use by pid "
-                           f"{holder.pid}", seconds=10)
+                           f"{holder.pid}")
         assert (run / "eval.csv").read_text() == "x"  # --overwrite removed nothing
     finally:
         holder.kill()
@@ -458,7 +466,7 @@ def test_set_keys_reaching_sb3_internals_are_refused(tmp_path: Path,
     argv = ["--config", str(TRAIN_YAML), "--run-dir", str(tmp_path / "run"),
             "--set", f"algorithm.hyperparameters.{key}"]
     one_line_error(capsys, load_script("train_residual").main, argv,
-                   f"algorithm.hyperparameters.{name}", "not an SB3 internal", seconds=10)
+                   f"algorithm.hyperparameters.{name}", "not an SB3 internal")
     assert not (tmp_path / "run").exists()
 
 
@@ -468,5 +476,5 @@ def test_benchmark_refuses_a_batch_that_cannot_fit(tmp_path: Path,
     monkeypatch.setenv("UUV_MARL_MEMORY_LIMIT_GB", "0.05")
     one_line_error(capsys, load_script("benchmark").main,
                    ["--policy", "smdo_apf", "--episodes", "5000", "--out", str(tmp_path / "b")],
-                   "--episodes", "5000", "fits in memory", seconds=10)
+                   "--episodes", "5000", "fits in memory")
     assert not (tmp_path / "b").exists()
