@@ -38,6 +38,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 
 from uuv_marl.agents.runs import baseline_error, read_csv_rows  # noqa: E402
 from uuv_marl.errors import ConfigError, ScriptParser, script_main  # noqa: E402
@@ -62,8 +63,7 @@ def read_run(run: Path, x: str = "timesteps"
 def figure_format(path: Path) -> str:
     """The image format ``path``'s suffix names (``.png``, ``.pdf``, ``.svg``, ``.jpg``, ...);
     ConfigError naming ``--out`` for a suffix matplotlib cannot write."""
-    formats = plt.figure().canvas.get_supported_filetypes()
-    plt.close("all")
+    formats = FigureCanvasBase.get_supported_filetypes()
     suffix = path.suffix.lower().lstrip(".")
     if suffix not in formats:
         raise ConfigError("--out", str(path), "a file whose suffix names a format matplotlib "
