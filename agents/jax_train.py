@@ -44,6 +44,7 @@ from uuv_marl.agents.runs import (
     read_state,
     resume_rows,
     rotate_checkpoint,
+    with_older_note,
     write_run_files,
     write_state,
 )
@@ -102,28 +103,17 @@ def save_checkpoint(state: TrainState, folder: Path, timesteps: int, wall_s: flo
     write_state(folder, timesteps, counts_of(state), wall_s)
 
 
-def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
-                    ) -> tuple[TrainState, dict[str, Any]]:
-    """The state saved in checkpoints/latest.npz (archive limits and array headers checked
-    before reading, :func:`uuv_marl.io.load_npz`), checked leaf by leaf against ``template``
-    (names, shapes and dtypes of this config; the learner's numbers finite) and against
-    latest.json's timesteps."""
-    import jax
-
-    path = folder / "latest.npz"
-    leaves, treedef = jax.tree_util.tree_flatten(template)
-    meta = read_state(folder, ".npz")
-    steps = int(meta["timesteps"])
-    what = f"a checkpoint of trainer jax; {older_checkpoint_note(folder, '.npz')}"
-    data = load_npz(path, what)  # archive limits and array headers checked first
+def _saved_leaves(path: Path, leaves: list[Any], learner: int) -> list[np.ndarray]:
+    """The arrays of checkpoint ``path`` (archive limits and array headers checked before
+    reading, :func:`uuv_marl.io.load_npz`), checked against this config's ``leaves``: names,
+    shapes, dtypes, and finite numbers in the first ``learner`` (the learner's)."""
+    what = "a checkpoint of trainer jax"
+    data = load_npz(path, what)
     names = [f"leaf{i:04d}" for i in range(len(leaves))]
     if sorted(data) != names:
         raise ArtifactError(str(path), sorted(data)[:4], f"{what} (arrays {names[0]} ... "
                             f"{names[-1]}: the state of this config)")
     saved = [data[name] for name in names]
-    # the learner's leaves come first (NamedTuple order) and must be finite; the copies'
-    # state may hold inf by design (e.g. "never" trackers)
-    learner = len(jax.tree_util.tree_leaves(template[:6]))
     for i, (old, new) in enumerate(zip(saved, leaves, strict=True)):
         if old.shape != tuple(new.shape) or old.dtype != np.dtype(new.dtype):
             raise ArtifactError(str(path), f"array {i}: {old.shape} {old.dtype}",
@@ -132,6 +122,25 @@ def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
                                 "(copies, network, scenario)")
         if i < learner and old.dtype.kind == "f" and not np.isfinite(old).all():
             raise ArtifactError(str(path), f"array {i}: not finite", what)
+    return saved
+
+
+def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
+                    ) -> tuple[TrainState, dict[str, Any]]:
+    """The state saved in checkpoints/latest.npz (:func:`_saved_leaves`) and checked against
+    latest.json's timesteps; an error says whether the older checkpoint is usable."""
+    import jax
+
+    leaves, treedef = jax.tree_util.tree_flatten(template)
+    meta = read_state(folder, ".npz")
+    steps = int(meta["timesteps"])
+    # the learner's leaves come first (NamedTuple order) and must be finite; the copies'
+    # state may hold inf by design (e.g. "never" trackers)
+    learner = len(jax.tree_util.tree_leaves(template[:6]))
+    try:
+        saved = _saved_leaves(folder / "latest.npz", leaves, learner)
+    except ArtifactError as err:
+        raise with_older_note(err, folder, ".npz") from None
     state = ppo.place(jax.tree_util.tree_unflatten(treedef, saved))
     per_iteration = ppo.s.n_epochs * (ppo.samples // ppo.s.batch_size)
     if int(np.asarray(state.adam_t)) * ppo.samples != steps * per_iteration:

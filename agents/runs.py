@@ -273,6 +273,13 @@ def older_checkpoint_note(folder: Path, ext: str = ".zip") -> str:
             f"intact: rename {names} to latest.* to resume from it")
 
 
+def with_older_note(err: ArtifactError, folder: Path, ext: str = ".zip") -> ArtifactError:
+    """``err`` with :func:`older_checkpoint_note` appended (asked only once a checkpoint
+    file is found bad: the check reads the older checkpoint)."""
+    return ArtifactError(err.field, err.value, f"{err.allowed}; "
+                         f"{older_checkpoint_note(folder, ext)}")
+
+
 def rotate_checkpoint(folder: Path, ext: str = ".zip") -> None:
     """Before writing latest.*: an intact latest.* becomes previous.* (the fallback)."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -321,9 +328,8 @@ def read_state(folder: Path, ext: str = ".zip") -> dict[str, Any]:
         if problem:
             key, value, allowed = problem
             raise ArtifactError(f"{path}: {key}", value, allowed)
-    except ArtifactError as err:  # only then: is the older checkpoint usable?
-        raise ArtifactError(err.field, err.value, f"{err.allowed}; "
-                            f"{older_checkpoint_note(folder, ext)}") from None
+    except ArtifactError as err:
+        raise with_older_note(err, folder, ext) from None
     return dict(state)
 
 

@@ -35,6 +35,7 @@ from uuv_marl.agents.runs import (
     read_state,
     resume_rows,
     rotate_checkpoint,
+    with_older_note,
     write_run_files,
     write_state,
 )
@@ -259,8 +260,7 @@ def load_checkpoint(cfg: TrainConfig, env: VecEnv, run_dir: Path, tb: Path | Non
                             tensorboard_log=None if tb is None else str(tb))
         restore_normalizer(env, latest)
     except ArtifactError as err:
-        raise ArtifactError(err.field, err.value,
-                            f"{err.allowed}; {older_checkpoint_note(folder)}") from None
+        raise with_older_note(err, folder) from None
     if model.num_timesteps != steps:
         raise ArtifactError(str(folder / "latest.json"), steps,
                             f"the timesteps of latest.zip ({model.num_timesteps}); "

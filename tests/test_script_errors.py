@@ -478,3 +478,24 @@ def test_benchmark_refuses_a_batch_that_cannot_fit(tmp_path: Path,
                    ["--policy", "smdo_apf", "--episodes", "5000", "--out", str(tmp_path / "b")],
                    "--episodes", "5000", "fits in memory")
     assert not (tmp_path / "b").exists()
+
+
+def test_jax_checkpoint_arrays_are_checked(tmp_path: Path) -> None:
+    pytest.importorskip("jax")
+    from uuv_marl.agents.jax_train import _saved_leaves
+
+    leaves = [np.zeros(3, np.float32), np.zeros(2, np.float64)]
+    path = tmp_path / "latest.npz"
+    np.savez(path, leaf0000=np.zeros(3, np.float32), leaf0001=np.full(2, np.inf))
+    assert len(_saved_leaves(path, leaves, learner=1)) == 2  # the copies' state may be inf
+    with pytest.raises(ArtifactError, match="array 1: not finite"):
+        _saved_leaves(path, leaves, learner=2)
+    np.savez(path, leaf0000=np.zeros(3, np.float32), other=np.zeros(2))
+    with pytest.raises(ArtifactError, match="leaf0000"):
+        _saved_leaves(path, leaves, learner=1)
+    np.savez(path, leaf0000=np.zeros(4, np.float32), leaf0001=np.zeros(2))
+    with pytest.raises(ArtifactError, match="another config"):
+        _saved_leaves(path, leaves, learner=1)
+    path.write_bytes(path.read_bytes()[:100])  # truncated: the promised error, no BadZipFile
+    with pytest.raises(ArtifactError, match="latest.npz.*not an intact zip"):
+        _saved_leaves(path, leaves, learner=1)
