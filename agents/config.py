@@ -264,7 +264,10 @@ HYPERPARAMETERS: dict[str, tuple[str, float, float, bool]] = {
 MAX_TRAIN_SEED = 2**32 - 1  # SB3 seeds numpy's legacy RandomState, which needs < 2**32
 
 
-def _check_hyperparameter(key: str, value: Any) -> None:
+def check_hyperparameter(key: str, value: Any) -> None:
+    """ConfigError naming ``algorithm.hyperparameters.<key>`` unless ``value`` is in its
+    range (:data:`HYPERPARAMETERS`; ent_coef, lr_schedule and target_entropy by their
+    words); the check of the training YAML and of a model zip's data entries."""
     field_name = f"algorithm.hyperparameters.{key}"
     if key == "ent_coef" and isinstance(value, str):
         ok = value == "auto" or (value.startswith("auto_") and _is_float(value[5:]))
@@ -350,20 +353,20 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.trainer == "jax":
         _validate_jax(cfg)
         allowed = sorted(JAX_HYPERPARAMETERS)
-    else:
+    else:  # the documented hyperparameters the algorithm takes; never SB3's internals
+        # (rollout_buffer_class / _kwargs, replay_buffer_*, action_noise, ...)
         allowed = sorted(set(inspect.signature(algorithm_class(a.name)).parameters)
-                         - {"self", "policy", "env", "seed", "tensorboard_log", "policy_kwargs",
-                            "verbose", "device", "_init_setup_model"})
+                         & (set(HYPERPARAMETERS) | {"target_entropy"}))
     require("lr_schedule" not in a.hyperparameters or cfg.trainer == "jax",
             "algorithm.hyperparameters.lr_schedule", a.hyperparameters.get("lr_schedule"),
             "no such key with trainer sb3 (lr_schedule is trainer jax's; SB3 takes a schedule "
             "function as learning_rate)")
     for key in a.hyperparameters:
         what = "a PPO hyperparameter of trainer jax" if cfg.trainer == "jax" else \
-            f"a {a.name.upper()} argument"
+            f"a documented {a.name.upper()} hyperparameter (not an SB3 internal)"
         require(key in allowed, f"algorithm.hyperparameters.{key}", a.hyperparameters[key],
                 f"{what}: one of {allowed}")
-        _check_hyperparameter(key, a.hyperparameters[key])
+        check_hyperparameter(key, a.hyperparameters[key])
     require(1 <= e.episodes <= 10**6, "eval.episodes", e.episodes, "an integer in [1, 1000000]")
     require(0 <= e.seed <= 2**64 - 1, "eval.seed", e.seed, "an integer in [0, 2**64 - 1]")
     require(e.every >= 0, "eval.every", e.every, "an integer >= 0 (timesteps; 0: end only)")

@@ -31,9 +31,12 @@ non-finite mean is null; NaN / Infinity of older runs read too).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
+import math
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -47,7 +50,14 @@ from uuv_marl.agents.sb3_files import read_model_data
 from uuv_marl.baselines.evaluation import aggregate
 from uuv_marl.config import Config, from_mapping, read_yaml, to_dict
 from uuv_marl.errors import ArtifactError, ConfigError
-from uuv_marl.io import atomic_write_text, csv_value, strict_json
+from uuv_marl.io import (
+    atomic_write_text,
+    csv_value,
+    load_npz,
+    read_json_file,
+    read_text_file,
+    strict_json,
+)
 
 EVAL_FIELDS = ("timesteps", "wall_s", "mean_formation_error", "iae_formation",
                "final_formation_error", "collision_events", "min_distance", "control_effort",
@@ -67,33 +77,115 @@ RESUMABLE = {("algorithm", "total_timesteps"), ("algorithm", "max_wall_minutes")
              ("logging", "progress_bar"), ("torch_threads",)}
 
 
+# ------------------------------------------------------------------------------- checks
+def _finite(value: Any) -> float | None:
+    """``value`` (a number or its text, not a bool) as a finite float, else None."""
+    if isinstance(value, bool):
+        return None
+    try:
+        number = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _count(value: Any) -> int | None:
+    """``value`` as a whole number >= 0, else None."""
+    number = _finite(value)
+    return int(number) if number is not None and number >= 0 and number == int(number) else None
+
+
+def _nonnegative(value: Any) -> float | None:
+    """``value`` as a finite float >= 0, else None."""
+    number = _finite(value)
+    return number if number is not None and number >= 0 else None
+
+
 # ------------------------------------------------------------------------------- baseline.json
 def baseline_error(run: Path) -> float | None:
     """The baseline's held-out mean formation error of ``run`` (m): None when the run has no
-    baseline.json or its mean is null; ConfigError names a file of another layout."""
+    baseline.json or its mean is null (not finite); ArtifactError names a file of another
+    layout and the field."""
     path = run / "baseline.json"
     if not path.is_file():
         return None
-    try:
-        value = json.loads(path.read_text(encoding="utf-8"))["mean_formation_error"]["mean"]
-    except (ValueError, KeyError, TypeError) as err:
-        raise ConfigError(str(path), "<unreadable>",
-                          f"a baseline.json of scripts/train_residual.py ({err})") from None
-    return float(value) if isinstance(value, (int, float)) else None
+    what = 'a baseline.json of scripts/train_residual.py ({"mean_formation_error": {"mean"}})'
+    data = read_json_file(path, what)
+    score = data.get("mean_formation_error") if isinstance(data, dict) else None
+    if not isinstance(score, dict) or "mean" not in score:
+        raise ArtifactError(f"{path}: mean_formation_error.mean", "<missing>", what)
+    value = score["mean"]
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return None  # strict JSON's null; NaN / Infinity of older files
+    if isinstance(value, str) or _nonnegative(value) is None:
+        raise ArtifactError(f"{path}: mean_formation_error.mean", value,
+                            "a finite number >= 0 (m), or null")
+    return float(value)
 
 
 # ------------------------------------------------------------------------------- eval.csv
+#: eval.csv columns that are finite numbers >= 0 (min_distance may also be inf: no pair)
+_FINITE_SCORES = ("mean_formation_error", "iae_formation", "final_formation_error",
+                  "collision_events", "control_effort")
+
+
+def _cell_problem(column: str, text: str, old_layout: bool) -> str | None:
+    """What is wrong with one eval.csv cell (None: nothing)."""
+    if column == "timesteps" or column.startswith("train_"):
+        if old_layout and column.startswith("train_") and text == "":
+            return None
+        return None if _count(text) is not None else "a whole number >= 0"
+    if column == "wall_s" or column in _FINITE_SCORES:
+        return None if _nonnegative(text) is not None else "a finite number >= 0"
+    try:
+        ok = float(text) >= 0  # min_distance: inf allowed, nan is not >= 0
+    except ValueError:
+        ok = False
+    return None if ok else "a number >= 0 (inf allowed)"
+
+
+def _row_problem(row: dict[str | None, Any], old_layout: bool, last: int
+                 ) -> tuple[str, Any, str] | None:
+    """(column, value, what is allowed) of what is wrong with one eval.csv row, or None."""
+    if None in row:
+        return "cells", row[None], "as many cells as the header (one row per line)"
+    if any(v is None for v in row.values()):
+        return "cells", "<a truncated row>", "as many cells as the header"
+    for column in EVAL_FIELDS:
+        problem = _cell_problem(column, row[column], old_layout) if column in row else None
+        if problem:
+            return column, row[column], problem
+    if int(float(row["timesteps"])) <= last:  # checked above
+        return "timesteps", row["timesteps"], f"more than the row before ({last})"
+    return None
+
+
 def read_csv_rows(path: Path) -> list[dict[str, str]]:
-    """The rows of eval.csv ([] when absent); ArtifactError names a file of another layout.
-    A file of the older layout, without the training counts, reads with them empty."""
+    """The rows of eval.csv ([] when absent), every cell checked: the header, whole numbers
+    >= 0 for timesteps (increasing) and the counts, finite numbers >= 0 for wall_s and the
+    scores, no missing or extra cell. ArtifactError names the file, the line and the column.
+    A file of the older layout, without the training counts, reads with them empty. The one
+    reader of eval.csv: the trainers' resume bookkeeping and the scripts use it."""
     if not path.is_file():
         return []
-    with open(path, encoding="utf-8", newline="") as fh:
-        reader = csv.DictReader(fh)
+    what = "an eval.csv of scripts/train_residual.py"
+    reader = csv.DictReader(io.StringIO(read_text_file(path, f"{what} (UTF-8)"), newline=""))
+    rows: list[dict[str, str]] = []
+    try:
         names = tuple(reader.fieldnames or ())
         if names and names not in (EVAL_FIELDS, EVAL_FIELDS[:-2]):
-            raise ArtifactError(str(path), reader.fieldnames, f"the columns {list(EVAL_FIELDS)}")
-        return [{k: row.get(k, "") for k in EVAL_FIELDS} for row in reader]
+            raise ArtifactError(f"{path}: header", list(names),
+                                f"the columns {list(EVAL_FIELDS)}")
+        for row in reader:
+            last = int(float(rows[-1]["timesteps"])) if rows else -1
+            problem = _row_problem(row, names != EVAL_FIELDS, last)  # type: ignore[arg-type]
+            if problem:
+                column, value, allowed = problem
+                raise ArtifactError(f"{path}: line {reader.line_num}, {column}", value, allowed)
+            rows.append({k: row.get(k, "") for k in EVAL_FIELDS})
+    except csv.Error as err:
+        raise ArtifactError(str(path), "<not CSV>", f"{what} ({err})") from None
+    return rows
 
 
 def write_csv_rows(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -154,9 +246,7 @@ def checkpoint_files(folder: Path, stem: str, ext: str = ".zip") -> list[Path]:
 
 
 def _read_npz(path: Path) -> None:
-    with np.load(path, allow_pickle=False) as data:
-        for name in data.files:
-            data[name]  # noqa: B018  # every member decompresses (CRC checked)
+    load_npz(path, "a checkpoint of trainer jax")  # every member decompresses (CRC checked)
 
 
 def _intact(folder: Path, stem: str, ext: str = ".zip") -> int | None:
@@ -168,7 +258,7 @@ def _intact(folder: Path, stem: str, ext: str = ".zip") -> int | None:
         else:
             read_model_data(folder / f"{stem}.zip")
         state = json.loads((folder / f"{stem}.json").read_text(encoding="utf-8"))
-        return int(state["timesteps"])
+        return None if _state_problem(state) else int(state["timesteps"])
     except (ConfigError, OSError, ValueError, KeyError, TypeError, EOFError):
         return None
 
@@ -181,6 +271,13 @@ def older_checkpoint_note(folder: Path, ext: str = ".zip") -> str:
     names = ", ".join(p.name for p in checkpoint_files(folder, "previous", ext))
     return (f"the older checkpoint {folder / ('previous' + ext)} ({steps} timesteps) is "
             f"intact: rename {names} to latest.* to resume from it")
+
+
+def with_older_note(err: ArtifactError, folder: Path, ext: str = ".zip") -> ArtifactError:
+    """``err`` with :func:`older_checkpoint_note` appended (asked only once a checkpoint
+    file is found bad: the check reads the older checkpoint)."""
+    return ArtifactError(err.field, err.value, f"{err.allowed}; "
+                         f"{older_checkpoint_note(folder, ext)}")
 
 
 def rotate_checkpoint(folder: Path, ext: str = ".zip") -> None:
@@ -204,17 +301,35 @@ def write_state(folder: Path, timesteps: int, counts: dict[str, int],
     atomic_write_text(folder / "latest.json", json.dumps(state))
 
 
+def _state_problem(state: Any) -> tuple[str, Any, str] | None:
+    """(key, value, what is allowed) of what is wrong with a latest.json, or None."""
+    if not isinstance(state, dict):
+        return ".", "<not an object>", 'a JSON object {"timesteps": N, ...}'
+    if "timesteps" not in state:
+        return "timesteps", "<missing>", "a whole number >= 0"
+    for key, value in state.items():
+        number = None if isinstance(value, str) else value  # JSON numbers, not their text
+        if key == "wall_s" and _nonnegative(number) is None:
+            return key, value, "a finite number of seconds >= 0"
+        if (key == "timesteps" or key.startswith("train_")) and _count(number) is None:
+            return key, value, "a whole number >= 0"
+    return None
+
+
 def read_state(folder: Path, ext: str = ".zip") -> dict[str, Any]:
-    """checkpoints/latest.json (:func:`write_state`); ArtifactError names it when it does not
-    read, and says whether the older checkpoint is usable."""
+    """checkpoints/latest.json (:func:`write_state`), every field checked; ArtifactError
+    names it and the field when it does not read, and says whether the older checkpoint is
+    usable."""
     path = folder / "latest.json"
     try:
-        state = json.loads(path.read_text(encoding="utf-8"))
-        int(state["timesteps"])
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise ArtifactError(str(path), "<unreadable>",
-                            f'a JSON object {{"timesteps": N}} ({err}); '
-                            f"{older_checkpoint_note(folder, ext)}") from None
+        state = read_json_file(path, 'a JSON object {"timesteps": N, "wall_s": s, '
+                                     '"train_<count>": n}')
+        problem = _state_problem(state)
+        if problem:
+            key, value, allowed = problem
+            raise ArtifactError(f"{path}: {key}", value, allowed)
+    except ArtifactError as err:
+        raise with_older_note(err, folder, ext) from None
     return dict(state)
 
 
@@ -238,13 +353,90 @@ def _saved_config(path: Path) -> dict[str, Any]:
         return data
 
 
-def prepare_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
-    """Enforce "one run per directory" (see the module docstring); ConfigError otherwise."""
+# ------------------------------------------------------------------------------- the lock
+LOCK_FILE = ".lock"
+#: the run-directory locks this process holds, by resolved folder
+_HELD: dict[Path, RunLock] = {}
+
+
+class RunLock:
+    """An exclusive, non-blocking ``flock`` on ``run_dir/.lock`` (holding the holder's pid),
+    held while a trainer uses the folder; released by :meth:`release`, on leaving a ``with``
+    block, or by the kernel when the process ends (a lock file left by a dead process blocks
+    nothing). Where ``fcntl`` does not exist (Windows) nothing is locked."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / LOCK_FILE
+        self._fh: Any = None
+        key = run_dir.resolve()
+        if key in _HELD:  # a run of this process that ended (trainers are synchronous)
+            _HELD.pop(key).release()
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - Windows
+            return
+        fh = open(self.path, "a+", encoding="utf-8")  # noqa: SIM115  # held for the run
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read(32).strip() or "?"
+            fh.close()
+            raise ConfigError("logging.run_dir", str(run_dir),
+                              f"a folder no other trainer uses; this run directory is in use "
+                              f"by pid {holder} (its lock {self.path}): wait for it, or use "
+                              "another --run-dir") from None
+        except OSError:  # a file system without flock (some network mounts): not locked
+            fh.close()
+            return
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        self._fh = fh
+        _HELD[key] = self
+
+    def release(self) -> None:
+        """Unlock (closing the file releases the flock); the lock file stays, harmless."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self) -> RunLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def prepare_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool
+                    ) -> RunLock:
+    """Enforce "one run per directory" (see the module docstring); ConfigError otherwise.
+    Creates ``run_dir`` and returns its :class:`RunLock`, taken before anything is checked
+    or removed: a second trainer or a ``--resume`` beside a running one fails at once. The
+    caller holds it for the whole run (``with prepare_run_dir(...):``)."""
     if resume and overwrite:
         raise ConfigError("--resume/--overwrite", "both", "at most one of them")
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError("logging.run_dir", str(run_dir), "a directory; this is a file")
-    contents = sorted(p.name for p in run_dir.iterdir()) if run_dir.is_dir() else []
+    existed = run_dir.is_dir()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(run_dir)
+    try:
+        _check_run_dir(cfg, run_dir, resume, overwrite)
+    except BaseException:
+        lock.release()
+        if not existed:  # refused: leave no folder behind
+            with contextlib.suppress(OSError):
+                lock.path.unlink()
+                run_dir.rmdir()
+        raise
+    return lock
+
+
+def _check_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
+    """The checks and removals of :func:`prepare_run_dir`, under its lock."""
+    contents = sorted(p.name for p in run_dir.iterdir() if p.name != LOCK_FILE)
     if resume:
         ext = checkpoint_ext(cfg)
         latest = run_dir / "checkpoints" / f"latest{ext}"
