@@ -98,7 +98,9 @@ def run(argv: list[str] | None = None) -> int:
           f"{wall:.0f} s")
     for e in report["events"]:
         print(f"  event: episode {e['episode']} (seed {e['seed']}) step {e['step']} pair "
-              f"{tuple(e['pair'])}, entered closing at {e['closing_speed']:.2f} m/s; violated: "
+              f"{tuple(e['pair'])}, entered closing at {e['closing_speed']:.2f} m/s, "
+              f"estimation error up to {e['estimation_error']:.2f} m/s^2 (margin "
+              f"{params.margin:g}); violated: "
               f"{', '.join(e['violated'])}")
     counts = report["counts"]
     print(f"{len(report['events'])} events; " + ", ".join(
