@@ -298,11 +298,13 @@ def _remote_cell(grid_path: str, cell: Cell, out: str) -> dict[str, Any]:
 
 def run_grid(grid_path: str | Path, todo: Iterable[Cell], out: Path, workers: int = 2,
              address: str | None = None,
-             report: Callable[[Cell, dict[str, Any]], None] | None = None
+             report: Callable[[Cell, dict[str, Any]], None] | None = None,
+             remote: Callable[[str, Cell, str], dict[str, Any]] = _remote_cell,
              ) -> dict[Cell, dict[str, Any]]:
     """Run the cells not done yet as Ray tasks (one CPU each; ``workers`` local CPUs, or the
     cluster at ``address``), ``report(cell, score)`` as each one finishes; ``workers=0``
-    runs them one after another in this process, without Ray."""
+    runs them one after another in this process, without Ray. ``remote(grid_path, cell,
+    out)``: what a Ray task runs (:func:`_remote_cell`)."""
     grid = load_grid(grid_path)
     scores: dict[Cell, dict[str, Any]] = {}
     pending = []
@@ -327,7 +329,7 @@ def run_grid(grid_path: str | Path, todo: Iterable[Cell], out: Path, workers: in
     else:
         ray.init(address=address, log_to_driver=False)
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(_remote_cell)
+        task = ray.remote(num_cpus=1, max_retries=0)(remote)
         refs = {task.remote(str(grid_path), c, str(Path(out).resolve())): c for c in pending}
         while refs:
             ready, _ = ray.wait(list(refs), num_returns=1)

@@ -141,6 +141,36 @@ def test_the_grid_runs_scores_and_resumes_without_redoing_a_cell(
         grid_mod.run_grid(changed, todo, out, workers=0)
 
 
+def test_the_ray_path_runs_every_pending_cell_in_workers(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    import os
+
+    def fake_cell(grid_path: str, cell: grid_mod.Cell, out: str) -> dict:
+        """What a worker returns, without training (a local function: Ray ships it by
+        value, the test module is not importable in the workers)."""
+        import os
+
+        return {"cell": {"task": cell.task, "method": cell.method, "seed": cell.seed},
+                "worker": os.getpid()}
+
+    path = _tiny_grid(tmp_path)
+    todo = grid_mod.cells(grid_mod.load_grid(path))
+    seen: list[grid_mod.Cell] = []
+    scores = grid_mod.run_grid(path, todo, tmp_path / "out", workers=1,
+                               report=lambda c, s: seen.append(c), remote=fake_cell)
+    assert set(scores) == set(todo) == set(seen)
+    assert all(s["worker"] != os.getpid() for s in scores.values())  # ran in Ray workers
+    assert all(s["cell"]["seed"] == c.seed for c, s in scores.items())
+
+
+def test_a_ray_task_reads_the_grid_and_runs_its_cell(tmp_path: Path, small_tasks: None) -> None:
+    path, out = _tiny_grid(tmp_path), tmp_path / "out"
+    cell = grid_mod.cells(grid_mod.load_grid(path))[0]
+    score = grid_mod._remote_cell(str(path), cell, str(out))
+    assert score["cell"] == {"task": cell.task, "method": cell.method, "seed": cell.seed}
+    assert grid_mod.read_score(cell.folder(out)) is not None
+
+
 def test_a_damaged_score_is_named(tmp_path: Path) -> None:
     (tmp_path / "score.json").write_text("{not json")
     with pytest.raises(ArtifactError, match="score.json"):
