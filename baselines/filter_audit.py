@@ -124,12 +124,17 @@ def audit(cfg: Config, policy: Any, settings: EvalSettings, params: SafetyParams
           batch: int = 256, progress: Callable[[int, int], None] | None = None
           ) -> dict[str, Any]:
     """Run ``policy`` (behind the filter: its ``filter_last`` is the last step's
-    :class:`uuv_marl.baselines.safety.Filtered`) on the held-out episodes of
-    ``settings`` in batches of ``batch`` and trace its contact events (module docstring):
-    ``{"episodes", "events": [{"episode", "seed", "step", "pair", "closing_speed",
-    "estimation_error": the largest |nᵀe| since entry (m/s²), "violated": [...]}], "counts": {assumption or "discrete": events}, "entry_speed",
-    "r_sense", "fastest_entry": the fastest closing speed of any pair entering the range
-    (m/s), "r_sense_needed": the range from which that pair could have stopped (m)}``."""
+    :class:`uuv_marl.baselines.safety.Filtered`) on the held-out episodes of ``settings`` in
+    batches of ``batch`` and trace its contact events (module docstring).
+
+    Returns ``{"episodes", "events", "counts", "entry_speed", "r_sense", "fastest_entry",
+    "r_sense_needed"}``: each event ``{"episode", "seed", "step", "time" (s), "pair",
+    "closing_speed" (m/s, at entry), "estimation_error" (the largest |nᵀe| since entry,
+    m/s²), "violated": [assumption names, or "discrete"]}``; ``counts`` the events per
+    assumption; ``entry_speed`` the braking bound (m/s) at ``r_sense`` (m);
+    ``fastest_entry`` the fastest closing speed of any pair entering the range (m/s) and
+    ``r_sense_needed`` the range from which it could have stopped (m).
+    """
     seeds = episode_seeds(settings)
     r_sense = cfg.observation.sensing(cfg.safety_radius)
     v_entry = entry_speed(params, cfg, r_sense)
@@ -156,6 +161,7 @@ def audit(cfg: Config, policy: Any, settings: EvalSettings, params: SafetyParams
                                  cfg.collision_radius, params.margin, v_entry):
                 violated = [a for a, f in pairs.flags.items() if f[b, i, j]]
                 events.append({"episode": start + b, "seed": chunk[b], "step": k,
+                               "time": k * cfg.dt,
                                "pair": [i, j], "closing_speed": float(pairs.closing[b, i, j]),
                                "estimation_error": float(pairs.worst[b, i, j]),
                                "violated": violated or ["discrete"]})

@@ -97,7 +97,7 @@ def run(argv: list[str] | None = None) -> int:
           f"{report['fastest_entry']:.2f} m/s, stoppable from {report['r_sense_needed']:.2f} m; "
           f"{wall:.0f} s")
     for e in report["events"]:
-        print(f"  event: episode {e['episode']} (seed {e['seed']}) step {e['step']} pair "
+        print(f"  event: episode {e['episode']} (seed {e['seed']}) t = {e['time']:.2f} s, pair "
               f"{tuple(e['pair'])}, entered closing at {e['closing_speed']:.2f} m/s, "
               f"estimation error up to {e['estimation_error']:.2f} m/s^2 (margin "
               f"{params.margin:g}); violated: "
