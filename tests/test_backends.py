@@ -148,8 +148,12 @@ def test_backend_rejects_bad_actions(name):
         env.step(xp.asarray(bad))
 
 
-def test_nonlinear_plant_is_numpy_only():
+def test_plant_on_a_backend_it_does_not_declare_is_refused(monkeypatch):
+    """A plant kind names its backends (``Plant.backends``); the Sim refuses the others
+    (the built-in 5-DOF plant runs on all three: tests/test_nonlinear_backends.py)."""
     pytest.importorskip("torch")
+    from uuv_marl.core.plants import Nonlinear5DOF
+    monkeypatch.setattr(Nonlinear5DOF, "backends", ("numpy",))
     cfg = load_config("paper_3d", plant={"kind": "nonlinear_5dof"})
     with pytest.raises(ValueError, match="plant.kind"):
         Sim(cfg, namespace("torch"))

@@ -14,9 +14,24 @@ State, frames and units (roll ignored, as in the paper)
   paper's unit-mass control ``tau`` of Eq (4).
 - Currents: an earth-frame water velocity ``(..., 3)`` (m/s), irrotational.
 
-Every function is pure numpy, batched over any leading shape (typically ``(B, N)``), with no
-Python loop over vehicles or copies. The vehicle parameters are one :class:`VehicleParams`
-shared by the batch (the plant) and another one for the controller's nominal model.
+Every function is batched over any leading shape (typically ``(N, B)``), with no Python loop
+over vehicles or copies. The vehicle parameters are one :class:`VehicleParams` shared by the
+batch (the plant) and another one for the controller's nominal model.
+
+Backends: the plant's step path (:func:`rk4_step_linearized`, :func:`rk4_step`,
+:func:`derivatives`, :func:`feedback_linearize`, :func:`body_to_earth`,
+:func:`earth_to_body`, :func:`current_body`, :func:`saturate`, :func:`pitch_ok` and the
+forces they use) is written against the array API: it takes the namespace from its array
+arguments (numpy, JAX or torch; numpy for lists, tuples and scalars), keeps their dtype
+(float32 stays float32 off numpy; numpy computes in float64 as before) and uses no in-place
+assignment and no branch on values, so it traces under ``jax.jit``. The parameters' arrays
+(M, M^-1, the damping coefficients) are numpy constants cached per :class:`VehicleParams`,
+converted to the state's namespace, dtype and device where used (:func:`as_constant`). On
+numpy the operations and their order are those of the former pure-numpy module, bit for bit
+(checked on 4 scenarios x 300 steps when ported: the einsum R^T x became three products
+summed in einsum's order). The matrix helpers outside the step path
+(:func:`kinematics_matrix`, :func:`kinematics_matrix_dot`, :func:`coriolis_matrix`, the
+energies) stay numpy.
 
 Model (Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., 2021,
 Ch. 3, 6 and 8, reduced to 5 DOF)::
@@ -58,7 +73,9 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
+import array_api_compat
 import numpy as np
 
 from uuv_marl.errors import ConfigError, require
@@ -70,6 +87,36 @@ COS_EPS = 1e-6
 
 #: Indices of the 5 kept DOF inside the 6-DOF vector [u, v, w, p, q, r] (roll rate p dropped).
 _KEEP6 = np.array([0, 1, 2, 4, 5])
+
+_HOST = (np.ndarray, np.generic, list, tuple, int, float)
+
+
+def _namespace(*arrays: Any) -> Any:
+    """The array namespace of ``arrays``: numpy itself when all are numpy arrays, lists,
+    tuples, scalars or None, else ``array_api_compat.array_namespace`` of the others."""
+    others = [x for x in arrays if x is not None and not isinstance(x, _HOST)]
+    return array_api_compat.array_namespace(*others) if others else np
+
+
+def _float(xp: Any, x: Any) -> Any:
+    """``x`` as a float64 numpy array on numpy (lists and scalars accepted); on the other
+    backends ``x`` itself (its dtype and device kept)."""
+    return np.asarray(x, dtype=float) if xp is np else x
+
+
+def as_constant(xp: Any, value: Any, like: Any) -> Any:
+    """A constant (a numpy array, tuple or array of ``xp``) in ``xp`` with the dtype and
+    device of the array ``like``; on numpy ``np.asarray(value, dtype=float)``. A copy on the
+    other backends: torch would otherwise share the memory of the read-only cached arrays."""
+    if xp is np:
+        return np.asarray(value, dtype=float)
+    return xp.asarray(value, dtype=like.dtype, device=array_api_compat.device(like), copy=True)
+
+
+def _rotate_back(r: Any, x: Any) -> Any:
+    """R^T x over the last axes: r (..., 3, 3), x (..., 3) -> (..., 3); the sum over j of
+    r[..., j, :] x_j in the order j = 0, 1, 2 (equal to numpy's einsum bit for bit)."""
+    return r[..., 0, :] * x[..., 0:1] + r[..., 1, :] * x[..., 1:2] + r[..., 2, :] * x[..., 2:3]
 
 
 # --------------------------------------------------------------------------------------------
@@ -204,6 +251,16 @@ def _mass_matrix_inv(p: VehicleParams) -> np.ndarray:
     return m_inv
 
 
+@functools.lru_cache(maxsize=64)
+def _damping(p: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """The linear and quadratic damping coefficients (5,) each, read-only and cached."""
+    dl = np.asarray(p.linear_damping, dtype=float)
+    dq = np.asarray(p.quadratic_damping, dtype=float)
+    dl.setflags(write=False)
+    dq.setflags(write=False)
+    return dl, dq
+
+
 def mass_matrix(params: VehicleParams) -> np.ndarray:
     """The symmetric positive-definite inertia matrix M = M_RB + M_A, shape (5, 5).
 
@@ -260,20 +317,22 @@ def model_error(params: VehicleParams, rel: float, rng: np.random.Generator) -> 
 # --------------------------------------------------------------------------------------------
 # Kinematics: J(eta) of Eq (2)
 # --------------------------------------------------------------------------------------------
-def _safe_cos(theta: np.ndarray) -> np.ndarray:
+def _safe_cos(theta: Any) -> Any:
     """cos(theta) with |.| clipped to >= COS_EPS, keeping its sign (0 counts as +)."""
-    c = np.cos(theta)
-    return np.where(c >= 0, np.maximum(c, COS_EPS), np.minimum(c, -COS_EPS))
+    xp = _namespace(theta)
+    c = xp.cos(theta)
+    return xp.where(c >= 0, xp.maximum(c, COS_EPS), xp.minimum(c, -COS_EPS))
 
 
-def _rotation(theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
+def _rotation(theta: Any, psi: Any) -> Any:
     """R = Rz(psi) Ry(theta), body to earth, shape (..., 3, 3): the upper block of Eq (2)."""
-    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
-    z = np.zeros_like(theta)
-    return np.stack([
-        np.stack([cp * ct, -sp, cp * st], axis=-1),
-        np.stack([sp * ct, cp, sp * st], axis=-1),
-        np.stack([-st, z, ct], axis=-1),
+    xp = _namespace(theta, psi)
+    ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
+    z = xp.zeros_like(theta)
+    return xp.stack([
+        xp.stack([cp * ct, -sp, cp * st], axis=-1),
+        xp.stack([sp * ct, cp, sp * st], axis=-1),
+        xp.stack([-st, z, ct], axis=-1),
     ], axis=-2)
 
 
@@ -324,14 +383,14 @@ def kinematics_matrix_dot(eta: np.ndarray, eta_dot: np.ndarray) -> np.ndarray:
     return jd
 
 
-def body_to_earth(eta: np.ndarray, nu: np.ndarray) -> np.ndarray:
+def body_to_earth(eta: Any, nu: Any) -> Any:
     """eta_dot = J(eta) nu, shape (..., 5); J's rows written out (no 5x5 matrix is built)."""
-    eta = np.asarray(eta, dtype=float)
-    nu = np.asarray(nu, dtype=float)
+    xp = _namespace(eta, nu)
+    eta, nu = _float(xp, eta), _float(xp, nu)
     theta, psi = eta[..., 3], eta[..., 4]
-    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
     u, v, w, q, r = (nu[..., i] for i in range(5))
-    return np.stack([
+    return xp.stack([
         cp * ct * u - sp * v + cp * st * w,
         sp * ct * u + cp * v + sp * st * w,
         -st * u + ct * w,
@@ -340,65 +399,71 @@ def body_to_earth(eta: np.ndarray, nu: np.ndarray) -> np.ndarray:
     ], axis=-1)
 
 
-def earth_to_body(eta: np.ndarray, eta_dot: np.ndarray) -> np.ndarray:
+def earth_to_body(eta: Any, eta_dot: Any) -> Any:
     """nu = J(eta)^-1 eta_dot in closed form, shape (..., 5).
 
     J^-1 = blockdiag(R^T, 1, cos(theta)): R is orthogonal and the yaw entry inverts exactly
     (a product, no division), so this is exact even where J's 1/cos is clipped.
     """
-    shape = np.broadcast_shapes(np.shape(eta), np.shape(eta_dot))
-    eta = np.broadcast_to(np.asarray(eta, dtype=float), shape)
-    eta_dot = np.broadcast_to(np.asarray(eta_dot, dtype=float), shape)
+    xp = _namespace(eta, eta_dot)
+    eta, eta_dot = _float(xp, eta), _float(xp, eta_dot)
+    shape = np.broadcast_shapes(tuple(eta.shape), tuple(eta_dot.shape))
+    eta, eta_dot = xp.broadcast_to(eta, shape), xp.broadcast_to(eta_dot, shape)
     theta, psi = eta[..., 3], eta[..., 4]
-    lin = np.einsum("...ji,...j->...i", _rotation(theta, psi), eta_dot[..., :3])
-    return np.concatenate(
-        [lin, eta_dot[..., 3:4], (eta_dot[..., 4] * np.cos(theta))[..., None]], axis=-1)
+    lin = _rotate_back(_rotation(theta, psi), eta_dot[..., :3])
+    return xp.concat(
+        [lin, eta_dot[..., 3:4], (eta_dot[..., 4] * xp.cos(theta))[..., None]], axis=-1)
 
 
-def current_body(eta: np.ndarray, nu_c_earth: np.ndarray | None) -> np.ndarray:
+def _pad_rates(lin: Any) -> Any:
+    """[lin, 0, 0]: a body-frame linear velocity (..., 3) as a 5-DOF vector (..., 5)."""
+    xp = _namespace(lin)
+    return xp.concat([lin, xp.zeros_like(lin[..., :2])], axis=-1)
+
+
+def current_body(eta: Any, nu_c_earth: Any | None) -> Any:
     """nu_c = [R^T V_c, 0, 0]: the earth-frame current (..., 3) in body axes, shape (..., 5).
 
     ``None`` means no current (zeros).
     """
-    eta = np.asarray(eta, dtype=float)
-    out = np.zeros(eta.shape)
+    xp = _namespace(eta)
+    eta = _float(xp, eta)
     if nu_c_earth is None:
-        return out
+        return xp.zeros_like(eta)
     r = _rotation(eta[..., 3], eta[..., 4])
-    vc = np.asarray(nu_c_earth, dtype=float)
-    lin = np.einsum("...ji,...j->...i", r, vc)
-    return np.concatenate([lin, np.zeros(lin.shape[:-1] + (2,))], axis=-1)
+    vc = as_constant(xp, nu_c_earth, eta)
+    return _pad_rates(_rotate_back(r, vc))
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _cross(a: Any, b: Any) -> Any:
     """a x b over the last axis (3); written out, np.cross is slow on small batches."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+    return _namespace(a, b).stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
-def _attitude_rate(eta: np.ndarray, eta_dot: np.ndarray) -> np.ndarray:
+def _attitude_rate(eta: Any, eta_dot: Any) -> Any:
     """w with R_dot = R S(w): w = [-psi_dot s_th, theta_dot, psi_dot c_th], shape (..., 3).
 
     From R = Rz(psi) Ry(theta): R_dot = R S(Ry^T e_z psi_dot + e_y theta_dot). Its first
     component is the roll rate -r tan(theta) that the 5-DOF model neglects dynamically.
     """
+    xp = _namespace(eta, eta_dot)
     theta = eta[..., 3]
     theta_dot, psi_dot = eta_dot[..., 3], eta_dot[..., 4]
-    return np.stack([-psi_dot * np.sin(theta), theta_dot + 0.0 * theta,
-                     psi_dot * np.cos(theta)], axis=-1)
+    return xp.stack([-psi_dot * xp.sin(theta), theta_dot + 0.0 * theta,
+                     psi_dot * xp.cos(theta)], axis=-1)
 
 
-def _current_body_dot(eta: np.ndarray, eta_dot: np.ndarray,
-                      nu_c_earth: np.ndarray | None) -> np.ndarray:
+def _current_body_dot(eta: Any, eta_dot: Any, nu_c_earth: Any | None) -> Any:
     """d/dt nu_c = [R_dot^T V_c, 0, 0] = [-w x (R^T V_c), 0, 0] for a current constant in the
     earth frame, shape (..., 5)."""
-    eta = np.asarray(eta, dtype=float)
+    xp = _namespace(eta, eta_dot)
+    eta = _float(xp, eta)
     if nu_c_earth is None:
-        return np.zeros(eta.shape)
+        return xp.zeros_like(eta)
     v_c = current_body(eta, nu_c_earth)[..., :3]
-    lin = -_cross(_attitude_rate(eta, eta_dot), v_c)
-    return np.concatenate([lin, np.zeros(lin.shape[:-1] + (2,))], axis=-1)
+    return _pad_rates(-_cross(_attitude_rate(eta, eta_dot), v_c))
 
 
 # --------------------------------------------------------------------------------------------
@@ -452,7 +517,7 @@ def coriolis_matrix(nu: np.ndarray, params: VehicleParams) -> np.ndarray:
     return c6[..., _KEEP6, :][..., :, _KEEP6]
 
 
-def coriolis_force(nu: np.ndarray, params: VehicleParams) -> np.ndarray:
+def coriolis_force(nu: Any, params: VehicleParams) -> Any:
     """C(nu) nu, the product of :func:`coriolis_matrix` with nu in closed form, (..., 5).
 
     With h = M nu, w = [0, q, r] and h_w = [0, h_q, h_r]: the translational part w x h_v is
@@ -460,23 +525,24 @@ def coriolis_force(nu: np.ndarray, params: VehicleParams) -> np.ndarray:
     and w x h_w has none there, leaving the Munk moments [w h_u - u h_w, u h_v - v h_u].
     Written out because np.cross on small batches costs more than the whole formula.
     """
-    nu = np.asarray(nu, dtype=float)
-    h = nu @ _mass_matrix_unchecked(params).T
+    xp = _namespace(nu)
+    nu = _float(xp, nu)
+    h = nu @ as_constant(xp, _mass_matrix_unchecked(params).T, nu)
     u, v, w, q, r = (nu[..., i] for i in range(5))
     hu, hv, hw = h[..., 0], h[..., 1], h[..., 2]
-    return np.stack([q * hw - r * hv, r * hu, -q * hu, w * hu - u * hw, u * hv - v * hu],
+    return xp.stack([q * hw - r * hv, r * hu, -q * hu, w * hu - u * hw, u * hv - v * hu],
                     axis=-1)
 
 
-def damping_force(nu_r: np.ndarray, params: VehicleParams) -> np.ndarray:
+def damping_force(nu_r: Any, params: VehicleParams) -> Any:
     """D(nu_r) nu_r = (D_l + D_q |nu_r|) nu_r, diagonal linear + quadratic drag, (..., 5)."""
-    nu_r = np.asarray(nu_r, dtype=float)
-    dl = np.asarray(params.linear_damping, dtype=float)
-    dq = np.asarray(params.quadratic_damping, dtype=float)
-    return (dl + dq * np.abs(nu_r)) * nu_r
+    xp = _namespace(nu_r)
+    nu_r = _float(xp, nu_r)
+    dl, dq = (as_constant(xp, c, nu_r) for c in _damping(params))
+    return (dl + dq * xp.abs(nu_r)) * nu_r
 
 
-def restoring_force(eta: np.ndarray, params: VehicleParams) -> np.ndarray:
+def restoring_force(eta: Any, params: VehicleParams) -> Any:
     """g(eta): gravity and buoyancy in body axes (left-hand side of the dynamics), (..., 5).
 
     Fossen's 6-DOF g(eta) at phi = 0, y_g = y_b = 0, z_g = 0, roll row removed::
@@ -485,13 +551,15 @@ def restoring_force(eta: np.ndarray, params: VehicleParams) -> np.ndarray:
 
     With z_b < 0 (CB above CG) the pitch term is a metacentric restoring moment.
     """
-    eta = np.asarray(eta, dtype=float)
+    xp = _namespace(eta)
+    eta = _float(xp, eta)
     theta = eta[..., 3]
-    st, ct = np.sin(theta), np.cos(theta)
-    w, b = params.weight, params.buoyancy
-    z = np.zeros_like(theta)
+    st, ct = xp.sin(theta), xp.cos(theta)
+    # Python floats: a numpy scalar (model_error's volume) would promote float32 on JAX
+    w, b = float(params.weight), float(params.buoyancy)
+    z = xp.zeros_like(theta)
     pitch = -params.z_b * b * st + (params.x_g * w - params.x_b * b) * ct
-    return np.stack([(w - b) * st, z, -(w - b) * ct, pitch, z], axis=-1)
+    return xp.stack([(w - b) * st, z, -(w - b) * ct, pitch, z], axis=-1)
 
 
 def kinetic_energy(nu: np.ndarray, params: VehicleParams) -> np.ndarray:
@@ -512,15 +580,14 @@ def potential_energy(eta: np.ndarray, params: VehicleParams) -> np.ndarray:
             + (params.x_g * w - params.x_b * b) * np.sin(theta))
 
 
-def _hydro_forces(eta: np.ndarray, nu_r: np.ndarray, params: VehicleParams) -> np.ndarray:
+def _hydro_forces(eta: Any, nu_r: Any, params: VehicleParams) -> Any:
     """C(nu_r) nu_r + D(nu_r) nu_r + g(eta), (..., 5)."""
     return (coriolis_force(nu_r, params) + damping_force(nu_r, params)
             + restoring_force(eta, params))
 
 
-def derivatives(eta: np.ndarray, nu: np.ndarray, tau_bar: np.ndarray,
-                omega_bar: np.ndarray | None, nu_c_earth: np.ndarray | None,
-                params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+def derivatives(eta: Any, nu: Any, tau_bar: Any, omega_bar: Any | None,
+                nu_c_earth: Any | None, params: VehicleParams) -> tuple[Any, Any]:
     """(eta_dot, nu_dot) of the 5-DOF plant, each (..., 5).
 
     eta_dot = J(eta) nu;
@@ -534,27 +601,31 @@ def derivatives(eta: np.ndarray, nu: np.ndarray, tau_bar: np.ndarray,
             or None.
         params: the true vehicle.
     """
-    eta = np.asarray(eta, dtype=float)
-    nu = np.asarray(nu, dtype=float)
+    xp = _namespace(eta, nu)
+    eta, nu = _float(xp, eta), _float(xp, nu)
     eta_dot = body_to_earth(eta, nu)
     nu_r = nu - current_body(eta, nu_c_earth)
     nu_r_dot = _relative_acceleration(eta, nu_r, tau_bar, omega_bar, params)
     return eta_dot, nu_r_dot + _current_body_dot(eta, eta_dot, nu_c_earth)
 
 
-def _relative_acceleration(eta: np.ndarray, nu_r: np.ndarray, tau_bar: np.ndarray,
-                           omega_bar: np.ndarray | None, params: VehicleParams) -> np.ndarray:
+def _relative_acceleration(eta: Any, nu_r: Any, tau_bar: Any, omega_bar: Any | None,
+                           params: VehicleParams) -> Any:
     """nu_r_dot = M^-1 (tau_bar + omega_bar - C(nu_r) nu_r - D(nu_r) nu_r - g(eta)), (..., 5)."""
-    force = np.asarray(tau_bar, dtype=float)
+    xp = _namespace(eta, nu_r, tau_bar, omega_bar)
+    force = _float(xp, tau_bar)
     if omega_bar is not None:
-        force = force + np.asarray(omega_bar, dtype=float)
-    return (force - _hydro_forces(eta, nu_r, params)) @ _mass_matrix_inv(params).T
+        force = force + _float(xp, omega_bar)
+    return ((force - _hydro_forces(eta, nu_r, params))
+            @ as_constant(xp, _mass_matrix_inv(params).T, nu_r))
 
 
-def saturate(tau_bar: np.ndarray, tau_max: np.ndarray | tuple[float, ...]) -> np.ndarray:
+def saturate(tau_bar: Any, tau_max: Any) -> Any:
     """Clip each body force/moment to [-tau_max, tau_max] per DOF (box limits), (..., 5)."""
-    lim = np.asarray(tau_max, dtype=float)
-    return np.clip(np.asarray(tau_bar, dtype=float), -lim, lim)
+    xp = _namespace(tau_bar, tau_max)
+    tau_bar = _float(xp, tau_bar)
+    lim = as_constant(xp, tau_max, tau_bar)
+    return xp.clip(tau_bar, -lim, lim)
 
 
 def _check_step(dt: float, substeps: int) -> None:
@@ -563,10 +634,8 @@ def _check_step(dt: float, substeps: int) -> None:
     require(ok and substeps >= 1, "substeps", substeps, "an integer >= 1")
 
 
-def rk4_step(eta: np.ndarray, nu: np.ndarray, tau_bar: np.ndarray,
-             omega_bar: np.ndarray | None, nu_c_earth: np.ndarray | None,
-             params: VehicleParams, dt: float, substeps: int = 1
-             ) -> tuple[np.ndarray, np.ndarray]:
+def rk4_step(eta: Any, nu: Any, tau_bar: Any, omega_bar: Any | None, nu_c_earth: Any | None,
+             params: VehicleParams, dt: float, substeps: int = 1) -> tuple[Any, Any]:
     """Advance the plant by ``dt`` with ``substeps`` classical RK4 steps of ``dt/substeps``.
 
     ``tau_bar``, ``omega_bar`` and the current are held constant over the whole step
@@ -581,21 +650,21 @@ def rk4_step(eta: np.ndarray, nu: np.ndarray, tau_bar: np.ndarray,
     """
     _check_step(dt, substeps)
 
-    def force(e: np.ndarray, n: np.ndarray) -> np.ndarray:
+    def force(e: Any, n: Any) -> Any:
         return tau_bar
 
     return _rk4_relative(force, eta, nu, omega_bar, nu_c_earth, params, dt, substeps)
 
 
-def _rk4_relative(force: Callable[[np.ndarray, np.ndarray], np.ndarray], eta: np.ndarray,
-                  nu: np.ndarray, omega_bar: np.ndarray | None, nu_c_earth: np.ndarray | None,
-                  params: VehicleParams, dt: float, substeps: int
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def _rk4_relative(force: Callable[[Any, Any], Any], eta: Any, nu: Any, omega_bar: Any | None,
+                  nu_c_earth: Any | None, params: VehicleParams, dt: float, substeps: int
+                  ) -> tuple[Any, Any]:
     """RK4 in (eta, nu_r); ``force(eta, nu)`` gives tau_bar from the absolute state."""
-    eta = np.asarray(eta, dtype=float)
-    nu_r = np.asarray(nu, dtype=float) - current_body(eta, nu_c_earth)
+    xp = _namespace(eta, nu)
+    eta = _float(xp, eta)
+    nu_r = _float(xp, nu) - current_body(eta, nu_c_earth)
 
-    def f(e: np.ndarray, n_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def f(e: Any, n_r: Any) -> tuple[Any, Any]:
         n = n_r + current_body(e, nu_c_earth)
         return body_to_earth(e, n), _relative_acceleration(e, n_r, force(e, n), omega_bar,
                                                            params)
@@ -604,9 +673,8 @@ def _rk4_relative(force: Callable[[np.ndarray, np.ndarray], np.ndarray], eta: np
     return eta, nu_r + current_body(eta, nu_c_earth)
 
 
-def _rk4(f: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
-         eta: np.ndarray, nu: np.ndarray, dt: float, substeps: int
-         ) -> tuple[np.ndarray, np.ndarray]:
+def _rk4(f: Callable[[Any, Any], tuple[Any, Any]], eta: Any, nu: Any, dt: float,
+         substeps: int) -> tuple[Any, Any]:
     """``substeps`` classical RK4 steps of ``dt/substeps`` for (eta, nu)' = f(eta, nu)."""
     h = dt / substeps
     for _ in range(substeps):  # loop over time substeps only, never over vehicles
@@ -622,8 +690,8 @@ def _rk4(f: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
 # --------------------------------------------------------------------------------------------
 # Feedback linearization
 # --------------------------------------------------------------------------------------------
-def feedback_linearize(eta: np.ndarray, nu: np.ndarray, a: np.ndarray, nominal: VehicleParams,
-                       nu_c_hat: np.ndarray | None = None) -> np.ndarray:
+def feedback_linearize(eta: Any, nu: Any, a: Any, nominal: VehicleParams,
+                       nu_c_hat: Any | None = None) -> Any:
     """Body forces tau_bar (..., 5) that make eta_ddot = a under the nominal model.
 
     eta_ddot = J_dot nu + J nu_dot, so the required nu_dot = J^-1 (a - J_dot nu) and::
@@ -641,9 +709,8 @@ def feedback_linearize(eta: np.ndarray, nu: np.ndarray, a: np.ndarray, nominal: 
         nominal: the controller's model (e.g. from :func:`model_error`).
         nu_c_hat: estimated earth-frame current (..., 3) or None.
     """
-    eta = np.asarray(eta, dtype=float)
-    nu = np.asarray(nu, dtype=float)
-    a = np.asarray(a, dtype=float)
+    xp = _namespace(eta, nu, a)
+    eta, nu, a = _float(xp, eta), _float(xp, nu), _float(xp, a)
     eta_dot = body_to_earth(eta, nu)
     # J^-1 (a - J_dot nu) in closed form: with R_dot = R S(w) the translational part is
     # R^T a_xyz - w x [u, v, w]; the yaw part is c_th (a_psi - s_th theta_dot r / c_th^2).
@@ -652,21 +719,19 @@ def feedback_linearize(eta: np.ndarray, nu: np.ndarray, a: np.ndarray, nominal: 
     c_s = _safe_cos(theta)
     lin = (earth_to_body(eta, a)[..., :3]
            - _cross(_attitude_rate(eta, eta_dot), nu[..., :3]))
-    yaw = np.cos(theta) * (a[..., 4] - np.sin(theta) * eta_dot[..., 3] * nu[..., 4] / (c_s * c_s))
-    nu_dot_des = np.concatenate([lin, a[..., 3:4] + 0.0 * yaw[..., None], yaw[..., None]],
-                                axis=-1)
+    yaw = xp.cos(theta) * (a[..., 4] - xp.sin(theta) * eta_dot[..., 3] * nu[..., 4] / (c_s * c_s))
+    nu_dot_des = xp.concat([lin, a[..., 3:4] + 0.0 * yaw[..., None], yaw[..., None]], axis=-1)
     nu_r = nu - current_body(eta, nu_c_hat)
     nu_r_dot = nu_dot_des - _current_body_dot(eta, eta_dot, nu_c_hat)
-    return nu_r_dot @ _mass_matrix_unchecked(nominal).T + _hydro_forces(eta, nu_r, nominal)
+    return (nu_r_dot @ as_constant(xp, _mass_matrix_unchecked(nominal).T, nu)
+            + _hydro_forces(eta, nu_r, nominal))
 
 
-def rk4_step_linearized(eta: np.ndarray, nu: np.ndarray, a: np.ndarray, nominal: VehicleParams,
+def rk4_step_linearized(eta: Any, nu: Any, a: Any, nominal: VehicleParams,
                         params: VehicleParams, dt: float, substeps: int = 1,
-                        omega_bar: np.ndarray | None = None,
-                        nu_c_earth: np.ndarray | None = None,
-                        nu_c_hat: np.ndarray | None = None,
-                        tau_max: np.ndarray | tuple[float, ...] | None = None
-                        ) -> tuple[np.ndarray, np.ndarray]:
+                        omega_bar: Any | None = None, nu_c_earth: Any | None = None,
+                        nu_c_hat: Any | None = None, tau_max: Any | None = None
+                        ) -> tuple[Any, Any]:
     """RK4 step of the plant under a continuous-time linearizing controller with held ``a``.
 
     tau_bar = feedback_linearize(eta, nu, a, nominal, nu_c_hat) is re-evaluated at every RK4
@@ -681,7 +746,7 @@ def rk4_step_linearized(eta: np.ndarray, nu: np.ndarray, a: np.ndarray, nominal:
     """
     _check_step(dt, substeps)
 
-    def force(e: np.ndarray, n: np.ndarray) -> np.ndarray:
+    def force(e: Any, n: Any) -> Any:
         tau = feedback_linearize(e, n, a, nominal, nu_c_hat)
         return tau if tau_max is None else saturate(tau, tau_max)
 
@@ -691,7 +756,7 @@ def rk4_step_linearized(eta: np.ndarray, nu: np.ndarray, a: np.ndarray, nominal:
 # --------------------------------------------------------------------------------------------
 # Pitch envelope
 # --------------------------------------------------------------------------------------------
-def pitch_ok(eta: np.ndarray, max_pitch: float) -> np.ndarray:
+def pitch_ok(eta: Any, max_pitch: float) -> Any:
     """True where the state is finite and |theta| <= max_pitch, shape (...,).
 
     ``max_pitch`` in rad, 0 < max_pitch < pi/2 (J is singular at +-pi/2). The env must
@@ -700,5 +765,6 @@ def pitch_ok(eta: np.ndarray, max_pitch: float) -> np.ndarray:
     """
     ok = isinstance(max_pitch, (int, float)) and 0 < max_pitch < math.pi / 2
     require(ok, "max_pitch", max_pitch, "0 < max_pitch < pi/2 rad")
-    eta = np.asarray(eta, dtype=float)
-    return np.all(np.isfinite(eta), axis=-1) & (np.abs(eta[..., 3]) <= max_pitch)
+    xp = _namespace(eta)
+    eta = _float(xp, eta)
+    return xp.all(xp.isfinite(eta), axis=-1) & (xp.abs(eta[..., 3]) <= max_pitch)

@@ -28,9 +28,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, NamedTuple, Union
 
+import array_api_compat
 import numpy as np
 
 from uuv_marl import schema
+from uuv_marl.core import backend
 from uuv_marl.errors import require
 from uuv_marl.nonlinear import VehicleParams
 from uuv_marl.ranges import Range, check_seed, in_range
@@ -191,18 +193,39 @@ class VehicleGroup(NamedTuple):
     mass_diag: np.ndarray
 
 
+def _vehicles_second(xp: Any, x: Any) -> Any:
+    """(N, D, B) -> (N, B, D): the layout of :mod:`uuv_marl.nonlinear` (vectors last)."""
+    return xp.moveaxis(x, -1, 1)
+
+
+def _batch_last(xp: Any, x: Any) -> Any:
+    """(N, B, D) -> (N, D, B), the core's layout; C-contiguous on numpy (as before the port:
+    later reductions see the same memory order)."""
+    moved = xp.moveaxis(x, 1, -1)
+    return np.ascontiguousarray(moved) if isinstance(moved, np.ndarray) else moved
+
+
+def _rows(xp: Any, x: Any, index: Any) -> Any:
+    """The rows ``index`` (int64 numpy, a static gather; None: all) of ``x`` along axis 0."""
+    if index is None:
+        return x
+    return xp.take(x, backend.asarray(xp, index, xp.int64, array_api_compat.device(x)), axis=0)
+
+
 class Nonlinear5DOF(Plant):
     """The 5-DOF model (1)-(2) behind the feedback-linearizing layer, RK4 with τ held over the
-    step (:mod:`uuv_marl.nonlinear`; numpy only). ω acts as body forces diag(M) ω̄ with ω̄ the
-    mean of ω over the step; leaving |pitch| <= max_pitch sets ``oob``.
+    step (:mod:`uuv_marl.nonlinear`, array-API code: numpy, JAX (jit-able) and torch). ω acts
+    as body forces diag(M) ω̄ with ω̄ the mean of ω over the step; leaving |pitch| <=
+    max_pitch sets ``oob``.
 
     A heterogeneous fleet (``plant.vehicles``) is advanced one :class:`VehicleGroup` (the
-    vehicles of one kind) at a time: a loop over the kinds, never over vehicles. Each
-    vehicle's nominal model is its own parameters times the same ``model_error`` factors
-    (a generator seeded with ``model_error_seed`` per kind), so a fleet of one kind is the
-    homogeneous plant bit for bit."""
+    vehicles of one kind) at a time: a loop over the kinds, never over vehicles, each group
+    gathered by its static indices and the results put back in vehicle order by one static
+    permutation of their concatenation (no in-place writes). Each vehicle's nominal model is
+    its own parameters times the same ``model_error`` factors (a generator seeded with
+    ``model_error_seed`` per kind), so a fleet of one kind is the homogeneous plant bit for
+    bit."""
 
-    backends = ("numpy",)
     can_terminate = True
     lumped = True
 
@@ -221,39 +244,39 @@ class Nonlinear5DOF(Plant):
             index = None if len(kinds) == 1 else np.asarray(members, dtype=np.int64)
             self.groups.append(VehicleGroup(index, params, nominal,
                                             np.diag(nonlinear.mass_matrix(params))))
+        #: vehicle i's row in the groups' concatenated results (None: one group)
+        self.order = (None if len(kinds) == 1 else
+                      np.argsort(np.concatenate([g.index for g in self.groups])))
         self.current = np.asarray(plant.current, dtype=np.float64)
 
     def start(self, xp: Any, p0: Any, v0: Any) -> tuple[Any, Any]:
         from uuv_marl import nonlinear
-        eta, eta_dot = np.moveaxis(p0, -1, 1), np.moveaxis(v0, -1, 1)  # (N, B, D)
-        nu = np.moveaxis(nonlinear.earth_to_body(eta, eta_dot), 1, -1)
+        eta, eta_dot = _vehicles_second(xp, p0), _vehicles_second(xp, v0)  # (N, B, D)
+        nu = xp.moveaxis(nonlinear.earth_to_body(eta, eta_dot), 1, -1)
         return nu, ~nonlinear.pitch_ok(eta, self.plant.max_pitch)
 
     def step(self, xp: Any, state: Any, tau: Any, dv: Any, dp: Any) -> tuple[Any, ...]:
         from uuv_marl import nonlinear
-        last = lambda x: np.moveaxis(x, -1, 1)  # noqa: E731 - (N, D, B) -> (N, B, D)
-        back = lambda x: np.ascontiguousarray(np.moveaxis(x, 1, -1))  # noqa: E731
-        a, eta0, nu0 = last(tau), last(state.p), last(state.nu)
-        accel = np.broadcast_to(last(dv / self.dt), a.shape)  # ω̄ per unit mass
-        if self.groups[0].index is None:
-            eta, nu = self._advance(self.groups[0], eta0, nu0, a, accel)
-        else:
-            eta, nu = np.empty_like(eta0), np.empty_like(nu0)
-            for g in self.groups:
-                eta[g.index], nu[g.index] = self._advance(g, eta0[g.index], nu0[g.index],
-                                                          a[g.index], accel[g.index])
+        a, eta0, nu0 = (_vehicles_second(xp, x) for x in (tau, state.p, state.nu))
+        accel = xp.broadcast_to(_vehicles_second(xp, dv / self.dt), a.shape)  # ω̄ per unit mass
+        parts = [self._advance(g, *(_rows(xp, x, g.index) for x in (eta0, nu0, a, accel)))
+                 for g in self.groups]
+        eta, nu = parts[0] if self.order is None else (
+            _rows(xp, xp.concat([part[k] for part in parts], axis=0), self.order)
+            for k in (0, 1))
         v = nonlinear.body_to_earth(eta, nu)
         oob = ~nonlinear.pitch_ok(eta, self.plant.max_pitch)
-        return back(eta), back(v), back(nu), oob
+        return _batch_last(xp, eta), _batch_last(xp, v), _batch_last(xp, nu), oob
 
-    def _advance(self, g: VehicleGroup, eta: np.ndarray, nu: np.ndarray, a: np.ndarray,
-                 accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _advance(self, g: VehicleGroup, eta: Any, nu: Any, a: Any, accel: Any
+                 ) -> tuple[Any, Any]:
         """One step of the vehicles of group ``g``, arrays (n_g, B, 5)."""
         from uuv_marl import nonlinear
         plant = self.plant
+        mass_diag = nonlinear.as_constant(backend.array_namespace(eta), g.mass_diag, eta)
         return nonlinear.rk4_step_linearized(
             eta, nu, a, g.nominal, g.params, self.dt, plant.substeps,
-            omega_bar=g.mass_diag * accel, nu_c_earth=self.current,
+            omega_bar=mass_diag * accel, nu_c_earth=self.current,
             nu_c_hat=self.current if plant.current_known else None,
             tau_max=g.params.tau_max if plant.thruster_limits else None)
 

@@ -1,0 +1,98 @@
+"""The nonlinear 5-DOF plant on every backend: JAX (jit) and torch equal numpy float64.
+
+Over 300 env steps with autoresets and random actions, on ``nonlinear_3d`` (model error, an
+unknown current, thruster limits), on HeterogeneousBlueROV2's scenario (two kinds of vehicle,
+each advanced with its own model) and on a narrow pitch envelope that ends episodes often:
+the done flags are equal and every number agrees to 1e-12 relative (the plant's state, the
+lumped disturbance the observers are scored against, observations and rewards). Then the
+compiled JAX trainer builds a grid cell of NonlinearBlueROV2 and runs one PPO iteration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uuv_marl import load_config
+from uuv_marl.core import Sim, backend, initial_keys, namespace
+from uuv_marl.tasks import get_task
+
+B, STEPS = 4, 300
+
+SCENARIOS = {
+    "nonlinear_3d": lambda: load_config("nonlinear_3d", max_cycles=100),
+    "heterogeneous": lambda: get_task("HeterogeneousBlueROV2-v0").scenario(max_cycles=100),
+    "pitch_envelope": lambda: load_config("nonlinear_3d", max_cycles=100,
+                                          plant={"max_pitch": 0.3}),
+}
+
+
+def _run(xp, cfg, actions) -> list[list[np.ndarray]]:
+    """Per step: the state's p, v, nu, the scored (lumped) disturbance, obs, reward,
+    out_of_envelope (float) and the done flags."""
+    with backend.x64(xp):
+        sim = Sim(cfg, xp)
+
+        def step(state, action):
+            res = sim.env_step(state, action)
+            return res, sim.scored_disturbance(res.state)
+
+        if backend.is_jax(xp):
+            import jax
+            step = jax.jit(step)
+        state = sim.init(initial_keys(np.random.SeedSequence(5).spawn(B)))
+        out = []
+        for a in actions:
+            res, lumped = step(state, xp.asarray(a, dtype=sim.dtype))
+            state = res.state
+            out.append([backend.to_numpy(x) for x in
+                        (state.p, state.v, state.nu, lumped, res.obs, res.reward,
+                         res.infos["out_of_envelope"], res.done)])
+        return out
+
+
+@pytest.fixture(scope="module", params=sorted(SCENARIOS))
+def scenario(request):
+    cfg = SCENARIOS[request.param]()
+    actions = np.random.default_rng(0).uniform(-1, 1, (STEPS, cfg.n_vehicles, cfg.n_dof, B))
+    return request.param, cfg, actions, _run(namespace("numpy"), cfg, actions)
+
+
+@pytest.mark.parametrize("name", ["jax", "torch"])
+def test_nonlinear_plant_equals_numpy(scenario, name) -> None:
+    pytest.importorskip(name)
+    which, cfg, actions, ref = scenario
+    got = _run(namespace(name), cfg, actions)
+    assert sum(int(r[-1].sum()) for r in ref) >= B  # the run crosses episode ends
+    if which == "pitch_envelope":  # some of them by leaving the envelope
+        assert sum(int(np.any(r[-2] > 0, axis=0).sum()) for r in ref) >= 1
+    for k, (g, r) in enumerate(zip(got, ref, strict=True)):
+        np.testing.assert_array_equal(g[-1], r[-1], err_msg=f"done flags at step {k}")
+        for x, y in zip(g[:-1], r[:-1], strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=f"step {k}")
+
+
+def test_jax_trainer_builds_a_nonlinear_grid_cell(tmp_path: Path) -> None:
+    """make_learner on a NonlinearBlueROV2 cell (the grid extended by that task, tiny PPO
+    settings): one compiled iteration with finite losses and parameters."""
+    jax = pytest.importorskip("jax")
+    from uuv_marl.agents import grid as grid_mod
+    from uuv_marl.agents.config import with_overrides
+    from uuv_marl.agents.jax_train import make_learner
+
+    base = grid_mod.load_grid()
+    grid = dataclasses.replace(
+        base, tasks={**base.tasks, "NonlinearBlueROV2-v0": grid_mod.TaskEntry("smdo_apf")})
+    cfg = grid_mod.cell_config(grid, grid_mod.Cell("NonlinearBlueROV2-v0", "residual", 0),
+                               tmp_path)
+    assert cfg.env_scenario().plant.kind == "nonlinear_5dof"
+    hp = dict(cfg.algorithm.hyperparameters, n_steps=2, batch_size=32, n_epochs=1)
+    ppo = make_learner(with_overrides(cfg, algorithm={"copies": 8, "hyperparameters": hp}))
+    with backend.x64(ppo.env.xp):
+        state = ppo.init()
+        state, metrics = ppo.iteration(state)
+        leaves = jax.tree_util.tree_leaves((state.params, metrics))
+    assert leaves and all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
