@@ -226,6 +226,7 @@ class Nonlinear5DOF(Plant):
     ``model_error_seed`` per kind), so a fleet of one kind is the homogeneous plant bit for
     bit."""
 
+    backends = ("numpy", "jax", "torch")
     can_terminate = True
     lumped = True
 
