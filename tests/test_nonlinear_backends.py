@@ -4,8 +4,10 @@ Over 300 env steps with autoresets and random actions, on ``nonlinear_3d`` (mode
 unknown current, thruster limits), on HeterogeneousBlueROV2's scenario (two kinds of vehicle,
 each advanced with its own model) and on a narrow pitch envelope that ends episodes often:
 the done flags are equal and every number agrees to 1e-12 relative (the plant's state, the
-lumped disturbance the observers are scored against, observations and rewards). Then the
-compiled JAX trainer builds a grid cell of NonlinearBlueROV2 and runs one PPO iteration.
+lumped disturbance the observers are scored against, observations and rewards). The module's
+step functions with every option (a coupled M, a known current, forces, saturation) agree
+the same way; a float32 state stays float32. Then the compiled JAX trainer builds a grid cell
+of NonlinearBlueROV2 and runs one PPO iteration.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 import pytest
 
 from uuv_marl import load_config
+from uuv_marl import nonlinear as nl
 from uuv_marl.core import Sim, backend, initial_keys, namespace
 from uuv_marl.tasks import get_task
 
@@ -73,6 +76,50 @@ def test_nonlinear_plant_equals_numpy(scenario, name) -> None:
         np.testing.assert_array_equal(g[-1], r[-1], err_msg=f"done flags at step {k}")
         for x, y in zip(g[:-1], r[:-1], strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=f"step {k}")
+
+
+def _linearized_step(eta, nu, a, omega_bar):
+    """Every option of the step path: model error, a known current, forces, saturation."""
+    true = nl.VehicleParams(x_g=0.01, added_mass_vr=0.05)  # M not diagonal
+    nominal = nl.model_error(true, 0.2, np.random.default_rng(3))
+    current = np.array([0.3, -0.2, 0.1])
+    eta, nu = nl.rk4_step_linearized(eta, nu, a, nominal, true, 0.05, 3, omega_bar=omega_bar,
+                                     nu_c_earth=current, nu_c_hat=0.5 * current,
+                                     tau_max=true.tau_max)
+    return eta, nu, nl.body_to_earth(eta, nu), nl.pitch_ok(eta, 0.6)
+
+
+@pytest.mark.parametrize("name", ["jax", "torch"])
+def test_step_functions_equal_numpy(name) -> None:
+    """The module's functions on arrays of the backend (jitted on JAX), shape (N, B, 5)."""
+    pytest.importorskip(name)
+    rng = np.random.default_rng(4)
+    args = [rng.normal(0.0, s, (3, 64, 5)) for s in (0.5, 0.5, 2.0, 5.0)]
+    ref = _linearized_step(*args)
+    assert 0 < ref[-1].sum() < ref[-1].size  # some states outside the envelope
+    xp = namespace(name)
+    with backend.x64(xp):
+        step = _linearized_step
+        if backend.is_jax(xp):
+            import jax
+            step = jax.jit(step)
+        got = step(*(xp.asarray(x) for x in args))
+        for g, r in zip(got, ref, strict=True):
+            np.testing.assert_allclose(backend.to_numpy(g), r, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["jax", "torch"])
+def test_float32_state_stays_float32(name) -> None:
+    """No constant promotes a float32 state (the JAX trainer's dtype) to float64."""
+    pytest.importorskip(name)
+    cfg = get_task("HeterogeneousBlueROV2-v0").scenario()
+    xp = namespace(name)
+    with backend.x64(xp):
+        sim = Sim(cfg, xp, xp.float32)
+        state = sim.init(initial_keys(np.random.SeedSequence(1).spawn(2)))
+        state = sim.step(state, xp.zeros((cfg.n_vehicles, cfg.n_dof, 2), dtype=xp.float32))
+        assert {str(x.dtype) for x in (state.p, state.v, state.nu)} <= {"float32",
+                                                                        "torch.float32"}
 
 
 def test_jax_trainer_builds_a_nonlinear_grid_cell(tmp_path: Path) -> None:
