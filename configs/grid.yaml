@@ -32,9 +32,7 @@ methods:
 # The residual's base law per task: the task's top-ranked analytical variant without the
 # safety filter on docs/LEADERBOARD.md (the JAX trainer trains without the filter; the
 # trained residual is also scored behind it). tests/test_grid.py checks these against
-# docs/leaderboard/leaderboard.json. Not in the grid: NonlinearBlueROV2-v0 and
-# HeterogeneousBlueROV2-v0, whose 5-DOF plant runs on numpy only (the JAX trainer needs the
-# plant on JAX; the SB3 trainer runs it, far below this budget's speed).
+# docs/leaderboard/leaderboard.json.
 tasks:
   PaperFormation3D-v0: {law: smdo_apf}
   PaperFormation2D-v0: {law: smdo_apf}
@@ -51,3 +49,5 @@ tasks:
   Fleet16RangeLimited-v0: {law: smdo_apf}
   ObstacleField-v0: {law: smdo_apf}
   HeterogeneousFleet-v0: {law: sto_apf}
+  NonlinearBlueROV2-v0: {law: smdo_apf}
+  HeterogeneousBlueROV2-v0: {law: smdo_apf}

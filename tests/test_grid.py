@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -66,8 +67,10 @@ def test_cells_come_seed_by_seed_and_restrictions_are_checked() -> None:
         grid_mod.Cell("ChallengeCurrent-v0", "ippo", 7)]
     with pytest.raises(ConfigError, match="--methods"):
         grid_mod.cells(grid, methods=["dqn"])
+    fewer = dataclasses.replace(grid, tasks={k: v for k, v in grid.tasks.items()
+                                             if k != "Fleet16-v0"})
     with pytest.raises(ConfigError, match="--tasks"):
-        grid_mod.cells(grid, tasks=["NonlinearBlueROV2"])
+        grid_mod.cells(fewer, tasks=["Fleet16"])
 
 
 def test_a_cell_trains_on_its_tasks_scenario_with_the_grids_budget(tmp_path: Path) -> None:
