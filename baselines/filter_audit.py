@@ -117,7 +117,7 @@ def _step(pairs: _Pairs, p: np.ndarray, v: np.ndarray, err: np.ndarray,
     contact = (d <= 2.0 * r_c) & off  # uuv_marl.metrics.in_collision
     onset = contact & ~pairs.contact & np.triu(off)[None] & alive[:, None, None]
     pairs.in_range, pairs.contact = in_range, contact
-    return [tuple(int(x) for x in idx) for idx in np.argwhere(onset)]
+    return [(int(b), int(i), int(j)) for b, i, j in np.argwhere(onset)]
 
 
 def audit(cfg: Config, policy: Any, settings: EvalSettings, params: SafetyParams,
