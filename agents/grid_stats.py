@@ -27,6 +27,7 @@ entry's.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -65,7 +66,10 @@ def _replicates(matrix: np.ndarray, reps: int, seed: int) -> np.ndarray:
 def iqm_interval(matrix: np.ndarray, reps: int = REPS, seed: int = BOOT_SEED
                  ) -> tuple[float, float, float]:
     """(IQM, low, high) of a (runs, tasks) score matrix: the 95 % stratified-bootstrap
-    percentile interval."""
+    percentile interval; NaN bounds with fewer than 2 runs (resampling one run per task
+    gives the point itself, not an interval)."""
+    if matrix.shape[0] < 2:
+        return iqm(matrix), math.nan, math.nan
     samples = _replicates(matrix, reps, seed).reshape(reps, -1)
     samples.sort(axis=1)
     cut = int(0.25 * samples.shape[1])
@@ -79,6 +83,9 @@ def profile(matrix: np.ndarray, taus: np.ndarray = TAUS, reps: int = REPS,
     """The performance profile of a (runs, tasks) matrix: for each τ the fraction of scores
     above it, with its 95 % stratified-bootstrap interval."""
     frac = (matrix[..., None] > taus).mean(axis=(0, 1))
+    if matrix.shape[0] < 2:  # no interval from one run per task
+        nan = [math.nan] * len(taus)
+        return {"tau": taus.tolist(), "fraction": frac.tolist(), "low": nan, "high": nan}
     boot = (_replicates(matrix, reps, seed)[..., None] > taus).mean(axis=(1, 2))
     low, high = np.percentile(boot, [2.5, 97.5], axis=0)
     return {"tau": taus.tolist(), "fraction": frac.tolist(), "low": low.tolist(),
@@ -226,7 +233,11 @@ def _aggregate(per_task: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _pct(x: float) -> str:
-    return f"{100 * x:+.1f} %"
+    return "—" if math.isnan(x) else f"{100 * x:+.1f} %"
+
+
+def _num(x: float, fmt: str = ".3f") -> str:
+    return "—" if math.isnan(x) else format(x, fmt)
 
 
 def text_table(stats: Mapping[str, Any]) -> str:
@@ -239,7 +250,7 @@ def text_table(stats: Mapping[str, Any]) -> str:
         if not e["rows"]:
             lines.append(head + "  (no finished cell)")
         for i, (name, r) in enumerate(e["rows"].items()):
-            ci = f"{r['iqm_error']:.3f} [{r['ci_error'][0]:.3f}, {r['ci_error'][1]:.3f}]"
+            ci = f"{r['iqm_error']:.3f} [{_num(r['ci_error'][0])}, {_num(r['ci_error'][1])}]"
             lines.append(f"{head if i == 0 else ' ' * len(head)}  {name:14s} {ci:>24s} "
                          f"{_pct(-r['iqm_improvement']):>9s} {r['mean_safety_rate']:6.3f} "
                          f"{len(r['seeds'])}{' solved' if r['solved'] else ''}")
@@ -269,7 +280,7 @@ def markdown(stats: Mapping[str, Any], profile_taus: Sequence[float] = (0.0, 0.1
                        "yet | | | 0 | |")
         for name, r in e["rows"].items():
             out.append(f"| {task_id} | {e['best_law']} | {e['best_error']:.3f} | {name} | "
-                       f"{r['iqm_error']:.3f} ({r['ci_error'][0]:.3f}–{r['ci_error'][1]:.3f})"
+                       f"{r['iqm_error']:.3f} ({_num(r['ci_error'][0])}–{_num(r['ci_error'][1])})"
                        f" | {_pct(-r['iqm_improvement'])} | {r['mean_safety_rate']:.3f} | "
                        f"{len(r['seeds'])} | {'yes' if r['solved'] else 'no'} |")
     out += ["", "**Aggregates** (IQM of the improvement 1 − e / e_best over runs × tasks, "
@@ -282,7 +293,8 @@ def markdown(stats: Mapping[str, Any], profile_taus: Sequence[float] = (0.0, 0.1
         cells = []
         for t in profile_taus:
             i = int(np.argmin(np.abs(np.asarray(prof["tau"]) - t)))
-            cells.append(f"{prof['fraction'][i]:.2f} ({prof['low'][i]:.2f}–{prof['high'][i]:.2f})")
+            cells.append(f"{prof['fraction'][i]:.2f} ({_num(prof['low'][i], '.2f')}–"
+                         f"{_num(prof['high'][i], '.2f')})")
         out.append(f"| {name} | {len(a['tasks'])} | {a['seeds_per_task']} | "
                    f"{_pct(a['iqm_improvement'])} ({_pct(a['ci'][0])} – {_pct(a['ci'][1])}) | "
                    f"{a['solved']}/{len(a['tasks'])} | " + " | ".join(cells) + " |")

@@ -199,6 +199,9 @@ def test_the_stratified_bootstrap_resamples_runs_within_each_task() -> None:
     same = np.tile(np.array([[0.1, 0.2, 0.3, 0.9]]), (5, 1))
     p, lo, hi = grid_stats.iqm_interval(same)
     assert lo == pytest.approx(p) and hi == pytest.approx(p)
+    # one run per task: no interval (not a zero-width one)
+    p, lo, hi = grid_stats.iqm_interval(x[:1])
+    assert p == pytest.approx(grid_stats.iqm(x[:1])) and np.isnan(lo) and np.isnan(hi)
 
 
 def test_the_performance_profile_falls_with_tau() -> None:
