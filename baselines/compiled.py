@@ -39,11 +39,13 @@ class ClosedLoop:
         device: torch/JAX device.
         shard: JAX: spread the copies over all local JAX devices
             (:func:`uuv_marl.core.backend.shard_copies`).
+        neighbours: the simulator's pair search (:data:`uuv_marl.core.sim.NEIGHBOURS`:
+            ``"search"``, or the ``"all_pairs"`` reference; the same numbers).
     """
 
     def __init__(self, cfg: Config, variants: str | Sequence[str] = "smdo_apf",
                  batch: int = 1, backend_name: str = "numpy", dtype: str = "float64",
-                 device: Any = None, shard: bool = False) -> None:
+                 device: Any = None, shard: bool = False, neighbours: str = "search") -> None:
         names = [variants] if isinstance(variants, str) else list(variants)
         if not names or batch % len(names):
             raise ValueError(f"batch: got {batch}; allowed: a multiple of the {len(names)} "
@@ -51,7 +53,7 @@ class ClosedLoop:
         self.xp = xp = namespace(backend_name)
         self.backend = backend_name
         with backend.x64(xp):
-            self.sim = Sim(cfg, xp, getattr(xp, dtype), device)
+            self.sim = Sim(cfg, xp, getattr(xp, dtype), device, neighbours)
         self.batch, self.block, self.shard = batch, batch // len(names), shard
         self.params: list[ControllerParams] = [controller_params(cfg, v, self.sim.layout)
                                                for v in names]

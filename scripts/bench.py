@@ -295,6 +295,119 @@ def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: i
     return {**rate(batch, sec), "first_call_s": first, "second_call_s": second}
 
 
+#: the vehicles of every row of the neighbour-search scaling table (B = this // N copies)
+SCALING_VEHICLES = 65536
+
+
+def scaling_config(n: int, variant: str | None = None) -> Any:
+    """formation_3d with ``n`` vehicles (ring graph, ring offsets), K = min(8, N - 1)
+    neighbour slots, random starts spread 8 (N/4)^(2/3) m around the slots (the expected
+    number of pairs closer than min_separation then stays that of N = 4, so the reset's
+    redraws succeed at any N); with the relative velocities the safety filter reads when
+    ``variant`` ends with +cbf."""
+    from uuv_marl.config import load_config
+
+    obs: dict[str, Any] = {"max_neighbors": min(8, n - 1)}
+    if variant is not None and variant.endswith("+cbf"):
+        obs["relative_velocity"] = True
+    return load_config("formation_3d", n_vehicles=n, max_cycles=10**9, observation=obs,
+                       initial={"spread": 8.0 * (n / 4) ** (2 / 3)})
+
+
+def bench_scaling(name: str, n: int, mode: str, quick: bool, repeats: int,
+                  variant: str | None = None) -> dict[str, Any]:
+    """One step of SCALING_VEHICLES vehicles (N = ``n``, B = SCALING_VEHICLES // n) with the
+    simulator's pair search ``mode`` (``Sim(neighbours=...)``: "search" or the "all_pairs"
+    reference), float64: the core's ``env_step`` (jitted on JAX), or with ``variant`` the
+    closed loop (core + controller, e.g. smdo_apf+cbf: the law and the safety filter) in one
+    program. Each timed run lasts about 1 s (0.3 s quick), at least 2 steps."""
+    from uuv_marl.core import Sim, backend, initial_keys, namespace
+
+    b = SCALING_VEHICLES // n
+    cfg = scaling_config(n, variant)
+    xp = namespace(name)
+    sync = _sync_for(name) if name != "numpy" else (lambda _: None)
+    if variant is not None:
+        from uuv_marl.baselines.compiled import ClosedLoop
+
+        loop = ClosedLoop(cfg, variant, b, name, "float64", neighbours=mode)
+        carry = [loop.reset(0)]
+
+        def step() -> None:
+            carry[0] = loop.step(carry[0])
+
+        def done() -> None:
+            sync(carry[0])
+    else:
+        with backend.x64(xp):
+            sim = Sim(cfg, xp, xp.float64, neighbours=mode)
+            run = sim.env_step
+            if backend.is_jax(xp):
+                import jax
+                run = jax.jit(run)
+            acts = [xp.asarray(np.random.default_rng(k).uniform(-1, 1, (n, cfg.n_dof, b)))
+                    for k in range(2)]
+            state = [sim.init(initial_keys(np.random.SeedSequence(0).spawn(b)))]
+
+        def step() -> None:
+            with backend.x64(xp):
+                state[0] = run(state[0], acts[len(state) % 2]).state
+
+        def done() -> None:
+            sync(state[0])
+    t0 = time.perf_counter()
+    step()
+    done()
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    step()
+    done()
+    warm = time.perf_counter() - t0
+    steps = max(2, min(100, round((0.3 if quick else 1.0) / warm)))
+    sec = timed(step, steps, repeats, done)
+    return {**rate(b, sec, n), "us_per_vehicle_step": 1e6 * sec / (b * n),
+            "first_call_s": first}
+
+
+def scaling_rows(args: Any) -> list[dict[str, Any]]:
+    """The neighbour search against the all-pairs reference at an equal B·N, per backend."""
+    names = ["numpy"] + (["jax"] if _importable("jax") else [])
+    if "jax" not in names:
+        missing("backend jax (scaling)", "not installed (extra 'jax')")
+    print(f"\nScaling at an equal B·N = {SCALING_VEHICLES:,} vehicles (formation_3d, ring, K = "
+          "min(8, N - 1) slots, float64): µs per vehicle-step, core env_step; all_pairs = "
+          "the reference path, search = the neighbour search (Sim(neighbours=...)), same run")
+    print(f"  {'backend':>7} {'N':>5} {'B':>6} {'all_pairs':>10} {'search':>10} "
+          f"{'speed-up':>8} {'search/N=4':>10}")
+    rows: list[dict[str, Any]] = []
+    for name in names:
+        base: float | None = None
+        for n in args.scaling_n:
+            r = {mode: isolated("bench_scaling", name=name, n=n, mode=mode,
+                                quick=args.quick, repeats=args.repeats)
+                 if mode == "search" or n <= args.scaling_reference_max else None
+                 for mode in ("all_pairs", "search")}
+            new = r["search"]["us_per_vehicle_step"]
+            old = r["all_pairs"]["us_per_vehicle_step"] if r["all_pairs"] else None
+            base = new if base is None else base
+            rows.append({"backend": name, "n_vehicles": n, "batch": SCALING_VEHICLES // n,
+                         **r})
+            print(f"  {name:>7} {n:>5} {SCALING_VEHICLES // n:>6} "
+                  f"{f'{old:.3f}' if old else '—':>10} {new:>10.3f} "
+                  f"{ratio(old, new):>8} {new / base:>9.2f}x", flush=True)
+    for variant in args.scaling_law:
+        for name in names:
+            for n in (4, max(args.scaling_n)):
+                r = isolated("bench_scaling", name=name, n=n, mode="search",
+                             quick=args.quick, repeats=args.repeats, variant=variant)
+                rows.append({"backend": name, "n_vehicles": n, "variant": variant,
+                             "search": r})
+                print(f"  {name:>7} {n:>5} {SCALING_VEHICLES // n:>6} closed loop {variant}, "
+                      f"search: {r['us_per_vehicle_step']:.3f} µs per vehicle-step "
+                      f"(first call {r['first_call_s']:.1f} s)", flush=True)
+    return rows
+
+
 #: the "crowded" start of the filter section: four vehicles on a 0.7 m square (every vehicle
 #: has two neighbours within r_s = 0.8 m), each closing on the centre at 0.5 m/s, so every
 #: vehicle's constraints are violated and the filter runs its full Dykstra iterations
@@ -596,6 +709,17 @@ def run(argv: list[str] | None = None) -> int:
                    help="also time torch.compile (20-40 s to compile on 2 cores)")
     p.add_argument("--legacy", default=None, metavar="PATH",
                    help="also time the vector env of an older checkout at PATH")
+    p.add_argument("--scaling-n", type=int_option(2, 4096), nargs="+",
+                   default=[4, 32, 64, 256],
+                   help="fleet sizes of the neighbour-search scaling rows (B = 65536 // N)")
+    p.add_argument("--scaling-reference-max", type=int_option(2, 4096), default=256,
+                   metavar="N", help="time the all-pairs reference only up to this N (its "
+                   "(N, N, S, B) differences need 24 B·N² bytes)")
+    p.add_argument("--scaling-law", nargs="*", default=[], metavar="VARIANT",
+                   help="also time these closed loops (e.g. smdo_apf+cbf: the law and the "
+                   "safety filter) with the search at N = 4 and the largest --scaling-n")
+    p.add_argument("--scaling-only-new", action="store_true",
+                   help="in the scaling section, skip the older B = 256 vector-env rows")
     p.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
                    help="run only these sections (default: all)")
     args = p.parse_args(argv)
@@ -665,12 +789,13 @@ def run(argv: list[str] | None = None) -> int:
     if "scaling" in args.sections:
         print("\nScaling with N (numpy bare, B = 256): ms per step, agent-steps/s")
         scale_n = []
-        for n in (4, 8, 16, 32, 64):
+        for n in () if args.scaling_only_new else (4, 8, 16, 32, 64):
             r = bench_vector(256, True, args.repeats, controller=False, n_vehicles=n,
                              config="formation_3d")
             scale_n.append({"n_vehicles": n, **r})
             print(f"  N = {n:>3}: {r['ms_per_step']:8.3f} ms   {fmt(r['agent_steps_per_s'])}")
         out["scaling_n"] = scale_n
+        out["scaling_neighbours"] = scaling_rows(args)
 
     if "eval" in args.sections:
         ev = bench_eval()

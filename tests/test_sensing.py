@@ -13,6 +13,7 @@ import pytest
 from uuv_marl import load_config
 from uuv_marl.config import ConfigError, to_dict
 from uuv_marl.core import Sim, initial_keys
+from uuv_marl.core.neighbors import pair_differences
 
 
 def _sim(b=1, **sensing):
@@ -95,7 +96,8 @@ def test_velocity_and_relative_sensor_statistics():
         dv.append(parts.own_velocity[..., :3] - v[..., :3])
         np.testing.assert_array_equal(parts.own_velocity[..., 3:], v[..., 3:])
         others = sim.others_np
-        rel = np.stack([der.rel[i, others[i]] for i in range(4)])  # (N, K, S, B)
+        rel = pair_differences(np, st.p, 3)
+        rel = np.stack([rel[i, others[i]] for i in range(4)])  # (N, K, S, B)
         rv = np.stack([st.v[i, None, :3] - st.v[others[i], :3] for i in range(4)])
         dp.append(parts.rel_position - np.moveaxis(rel, -1, 0))
         drv.append(parts.rel_velocity - np.moveaxis(rv, -1, 0))

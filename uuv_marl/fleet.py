@@ -8,8 +8,9 @@ shards, B in the thousands), :meth:`Fleet.step` the physics alone (the batched e
 other backends use ``Sim`` directly.
 
 Public arrays are batch first and float64: p, v, tau (B, N, D); t (B,) s; steps (B,) int64;
-e_p, e_v (B, N, D); leader_p/v/a (B, D); dist (B, N, N); contact (B, N, N) bool. They are
-views of the core's batch-last state (read them; assign whole arrays, then ``_refresh()``).
+e_p, e_v (B, N, D); leader_p/v/a (B, D); rel (B, N, N, S); dist (B, N, N); contact (B, N, N)
+bool. They are views of the core's batch-last state (read them; assign whole arrays, then
+``_refresh()``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 
 from uuv_marl.config import Config, check_memory
 from uuv_marl.core.backend import check_real_action
+from uuv_marl.core.neighbors import pair_differences
 from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, StepOut, Transition, initial_keys
 
 SeedLike = int | Sequence[int] | None
@@ -158,6 +160,15 @@ class Fleet:
         return self.sim_state.steps
 
     @property
+    def rel(self) -> np.ndarray:
+        """(B, N, N, S) spatial d_ij = p_i - p_j (m) of the current state, computed on
+        demand (the core's neighbour search does not form the all-pairs differences)."""
+        rel = self.der.rel
+        if rel is None:
+            rel = pair_differences(np, self.sim_state.p, self.sim.s)
+        return _first(rel)
+
+    @property
     def out_of_envelope(self) -> np.ndarray:
         return _first(self.sim_state.out_of_envelope)
 
@@ -255,7 +266,7 @@ class Fleet:
         self.leader_p, self.leader_v = _first(der.leader_p), _first(der.leader_v)
         self.leader_a = _first(der.leader_a)
         self.e_p, self.e_v = _first(der.e_p), _first(der.e_v)
-        self.rel, self.dist = _first(der.rel), _first(der.dist)
+        self.dist = _first(der.dist)
         self.contact = _first(der.contact)
         #: (B, N, O) signed distance from each vehicle to each obstacle's surface (m), None
         #: without obstacles

@@ -215,3 +215,43 @@ def check_real_action(action: Any) -> None:
     if "bool" in name or "complex" in name:
         raise ValueError(f"action: got dtype {name}; allowed: real numbers (a float or integer "
                          "dtype) in [-1, 1]")
+
+
+
+def rows_last(xp: Any, x: Any) -> Any:
+    """A new array (never a view: :func:`kth_smallest` may partition it in place): x (N, M,
+    B) as (N, B, M), contiguous, the rows x[i, :, b] along the last axis, where the
+    selections of :func:`kth_smallest` and the scans over a row run fastest (numpy measured
+    several times faster partitioning a contiguous last axis than a strided one, the copy
+    included)."""
+    if xp is np:
+        return np.array(x.transpose(0, 2, 1), order="C")
+    x = xp.permute_dims(x, (0, 2, 1))
+    return x.contiguous() if hasattr(x, "contiguous") else x  # JAX: a value, never aliased
+
+
+def kth_smallest(xp: Any, x: Any, k: int, overwrite: bool = False) -> Any:
+    """The ``k``-th smallest value (1-based, 1 <= k <= M) of every row of x (..., M) along its
+    last axis: (...,), by a partial selection (``np.partition``, ``jax.lax.top_k`` of -x,
+    ``torch.kthvalue``), O(M) per row. The value only (no index), so ties do not matter.
+    ``overwrite``: numpy may partition ``x`` itself (no copy; x is scrambled)."""
+    if xp is np:
+        if overwrite:
+            x.partition(k - 1, axis=-1)
+            return x[..., k - 1]
+        return np.partition(x, k - 1, axis=-1)[..., k - 1]
+    if is_jax(xp):
+        import jax
+        return -jax.lax.top_k(-x, k)[0][..., k - 1]
+    import torch
+    return torch.kthvalue(x, k, dim=-1).values
+
+
+def row_nonzero(xp: Any, mask: Any, k: int) -> Any:
+    """(N, B, K) int64: the indices along the last axis of the True entries of every row of
+    ``mask`` (N, B, M), ascending; every row must hold exactly ``k`` of them (a fixed size,
+    static under ``jax.jit``). One flat ``nonzero`` (one index array, not three)."""
+    n, b, m = mask.shape
+    flat = xp.reshape(mask, (-1,))
+    j = xp.nonzero(flat, size=n * b * k)[0] if is_jax(xp) else xp.nonzero(flat)[0]
+    return xp.reshape(xp.astype(j % m, xp.int64), (n, b, k))

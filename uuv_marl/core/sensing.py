@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import array_api_compat
 
 from uuv_marl import ranges
-from uuv_marl.core import rng
+from uuv_marl.core import neighbors, rng
 from uuv_marl.core.features import Feature, RelativeView, Slots, clip
 
 if TYPE_CHECKING:
@@ -169,11 +169,14 @@ class Sensing(Feature):
 
     def relative_view(self, sim: Sim, state: State, der: Derived, slots: Slots) -> RelativeView:
         """The slots through the relative sensor: noisy d_ij and v_i - v_j per ordered pair
-        (the latter clipped to twice the velocity bound), the distance of the measured d_ij."""
+        (the latter clipped to twice the velocity bound), the distance of the measured d_ij.
+        The noise is drawn per ordered pair (N, N, S), so this stays all-pairs with the
+        neighbour search too (the draws' indices are those of the pairs)."""
         xp, s = sim.xp, self.s
         true_v = (state.v[:, None, :s] - state.v[None, :, :s]
                   if sim.layout.rel_velocity else None)
-        rel, rel_v = self.relative(xp, state.ekey, state.steps, der.rel, true_v)
+        true = der.rel if der.rel is not None else neighbors.pair_differences(xp, state.p, s)
+        rel, rel_v = self.relative(xp, state.ekey, state.steps, true, true_v)
         rel = slots.pairs(rel)
         if rel_v is not None:
             rel_v = clip(xp, slots.pairs(rel_v), 2 * sim.cfg.observation.velocity_bound)

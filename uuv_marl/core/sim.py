@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import numpy as np
 
-from uuv_marl.core import backend, rng
+from uuv_marl.core import backend, neighbors, rng
 from uuv_marl.core.comm import COMM_INFO_KEYS, Comm
 from uuv_marl.core.disturbances import build_terms, quadrature, streams
 from uuv_marl.core.features import (
@@ -74,6 +74,13 @@ INFO_KEYS = (
     "reward_proximity", "out_of_envelope",
 )
 """Per-vehicle numeric info keys, the same at reset and at every step."""
+
+NEIGHBOURS = ("search", "all_pairs")
+"""How :class:`Sim` finds the pairs it needs (``Sim(neighbours=...)``): ``"search"`` (the
+default) computes the pair distances only (``Derived.rel`` is None) and picks the capped
+observation slots with :func:`uuv_marl.core.neighbors.search` (O(N) per vehicle, not a
+sort); ``"all_pairs"`` is the reference: the (N, N, S, B) differences in ``Derived.rel`` and
+a stable argsort of every row. Both give the same numbers (tests/test_neighbors.py)."""
 
 FEATURES: dict[str, FeatureBuilder] = {
     "sensing": Sensing.build,
@@ -126,7 +133,9 @@ class State(NamedTuple):
 
 class Derived(NamedTuple):
     """Quantities derived from a State: leader p/v/a (D, B); e_p, e_v (N, D, B); rel (N, N, S,
-    B) spatial d_ij = p_i - p_j; dist (N, N, B); contact (N, N, B) bool; with obstacles
+    B) spatial d_ij = p_i - p_j (None with the neighbour search, ``Sim.neighbours ==
+    "search"``: :func:`uuv_marl.core.neighbors.pair_differences` of ``state.p`` gives it);
+    dist (N, N, B); contact (N, N, B) bool; with obstacles
     obst_distance (N, O, B) the signed distance to each obstacle's surface (m) and
     obst_normal (N, O, S, B) the outward normal there (None without obstacles)."""
 
@@ -196,10 +205,15 @@ class Sim:
         xp: an array namespace (:func:`uuv_marl.core.backend.namespace`); default numpy.
         dtype: the floating dtype of the state and outputs (default float64).
         device: the device of the arrays (torch/JAX), default the backend's.
+        neighbours: ``"search"`` (default) or ``"all_pairs"``, the reference
+            (:data:`NEIGHBOURS`); the same numbers either way.
     """
 
     def __init__(self, cfg: Config, xp: Any = None, dtype: Any = None,
-                 device: Any = None) -> None:
+                 device: Any = None, neighbours: str = "search") -> None:
+        if neighbours not in NEIGHBOURS:
+            raise ValueError(f"neighbours: got {neighbours!r}; allowed: one of {NEIGHBOURS}")
+        self.neighbours = neighbours
         self.xp = xp = backend.namespace("numpy") if xp is None else xp
         self.cfg = cfg
         self.dtype = xp.float64 if dtype is None else dtype
@@ -236,6 +250,7 @@ class Sim:
         self.slot_others = backend.asarray(xp, self.others_np.reshape(-1), xp.int64, device)
         self.slot_link = c(link[:, :, None, None])  # (N, K, 1, 1) uncapped
         self.linked_others = c(link[:, :, None])  # (N, N-1, 1) for the capped ordering
+        self.slot_priority = c(neighbors.priority(adj))  # (N, N, 1) linked first (search)
         self.others_idx = backend.asarray(xp, self.others_np[:, :, None], xp.int64, device)
         self.off_diag = backend.asarray(xp, ~np.eye(n, dtype=bool)[:, :, None], device=device)
         self.upper = backend.asarray(xp, np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None],
@@ -379,7 +394,7 @@ class Sim:
         def ok(p: Any) -> Any:
             if n < 2:
                 return xp.ones((b,), dtype=xp.bool, device=self.device)
-            dist = self._pairs(p)[1] + self.self_inf
+            dist = self._distances(p) + self.self_inf
             return xp.min(xp.min(dist, axis=0), axis=0) >= ini.min_separation
 
         first = trial(0)
@@ -453,13 +468,22 @@ class Sim:
         rel = p[:, None, :s] - p[None, :, :s]
         return rel, self.xp.sqrt(self.xp.sum(rel * rel, axis=2))
 
+    def _distances(self, p: Any) -> Any:
+        """‖d_ij‖ (N, N, B) of positions (N, D, B) (without the differences when searching)."""
+        if self.neighbours == "search":
+            return neighbors.pair_distances(self.xp, p, self.s)
+        return self._pairs(p)[1]
+
     def derive(self, state: State) -> Derived:
         """Leader state, tracking errors, pair geometry and contacts of ``state``."""
         xp = self.xp
         lp, lv, la = self.leader(xp, state.t)
         e_p = state.p - lp[None] - self.offsets
         e_v = state.v - lv[None]
-        rel, dist = self._pairs(state.p)
+        if self.neighbours == "search":
+            rel, dist = None, neighbors.pair_distances(xp, state.p, self.s)
+        else:
+            rel, dist = self._pairs(state.p)
         contact = xp.logical_and(dist <= 2.0 * self.cfg.collision_radius, self.off_diag)
         der = Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
         for f in self.features:
@@ -497,6 +521,9 @@ class Sim:
         """(N, K, B) int64 index j of the vehicle in each observation slot (capped K only:
         linked vehicles first, then the nearest, stable for ties)."""
         xp, n = self.xp, self.n
+        if self.neighbours == "search":
+            key = neighbors.ordering_key(xp, der.dist, self.slot_priority)
+            return neighbors.smallest(xp, key, self.layout.n_slots)
         d = xp.take(xp.reshape(der.dist, (n * n, -1)), self.slot_pair, axis=0)
         key = xp.reshape(d, (n, n - 1, -1)) - 1e12 * self.linked_others
         order = xp.argsort(key, axis=1, stable=True)[:, : self.layout.n_slots]
@@ -561,8 +588,7 @@ class Sim:
                               (n, k, 1, b))
 
             def gather(x: Any) -> Any:  # x (N, F, B) -> (N, K, F, B) at the slots' j
-                idx = xp.reshape(j, (n * k, 1, b))
-                return xp.reshape(xp.take_along_axis(x, idx, axis=0), (n, k, x.shape[1], b))
+                return neighbors.gather(xp, x, j)
 
             def gather_pair(x: Any) -> Any:  # x (N*N, F, B) -> (N, K, F, B)
                 return xp.reshape(xp.take_along_axis(x, flat, axis=0), (n, k, x.shape[1], b))
@@ -590,8 +616,10 @@ class Sim:
             nb = NeighbourView(sl.link, sl.gather(e_p), sl.gather(e_v),
                                self.zeros((n, k, 0, b)))
         rv = provided(self.features, "relative_view", self, state, der, sl)
-        if rv is None:  # the true geometry
-            rv = RelativeView(sl.pairs(der.dist), sl.pairs(der.rel),
+        if rv is None:  # the true geometry, d_ij of the slots only when searching
+            rel = (sl.pairs(der.rel) if der.rel is not None else
+                   state.p[:, None, :s] - sl.gather(state.p[:, :s]))
+            rv = RelativeView(sl.pairs(der.dist), rel,
                               e_v[:, None, :s] - sl.gather(e_v[:, :s])
                               if self.layout.rel_velocity else None)
         near = xp.astype(rv.dist <= self.sensing_radius, self.dtype)

@@ -1,0 +1,183 @@
+"""Neighbour search: a fixed number K of neighbours per vehicle, batched, any backend.
+
+The simulator's observation slots hold, with a cap K < N - 1, the K other vehicles that come
+first in the order (key, index), key_ij = d_ij - priority_ij (linked vehicles first, then the
+nearest; ties by the lower index). The reference picks them with a stable argsort of every
+row, O(N² log N) per copy, and gathers their geometry from the all-pairs tensor d_ij (N, N,
+S, B). :func:`search` gives the same K vehicles, in the same order, with
+
+1. the pair distances only, (N, N, B) (:func:`pair_distances`, no (N, N, S, B) tensor);
+2. the K-th smallest key of every row (a partial selection: ``np.partition``,
+   ``jax.lax.top_k``, ``torch.kthvalue``; :func:`uuv_marl.core.backend.kth_smallest`),
+   O(N) per row, on the rows made contiguous (:func:`uuv_marl.core.backend.rows_last`);
+3. the exact K-subset: every key up to that threshold, or, where ties at it make more than
+   K (always under JAX: no data-dependent branch), every key below it plus the lowest-index
+   ties (a cumulative sum), so ties resolve as the stable sort resolves them;
+4. its indices in index order (a fixed-size ``nonzero``: K per row, static under
+   ``jax.jit``), then a stable sort of those K keys, O(K log K);
+5. the slot geometry gathered for the K slots only: d_ij = p_i - p_j (N, K, S, B), the same
+   subtraction the all-pairs tensor does, so the same bits.
+
+Shapes are static (K fixed; ``valid`` marks the slots beyond ``radius``), so it jits. The
+distances stay all-pairs (N² scalars per copy): the selection of the nearest K vehicles
+beyond any radius (the slots' documented order) needs every distance; a cell list would
+only pay for a radius-limited query (the issue's later part). :func:`search_reference` is the
+stable-argsort reference the tests compare with.
+
+Shapes: batch-last, N vehicles, S spatial axes, B copies; positions (N, D, B) m with the
+spatial components first.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from uuv_marl.core import backend
+
+
+class Neighbours(NamedTuple):
+    """K neighbours of each vehicle, batch-last: index (N, K, B) int64 the vehicle j in each
+    slot (ordered by (key, j)); valid (N, K, B) bool d_ij <= radius (all True without a
+    radius); rel (N, K, S, B) d_ij = p_i - p_j m; dist (N, K, B) ‖d_ij‖ m."""
+
+    index: Any
+    valid: Any
+    rel: Any
+    dist: Any
+
+
+def pair_differences(xp: Any, p: Any, s: int) -> Any:
+    """All-pairs d_ij = p_i - p_j (N, N, S, B) m of positions p (N, D, B) (the reference)."""
+    return p[:, None, :s] - p[None, :, :s]
+
+
+def pair_distances(xp: Any, p: Any, s: int) -> Any:
+    """All-pairs ‖p_i - p_j‖ (N, N, B) m of positions p (N, D, B), without the (N, N, S, B)
+    differences: the squares are summed axis by axis in index order, as ``xp.sum`` over the
+    S axis of :func:`pair_differences` adds them on numpy (bit for bit there)."""
+    square: Any = None
+    for a in range(s):
+        d = p[:, None, a] - p[None, :, a]
+        square = d * d if square is None else square + d * d
+    return xp.sqrt(square)
+
+
+def smallest(xp: Any, key: Any, k: int) -> Any:
+    """Indices (N, K, B) int64 of the ``k`` smallest entries of every row ``key[i, :, b]``
+    (key (N, M, B), k <= M), ascending by (key, index): what ``argsort(key, axis=1,
+    stable=True)[:, :k]`` gives, in O(M + k log k) per row. Keys must not be NaN."""
+    n, m, b = key.shape
+    if k >= m:
+        return xp.argsort(key, axis=1, stable=True)
+    if k == 0:
+        return xp.zeros((n, 0, b), dtype=xp.int64, device=_device(key))
+    # the k-th smallest key of each row, selected on a contiguous copy of the rows
+    t = backend.kth_smallest(xp, backend.rows_last(xp, key), k, overwrite=True)[:, None]
+    take = key <= t  # (N, M, B)
+    if backend.is_jax(xp) or bool(xp.any(xp.sum(take, axis=1) > k)):  # ties at t: the
+        below = key < t  # lowest indices among them complete the k (a stable sort's pick)
+        tied = xp.astype(key == t, xp.int64)
+        short = k - xp.sum(below, axis=1, keepdims=True, dtype=xp.int64)
+        take = xp.logical_or(below, xp.logical_and(
+            tied > 0, xp.cumulative_sum(tied, axis=1) <= short))
+    j = xp.permute_dims(backend.row_nonzero(xp, backend.rows_last(xp, take), k), (0, 2, 1))
+    order = xp.argsort(xp.take_along_axis(key, j, axis=1), axis=1, stable=True)
+    return xp.take_along_axis(j, order, axis=1)
+
+
+def gather(xp: Any, x: Any, index: Any) -> Any:
+    """x (N, F, B) at the slots' vehicles: (N, K, F, B), x[index[i, k, b], :, b]."""
+    n, kk, b = index.shape
+    idx = xp.reshape(index, (n * kk, 1, b))
+    return xp.reshape(xp.take_along_axis(x, idx, axis=0), (n, kk, x.shape[1], b))
+
+
+def slot_geometry(xp: Any, p: Any, dist: Any, index: Any, s: int,
+                  radius: float | None = None) -> Neighbours:
+    """The :class:`Neighbours` of slots ``index`` (N, K, B): d_ij from the positions p (N, D,
+    B), ‖d_ij‖ from the all-pairs distances ``dist`` (N, N, B) (the same bits as gathering
+    both from the all-pairs tensors)."""
+    rel = p[:, None, :s] - gather(xp, p[:, :s], index)
+    d = xp.take_along_axis(dist, index, axis=1)
+    return Neighbours(index, _within(xp, d, radius), rel, d)
+
+
+def _within(xp: Any, d: Any, radius: float | None) -> Any:
+    """d <= radius (all True without a radius)."""
+    if radius is None:
+        return xp.ones(d.shape, dtype=xp.bool, device=_device(d))
+    return d <= radius
+
+
+def _device(x: Any) -> Any:
+    import array_api_compat
+    return array_api_compat.device(x)
+
+
+def priority(linked: Any = None, n: int | None = None) -> np.ndarray:
+    """The (N, N, 1) float64 priority of :func:`ordering_key` on the host: 1e12 (m) where
+    ``linked`` (N, N) is set (those pairs first), +inf on the diagonal (never a vehicle's own
+    slot while K <= N - 1); ``linked`` None: ``n`` vehicles by distance only."""
+    base = np.zeros((n, n)) if linked is None else 1e12 * np.asarray(linked, dtype=np.float64)
+    return np.where(np.eye(base.shape[0], dtype=bool), -np.inf, base)[:, :, None]
+
+
+def ordering_key(xp: Any, dist: Any, prio: Any) -> Any:
+    """(N, N, B) ordering keys of :func:`smallest`: d_ij - prio_ij, with ``prio`` (N, N, 1
+    or B) from :func:`priority` (on the device): one subtraction, the diagonal +inf."""
+    return dist - prio
+
+
+def _prio(xp: Any, prio: Any, like: Any) -> Any:
+    """``prio``, or the distance-only priority on the device of ``like`` (N, N, B)."""
+    if prio is not None:
+        return prio
+    return xp.asarray(priority(n=like.shape[0]), dtype=like.dtype, device=_device(like))
+
+
+def search(xp: Any, p: Any, k: int, s: int, radius: float | None = None,
+           prio: Any = None, dist: Any = None) -> Neighbours:
+    """The ``k`` neighbours of every vehicle (see the module docstring).
+
+    Args:
+        xp: the array namespace (numpy, JAX, torch).
+        p: positions (N, D, B) m, spatial components first.
+        k: slots per vehicle (static); more than the N - 1 others gives N - 1 slots.
+        s: spatial dimensions S.
+        radius: m; ``valid`` marks the slots within it (None: every slot valid).
+        prio: (N, N, 1 or B) m subtracted from d_ij before ordering, its diagonal -inf
+            (:func:`priority` on the device: e.g. linked vehicles first); None: by
+            distance only.
+        dist: the all-pairs distances (N, N, B) if already computed
+            (:func:`pair_distances`).
+
+    Returns:
+        :class:`Neighbours`, ordered by (d_ij - priority_ij, j), never j = i.
+    """
+    dist = pair_distances(xp, p, s) if dist is None else dist
+    index = smallest(xp, ordering_key(xp, dist, _prio(xp, prio, dist)),
+                     min(k, p.shape[0] - 1))
+    return slot_geometry(xp, p, dist, index, s, radius)
+
+
+def search_reference(xp: Any, p: Any, k: int, s: int, radius: float | None = None,
+                     prio: Any = None) -> Neighbours:
+    """:func:`search` by brute force (all-pairs differences, a stable argsort of every row):
+    the reference of the tests."""
+    rel = pair_differences(xp, p, s)
+    dist = xp.sqrt(xp.sum(rel * rel, axis=2))
+    index = xp.argsort(ordering_key(xp, dist, _prio(xp, prio, dist)), axis=1,
+                       stable=True)[:, :min(k, p.shape[0] - 1)]
+    n, kk, b = index.shape
+    flat = xp.reshape(xp.arange(n, dtype=xp.int64, device=_device(index))[:, None, None] * n
+                      + index, (n * kk, 1, b))
+    rel_k = xp.reshape(xp.take_along_axis(xp.reshape(rel, (n * n, s, b)), flat, axis=0),
+                       (n, kk, s, b))
+    d = xp.take_along_axis(dist, index, axis=1)
+    return Neighbours(index, _within(xp, d, radius), rel_k, d)
+
+
+__all__ = ["Neighbours", "gather", "pair_differences", "pair_distances", "search",
+           "ordering_key", "priority", "search_reference", "slot_geometry", "smallest"]
