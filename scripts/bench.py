@@ -383,12 +383,14 @@ def scaling_rows(args: Any) -> list[dict[str, Any]]:
     for name in names:
         base: float | None = None
         for n in args.scaling_n:
-            r = {mode: isolated("bench_scaling", name=name, n=n, mode=mode,
-                                quick=args.quick, repeats=args.repeats)
-                 if mode == "search" or n <= args.scaling_reference_max else None
-                 for mode in ("all_pairs", "search")}
+            ref = (isolated("bench_scaling", name=name, n=n, mode="all_pairs",
+                            quick=args.quick, repeats=args.repeats)
+                   if n <= args.scaling_reference_max else None)
+            r = {"all_pairs": ref, "search": isolated("bench_scaling", name=name, n=n,
+                                                      mode="search", quick=args.quick,
+                                                      repeats=args.repeats)}
             new = r["search"]["us_per_vehicle_step"]
-            old = r["all_pairs"]["us_per_vehicle_step"] if r["all_pairs"] else None
+            old = ref["us_per_vehicle_step"] if ref else None
             base = new if base is None else base
             rows.append({"backend": name, "n_vehicles": n, "batch": SCALING_VEHICLES // n,
                          **r})

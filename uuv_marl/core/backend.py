@@ -232,26 +232,22 @@ def rows_last(xp: Any, x: Any) -> Any:
 
 def kth_smallest(xp: Any, x: Any, k: int, overwrite: bool = False) -> Any:
     """The ``k``-th smallest value (1-based, 1 <= k <= M) of every row of x (..., M) along its
-    last axis: (...,), by a partial selection (``np.partition``, ``jax.lax.top_k`` of -x,
-    ``torch.kthvalue``), O(M) per row. The value only (no index), so ties do not matter.
+    last axis: (...,), by a partial selection (``np.partition``, ``torch.kthvalue``), O(M)
+    per row; numpy and torch (eager) only. The value only (no index), so ties do not matter.
     ``overwrite``: numpy may partition ``x`` itself (no copy; x is scrambled)."""
     if xp is np:
         if overwrite:
             x.partition(k - 1, axis=-1)
             return x[..., k - 1]
         return np.partition(x, k - 1, axis=-1)[..., k - 1]
-    if is_jax(xp):
-        import jax
-        return -jax.lax.top_k(-x, k)[0][..., k - 1]
     import torch
     return torch.kthvalue(x, k, dim=-1).values
 
 
 def row_nonzero(xp: Any, mask: Any, k: int) -> Any:
     """(N, B, K) int64: the indices along the last axis of the True entries of every row of
-    ``mask`` (N, B, M), ascending; every row must hold exactly ``k`` of them (a fixed size,
-    static under ``jax.jit``). One flat ``nonzero`` (one index array, not three)."""
+    ``mask`` (N, B, M), ascending; every row must hold exactly ``k`` of them. One flat
+    ``nonzero`` (one index array, not three); numpy and torch (eager) only."""
     n, b, m = mask.shape
-    flat = xp.reshape(mask, (-1,))
-    j = xp.nonzero(flat, size=n * b * k)[0] if is_jax(xp) else xp.nonzero(flat)[0]
+    j = xp.nonzero(xp.reshape(mask, (-1,)))[0]
     return xp.reshape(xp.astype(j % m, xp.int64), (n, b, k))

@@ -7,14 +7,17 @@ row, O(N² log N) per copy, and gathers their geometry from the all-pairs tensor
 S, B). :func:`search` gives the same K vehicles, in the same order, with
 
 1. the pair distances only, (N, N, B) (:func:`pair_distances`, no (N, N, S, B) tensor);
-2. the K-th smallest key of every row (a partial selection: ``np.partition``,
-   ``jax.lax.top_k``, ``torch.kthvalue``; :func:`uuv_marl.core.backend.kth_smallest`),
-   O(N) per row, on the rows made contiguous (:func:`uuv_marl.core.backend.rows_last`);
-3. the exact K-subset: every key up to that threshold, or, where ties at it make more than
-   K (always under JAX: no data-dependent branch), every key below it plus the lowest-index
-   ties (a cumulative sum), so ties resolve as the stable sort resolves them;
-4. its indices in index order (a fixed-size ``nonzero``: K per row, static under
-   ``jax.jit``), then a stable sort of those K keys, O(K log K);
+2. numpy and torch: the K-th smallest key of every row (a partial selection:
+   ``np.partition``, ``torch.kthvalue``; :func:`uuv_marl.core.backend.kth_smallest`), O(N)
+   per row, on the rows made contiguous (:func:`uuv_marl.core.backend.rows_last`); the
+   exact K-subset: every key up to that threshold, or, where ties at it make more than K,
+   every key below it plus the lowest-index ties (a cumulative sum), so ties resolve as the
+   stable sort resolves them; its indices in index order (one ``nonzero``: K per row), then
+   a stable sort of those K keys, O(K log K);
+3. JAX (compiled): K passes of argmin, each picked entry then set to +inf (argmin returns
+   the first index among equal keys: the stable order directly), O(N K) per row with no
+   data-dependent size; XLA's CPU sort and ``lax.top_k`` measured 4x and 3x slower;
+4. the K indices, static in shape under ``jax.jit``;
 5. the slot geometry gathered for the K slots only: d_ij = p_i - p_j (N, K, S, B), the same
    subtraction the all-pairs tensor does, so the same bits.
 
@@ -73,11 +76,13 @@ def smallest(xp: Any, key: Any, k: int) -> Any:
         return xp.argsort(key, axis=1, stable=True)
     if k == 0:
         return xp.zeros((n, 0, b), dtype=xp.int64, device=_device(key))
+    if backend.is_jax(xp):
+        return _argmins(xp, key, k)
     # the k-th smallest key of each row, selected on a contiguous copy of the rows
     t = backend.kth_smallest(xp, backend.rows_last(xp, key), k, overwrite=True)[:, None]
     take = key <= t  # (N, M, B)
-    if backend.is_jax(xp) or bool(xp.any(xp.sum(take, axis=1) > k)):  # ties at t: the
-        below = key < t  # lowest indices among them complete the k (a stable sort's pick)
+    if bool(xp.any(xp.sum(take, axis=1) > k)):  # ties at t: the lowest indices among them
+        below = key < t  # complete the k (what a stable sort picks)
         tied = xp.astype(key == t, xp.int64)
         short = k - xp.sum(below, axis=1, keepdims=True, dtype=xp.int64)
         take = xp.logical_or(below, xp.logical_and(
@@ -85,6 +90,20 @@ def smallest(xp: Any, key: Any, k: int) -> Any:
     j = xp.permute_dims(backend.row_nonzero(xp, backend.rows_last(xp, take), k), (0, 2, 1))
     order = xp.argsort(xp.take_along_axis(key, j, axis=1), axis=1, stable=True)
     return xp.take_along_axis(j, order, axis=1)
+
+
+def _argmins(xp: Any, key: Any, k: int) -> Any:
+    """:func:`smallest` as ``k`` passes of argmin over the rows, each taken row entry then
+    set to +inf: argmin returns the first index among equal keys, so the order is the stable
+    sort's directly; no data-dependent branch or size (the compiled path)."""
+    rows = xp.permute_dims(key, (0, 2, 1))  # (N, B, M)
+    col = xp.arange(rows.shape[-1], dtype=xp.int64, device=_device(key))
+    picked = []
+    for _ in range(k):
+        j = xp.argmin(rows, axis=-1)
+        picked.append(j)
+        rows = xp.where(col == j[..., None], xp.inf, rows)
+    return xp.astype(xp.stack(picked, axis=1), xp.int64)
 
 
 def gather(xp: Any, x: Any, index: Any) -> Any:
@@ -120,7 +139,9 @@ def priority(linked: Any = None, n: int | None = None) -> np.ndarray:
     """The (N, N, 1) float64 priority of :func:`ordering_key` on the host: 1e12 (m) where
     ``linked`` (N, N) is set (those pairs first), +inf on the diagonal (never a vehicle's own
     slot while K <= N - 1); ``linked`` None: ``n`` vehicles by distance only."""
-    base = np.zeros((n, n)) if linked is None else 1e12 * np.asarray(linked, dtype=np.float64)
+    if linked is None:
+        linked = np.zeros((int(n or 0),) * 2)
+    base = 1e12 * np.asarray(linked, dtype=np.float64)
     return np.where(np.eye(base.shape[0], dtype=bool), -np.inf, base)[:, :, None]
 
 
