@@ -314,30 +314,23 @@ def scaling_config(n: int, variant: str | None = None) -> Any:
                        initial={"spread": 8.0 * (n / 4) ** (2 / 3)})
 
 
-def bench_scaling(name: str, n: int, mode: str, quick: bool, repeats: int,
-                  variant: str | None = None) -> dict[str, Any]:
-    """One step of SCALING_VEHICLES vehicles (N = ``n``, B = SCALING_VEHICLES // n) with the
-    simulator's pair search ``mode`` (``Sim(neighbours=...)``: "search" or the "all_pairs"
-    reference), float64: the core's ``env_step`` (jitted on JAX), or with ``variant`` the
-    closed loop (core + controller, e.g. smdo_apf+cbf: the law and the safety filter) in one
-    program. Each timed run lasts about 1 s (0.3 s quick), at least 2 steps."""
+def _scaling_stepper(name: str, cfg: Any, b: int, mode: str,
+                     variant: str | None) -> tuple[Callable[[], None], Callable[[], None]]:
+    """(step, wait) of one copy of the scaling run: the core's env_step under random
+    actions (jitted on JAX), or with ``variant`` the closed loop, with pair search ``mode``."""
     from uuv_marl.core import Sim, backend, initial_keys, namespace
 
-    b = SCALING_VEHICLES // n
-    cfg = scaling_config(n, variant)
     xp = namespace(name)
     sync = _sync_for(name) if name != "numpy" else (lambda _: None)
+    carry: list[Any] = []
     if variant is not None:
         from uuv_marl.baselines.compiled import ClosedLoop
 
         loop = ClosedLoop(cfg, variant, b, name, "float64", neighbours=mode)
-        carry = [loop.reset(0)]
+        carry.append(loop.reset(0))
 
         def step() -> None:
             carry[0] = loop.step(carry[0])
-
-        def done() -> None:
-            sync(carry[0])
     else:
         with backend.x64(xp):
             sim = Sim(cfg, xp, xp.float64, neighbours=mode)
@@ -345,63 +338,93 @@ def bench_scaling(name: str, n: int, mode: str, quick: bool, repeats: int,
             if backend.is_jax(xp):
                 import jax
                 run = jax.jit(run)
-            acts = [xp.asarray(np.random.default_rng(k).uniform(-1, 1, (n, cfg.n_dof, b)))
+            acts = [xp.asarray(np.random.default_rng(k).uniform(-1, 1, (cfg.n_vehicles,
+                                                                        cfg.n_dof, b)))
                     for k in range(2)]
-            state = [sim.init(initial_keys(np.random.SeedSequence(0).spawn(b)))]
+            carry.append(sim.init(initial_keys(np.random.SeedSequence(0).spawn(b))))
+        count = [0]
 
         def step() -> None:
+            count[0] += 1
             with backend.x64(xp):
-                state[0] = run(state[0], acts[len(state) % 2]).state
+                carry[0] = run(carry[0], acts[count[0] % 2]).state
 
-        def done() -> None:
-            sync(state[0])
-    t0 = time.perf_counter()
-    step()
-    done()
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    step()
-    done()
-    warm = time.perf_counter() - t0
+    return step, lambda: sync(carry[0])
+
+
+def bench_scaling(name: str, n: int, modes: list[str], quick: bool, repeats: int,
+                  variant: str | None = None) -> dict[str, Any]:
+    """One step of SCALING_VEHICLES vehicles (N = ``n``, B = SCALING_VEHICLES // n), float64,
+    for each pair search in ``modes`` (``Sim(neighbours=...)``: "search", the "all_pairs"
+    reference): the core's ``env_step``, or with ``variant`` the closed loop (core +
+    controller, e.g. smdo_apf+cbf: the law and the safety filter) in one program. The modes
+    run in one process, their timed runs interleaved (A B A B ...), so a change of the
+    machine's load hits both alike; each run lasts about 1 s (0.3 s quick), >= 2 steps."""
+    b = SCALING_VEHICLES // n
+    cfg = scaling_config(n, variant)
+    runs: dict[str, tuple[Callable[[], None], Callable[[], None]]] = {}
+    out: dict[str, Any] = {}
+    warm = 0.0
+    for mode in modes:
+        step, wait = runs[mode] = _scaling_stepper(name, cfg, b, mode, variant)
+        t0 = time.perf_counter()
+        step()
+        wait()
+        out[mode] = {"first_call_s": time.perf_counter() - t0}
+        t0 = time.perf_counter()
+        step()
+        wait()
+        warm = max(warm, time.perf_counter() - t0)
     steps = max(2, min(100, round((0.3 if quick else 1.0) / warm)))
-    sec = timed(step, steps, repeats, done)
-    return {**rate(b, sec, n), "us_per_vehicle_step": 1e6 * sec / (b * n),
-            "first_call_s": first}
+    times: dict[str, list[float]] = {mode: [] for mode in modes}
+    for _ in range(repeats):
+        for mode, (step, wait) in runs.items():
+            gc.collect()
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step()
+            wait()
+            times[mode].append((time.perf_counter() - t0) / steps)
+    for mode in modes:
+        sec = statistics.median(times[mode])
+        out[mode] |= {**rate(b, sec, n), "us_per_vehicle_step": 1e6 * sec / (b * n),
+                      "min_us_per_vehicle_step": 1e6 * min(times[mode]) / (b * n)}
+    return out
 
 
 def scaling_rows(args: Any) -> list[dict[str, Any]]:
     """The neighbour search against the all-pairs reference at an equal B·N, per backend."""
-    names = ["numpy"] + (["jax"] if _importable("jax") else [])
-    if "jax" not in names:
-        missing("backend jax (scaling)", "not installed (extra 'jax')")
+    names = [n for n in args.scaling_backends if n == "numpy" or _importable(n)]
+    for name in sorted(set(args.scaling_backends) - set(names)):
+        missing(f"backend {name} (scaling)", "not installed (extra 'jax' / 'rl')")
     print(f"\nScaling at an equal B·N = {SCALING_VEHICLES:,} vehicles (formation_3d, ring, K = "
           "min(8, N - 1) slots, float64): µs per vehicle-step, core env_step; all_pairs = "
-          "the reference path, search = the neighbour search (Sim(neighbours=...)), same run")
+          "the reference path, search = the neighbour search (Sim(neighbours=...)), timed "
+          "interleaved in one process")
     print(f"  {'backend':>7} {'N':>5} {'B':>6} {'all_pairs':>10} {'search':>10} "
           f"{'speed-up':>8} {'search/N=4':>10}")
     rows: list[dict[str, Any]] = []
     for name in names:
         base: float | None = None
         for n in args.scaling_n:
-            ref = (isolated("bench_scaling", name=name, n=n, mode="all_pairs",
-                            quick=args.quick, repeats=args.repeats)
-                   if n <= args.scaling_reference_max else None)
-            r = {"all_pairs": ref, "search": isolated("bench_scaling", name=name, n=n,
-                                                      mode="search", quick=args.quick,
-                                                      repeats=args.repeats)}
+            modes = ["all_pairs", "search"] if n <= args.scaling_reference_max else ["search"]
+            r = isolated("bench_scaling", name=name, n=n, modes=modes, quick=args.quick,
+                         repeats=args.repeats)
             new = r["search"]["us_per_vehicle_step"]
-            old = ref["us_per_vehicle_step"] if ref else None
+            old = r["all_pairs"]["us_per_vehicle_step"] if "all_pairs" in r else None
             base = new if base is None else base
             rows.append({"backend": name, "n_vehicles": n, "batch": SCALING_VEHICLES // n,
                          **r})
+            fastest = {m: f"{v['min_us_per_vehicle_step']:.3f}" for m, v in r.items()}
             print(f"  {name:>7} {n:>5} {SCALING_VEHICLES // n:>6} "
                   f"{f'{old:.3f}' if old else '—':>10} {new:>10.3f} "
-                  f"{ratio(old, new):>8} {new / base:>9.2f}x", flush=True)
+                  f"{ratio(old, new):>8} {new / base:>9.2f}x   (fastest runs: {fastest})",
+                  flush=True)
     for variant in args.scaling_law:
         for name in names:
             for n in (4, max(args.scaling_n)):
-                r = isolated("bench_scaling", name=name, n=n, mode="search",
-                             quick=args.quick, repeats=args.repeats, variant=variant)
+                r = isolated("bench_scaling", name=name, n=n, modes=["search"],
+                             quick=args.quick, repeats=args.repeats, variant=variant)["search"]
                 rows.append({"backend": name, "n_vehicles": n, "variant": variant,
                              "search": r})
                 print(f"  {name:>7} {n:>5} {SCALING_VEHICLES // n:>6} closed loop {variant}, "
@@ -714,6 +737,8 @@ def run(argv: list[str] | None = None) -> int:
     p.add_argument("--scaling-n", type=int_option(2, 4096), nargs="+",
                    default=[4, 32, 64, 256],
                    help="fleet sizes of the neighbour-search scaling rows (B = 65536 // N)")
+    p.add_argument("--scaling-backends", nargs="+", choices=["numpy", "jax", "torch"],
+                   default=["numpy", "jax"], help="backends of the neighbour-search rows")
     p.add_argument("--scaling-reference-max", type=int_option(2, 4096), default=256,
                    metavar="N", help="time the all-pairs reference only up to this N (its "
                    "(N, N, S, B) differences need 24 B·N² bytes)")

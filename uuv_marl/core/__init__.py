@@ -3,6 +3,7 @@
 See :mod:`uuv_marl.core.sim` (the step: ``transition``, ``env_step``), :mod:`uuv_marl.core.
 features` (the world-feature hooks), :mod:`uuv_marl.core.rewards` (the reward terms),
 :mod:`uuv_marl.core.backend` (namespaces), :mod:`uuv_marl.core.rng` (counter-based noise),
+:mod:`uuv_marl.core.neighbors` (K neighbours per vehicle, the pair distances),
 :mod:`uuv_marl.core.leaders`, :mod:`uuv_marl.core.disturbances` and
 :mod:`uuv_marl.core.plants` (the registered component kinds, each with its config schema).
 
@@ -17,6 +18,7 @@ from uuv_marl.core.sim import (
     COMM_INFO_KEYS,
     FEATURES,
     INFO_KEYS,
+    NEIGHBOURS,
     Derived,
     Sim,
     State,
@@ -25,5 +27,5 @@ from uuv_marl.core.sim import (
     initial_keys,
 )
 
-__all__ = ["BACKENDS", "COMM_INFO_KEYS", "FEATURES", "INFO_KEYS", "Derived", "Sim", "State",
-           "StepOut", "Transition", "initial_keys", "namespace"]
+__all__ = ["BACKENDS", "COMM_INFO_KEYS", "FEATURES", "INFO_KEYS", "NEIGHBOURS", "Derived",
+           "Sim", "State", "StepOut", "Transition", "initial_keys", "namespace"]

@@ -777,5 +777,5 @@ def initial_keys(seeds: Any) -> np.ndarray:
                     dtype=np.uint64).view(np.int64)
 
 
-__all__ = ["COMM_INFO_KEYS", "FEATURES", "INFO_KEYS", "OBSTACLE_INFO_KEYS", "Derived", "Sim",
-           "State", "StepOut", "Transition", "initial_keys"]
+__all__ = ["COMM_INFO_KEYS", "FEATURES", "INFO_KEYS", "NEIGHBOURS", "OBSTACLE_INFO_KEYS",
+           "Derived", "Sim", "State", "StepOut", "Transition", "initial_keys"]
