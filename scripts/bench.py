@@ -295,6 +295,144 @@ def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: i
     return {**rate(batch, sec), "first_call_s": first, "second_call_s": second}
 
 
+#: the vehicles of every row of the neighbour-search scaling table (B = this // N copies)
+SCALING_VEHICLES = 65536
+
+
+def scaling_config(n: int, variant: str | None = None) -> Any:
+    """formation_3d with ``n`` vehicles (ring graph, ring offsets), K = min(8, N - 1)
+    neighbour slots, random starts spread 8 (N/4)^(2/3) m around the slots (the expected
+    number of pairs closer than min_separation then stays that of N = 4, so the reset's
+    redraws succeed at any N); with the relative velocities the safety filter reads when
+    ``variant`` ends with +cbf."""
+    from uuv_marl.config import load_config
+
+    obs: dict[str, Any] = {"max_neighbors": min(8, n - 1)}
+    if variant is not None and variant.endswith("+cbf"):
+        obs["relative_velocity"] = True
+    return load_config("formation_3d", n_vehicles=n, max_cycles=10**9, observation=obs,
+                       initial={"spread": 8.0 * (n / 4) ** (2 / 3)})
+
+
+def _scaling_stepper(name: str, cfg: Any, b: int, mode: str,
+                     variant: str | None) -> tuple[Callable[[], None], Callable[[], None]]:
+    """(step, wait) of one copy of the scaling run: the core's env_step under random
+    actions (jitted on JAX), or with ``variant`` the closed loop, with pair search ``mode``."""
+    from uuv_marl.core import Sim, backend, initial_keys, namespace
+
+    xp = namespace(name)
+    sync = _sync_for(name) if name != "numpy" else (lambda _: None)
+    carry: list[Any] = []
+    if variant is not None:
+        from uuv_marl.baselines.compiled import ClosedLoop
+
+        loop = ClosedLoop(cfg, variant, b, name, "float64", neighbours=mode)
+        carry.append(loop.reset(0))
+
+        def step() -> None:
+            carry[0] = loop.step(carry[0])
+    else:
+        with backend.x64(xp):
+            sim = Sim(cfg, xp, xp.float64, neighbours=mode)
+            run = sim.env_step
+            if backend.is_jax(xp):
+                import jax
+                run = jax.jit(run)
+            acts = [xp.asarray(np.random.default_rng(k).uniform(-1, 1, (cfg.n_vehicles,
+                                                                        cfg.n_dof, b)))
+                    for k in range(2)]
+            carry.append(sim.init(initial_keys(np.random.SeedSequence(0).spawn(b))))
+        count = [0]
+
+        def step() -> None:
+            count[0] += 1
+            with backend.x64(xp):
+                carry[0] = run(carry[0], acts[count[0] % 2]).state
+
+    return step, lambda: sync(carry[0])
+
+
+def bench_scaling(name: str, n: int, modes: list[str], quick: bool, repeats: int,
+                  variant: str | None = None) -> dict[str, Any]:
+    """One step of SCALING_VEHICLES vehicles (N = ``n``, B = SCALING_VEHICLES // n), float64,
+    for each pair search in ``modes`` (``Sim(neighbours=...)``: "search", the "all_pairs"
+    reference): the core's ``env_step``, or with ``variant`` the closed loop (core +
+    controller, e.g. smdo_apf+cbf: the law and the safety filter) in one program. The modes
+    run in one process, their timed runs interleaved (A B A B ...), so a change of the
+    machine's load hits both alike; each run lasts about 1 s (0.3 s quick), >= 2 steps."""
+    b = SCALING_VEHICLES // n
+    cfg = scaling_config(n, variant)
+    runs: dict[str, tuple[Callable[[], None], Callable[[], None]]] = {}
+    out: dict[str, Any] = {}
+    warm = 0.0
+    for mode in modes:
+        step, wait = runs[mode] = _scaling_stepper(name, cfg, b, mode, variant)
+        t0 = time.perf_counter()
+        step()
+        wait()
+        out[mode] = {"first_call_s": time.perf_counter() - t0}
+        t0 = time.perf_counter()
+        step()
+        wait()
+        warm = max(warm, time.perf_counter() - t0)
+    steps = max(2, min(100, round((0.3 if quick else 1.0) / warm)))
+    times: dict[str, list[float]] = {mode: [] for mode in modes}
+    for _ in range(repeats):
+        for mode, (step, wait) in runs.items():
+            gc.collect()
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step()
+            wait()
+            times[mode].append((time.perf_counter() - t0) / steps)
+    for mode in modes:
+        sec = statistics.median(times[mode])
+        out[mode] |= {**rate(b, sec, n), "us_per_vehicle_step": 1e6 * sec / (b * n),
+                      "min_us_per_vehicle_step": 1e6 * min(times[mode]) / (b * n)}
+    return out
+
+
+def scaling_rows(args: Any) -> list[dict[str, Any]]:
+    """The neighbour search against the all-pairs reference at an equal B·N, per backend."""
+    names = [n for n in args.scaling_backends if n == "numpy" or _importable(n)]
+    for name in sorted(set(args.scaling_backends) - set(names)):
+        missing(f"backend {name} (scaling)", "not installed (extra 'jax' / 'rl')")
+    print(f"\nScaling at an equal B·N = {SCALING_VEHICLES:,} vehicles (formation_3d, ring, K = "
+          "min(8, N - 1) slots, float64): µs per vehicle-step, core env_step; all_pairs = "
+          "the reference path, search = the neighbour search (Sim(neighbours=...)), timed "
+          "interleaved in one process")
+    print(f"  {'backend':>7} {'N':>5} {'B':>6} {'all_pairs':>10} {'search':>10} "
+          f"{'speed-up':>8} {'search/N=4':>10}")
+    rows: list[dict[str, Any]] = []
+    for name in names:
+        base: float | None = None
+        for n in args.scaling_n:
+            modes = ["all_pairs", "search"] if n <= args.scaling_reference_max else ["search"]
+            r = isolated("bench_scaling", name=name, n=n, modes=modes, quick=args.quick,
+                         repeats=args.repeats)
+            new = r["search"]["us_per_vehicle_step"]
+            old = r["all_pairs"]["us_per_vehicle_step"] if "all_pairs" in r else None
+            base = new if base is None else base
+            rows.append({"backend": name, "n_vehicles": n, "batch": SCALING_VEHICLES // n,
+                         **r})
+            fastest = {m: f"{v['min_us_per_vehicle_step']:.3f}" for m, v in r.items()}
+            print(f"  {name:>7} {n:>5} {SCALING_VEHICLES // n:>6} "
+                  f"{f'{old:.3f}' if old else '—':>10} {new:>10.3f} "
+                  f"{ratio(old, new):>8} {new / base:>9.2f}x   (fastest runs: {fastest})",
+                  flush=True)
+    for variant in args.scaling_law:
+        for name in names:
+            for n in (4, max(args.scaling_n)):
+                r = isolated("bench_scaling", name=name, n=n, modes=["search"],
+                             quick=args.quick, repeats=args.repeats, variant=variant)["search"]
+                rows.append({"backend": name, "n_vehicles": n, "variant": variant,
+                             "search": r})
+                print(f"  {name:>7} {n:>5} {SCALING_VEHICLES // n:>6} closed loop {variant}, "
+                      f"search: {r['us_per_vehicle_step']:.3f} µs per vehicle-step "
+                      f"(first call {r['first_call_s']:.1f} s)", flush=True)
+    return rows
+
+
 #: the "crowded" start of the filter section: four vehicles on a 0.7 m square (every vehicle
 #: has two neighbours within r_s = 0.8 m), each closing on the centre at 0.5 m/s, so every
 #: vehicle's constraints are violated and the filter runs its full Dykstra iterations
@@ -596,6 +734,19 @@ def run(argv: list[str] | None = None) -> int:
                    help="also time torch.compile (20-40 s to compile on 2 cores)")
     p.add_argument("--legacy", default=None, metavar="PATH",
                    help="also time the vector env of an older checkout at PATH")
+    p.add_argument("--scaling-n", type=int_option(2, 4096), nargs="+",
+                   default=[4, 32, 64, 256],
+                   help="fleet sizes of the neighbour-search scaling rows (B = 65536 // N)")
+    p.add_argument("--scaling-backends", nargs="+", choices=["numpy", "jax", "torch"],
+                   default=["numpy", "jax"], help="backends of the neighbour-search rows")
+    p.add_argument("--scaling-reference-max", type=int_option(2, 4096), default=256,
+                   metavar="N", help="time the all-pairs reference only up to this N (its "
+                   "(N, N, S, B) differences need 24 B·N² bytes)")
+    p.add_argument("--scaling-law", nargs="*", default=[], metavar="VARIANT",
+                   help="also time these closed loops (e.g. smdo_apf+cbf: the law and the "
+                   "safety filter) with the search at N = 4 and the largest --scaling-n")
+    p.add_argument("--scaling-only-new", action="store_true",
+                   help="in the scaling section, skip the older B = 256 vector-env rows")
     p.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
                    help="run only these sections (default: all)")
     args = p.parse_args(argv)
@@ -665,12 +816,13 @@ def run(argv: list[str] | None = None) -> int:
     if "scaling" in args.sections:
         print("\nScaling with N (numpy bare, B = 256): ms per step, agent-steps/s")
         scale_n = []
-        for n in (4, 8, 16, 32, 64):
+        for n in () if args.scaling_only_new else (4, 8, 16, 32, 64):
             r = bench_vector(256, True, args.repeats, controller=False, n_vehicles=n,
                              config="formation_3d")
             scale_n.append({"n_vehicles": n, **r})
             print(f"  N = {n:>3}: {r['ms_per_step']:8.3f} ms   {fmt(r['agent_steps_per_s'])}")
         out["scaling_n"] = scale_n
+        out["scaling_neighbours"] = scaling_rows(args)
 
     if "eval" in args.sections:
         ev = bench_eval()
