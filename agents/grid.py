@@ -19,7 +19,7 @@ Folder of a cell: ``<out>/<task id>/<method>/seed<k>/`` — the trainer's run fo
 validation seeds, model.npz, checkpoints) plus ``score.json``::
 
     {"cell": {"task", "method", "seed"}, "digest": sha256 of config.yaml's content,
-     "timesteps", "train_wall_s", "score_wall_s",
+     "timesteps", "train_wall_s", "score_wall_s", "resumed", "commit": the code's git commit,
      "rows": {"<method>": leaderboard row, "<method>+cbf": row behind the filter}}
 
 The budget is counted in samples (vehicle decisions), not in wall-clock time, so that a cell
@@ -286,9 +286,21 @@ def run_cell(grid: Grid, cell: Cell, out: Path) -> dict[str, Any]:
     score = {"cell": {"task": cell.task, "method": cell.method, "seed": cell.seed},
              "digest": digest(cfg), "timesteps": timesteps,
              "train_wall_s": trained, "score_wall_s": time.perf_counter() - start - trained,
-             "resumed": resume, "rows": rows}
+             "resumed": resume, "commit": _commit(), "rows": rows}
     atomic_write_text(folder / "score.json", strict_json(score))
     return score
+
+
+def _commit() -> str | None:
+    """The git commit of the checkout the code runs from (None outside a git checkout)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent, timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
 
 
 def _remote_cell(grid_path: str, cell: Cell, out: str) -> dict[str, Any]:
