@@ -6,7 +6,8 @@ round trip. TorchRL conventions, as in ``torchrl.envs.libs.vmas.VmasEnv``:
 
     batch_size [B]; one group "agents" = uuv_0 .. uuv_{N-1}
     ("agents", "observation")     [B, N, F]  Bounded by the env's Box (sim.obs_low/obs_high)
-    ("agents", "action")          [B, N, D]  Bounded(-1, 1); clipped, τ = τ_max ⊙ a
+    ("agents", "action")          [B, N, D]  Bounded(-1, 1); clipped, τ = τ_max ⊙ a; NaN or
+                                             inf refused (ValueError naming agent and copy)
     ("agents", "reward")          [B, N, 1]
     ("agents", "info", key)       [B, N, 1]  every key of Sim.info_keys (INFO_KEYS, + COMM_INFO_KEYS
                                              with communication), at reset too
@@ -19,7 +20,10 @@ round trip. TorchRL conventions, as in ``torchrl.envs.libs.vmas.VmasEnv``:
 The core is batch-last ((N, ·, B), :mod:`uuv_marl.core.sim`); the transposes to TorchRL's
 [B, N, ·] happen here, once per output. The step does not autoreset: TorchRL resets ended
 copies itself through ``_reset`` with a ``"_reset"`` mask [B, 1] (``step_and_maybe_reset``,
-collectors), which calls ``Sim.reset(state, mask)`` and touches only the masked copies.
+collectors), which calls ``Sim.reset(state, mask)`` and touches only the masked copies. A
+copy's episode ends with ``truncated`` at ``max_cycles`` (or ``terminated``), as in every view;
+a ``step`` before that copy is reset is refused (RuntimeError), instead of integrating past
+the end.
 
 Seeding: ``seed=s`` (constructor or ``set_seed``) gives copy i the key of
 ``SeedSequence(s).spawn(B)[i]``, exactly as ``uuv_marl.fleet.Fleet.reset(seed=s)`` and the
@@ -59,7 +63,7 @@ from uuv_marl.agents.global_state import global_state
 from uuv_marl.config import Config, load_config
 from uuv_marl.core import Sim, State, initial_keys, namespace
 from uuv_marl.core.backend import check_real_action, torch_compile_namespace
-from uuv_marl.fleet import Fleet, SeedLike, seed_sequences
+from uuv_marl.fleet import Fleet, SeedLike, check_finite_action, seed_sequences
 
 __all__ = ["FormationTorchRLEnv"]
 
@@ -128,6 +132,7 @@ class FormationTorchRLEnv(EnvBase):
         self._make_specs()
         self._keys: torch.Tensor | None = None
         self._state: State | None = None
+        self._ended = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self._set_seed(seed)
 
     # ------------------------------------------------------------------ specs
@@ -235,10 +240,12 @@ class FormationTorchRLEnv(EnvBase):
         with self._default_device():
             if self._state is None:
                 self._state = sim.init(self._keys)
+                self._ended = torch.zeros_like(self._ended)
             else:
                 if mask is None:
                     mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
                 self._state = sim.reset(self._state, mask)
+                self._ended = torch.logical_and(self._ended, torch.logical_not(mask))
             first = sim.outputs(self._state)
         return self._output(first.obs, first.terms, first.terminated, first.truncated)
 
@@ -247,7 +254,9 @@ class FormationTorchRLEnv(EnvBase):
             raise RuntimeError("FormationTorchRLEnv.step before reset(): call env.reset() first")
         action = tensordict.get((self.group, "action"))
         check_real_action(action)
-        action = action.to(device=self.device, dtype=self.dtype).permute(1, 2, 0).contiguous()
+        action = action.to(device=self.device, dtype=self.dtype)
+        self._check_step(action)
+        action = action.permute(1, 2, 0).contiguous()
         start = time.perf_counter() if self.compile_step and self.compile_seconds is None \
             else None
         with self._default_device():
@@ -257,7 +266,21 @@ class FormationTorchRLEnv(EnvBase):
                 torch.cuda.synchronize(self.device)
             self.compile_seconds = time.perf_counter() - start
         self._state = state
+        self._ended = torch.logical_or(terminated, truncated)
         return self._output(obs, terms, terminated, truncated, reward)
+
+    def _check_step(self, action: torch.Tensor) -> None:
+        """Refuse, as the eager views do, a step of a copy that ended (its episode reached
+        ``max_cycles`` or terminated: TorchRL resets it through ``_reset``, e.g. in
+        ``step_and_maybe_reset``) and a NaN or inf action [B, N, D] (this view is eager
+        torch, so it can look at the action instead of neutralizing it)."""
+        if bool(self._ended.any()):
+            copies = torch.nonzero(self._ended).flatten().tolist()
+            raise RuntimeError(
+                f"step() on copies {copies[:8]}{' ...' if len(copies) > 8 else ''} whose "
+                "episode ended (done at max_cycles or terminated); reset them first: "
+                "env.reset(td) with a '_reset' mask, or env.step_and_maybe_reset(td)")
+        check_finite_action(XP, action, self.agent_names)
 
     def to(self, device: Any) -> FormationTorchRLEnv:
         """Move the env (its Sim constants, state and keys) to ``device``."""
@@ -269,6 +292,7 @@ class FormationTorchRLEnv(EnvBase):
             self._state = _map_state(lambda x: x.to(device), self._state)
         if self._keys is not None:
             self._keys = self._keys.to(device)
+        self._ended = self._ended.to(device)
         return super().to(device)  # type: ignore[return-value]
 
     def __repr__(self) -> str:

@@ -15,16 +15,18 @@ views of the core's batch-last state (read them; assign whole arrays, then ``_re
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from uuv_marl.config import Config, check_memory
-from uuv_marl.core.backend import check_real_action
+from uuv_marl.core.backend import check_real_action, to_numpy
 from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, StepOut, Transition, initial_keys
 
 SeedLike = int | Sequence[int] | None
 
-__all__ = ["INFO_KEYS", "Fleet", "SeedLike", "batch_first", "check_action", "seed_sequences"]
+__all__ = ["INFO_KEYS", "Fleet", "SeedLike", "batch_first", "check_action",
+           "check_finite_action", "seed_sequences"]
 
 
 def seed_sequences(seed: SeedLike, batch: int) -> list[np.random.SeedSequence]:
@@ -71,13 +73,28 @@ def check_action(action: np.ndarray, expected: tuple[int, int, int],
     if action.shape != expected:
         raise ValueError(f"action: got shape {action.shape}; allowed: {expected} "
                          "(copies, vehicles, DOF) in [-1, 1]")
+    _refuse_nonfinite(action, names)
+    return action
+
+
+def _refuse_nonfinite(action: np.ndarray, names: Sequence[str] | None) -> None:
+    """ValueError naming the first agent and copy of a (B, N, D) action with NaN or inf."""
     bad = ~np.isfinite(action).all(axis=-1)
     if bad.any():
         b, i = np.argwhere(bad)[0]
         who = names[i] if names is not None else f"uuv_{i}"
         raise ValueError(f"action for agent {who} (copy {b}): got {action[b, i].tolist()}; "
                          "allowed: finite numbers in [-1, 1]")
-    return action
+
+
+def check_finite_action(xp: Any, action: Any, names: Sequence[str] | None = None,
+                        batch_last: bool = False) -> None:
+    """The eager views' finiteness check of a JAX or torch action (B, N, D) (``batch_last``:
+    (N, D, B)): one device reduction, and a host copy only of an action that fails, refused
+    with :func:`check_action`'s error."""
+    if not bool(xp.all(xp.isfinite(action))):
+        host = np.asarray(to_numpy(action), dtype=np.float64)
+        _refuse_nonfinite(np.moveaxis(host, -1, 0) if batch_last else host, names)
 
 
 _FIRST = {k: (k - 1, *range(k - 1)) for k in range(1, 6)}

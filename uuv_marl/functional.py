@@ -17,6 +17,12 @@ a, m/s^2), reward (N,), ``done`` () bool, ``info`` a dict of (N,) per-vehicle te
 ends resets inside ``step`` (its next episode); ``info["final_obs"]`` is the observation
 before that reset.
 
+Non-finite actions: under ``jax.jit`` there is no host value to refuse, so a NaN or inf
+entry acts as 0 (no thrust, :meth:`uuv_marl.core.Sim.scale_action`) and is reported:
+``info["nonfinite_action"]`` (N,) int64 counts this step's NaN/inf entries per vehicle and
+``info["nonfinite_actions"]`` () the copy's running total, kept in the state
+(:mod:`uuv_marl.core.action_count`). The state is never poisoned.
+
 Randomness: the copy's whole future is a function of the key given to ``reset`` (its starts,
 currents and wave phases are counter-based draws of (copy key, episode, step),
 :mod:`uuv_marl.core.rng`), so ``step``'s key is accepted for the gymnax signature and unused,
@@ -32,6 +38,7 @@ from typing import Any
 
 from uuv_marl.config import Config, load_config
 from uuv_marl.core import Sim, State, namespace
+from uuv_marl.core.action_count import NONFINITE, add_count, count, with_count
 from uuv_marl.core.backend import check_real_action
 
 
@@ -82,7 +89,7 @@ class FunctionalEnv:
     def reset(self, key: Any, params: Any = None) -> tuple[Any, State]:
         """The first episode of the copy keyed by ``key``: (obs (N, F), state)."""
         self._check(params)
-        state = self.sim.init(self.copy_key(key))
+        state = with_count(self.xp, self.sim.init(self.copy_key(key)))
         return self.sim.observe_state(state)[..., 0], state
 
     def step(self, key: Any, state: State, action: Any, params: Any = None
@@ -97,7 +104,9 @@ class FunctionalEnv:
         check_real_action(action)
         act = xp.astype(action, self.sim.dtype)[:, :, None]
         out = self.sim.env_step(state, act, final_obs=True)
+        state = add_count(xp, out.state, out.nonfinite)
         info = {k: v[:, 0] for k, v in out.infos.items()}
         info.update(terminated=out.terminated[0], truncated=out.truncated[0],
-                    final_obs=out.final_obs[..., 0])
-        return out.obs[..., 0], out.state, out.reward[:, 0], out.done[0], info
+                    final_obs=out.final_obs[..., 0], nonfinite_action=out.nonfinite[:, 0])
+        info[NONFINITE] = count(state)[0]
+        return out.obs[..., 0], state, out.reward[:, 0], out.done[0], info

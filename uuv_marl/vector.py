@@ -7,8 +7,11 @@ obs_dim), actions (B, N, D) in [-1, 1], rewards (B, N), terminated/truncated (B,
 reset in the same call (Stable-Baselines3 VecEnv semantics), the returned observation is the
 first of the new episode, and ``infos["final_obs"]`` holds the last observation of the old one
 (valid where ``infos["_final_obs"]``, Gymnasium's convention; ``final_observation`` and ``done``
-are the same arrays under the names this project used before). Reset copies continue their own
-random streams, so a run is reproducible from the seed given to the first ``reset``.
+are the same arrays under the names this project used before). On every backend ``final_obs``
+is present only on a step where some copy ended, as Gymnasium 1.x's ``SyncVectorEnv`` adds it
+in ``SAME_STEP`` mode; the masks ``_final_obs`` / ``done`` are present at every step. Reset
+copies continue their own random streams, so a run is reproducible from the seed given to the
+first ``reset``.
 
 Backends (``backend=``):
 
@@ -44,7 +47,14 @@ from uuv_marl.config import Config, check_memory, load_config
 from uuv_marl.core import backend as bk
 from uuv_marl.core.sim import Sim, State, initial_keys
 from uuv_marl.errors import check_open
-from uuv_marl.fleet import Fleet, SeedLike, batch_first, check_action, seed_sequences
+from uuv_marl.fleet import (
+    Fleet,
+    SeedLike,
+    batch_first,
+    check_action,
+    check_finite_action,
+    seed_sequences,
+)
 
 StepResult = tuple[Any, Any, Any, Any, dict[str, Any]]
 LAYOUTS = ("batch_first", "batch_last")
@@ -54,15 +64,24 @@ def _step_fleet(fleet: Fleet, actions: np.ndarray, obs: np.ndarray) -> StepResul
     """Step one fleet and autoreset its ended copies (:meth:`Fleet.env_step`), writing
     observations into ``obs``.
 
-    The vector env's step for one shard; ``final_observation`` is in the infos only when a
-    copy ended.
+    The vector env's step for one shard; ``final_obs`` is in the infos only when a copy
+    ended (:func:`with_final`).
     """
     out = fleet.env_step(actions, out=obs)
-    infos: dict[str, np.ndarray] = {k: batch_first(out.infos[k]) for k in fleet.sim.info_keys}
-    infos["done"] = out.done
-    if out.done.any():
-        infos["final_observation"] = out.final_obs
-    return obs, batch_first(out.reward), out.terminated, out.truncated, infos
+    infos: dict[str, Any] = {k: batch_first(out.infos[k]) for k in fleet.sim.info_keys}
+    return (obs, batch_first(out.reward), out.terminated, out.truncated,
+            with_final(infos, out.done, out.final_obs if out.done.any() else None))
+
+
+def with_final(infos: dict[str, Any], done: Any, final: Any) -> dict[str, Any]:
+    """``infos`` with the autoreset keys of every backend, Gymnasium 1.x's ``SAME_STEP``
+    convention: the masks ``done`` and ``_final_obs`` (B,) at every step; ``final_obs`` (and
+    its older name ``final_observation``) only on a step where some copy ended (``final``
+    None: none did), as ``gymnasium.vector.SyncVectorEnv`` adds it."""
+    infos["done"] = infos["_final_obs"] = done
+    if final is not None:
+        infos["final_observation"] = infos["final_obs"] = final
+    return infos
 
 
 class _Compiled:
@@ -128,12 +147,9 @@ class _Compiled:
         with bk.x64(self.xp):
             st, obs, rew, term, trunc, done, infos, last = self._step(self.state, action)
             # the observation before autoreset, computed only when a copy ended
-            final = self._observe(last) if bool(self.xp.any(done)) else obs
+            final = self._observe(last) if bool(self.xp.any(done)) else None
         self.state = st
-        infos = dict(infos)
-        infos["done"] = infos["_final_obs"] = done
-        infos["final_observation"] = infos["final_obs"] = final
-        return obs, rew, term, trunc, infos
+        return obs, rew, term, trunc, with_final(dict(infos), done, final)
 
 
 class FormationVectorEnv(gymnasium.vector.VectorEnv):
@@ -286,11 +302,10 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         rewards, terminated, truncated = (self._join([p[i] for p in parts]) for i in (1, 2, 3))
         keys = ("done", *self._shards[0].sim.info_keys)
         infos = self._join([{k: p[4][k] for k in keys} for p in parts])
-        infos["_final_obs"] = infos["done"]
-        if infos["done"].any():  # shards without an ended copy: their current observation
-            infos["final_observation"] = infos["final_obs"] = self._join(
-                [p[4].get("final_observation", p[0]) for p in parts])
-        return obs, rewards, terminated, truncated, infos
+        # shards without an ended copy give their current observation
+        final = self._join([p[4].get("final_obs", p[0]) for p in parts]) \
+            if infos["done"].any() else None
+        return obs, rewards, terminated, truncated, with_final(infos, infos["done"], final)
 
     def _check_backend_action(self, actions: Any) -> Any:
         """Shape and finiteness of a jax/torch action (one device reduction, no host copy of
@@ -302,13 +317,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         if tuple(actions.shape) != shape:
             raise ValueError(f"action: got shape {tuple(actions.shape)}; allowed: {shape} "
                              f"({self.layout}) in [-1, 1]")
-        if not bool(xp.all(xp.isfinite(actions))):
-            bad = ~np.isfinite(bk.to_numpy(actions))
-            where = np.argwhere(bad)[0]
-            i = where[1] if self.layout == "batch_first" else where[0]
-            b = where[0] if self.layout == "batch_first" else where[-1]
-            raise ValueError(f"action for agent {self.agents[i]} (copy {b}): not finite; "
-                             "allowed: finite numbers in [-1, 1]")
+        check_finite_action(xp, actions, self.agents, self.layout == "batch_last")
         return actions
 
     def close(self, **kwargs: Any) -> None:

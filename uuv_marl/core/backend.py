@@ -184,6 +184,22 @@ def shard_copies(tree: Any, batch: int, axis: int = -1) -> Any:
     return jax.tree_util.tree_map(put, tree)
 
 
+def zero_nonfinite(xp: Any, x: Any) -> Any:
+    """``x`` with its NaN and inf entries replaced by 0 (the compiled views' neutral action).
+
+    On JAX a ``lax.cond`` on "all finite" returns ``x`` itself on the finite branch: a plain
+    ``where`` in the program changed XLA's fusion of the ops after it and moved float64
+    results by an ulp; behind the conditional they compile as before, bit for bit. Under
+    ``vmap`` the conditional becomes a select (the same values)."""
+    def clean(a: Any) -> Any:
+        return xp.where(xp.isfinite(a), a, xp.zeros_like(a))
+
+    if not is_jax(xp):
+        return clean(x)
+    import jax
+    return jax.lax.cond(xp.all(xp.isfinite(x)), lambda a: a, clean, x)
+
+
 def asarray(xp: Any, x: Any, dtype: Any = None, device: Any = None) -> Any:
     """``xp.asarray`` with an optional device (ignored by numpy)."""
     if device is None:

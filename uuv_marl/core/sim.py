@@ -152,7 +152,8 @@ class Transition(NamedTuple):
     ``Sim.info_keys`` (metrics in m, m/s, counts; reward terms); terminated (B,) bool a
     vehicle left the pitch envelope or (``terminate_on_collision``) a contact; truncated (B,)
     bool the episode reached ``max_cycles`` and did not terminate; done = terminated or
-    truncated.
+    truncated; nonfinite (N, B) int64 the NaN or inf entries of each vehicle's action, which
+    acted as 0 (:meth:`Sim.scale_action`; None at a reset).
     """
 
     state: State
@@ -163,6 +164,7 @@ class Transition(NamedTuple):
     terminated: Any
     truncated: Any
     done: Any
+    nonfinite: Any = None
 
 
 class StepOut(NamedTuple):
@@ -170,8 +172,9 @@ class StepOut(NamedTuple):
     state; reward (N, B); terminated, truncated, done (B,) bool; infos (N, B) per
     ``Sim.info_keys``; final_obs (N, F, B) the observation before autoreset (equal to obs
     where not done; None when not asked for); last_state the state before autoreset; derived
-    the :class:`Derived` of ``state`` (the returned one). With ``out``, obs is that (B, N, F)
-    array and final_obs a (B, N, F) array of its dtype."""
+    the :class:`Derived` of ``state`` (the returned one); nonfinite (N, B) the non-finite
+    action entries that acted as 0 (:attr:`Transition.nonfinite`). With ``out``, obs is that
+    (B, N, F) array and final_obs a (B, N, F) array of its dtype."""
 
     state: State
     obs: Any
@@ -183,6 +186,7 @@ class StepOut(NamedTuple):
     final_obs: Any
     last_state: State
     derived: Any = None
+    nonfinite: Any = None
 
 
 F = TypeVar("F", bound=Feature)
@@ -658,8 +662,18 @@ class Sim:
     # ------------------------------------------------------------------ the RL step
     def scale_action(self, action: Any) -> Any:
         """Normalized actions (N, D, B) -> τ_i = τ_max,i ⊙ clip(a_i, -1, 1), each vehicle
-        at its own saturation (``Config.vehicle_tau_max``)."""
-        return self.xp.clip(action, -1.0, 1.0) * self.tau_max
+        at its own saturation (``Config.vehicle_tau_max``). A NaN or inf entry acts as 0 (no
+        thrust) instead of poisoning the state: the eager views refuse one before it gets
+        here, a compiled step cannot, so it is neutralized and counted
+        (:meth:`nonfinite_entries`). Finite actions give the same bits as without the check."""
+        xp = self.xp
+        action = backend.zero_nonfinite(xp, action)
+        return xp.clip(action, -1.0, 1.0) * self.tau_max
+
+    def nonfinite_entries(self, action: Any) -> Any:
+        """(N, B) int64: how many entries of each vehicle's action (N, D, B) are NaN or inf."""
+        xp = self.xp
+        return xp.sum(xp.astype(xp.logical_not(xp.isfinite(action)), xp.int64), axis=1)
 
     def observe_state(self, state: State) -> Any:
         """``observe(state, derive(state))``."""
@@ -698,9 +712,10 @@ class Sim:
 
         Args:
             state: the current :class:`State` (B copies, batch-last).
-            action: normalized actions (N, D, B) in [-1, 1] (finite; values outside are
-                clipped): τ_i = τ_max,i ⊙ clip(a_i, -1, 1) m/s^2 (rad/s^2 on the angular
-                channels), world frame, each vehicle at its own saturation
+            action: normalized actions (N, D, B) in [-1, 1] (values outside are clipped;
+                NaN or inf act as 0 and are counted in ``nonfinite``): τ_i = τ_max,i ⊙
+                clip(a_i, -1, 1) m/s^2 (rad/s^2 on the angular channels), world frame, each
+                vehicle at its own saturation
                 (:meth:`scale_action`, the one place actions are scaled).
             out: optional (B, N, F) numpy/torch array the observation is written into.
 
@@ -710,7 +725,8 @@ class Sim:
             terminated / truncated / done (B,) bool. A copy that ended stays ended: the
             caller resets it (:meth:`env_step` does, in the same call). Pure: jits on JAX.
         """
-        return self.outputs(*self.step_derive(state, self.scale_action(action)), out=out)
+        tr = self.outputs(*self.step_derive(state, self.scale_action(action)), out=out)
+        return tr._replace(nonfinite=self.nonfinite_entries(action))
 
     def env_step(self, state: State, action: Any, final_obs: bool = True,
                  out: Any = None) -> StepOut:
@@ -740,7 +756,7 @@ class Sim:
             if final_obs and backend.is_jax(xp):
                 final = xp.where(tr.done, tr.obs, obs)
         return StepOut(state, obs, tr.reward, tr.terminated, tr.truncated, tr.done, tr.terms,
-                       final, last, der)
+                       final, last, der, tr.nonfinite)
 
 
 def initial_keys(seeds: Any) -> np.ndarray:
