@@ -10,7 +10,9 @@ filter), or ``module:callable`` (``scripts/benchmark.py`` and ``scripts/record.p
 model's (:class:`uuv_marl.baselines.benchmark.NotApplicable` otherwise). ``module:callable`` is a
 factory called with the task's Config that returns a batched policy (``reset(batch,
 seed=None, mask=None)``, ``act(obs (B, N, obs_dim)) -> (B, N, D)`` in [-1, 1]); importing the
-module runs its code (docs/SECURITY.md).
+module runs its code (docs/SECURITY.md). That policy runs behind :class:`CheckedPolicy`: an
+action of the wrong shape or kind, NaN or inf, or an exception inside the policy is a
+ConfigError naming ``--policy`` and what was wrong.
 """
 
 from __future__ import annotations
@@ -18,12 +20,15 @@ from __future__ import annotations
 import argparse
 import importlib
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
+
+import numpy as np
 
 from uuv_marl.baselines.benchmark import Builder, NotApplicable, variant_builder
 from uuv_marl.baselines.controllers import FILTER_SUFFIX, variant_names
 from uuv_marl.config import Config, load_config
-from uuv_marl.errors import ConfigError, ScriptParser
+from uuv_marl.core.backend import to_numpy
+from uuv_marl.errors import ConfigError, ScriptParser, abbreviate
 from uuv_marl.plugins import load_plugins_of
 
 MODEL_KINDS = "an SB3 model.zip or a JAX trainer's model.npz, +cbf: behind the safety filter"
@@ -91,13 +96,79 @@ def factory_builder(spec: str) -> Builder:
         raise ConfigError("--policy", spec, "module:callable naming a callable")
 
     def build(cfg: Config) -> tuple[Config, Any]:
-        policy = factory(cfg)
+        policy = _guarded(spec, "the factory", factory, cfg)
         for method in ("reset", "act"):
             if not callable(getattr(policy, method, None)):
                 raise ConfigError("--policy", spec, f"a factory whose policy has {method}()")
-        return cfg, policy
+        return cfg, CheckedPolicy(policy, spec, (cfg.n_vehicles, cfg.n_dof))
 
     return build
+
+
+def _guarded(spec: str, what: str, call: Any, *args: Any, **kwargs: Any) -> Any:
+    """``call(*args, **kwargs)`` of a user's policy code: an exception it raises becomes a
+    ConfigError naming ``--policy``, what raised and the exception's type and message (a
+    script then prints one line ``error: ...``, exit 2). NotApplicable passes: it skips a
+    task."""
+    try:
+        return call(*args, **kwargs)
+    except NotApplicable:
+        raise
+    except Exception as err:  # noqa: BLE001 - any failure of user code is the input's fault
+        raise ConfigError("--policy", spec, f"a policy whose {what} runs; it raised "
+                          f"{type(err).__name__}: {err}") from None
+
+
+class CheckedPolicy:
+    """A ``module:callable`` policy behind the checks of every call: ``act`` must return
+    real (float or integer), finite numbers of shape (B, N, D) for observations (B, N, F);
+    anything else, or an exception inside the policy, is a ConfigError naming ``--policy``
+    and what was wrong (instead of a traceback deep in the simulator, or a NaN in the
+    scores). Other attributes (``estimate``, ``filter_stats``, ...) are the policy's own.
+
+    Args:
+        policy: the factory's batched policy (``reset``, ``act``).
+        spec: the ``--policy`` text (named in the errors).
+        per_copy: (N, D), the action shape of one copy.
+    """
+
+    def __init__(self, policy: Any, spec: str, per_copy: tuple[int, int]) -> None:
+        self.policy, self.spec, self.per_copy = policy, spec, per_copy
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "policy":  # not set yet (copy, pickle): no recursion
+            raise AttributeError(name)
+        return getattr(self.policy, name)
+
+    def reset(self, batch: int, seed: Any = None, mask: Any = None) -> Any:
+        """The policy's ``reset`` (an exception in it is a ConfigError naming ``--policy``)."""
+        return _guarded(self.spec, "reset()", self.policy.reset, batch, seed=seed, mask=mask)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's action for ``obs`` (B, N, F), checked, as float64 (B, N, D)."""
+        return self.check(_guarded(self.spec, "act()", self.policy.act, obs), obs.shape[0])
+
+    def check(self, action: Any, batch: int) -> np.ndarray:
+        """``action`` as float64 (B, N, D), or a ConfigError naming what is wrong with it."""
+        shape = (batch, *self.per_copy)
+        wanted = f"act() returning real, finite numbers of shape {shape} (copies, vehicles, DOF)"
+
+        def refuse(what: str) -> NoReturn:
+            raise ConfigError("--policy", self.spec, f"a policy with {wanted}; {what}")
+
+        try:
+            arr = np.asarray(to_numpy(action) if hasattr(action, "detach") else action)
+        except Exception as err:  # noqa: BLE001 - ragged lists, hostile __array__
+            refuse(f"act() returned {abbreviate(action, 80)} ({type(err).__name__})")
+        if arr.dtype.kind not in "fiu":
+            refuse(f"act() returned dtype {arr.dtype}")
+        if arr.shape != shape:
+            refuse(f"act() returned shape {arr.shape}")
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            b, i, j = np.argwhere(bad)[0]
+            refuse(f"act() returned {arr[b, i, j]} for vehicle {i}, DOF {j} of copy {b}")
+        return arr.astype(np.float64)
 
 
 def builder(spec: str, model_config: Path | None = None) -> Builder:
