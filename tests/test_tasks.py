@@ -4,6 +4,7 @@ their Gymnasium / PettingZoo ids, user registration and the errors on bad input.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -19,6 +20,7 @@ from uuv_marl.tasks import (
     MIN_HELD_OUT_SEED,
     TASKS,
     Task,
+    fixed_fields,
     get_task,
     make_task,
     register_task,
@@ -156,3 +158,31 @@ def test_reset_with_a_held_out_seed_replays_that_episode() -> None:
     gym_env = gymnasium.make(t.id)
     obs, _ = gym_env.reset(seed=t.seeds()[2])
     assert np.array_equal(gym_env.unwrapped._par.fleet.p[0], batch.p[2])
+
+
+@pytest.mark.parametrize("make", [
+    lambda id_, **kw: gymnasium.make(id_, **kw),
+    lambda id_, **kw: pettingzoo.make("parallel", id_, **kw),
+    lambda id_, **kw: pettingzoo.make("aec", id_, **kw),
+])
+def test_an_id_refuses_another_tasks_name_and_the_fields_its_task_fixes(make: Any) -> None:
+    sat = get_task("Saturation-v0")
+    with pytest.raises(ConfigError, match=r"task: got 'Fleet16-v0'; allowed: Saturation-v0, "
+                                          r"the task the id uuv_marl/Saturation-v0 names"):
+        make(sat.id, task="Fleet16-v0")
+    for key, value in (("tau_max", 10.0), ("max_cycles", 5), ("disturbance", [])):
+        with pytest.raises(ConfigError, match=rf"^{key}: got .*no override under "
+                                              r"uuv_marl/Saturation-v0: the task fixes"):
+            make(sat.id, **{key: value})
+    with pytest.raises(ConfigError, match=r"^initial.noise: got .*uuv_marl/Saturation-v0"):
+        make(sat.id, initial={"noise": 0.0})
+    fleet = get_task("Fleet16-v0")
+    for key in ("n_vehicles", "formation"):
+        with pytest.raises(ConfigError, match=rf"^{key}: .*under uuv_marl/Fleet16-v0"):
+            make(fleet.id, **{key: fleet.overrides[key]})
+    assert make(sat.id, dt=0.02).unwrapped.cfg.dt == 0.02  # what the task leaves open
+
+
+def test_fixed_fields_list_the_tasks_own_settings() -> None:
+    assert fixed_fields(get_task("Saturation-v0")) == ("max_cycles", "tau_max", "initial.noise",
+                                                       "disturbance")

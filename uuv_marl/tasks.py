@@ -19,6 +19,11 @@ that build its scenario, randomization included::
     pettingzoo.make("parallel", "uuv_marl/Fleet16-v0")            # one agent per vehicle
     env.reset(seed=get_task("Fleet16-v0").seeds()[i])              # the suite's episode i
 
+Keyword overrides go on top of the task's scenario (``pettingzoo.make("parallel", id,
+dt=0.02)``), except of what the task itself fixes (:func:`fixed_fields`: its horizon, the
+keys of its ``overrides``, its randomization) and of ``task=`` another task: those would
+build another scenario under the id, and are a ConfigError naming the id and the key.
+
 ``register_task(Task(...))`` adds one (a user's task is scored by ``scripts/benchmark.py
 --tasks <Name>-v0`` like the built-in ones once the module that registers it is imported,
 ``--plugin``); ``get_task`` finds one by ``Name-vK``, ``uuv_marl/Name-vK`` or ``Name`` (its
@@ -234,7 +239,9 @@ def _register_ids(task: Task) -> None:
     import gymnasium
     import pettingzoo
 
-    kwargs = {"task": task.short_id}
+    # registered_as: a task= given to make() replaces "task" only, so the entry point can
+    # tell that the id and the task it was asked for differ (_id_scenario)
+    kwargs = {"task": task.short_id, "registered_as": task.short_id}
     if task.id not in gymnasium.registry:
         gymnasium.register(task.id, entry_point="uuv_marl.tasks:gym_env", kwargs=kwargs)
     for kind, registry, entry in (("parallel", pettingzoo.parallel_registry, "parallel_env"),
@@ -284,25 +291,66 @@ def make_task(name: str | Task, **changes: Any) -> Task:
 
 
 # ---------------------------------------------------------------------- env entry points
-def parallel_env(task: str, render_mode: str | None = None, **overrides: Any) -> Any:
-    """The PettingZoo parallel env of a task's scenario (``overrides`` on top)."""
+def fixed_fields(task: Task) -> tuple[str, ...]:
+    """The config fields (dotted) that ``task`` itself sets, which an override under its id
+    would contradict: ``max_cycles`` (its horizon), the top-level keys of its ``overrides``,
+    and what its randomization sets (``initial.noise``; ``disturbance`` with a current)."""
+    fixed = ["max_cycles", *task.overrides]
+    if task.settings.init_noise > 0:
+        fixed.append("initial.noise")
+    if task.settings.current_sigma > 0:
+        fixed.append("disturbance")
+    return tuple(dict.fromkeys(fixed))
+
+
+def _id_scenario(task: str, registered_as: str | None, overrides: Mapping[str, Any]
+                 ) -> Config:
+    """The scenario an env id builds: ``task``'s with ``overrides`` on top; ConfigError when
+    ``task`` is not the id's own task (``make(id, task=...)``) or an override sets a field
+    the task fixes (:func:`fixed_fields`), naming the id and the key."""
+    t = get_task(task)
+    if registered_as is not None and get_task(registered_as) is not t:
+        own = get_task(registered_as)
+        raise ConfigError("task", task, f"{own.short_id}, the task the id {own.id} names "
+                          f"(build {t.short_id} by its own id, {t.id})")
+    fixed = fixed_fields(t)
+    for key, value in overrides.items():
+        inner = [f for f in fixed if f.startswith(f"{key}.") and isinstance(value, Mapping)
+                 and f.split(".", 1)[1] in value]
+        if key in fixed or inner:
+            field_name = key if key in fixed else inner[0]
+            raise ConfigError(field_name, value, f"no override under {t.id}: the task fixes "
+                              f"{', '.join(fixed)}; another scenario is another task "
+                              "(make_task, register_task) or uuv_marl/Formation-v0 with "
+                              "config= and overrides")
+    return t.scenario(**overrides)
+
+
+def parallel_env(task: str, render_mode: str | None = None, registered_as: str | None = None,
+                 **overrides: Any) -> Any:
+    """The PettingZoo parallel env of a task's scenario (``overrides`` on top, except of the
+    fields the task fixes: :func:`fixed_fields`; ``registered_as``: the id's own task, set by
+    the registration)."""
     from uuv_marl.envs.formation_v0 import FormationParallelEnv
 
-    return FormationParallelEnv(get_task(task).scenario(**overrides), render_mode=render_mode)
+    return FormationParallelEnv(_id_scenario(task, registered_as, overrides),
+                                render_mode=render_mode)
 
 
-def aec_env(task: str, render_mode: str | None = None, **overrides: Any) -> Any:
-    """The PettingZoo AEC env of a task's scenario."""
+def aec_env(task: str, render_mode: str | None = None, registered_as: str | None = None,
+            **overrides: Any) -> Any:
+    """The PettingZoo AEC env of a task's scenario (as :func:`parallel_env`)."""
     from pettingzoo.utils import parallel_to_aec
 
-    return parallel_to_aec(parallel_env(task, render_mode, **overrides))
+    return parallel_to_aec(parallel_env(task, render_mode, registered_as, **overrides))
 
 
-def gym_env(task: str, render_mode: str | None = None, **overrides: Any) -> Any:
-    """The centralized Gymnasium env of a task's scenario."""
+def gym_env(task: str, render_mode: str | None = None, registered_as: str | None = None,
+            **overrides: Any) -> Any:
+    """The centralized Gymnasium env of a task's scenario (as :func:`parallel_env`)."""
     from uuv_marl.wrappers import CentralizedFormationEnv
 
-    return CentralizedFormationEnv(get_task(task).scenario(**overrides),
+    return CentralizedFormationEnv(_id_scenario(task, registered_as, overrides),
                                    render_mode=render_mode)
 
 
