@@ -7,7 +7,9 @@ an obstacle in red), at the env's render_fps
 (20 frames/s, Gymnasium's RecordVideo convention; --fps to change it), one frame every
 --speed / (fps dt) physics steps. The default seed is the
 task's first held-out seed, so the video shows episode 0 of the benchmark. GIF needs only
-Pillow; MP4 needs the video extra (pip install "uuv-marl[video]").
+Pillow; MP4 needs the video extra (pip install "uuv-marl[video]"). Every frame is kept until
+the encoder runs, so a video whose frames (width x height x 5 bytes each, with the encoder's
+copies) cannot fit in memory is refused before recording, naming the options that shrink it.
 
 Examples:
     python scripts/record.py --task PaperFormation3D-v0 --policy smdo_apf --out run.gif
@@ -28,7 +30,15 @@ from uuv_marl.baselines.benchmark import NotApplicable
 from uuv_marl.config import load_config
 from uuv_marl.errors import ConfigError, float_option, int_option, script_main
 from uuv_marl.tasks import get_task
-from uuv_marl.video import RENDER_FPS, check_video_path, frame_every, record, write_video
+from uuv_marl.video import (
+    RENDER_FPS,
+    check_video_memory,
+    check_video_path,
+    frame_count,
+    frame_every,
+    record,
+    write_video,
+)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -57,6 +67,8 @@ def run(argv: list[str] | None = None) -> int:
     steps = cfg.max_cycles
     if args.episode_seconds is not None:
         steps = min(steps, max(1, round(args.episode_seconds / cfg.dt)))
+    every = frame_every(cfg.dt, args.fps, args.speed)
+    check_video_memory(args.width, args.height, frame_count(steps, every))
     build = builder(args.policy, args.model_config)
     try:
         run_cfg, policy = build(cfg)
@@ -65,7 +77,6 @@ def run(argv: list[str] | None = None) -> int:
                           f"({why})") from None
     run_cfg = load_config(run_cfg, max_cycles=steps)
     seed = task.seeds()[0] if args.seed is None else args.seed
-    every = frame_every(cfg.dt, args.fps, args.speed)
     frames = record(run_cfg, policy, seed, steps, every, args.width, args.height)
     write_video(out, frames, args.fps)
     print(f"{out}: {task.short_id}, policy {args.policy}, seed {seed}, {len(frames)} frames "

@@ -2,14 +2,16 @@
 
 :func:`memory_estimate` is the peak bytes of ``copies`` batched copies of a config's fleet,
 :func:`memory_limit` what this machine allows (``$UUV_MARL_MEMORY_LIMIT_GB`` or 80 % of the
-RAM), :func:`check_memory` the ConfigError (field ``n_vehicles``) when one exceeds the other.
+RAM), :func:`check_memory` the ConfigError (field ``n_vehicles``) when one exceeds the other;
+:func:`check_bytes` the same refusal for any other estimate (a video's frames,
+:func:`uuv_marl.video.check_video_memory`).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from uuv_marl.errors import ConfigError, require
 
@@ -66,13 +68,18 @@ def check_memory(cfg: Config, copies: int = 1) -> None:
     ``load_config`` checks one copy; batched users (vector env, training, evaluation) call it
     with their number of copies.
     """
-    need, limit = memory_estimate(cfg, copies), memory_limit()
+    slots = cfg.observation.max_neighbors
+    check_bytes(memory_estimate(cfg, copies), "n_vehicles", cfg.n_vehicles,
+                f"a fleet that fits in memory: {copies} cop{'y' if copies == 1 else 'ies'} of "
+                f"{cfg.n_vehicles} vehicles with {'N - 1' if slots is None else slots} "
+                "neighbour slots", "lower n_vehicles or copies, set observation.max_neighbors")
+
+
+def check_bytes(need: float, field: str, value: Any, what: str, remedies: str) -> None:
+    """Raise ConfigError(field, value, ...) when ``need`` bytes exceed :func:`memory_limit`:
+    ``what`` (the thing that must fit) needs about so many GiB, the limit, and the
+    ``remedies`` (the options that shrink it) or raising ``$UUV_MARL_MEMORY_LIMIT_GB``."""
+    limit = memory_limit()
     if need > limit:
-        slots = cfg.observation.max_neighbors
-        raise ConfigError(
-            "n_vehicles", cfg.n_vehicles,
-            f"a fleet that fits in memory: {copies} cop{'y' if copies == 1 else 'ies'} of "
-            f"{cfg.n_vehicles} vehicles with {'N - 1' if slots is None else slots} neighbour "
-            f"slots need about {need / 2**30:.3g} GiB; the limit is {limit / 2**30:.3g} GiB "
-            f"(lower n_vehicles or copies, set observation.max_neighbors, or raise "
-            f"${MEMORY_ENV})")
+        raise ConfigError(field, value, f"{what} need about {need / 2**30:.3g} GiB; the limit "
+                          f"is {limit / 2**30:.3g} GiB ({remedies}, or raise ${MEMORY_ENV})")

@@ -29,6 +29,7 @@ from uuv_marl.envs.formation_v0 import FormationParallelEnv
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.fleet import Fleet
 from uuv_marl.io import atomic_write_bytes, check_output_file
+from uuv_marl.memory import check_bytes
 
 #: the frame rate of the envs' ``metadata["render_fps"]`` (Gymnasium's RecordVideo uses it)
 RENDER_FPS: int = FormationParallelEnv.metadata["render_fps"]
@@ -56,6 +57,27 @@ def frame_every(dt: float, fps: int = RENDER_FPS, speed: float = 1.0) -> int:
     """Physics steps between frames so that ``fps`` frames show ``speed`` simulated s."""
     require(speed > 0, "speed", speed, "> 0 (simulated seconds per second of video)")
     return max(1, round(speed / (fps * dt)))
+
+
+#: peak bytes per pixel of a frame kept for the encoder: the RGB frame (3), the GIF's
+#: palette-indexed copy (1) and the encoded file (at most about 1)
+VIDEO_BYTES_PER_PIXEL = 5
+
+
+def frame_count(steps: int, every: int) -> int:
+    """Frames :func:`record` keeps at most: the reset state, every ``every``-th of ``steps``
+    steps and the last one."""
+    return 1 + steps // every + (1 if steps % every else 0)
+
+
+def check_video_memory(width: int, height: int, frames: int) -> None:
+    """ConfigError (field ``video``) before recording when ``frames`` frames of ``width`` x
+    ``height`` pixels cannot fit in memory (:func:`uuv_marl.memory.check_bytes`): every frame
+    is kept until the encoder runs."""
+    check_bytes(float(width) * height * frames * VIDEO_BYTES_PER_PIXEL, "video",
+                f"{frames} frames of {width}x{height}", "a video whose frames",
+                "lower --width / --height or --fps, raise --speed, or record fewer seconds "
+                "with --episode-seconds")
 
 
 def record(cfg: Config, policy: Any, seed: int, steps: int | None = None, every: int = 5,
