@@ -252,7 +252,11 @@ class FormationTorchRLEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._state is None:
             raise RuntimeError("FormationTorchRLEnv.step before reset(): call env.reset() first")
-        action = tensordict.get((self.group, "action"))
+        action = tensordict.get((self.group, "action"), None)
+        if not isinstance(action, torch.Tensor):  # missing, or non-tensor data td.set() kept
+            raise TypeError(f"action: got {type(action).__name__} at ({self.group!r}, "
+                            f"'action'); allowed: a real tensor {list(self.batch_size)} + "
+                            f"[{self.n_agents}, {self.n_dof}] in [-1, 1]")
         check_real_action(action)
         action = action.to(device=self.device, dtype=self.dtype)
         self._check_step(action)

@@ -26,7 +26,7 @@ from uuv_marl.core.sim import INFO_KEYS, Derived, Sim, State, StepOut, Transitio
 SeedLike = int | Sequence[int] | None
 
 __all__ = ["INFO_KEYS", "Fleet", "SeedLike", "batch_first", "check_action",
-           "check_finite_action", "seed_sequences"]
+           "check_finite_action", "real_action", "seed_sequences"]
 
 
 def seed_sequences(seed: SeedLike, batch: int) -> list[np.random.SeedSequence]:
@@ -64,17 +64,23 @@ def check_action(action: np.ndarray, expected: tuple[int, int, int],
 
     The error names the agent (``names[i]``, default ``uuv_i``) and the copy.
     """
-    check_real_action(action)
-    try:
-        action = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"action: got {str(action)[:80]!r}; allowed: numbers, shape "
-                         f"{expected} (copies, vehicles, DOF) in [-1, 1]") from err
+    action = real_action(action, f"shape {expected} (copies, vehicles, DOF)")
     if action.shape != expected:
         raise ValueError(f"action: got shape {action.shape}; allowed: {expected} "
                          "(copies, vehicles, DOF) in [-1, 1]")
     _refuse_nonfinite(action, names)
     return action
+
+
+def real_action(action: Any, shape: str) -> np.ndarray:
+    """``action`` as float64, or ValueError: boolean or complex (:func:`check_real_action`),
+    or not numbers (strings, objects, ragged lists); ``shape`` describes the allowed one."""
+    check_real_action(action)
+    try:
+        return np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"action: got {str(action)[:80]!r}; allowed: numbers, {shape} in "
+                         "[-1, 1]") from err
 
 
 def _refuse_nonfinite(action: np.ndarray, names: Sequence[str] | None) -> None:

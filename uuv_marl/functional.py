@@ -40,6 +40,7 @@ from uuv_marl.config import Config, load_config
 from uuv_marl.core import Sim, State, namespace
 from uuv_marl.core.action_count import NONFINITE, add_count, count, with_count
 from uuv_marl.core.backend import check_real_action
+from uuv_marl.errors import abbreviate
 
 
 class FunctionalEnv:
@@ -97,6 +98,13 @@ class FunctionalEnv:
         """One step under ``action`` (N, D) in [-1, 1]: (obs, state, reward, done, info)."""
         self._check(params)
         xp = self.xp
+        check_real_action(action)
+        if not hasattr(action, "shape"):  # a list, a scalar, None: cast it, or say why not
+            try:
+                action = xp.asarray(action)
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"action: got {abbreviate(action, 80)}; allowed: numbers of "
+                                 f"shape ({self.n_agents}, {self.n_dof}) in [-1, 1]") from err
         if tuple(action.shape) != (self.n_agents, self.n_dof):
             raise ValueError(f"action: got shape {tuple(action.shape)}; allowed: "
                              f"({self.n_agents}, {self.n_dof}) in [-1, 1] (one copy; vmap for "

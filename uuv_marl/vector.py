@@ -46,7 +46,7 @@ from gymnasium.vector import AutoresetMode
 from uuv_marl.config import Config, check_memory, load_config
 from uuv_marl.core import backend as bk
 from uuv_marl.core.sim import Sim, State, initial_keys
-from uuv_marl.errors import check_open
+from uuv_marl.errors import abbreviate, check_open
 from uuv_marl.fleet import (
     Fleet,
     SeedLike,
@@ -116,7 +116,7 @@ class _Compiled:
         def step(state: State, action: Any) -> Any:
             if self.layout == "batch_first":
                 action = xp.permute_dims(action, (1, 2, 0))
-            out = sim.env_step(state, xp.astype(action, sim.dtype), final_obs=False)
+            out = sim.env_step(state, action, final_obs=False)
             infos = {k: out_(out.infos[k]) for k in sim.info_keys}
             return (out.state, out_(out.obs), out_(out.reward), out.terminated, out.truncated,
                     out.done, infos, out.last_state)
@@ -145,6 +145,8 @@ class _Compiled:
         if self.state is None:
             raise RuntimeError("step() called before reset(); call reset() first")
         with bk.x64(self.xp):
+            # cast before the compiled step: one program whatever dtype the caller sends
+            action = self.xp.astype(action, self.sim.dtype)
             st, obs, rew, term, trunc, done, infos, last = self._step(self.state, action)
             # the observation before autoreset, computed only when a copy ended
             final = self._observe(last) if bool(self.xp.any(done)) else None
@@ -312,7 +314,12 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         the whole array unless it is bad)."""
         xp = self._compiled.xp  # type: ignore[union-attr]
         shape = tuple(self.action_space.shape or ())
-        actions = xp.asarray(actions)
+        bk.check_real_action(actions)
+        try:
+            actions = xp.asarray(actions)
+        except (TypeError, ValueError, RuntimeError) as err:  # None, strings, objects, ragged
+            raise ValueError(f"action: got {abbreviate(actions, 80)}; allowed: numbers, shape "
+                             f"{shape} ({self.layout}) in [-1, 1]") from err
         bk.check_real_action(actions)
         if tuple(actions.shape) != shape:
             raise ValueError(f"action: got shape {tuple(actions.shape)}; allowed: {shape} "

@@ -18,6 +18,7 @@ from gymnasium import spaces
 
 from uuv_marl.config import Config
 from uuv_marl.errors import check_open
+from uuv_marl.fleet import real_action
 
 
 class CentralizedFormationEnv(gym.Env):
@@ -53,7 +54,7 @@ class CentralizedFormationEnv(gym.Env):
 
     def step(self, action: np.ndarray):
         check_open(self._par.closed, "step", "CentralizedFormationEnv")
-        act = np.asarray(action, dtype=np.float64)
+        act = real_action(action, f"shape {self.action_space.shape} (N·D values)")
         if act.shape != self.action_space.shape:
             raise ValueError(f"action: got shape {act.shape}; allowed: "
                              f"{self.action_space.shape} (N·D values in [-1, 1])")

@@ -218,16 +218,21 @@ def to_numpy(x: Any) -> np.ndarray:
 
 
 def check_real_action(action: Any) -> None:
-    """ValueError when ``action`` (numpy, JAX or torch; a tracer too) is boolean or complex:
-    a boolean array would act as 0/1 and a complex one lose its imaginary part, silently.
-    The dtype only, so free under jit; other non-numbers fail where they are cast."""
+    """ValueError when ``action`` (numpy, JAX or torch; a tracer too) is boolean or complex
+    (a boolean array would act as 0/1 and a complex one lose its imaginary part, silently)
+    or an array of a dtype that holds no numbers (strings, objects). The dtype only, so free
+    under jit; lists, strings and ragged input fail where the caller casts them."""
     dtype = getattr(action, "dtype", None)
+    typed = dtype is not None  # an array; plain values are left to the caller's cast
     if dtype is None:
         try:
             dtype = np.asarray(action).dtype
         except (TypeError, ValueError):
             return  # ragged or odd input: the caller's cast names it
     name = str(dtype)
-    if "bool" in name or "complex" in name:
+    # numpy's kinds (JAX arrays have numpy dtypes): strings, bytes, objects, dates are no
+    # numbers, and their casts fail with messages that name no action
+    if "bool" in name or "complex" in name or (typed and getattr(dtype, "kind", "f")
+                                               not in "fiu"):
         raise ValueError(f"action: got dtype {name}; allowed: real numbers (a float or integer "
                          "dtype) in [-1, 1]")
