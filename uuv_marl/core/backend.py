@@ -184,6 +184,22 @@ def shard_copies(tree: Any, batch: int, axis: int = -1) -> Any:
     return jax.tree_util.tree_map(put, tree)
 
 
+def zero_nonfinite(xp: Any, x: Any) -> Any:
+    """``x`` with its NaN and inf entries replaced by 0 (the compiled views' neutral action).
+
+    On JAX a ``lax.cond`` on "all finite" returns ``x`` itself on the finite branch: a plain
+    ``where`` in the program changed XLA's fusion of the ops after it and moved float64
+    results by an ulp; behind the conditional they compile as before, bit for bit. Under
+    ``vmap`` the conditional becomes a select (the same values)."""
+    def clean(a: Any) -> Any:
+        return xp.where(xp.isfinite(a), a, xp.zeros_like(a))
+
+    if not is_jax(xp):
+        return clean(x)
+    import jax
+    return jax.lax.cond(xp.all(xp.isfinite(x)), lambda a: a, clean, x)
+
+
 def asarray(xp: Any, x: Any, dtype: Any = None, device: Any = None) -> Any:
     """``xp.asarray`` with an optional device (ignored by numpy)."""
     if device is None:
@@ -202,17 +218,22 @@ def to_numpy(x: Any) -> np.ndarray:
 
 
 def check_real_action(action: Any) -> None:
-    """ValueError when ``action`` (numpy, JAX or torch; a tracer too) is boolean or complex:
-    a boolean array would act as 0/1 and a complex one lose its imaginary part, silently.
-    The dtype only, so free under jit; other non-numbers fail where they are cast."""
+    """ValueError when ``action`` (numpy, JAX or torch; a tracer too) is boolean or complex
+    (a boolean array would act as 0/1 and a complex one lose its imaginary part, silently)
+    or an array of a dtype that holds no numbers (strings, objects). The dtype only, so free
+    under jit; lists, strings and ragged input fail where the caller casts them."""
     dtype = getattr(action, "dtype", None)
+    typed = dtype is not None  # an array; plain values are left to the caller's cast
     if dtype is None:
         try:
             dtype = np.asarray(action).dtype
         except (TypeError, ValueError):
             return  # ragged or odd input: the caller's cast names it
     name = str(dtype)
-    if "bool" in name or "complex" in name:
+    # numpy's kinds (JAX arrays have numpy dtypes): strings, bytes, objects, dates are no
+    # numbers, and their casts fail with messages that name no action
+    if "bool" in name or "complex" in name or (typed and getattr(dtype, "kind", "f")
+                                               not in "fiu"):
         raise ValueError(f"action: got dtype {name}; allowed: real numbers (a float or integer "
                          "dtype) in [-1, 1]")
 
