@@ -161,7 +161,7 @@ DATA_ENTRIES: dict[str, tuple[Any, str]] = {
 def check_model_data(path: Path, data: dict[str, Any]) -> None:
     """Refuse (ArtifactError naming the file and the key) a plain data entry that is not
     in :data:`DATA_ENTRIES` or the documented hyperparameters, or out of its range."""
-    from uuv_marl.agents.config import HYPERPARAMETERS, check_hyperparameter
+    from uuv_marl.agents.hyperparameters import HYPERPARAMETERS, check_hyperparameter
 
     for key, value in data.items():
         if isinstance(value, dict) and ":serialized:" in value:
