@@ -94,10 +94,16 @@ def check_package_data() -> None:
     names = sorted(p.name[:-5] for p in importlib.resources.files("uuv_marl.configs").iterdir()
                    if p.name.endswith(".yaml"))
     check(len(names) >= 10, f"bundled configs as package data: {len(names)}")
-    scenarios = [n for n in names if not n.startswith(("residual_", "ippo_", "mappo_"))]
+    scenarios = [n for n in names
+                 if not n.startswith(("residual_", "ippo_", "mappo_", "grid"))]
     for name in scenarios:
         load_config(name)
     check(True, f"every bundled scenario config loads by name ({len(scenarios)})")
+    from uuv_marl.agents.grid import load_grid
+
+    grids = [load_grid(n) for n in names if n.startswith("grid")]
+    check(len(grids) == 2 and len(grids[0].tasks) == 17,
+          f"the bundled grids load by name: {[len(g.tasks) for g in grids]} tasks")
     check(load_config("paper_3d").n_vehicles == 4, "paper_3d is the paper's 4 vehicles")
     check(available() == ["residual_ppo_challenge"], f"shipped models: {available()}")
     model = path("residual_ppo_challenge")
