@@ -767,9 +767,14 @@ def test_model_of_another_config_and_damaged_zip_name_the_file(tmp_path: Path) -
 def test_every_bundled_config_still_loads() -> None:
     from uuv_marl.agents.config import load_train_config
 
+    from uuv_marl.agents.grid import load_grid
+
     for path in sorted((ROOT / "configs").glob("*.yaml")):
-        if "algorithm" in yaml.safe_load(path.read_text()):  # a training config
+        data = yaml.safe_load(path.read_text())
+        if "algorithm" in data:  # a training config
             load_train_config(path)
+        elif "methods" in data:  # a grid of training runs (uuv_marl.agents.grid)
+            assert load_grid(path).tasks
         else:
             assert isinstance(load_config(path), Config)
 
