@@ -272,14 +272,15 @@ def markdown(stats: Mapping[str, Any], profile_taus: Sequence[float] = (0.0, 0.1
            "against the best entry, the mean safety rate and the seeds finished. Solved: IQM "
            f"error at most {100 * stats['solved_fraction']:.0f} % of the best entry's, safety "
            "rate at least its (uuv_marl.agents.grid_stats).", "",
-           "| task | best law | error [m] | row | IQM error [m] (95 % CI) | vs best | safety "
-           "rate | seeds | solved |", "|---|---|---|---|---|---|---|---|---|"]
+           "| task | best law | error [m] | solved below [m] | row | IQM error [m] (95 % CI) | "
+           "vs best | safety rate | seeds | solved |", "|---|---|---|---|---|---|---|---|---|---|"]
     for task_id, e in stats["tasks"].items():
         if not e["rows"]:
-            out.append(f"| {task_id} | {e['best_law']} | {e['best_error']:.3f} | — | not run "
-                       "yet | | | 0 | |")
+            out.append(f"| {task_id} | {e['best_law']} | {e['best_error']:.3f} | "
+                       f"{e['solved_below']:.3f} | — | not run yet | | | 0 | |")
         for name, r in e["rows"].items():
-            out.append(f"| {task_id} | {e['best_law']} | {e['best_error']:.3f} | {name} | "
+            out.append(f"| {task_id} | {e['best_law']} | {e['best_error']:.3f} | "
+                       f"{e['solved_below']:.3f} | {name} | "
                        f"{r['iqm_error']:.3f} ({_num(r['ci_error'][0])}–{_num(r['ci_error'][1])})"
                        f" | {_pct(-r['iqm_improvement'])} | {r['mean_safety_rate']:.3f} | "
                        f"{len(r['seeds'])} | {'yes' if r['solved'] else 'no'} |")

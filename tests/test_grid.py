@@ -249,3 +249,15 @@ def test_the_script_shows_a_cells_training_config(capsys: pytest.CaptureFixture[
     shown = yaml.safe_load(capsys.readouterr().out)
     assert shown["env"]["config"] == "comm_delay" and shown["residual"]["variant"] is None
     assert shown["algorithm"]["total_timesteps"] == grid_mod.load_grid().budget
+
+
+def test_docs_learned_is_what_the_committed_cells_give() -> None:
+    """docs/LEARNED.md regenerates from docs/learned/cells (each cell's score.json, eval.csv
+    and baseline.json) and the analytical leaderboard: no quoted number goes stale."""
+    grid = grid_mod.load_grid()
+    folder = ROOT / "docs" / "learned" / "cells"
+    stats = grid_stats.statistics(grid, grid_mod.collect(grid, folder),
+                                  grid_stats.load_leaderboard(BOARD), folder)
+    text = (ROOT / "docs" / "LEARNED.md").read_text(encoding="utf-8")
+    stats["command"] = text.split("`")[1]
+    assert grid_stats.markdown(stats) == text

@@ -766,7 +766,6 @@ def test_model_of_another_config_and_damaged_zip_name_the_file(tmp_path: Path) -
 
 def test_every_bundled_config_still_loads() -> None:
     from uuv_marl.agents.config import load_train_config
-
     from uuv_marl.agents.grid import load_grid
 
     for path in sorted((ROOT / "configs").glob("*.yaml")):
