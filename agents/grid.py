@@ -30,7 +30,6 @@ for a seed); the wall time of each run is recorded beside it.
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -46,6 +45,7 @@ from uuv_marl.agents.config import (
     train_config,
     with_settings,
 )
+from uuv_marl.agents.runs import read_state
 from uuv_marl.baselines.controllers import FILTER_SUFFIX, VARIANTS
 from uuv_marl.config import _merge as merge_overrides
 from uuv_marl.config import config_path, read_yaml
@@ -225,15 +225,17 @@ def read_score(folder: Path) -> dict[str, Any] | None:
     return score
 
 
-def done(grid: Grid, cell: Cell, out: Path) -> dict[str, Any] | None:
-    """The cell's score if it is finished for this grid's config of it, else None;
-    ArtifactError when its score.json belongs to another config (another budget or method
-    config): a grid does not mix runs of two configs in one folder."""
+def done(grid: Grid, cell: Cell, out: Path, cfg: TrainConfig | None = None
+         ) -> dict[str, Any] | None:
+    """The cell's score if it is finished for this grid's config of it (``cfg``, built when
+    not given), else None; ArtifactError when its score.json belongs to another config
+    (another budget or method config): a grid does not mix runs of two configs in one
+    folder."""
     folder = cell.folder(out)
     score = read_score(folder)
     if score is None:
         return None
-    if score["digest"] != digest(cell_config(grid, cell, out)):
+    if score["digest"] != digest(cfg or cell_config(grid, cell, out)):
         raise ArtifactError(str(folder / "score.json"), score["digest"][:12],
                             "the score of this grid's config of the cell; the grid or a "
                             "method config changed: choose another --out or delete the cell")
@@ -253,14 +255,14 @@ def score_rows(cfg: TrainConfig, method: str, task: Task) -> dict[str, dict[str,
 
 
 def trained_steps(folder: Path) -> int | None:
-    """The timesteps of a run folder's latest checkpoint (None without one)."""
-    path = folder / "checkpoints" / "latest.json"
-    if not path.is_file():
+    """The timesteps of a run folder's latest checkpoint (None without one, or with one the
+    trainer's resume will name as damaged)."""
+    if not (folder / "checkpoints" / "latest.json").is_file():
         return None
     try:
-        return int(json.loads(path.read_text(encoding="utf-8"))["timesteps"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None  # damaged: the trainer's resume says what is wrong
+        return int(read_state(folder / "checkpoints", ".npz")["timesteps"])
+    except ArtifactError:
+        return None
 
 
 def run_cell(grid: Grid, cell: Cell, out: Path) -> dict[str, Any]:
@@ -269,10 +271,10 @@ def run_cell(grid: Grid, cell: Cell, out: Path) -> dict[str, Any]:
     retrained."""
     from uuv_marl.agents.jax_train import train_jax
 
-    score = done(grid, cell, out)
+    cfg = cell_config(grid, cell, out)
+    score = done(grid, cell, out, cfg)
     if score is not None:
         return score
-    cfg = cell_config(grid, cell, out)
     folder = cell.folder(out)
     start = time.perf_counter()
     steps = trained_steps(folder)

@@ -26,7 +26,8 @@ import numpy as np
 
 from uuv_marl.baselines.benchmark import Builder, NotApplicable, variant_builder
 from uuv_marl.baselines.controllers import FILTER_SUFFIX, variant_names
-from uuv_marl.config import Config, load_config
+from uuv_marl.baselines.evaluation import with_relative_velocity
+from uuv_marl.config import Config
 from uuv_marl.core.backend import to_numpy
 from uuv_marl.errors import ConfigError, ScriptParser, abbreviate
 from uuv_marl.plugins import load_plugins_of
@@ -77,9 +78,7 @@ def model_builder(path: Path, config: Path | None, safety: bool = False) -> Buil
         except ConfigError:
             raise NotApplicable(f"its spaces differ from the model's, trained on "
                                 f"{train_cfg.scenario().name}") from None
-        run_cfg = cfg
-        if safety and not cfg.observation.relative_velocity:
-            run_cfg = load_config(cfg, observation={"relative_velocity": True})
+        run_cfg = with_relative_velocity(cfg) if safety else cfg
         return run_cfg, residual_policy(train_cfg, model, run_cfg, safety=safety)
 
     return build

@@ -93,7 +93,14 @@ def observing_for(cfg: Config, variants: Sequence[str]) -> Config:
     same); ConfigError naming ``variants`` for an unknown one."""
     for v in variants:
         require(v in variant_names(), "variants", v, f"names from {variant_names()}")
-    if not any(v.endswith(FILTER_SUFFIX) for v in variants) or cfg.observation.relative_velocity:
+    return with_relative_velocity(cfg) if any(v.endswith(FILTER_SUFFIX) for v in variants) \
+        else cfg
+
+
+def with_relative_velocity(cfg: Config) -> Config:
+    """``cfg`` observing the relative velocities the safety filter reads (itself if it
+    already does)."""
+    if cfg.observation.relative_velocity:
         return cfg
     return load_config(cfg, observation={"relative_velocity": True})
 

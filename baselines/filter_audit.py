@@ -35,7 +35,7 @@ import numpy as np
 
 from uuv_marl.baselines.evaluation import episode_seeds
 from uuv_marl.baselines.law import vehicle_limits
-from uuv_marl.baselines.safety import SafetyParams
+from uuv_marl.baselines.safety import SafetyParams, pair_braking
 from uuv_marl.config import Config
 from uuv_marl.fleet import Fleet
 from uuv_marl.obs import ObsLayout
@@ -53,9 +53,7 @@ ASSUMPTIONS: dict[str, str] = {
 def braking(params: SafetyParams, cfg: Config) -> tuple[float, float]:
     """(a, D_s): a pair's braking authority (m/s², 2 a_v, a_v = brake_fraction times the
     fleet's smallest spatial τ_max) and the safe distance (m) of the filter."""
-    tau = np.asarray(vehicle_limits(cfg), dtype=np.float64)[..., :cfg.n_spatial]
-    return 2.0 * params.brake_fraction * float(tau.min()), 2.0 * cfg.collision_radius \
-        + params.buffer
+    return pair_braking(params, vehicle_limits(cfg), cfg.n_spatial, cfg.collision_radius)
 
 
 def entry_speed(params: SafetyParams, cfg: Config, r_sense: float) -> float:

@@ -156,11 +156,19 @@ def _pairs(params: SafetyParams, parts: ObsParts, r_c: float, tau_max: Limits, n
     xp = array_namespace(parts.rel_position)
     dp, dv = parts.rel_position, parts.rel_velocity  # (B, N, K, S), zero outside r_s
     near = parts.near > 0.5
-    a_v = params.brake_fraction * float(np.min(np.asarray(tau_max)[..., :n_spatial]))
     d = xp.sqrt(xp.sum(dp * dp, axis=-1))
     safe_d = xp.where(near, d, 1.0)  # no division by 0 in the unused slots
     n = dp / safe_d[..., None]
-    return near, safe_d, n, xp.sum(n * dv, axis=-1), 2.0 * a_v, 2.0 * r_c + params.buffer
+    a, d_s = pair_braking(params, tau_max, n_spatial, r_c)
+    return near, safe_d, n, xp.sum(n * dv, axis=-1), a, d_s
+
+
+def pair_braking(params: SafetyParams, tau_max: Any, n_spatial: int, r_c: float
+                 ) -> tuple[float, float]:
+    """(a, D_s): a pair's braking authority a = 2 a_v (m/s², a_v = ``brake_fraction`` times
+    the fleet's smallest spatial τ_max) and the safe distance D_s = 2 r_c + buffer (m)."""
+    a_v = params.brake_fraction * float(np.min(np.asarray(tau_max)[..., :n_spatial]))
+    return 2.0 * a_v, 2.0 * r_c + params.buffer
 
 
 def unstoppable(params: SafetyParams, parts: ObsParts, r_c: float, tau_max: Limits,

@@ -64,7 +64,7 @@ def run(argv: list[str] | None = None) -> int:
         raise ConfigError("--policy", spec, "a policy behind the safety filter: <variant>+cbf, "
                           "model.zip+cbf or model.npz+cbf")
     from uuv_marl.agents.policy_spec import builder
-    from uuv_marl.baselines.evaluation import observing_for, scenario
+    from uuv_marl.baselines.evaluation import scenario, with_relative_velocity
     from uuv_marl.baselines.filter_audit import ASSUMPTIONS, audit
     from uuv_marl.baselines.safety import safety_params
     from uuv_marl.config import load_config
@@ -78,7 +78,7 @@ def run(argv: list[str] | None = None) -> int:
         base, settings = train_cfg.scenario(), train_cfg.settings(args.episodes, args.seed)
     else:
         base, settings = load_config(args.config), EvalSettings(args.episodes, args.seed)
-    cfg = observing_for(scenario(base, settings), ["smdo+cbf"])  # relative velocities
+    cfg = with_relative_velocity(scenario(base, settings))
     if args.sensing_radius is not None:
         cfg = load_config(cfg, observation={"sensing_radius": args.sensing_radius})
     if args.margin is not None:
