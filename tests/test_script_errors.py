@@ -43,6 +43,11 @@ def _places(tmp_path: Path) -> list[Path]:
     return places
 
 
+def _blocker(place: Path) -> Path:
+    """The nearest existing folder above ``place``: the one a write probe fails in."""
+    return next(p for p in (place, *place.parents) if p.exists())
+
+
 def _output_cases(tmp_path: Path, place: Path) -> list[tuple[str, list[str], str]]:
     """(script, argv, option) for every output option of every script that writes."""
     model = tmp_path / "m.zip"
@@ -68,7 +73,9 @@ def test_unwritable_outputs_are_refused_up_front(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture) -> None:
     for place in _places(tmp_path):
         for name, argv, option in _output_cases(tmp_path, place):
-            one_line_error(capsys, load_script(name).main, argv, option, str(place))
+            # the reason names, in full, the folder that blocks the write (the user's path
+            # itself may be shortened in the "got" part of a long message)
+            one_line_error(capsys, load_script(name).main, argv, option, str(_blocker(place)))
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs")
