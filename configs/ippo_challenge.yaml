@@ -12,7 +12,7 @@ jax:
 env:
   config: challenge_current
   overrides:
-    reward: {proximity: 2.0}    # as configs/residual_ppo_jax.yaml
+    reward: {proximity: 2.0, termination: 1.0}  # as configs/residual_ppo_jax.yaml
 residual:
   variant: null                 # from scratch: zero base controller
   alpha: 1.0                    # from scratch: 0 < alpha <= 1 (the learner's authority)

@@ -9,7 +9,8 @@ jax:
 env:
   config: challenge_current
   overrides:
-    reward: {proximity: 2.0}    # as configs/residual_ppo.yaml
+    reward: {proximity: 2.0, termination: 1.0}  # as configs/residual_ppo.yaml; termination:
+                                # the error held when an episode ends early (RewardConfig)
 residual:
   alpha: 0.5
   augment: true

@@ -364,3 +364,30 @@ def test_proximity_hinge_grows_from_safety_radius_to_contact():
         f._refresh()
         terms = f.reward_terms()
         np.testing.assert_allclose(terms["reward_proximity"][0], [-2.0 * hinge] * 2, atol=1e-12)
+
+
+def test_termination_term_holds_the_error_for_the_cycles_left():
+    """reward.termination: on the step an episode ends early every vehicle is charged its
+    formation and velocity terms for each cycle left to max_cycles (as the scores hold the
+    error); 0 on every other step, and 0 everywhere with the default weight."""
+    horizon = 300
+    for weight in (0.0, 1.0):
+        env = formation_v0.parallel_env("nonlinear_3d", max_cycles=horizon,
+                                        plant={"max_pitch": 0.3}, reward={"termination": weight})
+        env.reset(seed=0)
+        rng, k = np.random.default_rng(0), 0
+        while env.agents:
+            k += 1
+            _, rewards, term, _, infos = env.step(
+                {a: rng.uniform(-1, 1, 5).astype(np.float32) for a in env.agents})
+            for a in rewards:
+                info = infos[a]
+                held = info["reward_formation"] + info["reward_velocity"]
+                ended = term[a]
+                want = weight * (horizon - k) * held if ended else 0.0
+                assert info["reward_termination"] == pytest.approx(want, rel=1e-12, abs=1e-12)
+                total = sum(v for key, v in info.items() if key.startswith("reward_"))
+                assert rewards[a] == pytest.approx(total, rel=1e-12)
+        assert k < horizon and ended  # this scenario leaves its 0.3 rad envelope early
+        if weight:
+            assert info["reward_termination"] < 0

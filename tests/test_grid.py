@@ -77,7 +77,8 @@ def test_a_cell_trains_on_its_tasks_scenario_with_the_grids_budget(tmp_path: Pat
     grid = grid_mod.load_grid()
     task = get_task("PaperFormation3D-v0")
     cfg = grid_mod.cell_config(grid, grid_mod.Cell(task.short_id, "residual", 3), tmp_path)
-    want = to_dict(task.scenario(reward={"proximity": 2.0}))  # + the method's reward override
+    # + the method's reward override
+    want = to_dict(task.scenario(reward={"proximity": 2.0, "termination": 1.0}))
     assert to_dict(cfg.run_scenario()) == want
     assert cfg.residual.variant == "smdo_apf" and cfg.seed == 3
     assert cfg.residual.alpha == pytest.approx(2.0 / 60.0)  # 2 m/s^2 of tau_max = 60

@@ -28,8 +28,10 @@ B, STEPS = 4, 300
 SCENARIOS = {
     "nonlinear_3d": lambda: load_config("nonlinear_3d", max_cycles=100),
     "heterogeneous": lambda: get_task("HeterogeneousBlueROV2-v0").scenario(max_cycles=100),
+    # the termination reward term too (compared in the reward)
     "pitch_envelope": lambda: load_config("nonlinear_3d", max_cycles=100,
-                                          plant={"max_pitch": 0.3}),
+                                          plant={"max_pitch": 0.3},
+                                          reward={"termination": 1.0}),
 }
 
 

@@ -206,12 +206,20 @@ class FormationConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Per-vehicle reward r_i = -(w_f‖e_pi‖ + w_v‖e_vi‖ + w_u‖τ_i/τ_max‖² + w_c·c_i + w_p·h_i).
+    """Per-vehicle reward r_i = -(w_f‖e_pi‖ + w_v‖e_vi‖ + w_u‖τ_i/τ_max‖² + w_c·c_i + w_p·h_i)
+    + r_T,i.
 
     c_i: vehicles in contact with i (‖d_ij‖ <= 2 r_c); h_i = Σ_j clip((r_s - ‖d_ij‖) /
     (r_s - 2 r_c), 0, 1), a hinge that grows from 0 at the safety radius to 1 at contact
     (shaping that warns a learner before the collision penalty; off by default). With
     obstacles, w_c also weighs the obstacles i touches (info ``reward_obstacle``).
+    r_T,i = -w_T (T - k)(w_f‖e_pi‖ + w_v‖e_vi‖) on the step k an episode terminates (0
+    otherwise): the error held for the cycles left to T = ``max_cycles``, as the scores hold
+    it. Off by default (the tasks' rewards as registered); set ``termination: 1`` when
+    training on a scenario that can terminate (the nonlinear plant's pitch envelope,
+    ``terminate_on_collision``): every other term is a penalty, so without it ending the
+    episode early is a way out that a learner finds (the grid's method configs
+    residual_ppo_jax, mappo_challenge and ippo_challenge set it).
     """
 
     formation: float = 1.0  # w_f, per metre of formation error
@@ -219,6 +227,7 @@ class RewardConfig:
     effort: float = 0.01  # w_u, per unit of normalized squared control
     collision: float = 10.0  # w_c, per pair in contact this step
     proximity: float = 0.0  # w_p, per unit of the proximity hinge
+    termination: float = 0.0  # w_T, per cycle an episode loses by terminating (error held)
 
 
 @dataclass(frozen=True)
@@ -497,7 +506,7 @@ def validate(cfg: Config) -> None:
     _validate_leader(cfg)
     for k, term in enumerate(cfg.disturbance):
         _validate_kind(term, cfg, f"disturbance[{k}]")
-    for name in ("formation", "velocity", "effort", "collision", "proximity"):
+    for name in ("formation", "velocity", "effort", "collision", "proximity", "termination"):
         weight = getattr(cfg.reward, name)
         require(weight >= 0, f"reward.{name}", weight, "a weight >= 0")
         in_range(weight, f"reward.{name}")

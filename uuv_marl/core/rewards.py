@@ -81,12 +81,29 @@ def proximity(sim: Sim, state: State, der: Derived, m: Metrics) -> Any:
     return -w * sim.xp.sum(hinge, axis=1)
 
 
+def termination(sim: Sim, state: State, der: Derived, m: Metrics) -> Any:
+    """-w_T (T - k) (w_f ‖e_p‖ + w_v ‖e_v‖) on the step k an episode terminates (a vehicle
+    left the pitch envelope, a contact with ``terminate_on_collision``), 0 on every other
+    step: the step's error terms held for the T - k cycles left to ``max_cycles``, as the
+    scores hold a terminated episode's error. Without it every reward is negative and
+    ending an episode early stops the penalties, which a learner exploits (a residual on
+    NonlinearBlueROV2-v0 learned to leave the envelope in every episode). Zeros when the
+    episode cannot terminate or ``reward.termination`` is 0."""
+    w = sim.cfg.reward.termination
+    if not w or not sim.can_terminate:
+        return sim.zeros((sim.n, state.t.shape[0]))
+    xp, held = sim.xp, formation(sim, state, der, m) + velocity(sim, state, der, m)
+    left = xp.astype(sim.cfg.max_cycles - state.steps, sim.dtype)
+    return xp.where(sim.terminated(state), w * left, 0.0) * held
+
+
 REWARD_TERMS: dict[str, RewardTerm] = {
     "reward_formation": formation,
     "reward_velocity": velocity,
     "reward_effort": effort,
     "reward_collision": collision,
     "reward_proximity": proximity,
+    "reward_termination": termination,
 }
 """The reward terms by info key, in the infos' order (see the module docstring)."""
 
@@ -97,4 +114,4 @@ def is_reward(key: str) -> bool:
 
 
 __all__ = ["METRIC_KEYS", "REWARD_TERMS", "Metrics", "RewardTerm", "collision", "effort",
-           "formation", "is_reward", "metrics", "proximity", "velocity"]
+           "formation", "is_reward", "metrics", "proximity", "termination", "velocity"]

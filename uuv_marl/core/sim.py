@@ -71,7 +71,7 @@ START_DRAWS = 1000
 INFO_KEYS = (
     "formation_error", "velocity_error", "collisions", "collision_events", "min_distance",
     "reward_formation", "reward_velocity", "reward_effort", "reward_collision",
-    "reward_proximity", "out_of_envelope",
+    "reward_proximity", "reward_termination", "out_of_envelope",
 )
 """Per-vehicle numeric info keys, the same at reset and at every step."""
 
