@@ -7,8 +7,8 @@ the JAX trainer for the grid's sample budget and scored on the task's own held-o
 or on a cluster (``--address``). The grid is resumable: a finished cell is read back, an
 interrupted one continues from its checkpoint. One line per finished cell; then the
 statistics of every finished cell (``uuv_marl.agents.grid_stats``: IQM with 95 % stratified
-bootstrap confidence intervals and performance profiles, rliable) are printed and, with
-``--markdown`` / ``--json``, written.
+bootstrap confidence intervals and performance profiles, as rliable defines them) are printed
+and, with ``--markdown`` / ``--json``, written.
 
 Examples:
     python scripts/train_grid.py                                  # the whole grid

@@ -39,7 +39,7 @@ Reward
     the true leader errors (Eq. 6) after the step, c_i the number of vehicles within 2 r_c of
     i, h_i = Σ_j clip((r_s - ‖d_ij‖) / (r_s - 2 r_c), 0, 1) a proximity hinge, and the weights
     ``reward.{formation, velocity, effort, collision, proximity}`` (proximity 0 by default).
-    Each weighted term is in the infos as ``reward_formation`` … ``reward_proximity``; their
+    Each weighted term is in the infos as ``reward_formation`` … ``reward_termination``; their
     sum is the reward.
 
 Infos (per agent, floats; the same keys at reset and at every step)
