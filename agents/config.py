@@ -43,6 +43,9 @@ TRAINERS = ("sb3", "jax")
 #: ``algorithm.critic``: local (each vehicle's value from its own observation: IPPO with a
 #: shared policy) or central (MAPPO: one critic on the global state, trainer jax)
 CRITICS = ("local", "central")
+#: ``algorithm.reward``: own (each vehicle learns from its own reward r_i) or team (every
+#: vehicle from the fleet's mean reward, the objective the task scores; trainer jax)
+REWARDS = ("own", "team")
 #: the analytical law a run from scratch (``residual.variant: null``) is compared against
 #: (its baseline.json and the held-out "baseline")
 REFERENCE_VARIANT = "smdo_apf"
@@ -97,7 +100,9 @@ class AlgorithmSection:
     ``critic`` (trainer jax): ``local`` (default; each vehicle's value from its own
     observation — with the shared policy this is IPPO) or ``central`` (MAPPO: one value
     network on the global state of the PettingZoo env's ``state()``, one output per vehicle;
-    :mod:`uuv_marl.agents.jax_ppo`).
+    :mod:`uuv_marl.agents.jax_ppo`). ``reward`` (trainer jax): ``own`` (default; vehicle i
+    learns from its own r_i) or ``team`` (every vehicle from the fleet mean (1/N) Σ_j r_j: the
+    fleet-mean error the tasks score, so that no vehicle gains by costing its neighbours).
     """
 
     name: str
@@ -109,6 +114,7 @@ class AlgorithmSection:
     normalize_reward: bool = True
     max_wall_minutes: float | None = None  # stop early past this training wall time
     critic: str = "local"
+    reward: str = "own"
 
 
 @dataclass(frozen=True)
@@ -269,6 +275,9 @@ def validate(cfg: TrainConfig) -> None:
     require(a.critic in CRITICS, "algorithm.critic", a.critic, f"one of {list(CRITICS)}")
     require(a.critic == "local" or cfg.trainer == "jax", "algorithm.critic", a.critic,
             "local with trainer sb3 (the central critic runs with trainer jax)")
+    require(a.reward in REWARDS, "algorithm.reward", a.reward, f"one of {list(REWARDS)}")
+    require(a.reward == "own" or cfg.trainer == "jax", "algorithm.reward", a.reward,
+            "own with trainer sb3 (the team reward runs with trainer jax)")
     require(1 <= a.total_timesteps <= 10**12, "algorithm.total_timesteps", a.total_timesteps,
             "an integer in [1, 10**12]")
     if a.max_wall_minutes is not None:

@@ -89,17 +89,18 @@ class ResidualJaxEnv:
         batch: copies B.
         dtype: ``"float32"`` or ``"float64"`` (physics and controller).
         central: also track the global state of the copies that end (a centralized critic).
+        team: every vehicle's reward is the fleet's mean reward (``algorithm.reward: team``).
     """
 
     def __init__(self, cfg: Config, variant: str | None, alpha: float, augment: bool,
                  action_repeat: int, batch: int, dtype: str = "float32",
-                 central: bool = False) -> None:
+                 central: bool = False, team: bool = False) -> None:
         import jax.numpy as jnp
 
         # from scratch the loop only starts the copies: its controller ("none") never runs
         self.loop = ClosedLoop(cfg, "none" if variant is None else variant, batch, "jax", dtype)
         self.sim, self.xp = self.loop.sim, self.loop.xp
-        self.from_scratch, self.central = variant is None, bool(central)
+        self.from_scratch, self.central, self.team = variant is None, bool(central), bool(team)
         self.alpha, self.augment, self.repeat = float(alpha), bool(augment), int(action_repeat)
         self.batch, self.n_agents, self.n_dof = batch, cfg.n_vehicles, cfg.n_dof
         # ResidualCore appends an estimate for every FormationController (zeros without an
@@ -204,6 +205,8 @@ class ResidualJaxEnv:
                 zeros_obs, jnp.zeros_like(carry.base), jnp.zeros_like(carry.est), zeros_state)
         (env, _, reward, term, trunc, f_obs, f_base, f_est, f_state), _ = jax.lax.scan(
             physics, init, None, length=self.repeat)
+        if self.team:  # (N, B): the fleet mean for every vehicle
+            reward = jnp.broadcast_to(jnp.mean(reward, axis=0, keepdims=True), reward.shape)
         done = term | trunc
         nxt = self.observe(env)
         final = jnp.where(done[:, None, None], self.learner_obs(f_obs, f_base, f_est), nxt)

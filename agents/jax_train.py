@@ -75,7 +75,7 @@ def make_learner(cfg: TrainConfig, copies: int | None = None) -> PPO:
                           "does)")
     env = ResidualJaxEnv(cfg.env_scenario(), r.variant, r.alpha, r.augment, r.action_repeat,
                          a.copies if copies is None else copies, cfg.jax.dtype,
-                         central=a.critic == "central")
+                         central=a.critic == "central", team=a.reward == "team")
     settings = PPOSettings.of(a.hyperparameters, a.net_arch, a.log_std_init,
                               a.normalize_reward, a.critic)
     return PPO(env, settings, cfg.seed, cfg.jax.devices, a.total_timesteps)

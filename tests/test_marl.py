@@ -154,12 +154,33 @@ def test_ippo_config_trains_a_local_critic() -> None:
     ({"residual": {"variant": "zero"}}, "residual.variant"),
     ({"trainer": "sb3", "jax": {}}, "residual.variant"),
     ({"algorithm": {"critic": "global"}}, "algorithm.critic"),
+    ({"algorithm": {"reward": "fleet"}}, "algorithm.reward"),
 ])
 def test_config_errors_name_the_field(setting: dict, field: str) -> None:
     cfg = load_train_config(CONFIGS / "mappo_challenge.yaml")
     with pytest.raises(ConfigError) as info:
         with_overrides(cfg, **setting)
     assert info.value.field == field
+
+
+def test_the_team_reward_is_the_fleet_mean_of_the_own_rewards() -> None:
+    cfg = load_config("challenge_current", max_cycles=12)
+    b, n, d = 3, cfg.n_vehicles, cfg.n_dof
+    action = np.random.default_rng(2).uniform(-1, 1, (b, n, d)).astype(np.float32)
+    rewards = []
+    for team in (False, True):
+        env = ResidualJaxEnv(cfg, "smdo_apf", 0.5, True, 4, b, "float64", team=team)
+        with backend.x64(env.xp):
+            carry = env.reset(3)
+            _, decision = jax.jit(env.decide)(carry, action)
+        rewards.append(np.asarray(decision.reward))  # (B, N)
+    own, team_reward = rewards
+    assert np.ptp(own, axis=1).min() > 0  # the vehicles' own rewards differ
+    np.testing.assert_allclose(team_reward, np.repeat(own.mean(axis=1, keepdims=True), n, 1),
+                               rtol=1e-12)
+    with pytest.raises(ConfigError, match="team reward runs with trainer jax"):
+        with_overrides(load_train_config(CONFIGS / "residual_ppo.yaml"),
+                       algorithm={"reward": "team"})
 
 
 def test_a_central_critic_with_trainer_sb3_is_refused() -> None:
