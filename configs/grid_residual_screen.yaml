@@ -1,4 +1,9 @@
-# Why the residual loses to its law on the lossy-communication tasks: one change at a time to
+# Why the residual loses to its law on the lossy-communication   residual_team:         # objective: every vehicle learns from the fleet's mean reward
+    config: residual_ppo_jax
+    seeds: 1
+    authority: 2.0
+    set: ["algorithm.reward=team"]
+tasks: one change at a time to
 # the grid's residual (configs/residual_ppo_jax.yaml under configs/grid.yaml's budget and
 # validation), one seed each (a screening; the grid's statistics need more). On
 # MessageLoss30 the grid's residual earns less reward than the zero residual in its own
@@ -31,6 +36,11 @@ methods:
     seeds: 1
     authority: 2.0
     set: ["algorithm.hyperparameters.gamma=0.99"]
+  residual_team:         # objective: every vehicle learns from the fleet's mean reward
+    config: residual_ppo_jax
+    seeds: 1
+    authority: 2.0
+    set: ["algorithm.reward=team"]
 tasks:
   MessageLoss30-v0: {law: smdo_apf}
   BurstyLoss-v0: {law: smdo_apf}
