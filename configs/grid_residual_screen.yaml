@@ -1,9 +1,4 @@
-# Why the residual loses to its law on the lossy-communication   residual_team:         # objective: every vehicle learns from the fleet's mean reward
-    config: residual_ppo_jax
-    seeds: 1
-    authority: 2.0
-    set: ["algorithm.reward=team"]
-tasks: one change at a time to
+# Why the residual loses to its law on the lossy-communication tasks: one change at a time to
 # the grid's residual (configs/residual_ppo_jax.yaml under configs/grid.yaml's budget and
 # validation), one seed each (a screening; the grid's statistics need more). On
 # MessageLoss30 the grid's residual earns less reward than the zero residual in its own
