@@ -212,8 +212,25 @@ def statistics(grid: Any, scores: Mapping[Any, Mapping[str, Any]],
             entry["curves"] = {m: curves([c for c in found if c.method == m], out)
                                for m in methods}
         per_task[task_id] = entry
-    return {"tasks": per_task, "aggregate": _aggregate(per_task),
+    return {"tasks": per_task, "aggregate": _aggregate(per_task), "runs": provenance(scores),
             "solved_fraction": SOLVED_FRACTION, "bootstrap": {"reps": REPS, "seed": BOOT_SEED}}
+
+
+def provenance(scores: Mapping[Any, Mapping[str, Any]]) -> dict[str, Any]:
+    """Where the cells come from and what they cost: the cells per commit they were trained
+    at (``score.json``'s ``commit``; "unknown" outside a git checkout) and the median, least,
+    most and total wall seconds of training and of scoring per run."""
+    commits: dict[str, int] = {}
+    for score in scores.values():
+        key = score.get("commit") or "unknown"
+        commits[key] = commits.get(key, 0) + 1
+    out: dict[str, Any] = {"cells": len(scores), "commits": commits}
+    for part in ("train_wall_s", "score_wall_s"):
+        walls = np.array([float(s[part]) for s in scores.values()])
+        out[part] = ({"median": float(np.median(walls)), "min": float(walls.min()),
+                      "max": float(walls.max()), "total": float(walls.sum())}
+                     if walls.size else None)
+    return out
 
 
 def _aggregate(per_task: Mapping[str, Any]) -> dict[str, Any]:
@@ -230,6 +247,19 @@ def _aggregate(per_task: Mapping[str, Any]) -> dict[str, Any]:
                      "ci": [low, high], "profile": profile(matrix),
                      "solved": sum(per_task[t]["rows"][name]["solved"] for t in tasks)}
     return out
+
+
+def _provenance_lines(runs: Mapping[str, Any] | None) -> list[str]:
+    """The markdown paragraph of :func:`provenance` (nothing without cells)."""
+    if not runs or not runs["cells"]:
+        return []
+    at = ", ".join(f"`{c[:12]}` ({n})" for c, n in sorted(runs["commits"].items()))
+    t, sc = runs["train_wall_s"], runs["score_wall_s"]
+    return [f"{runs['cells']} cells, trained at commit {at}. Wall time per run (the machine's "
+            f"load varies): training median {t['median']:.0f} s ({t['min']:.0f}–"
+            f"{t['max']:.0f} s), scoring median {sc['median']:.0f} s ({sc['min']:.0f}–"
+            f"{sc['max']:.0f} s); {(t['total'] + sc['total']) / 3600:.1f} h of runs in all.",
+            ""]
 
 
 def _pct(x: float) -> str:
@@ -272,6 +302,7 @@ def markdown(stats: Mapping[str, Any], profile_taus: Sequence[float] = (0.0, 0.1
            "against the best entry, the mean safety rate and the seeds finished. Solved: IQM "
            f"error at most {100 * stats['solved_fraction']:.0f} % of the best entry's, safety "
            "rate at least its (uuv_marl.agents.grid_stats).", "",
+           *_provenance_lines(stats.get("runs")),
            "| task | best law | error [m] | solved below [m] | row | IQM error [m] (95 % CI) | "
            "vs best | safety rate | seeds | solved |", "|---|---|---|---|---|---|---|---|---|---|"]
     for task_id, e in stats["tasks"].items():
