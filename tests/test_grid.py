@@ -258,13 +258,20 @@ def test_the_script_shows_a_cells_training_config(capsys: pytest.CaptureFixture[
     assert shown["algorithm"]["total_timesteps"] == grid_mod.load_grid().budget
 
 
-def test_docs_learned_is_what_the_committed_cells_give() -> None:
-    """docs/LEARNED.md regenerates from docs/learned/cells (each cell's score.json, eval.csv
-    and baseline.json) and the analytical leaderboard: no quoted number goes stale."""
-    grid = grid_mod.load_grid()
-    folder = ROOT / "docs" / "learned" / "cells"
+@pytest.mark.parametrize(("grid_file", "cells", "report"), [
+    (None, "docs/learned/cells", "docs/LEARNED.md"),
+    ("configs/grid_residual_screen.yaml", "docs/results/residual_screen",
+     "docs/results/residual_screen/SCREEN.md"),
+])
+def test_docs_learned_is_what_the_committed_cells_give(grid_file: str | None, cells: str,
+                                                       report: str) -> None:
+    """docs/LEARNED.md (and the residual screen's report) regenerate from their committed
+    cells (each cell's score.json, eval.csv and baseline.json) and the analytical
+    leaderboard: no quoted number goes stale."""
+    grid = grid_mod.load_grid(ROOT / grid_file) if grid_file else grid_mod.load_grid()
+    folder = ROOT / cells
     stats = grid_stats.statistics(grid, grid_mod.collect(grid, folder),
                                   grid_stats.load_leaderboard(BOARD), folder)
-    text = (ROOT / "docs" / "LEARNED.md").read_text(encoding="utf-8")
+    text = (ROOT / report).read_text(encoding="utf-8")
     stats["command"] = text.split("`")[1]
     assert grid_stats.markdown(stats) == text
