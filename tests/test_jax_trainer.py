@@ -6,13 +6,17 @@
 - a tiny run writes the run directory, the saved policy evaluates through the SB3 path,
   a resumed run has the uninterrupted run's parameters bit for bit, the same seed the same
   parameters and another seed others;
-- config errors name the field.
+- config errors name the field;
+- the MLP path is what it was before ``algorithm.policy: deepsets``: one PPO iteration gives
+  the same parameters bit for bit (their sha256, recorded at commit 4a6a525 with jax 0.10.2).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,7 +29,7 @@ from uuv_marl import load_config  # noqa: E402
 from uuv_marl.agents.config import load_train_config, with_overrides  # noqa: E402
 from uuv_marl.agents.evaluate import compare, load_model  # noqa: E402
 from uuv_marl.agents.jax_env import ResidualJaxEnv  # noqa: E402
-from uuv_marl.agents.jax_train import train_jax  # noqa: E402
+from uuv_marl.agents.jax_train import make_learner, train_jax  # noqa: E402
 from uuv_marl.agents.runs import EVAL_FIELDS, read_csv_rows  # noqa: E402
 from uuv_marl.baselines.compiled import ClosedLoop  # noqa: E402
 from uuv_marl.baselines.controllers import FormationController  # noqa: E402
@@ -182,3 +186,39 @@ def test_a_model_of_another_config_is_refused(tmp_path: Path) -> None:
     (tmp_path / "m.json").write_text("{}")
     with pytest.raises(ArtifactError, match="m.json"):
         load_model(tmp_path / "m.npz", cfg)
+
+
+#: sha256 of the parameters after one iteration of :func:`_mlp_config`, before deepsets
+MLP_DIGESTS = {
+    "local": ("smdo_apf", "ee6d8594c99464db0b61f1e533d5821d49f9df15b005f220e44253a9ea21ddc4"),
+    "central": (None, "27f399ada68b884210c2c4d9b1d2b8694eef530aebf89187aba6cf226e04d9a7"),
+}
+MLP_JAX = "0.10.2"  # the jax (and jaxlib, XLA) of the digests: bits depend on the compiler
+
+
+def _mlp_config(critic: str, variant: str | None) -> Any:
+    cfg = tiny_jax(load_train_config(CONFIG), Path("unused"), 80,
+                   {"config": "challenge_current", "overrides": {"max_cycles": 40}},
+                   copies=4, n_steps=5, batch_size=40, every=0, episodes=4, after=0.1,
+                   critic=critic, net_arch=[16, 16])
+    return with_overrides(cfg, residual={"action_repeat": 4, "variant": variant,
+                                         "augment": variant is not None})
+
+
+def _digest(params: dict[str, Any]) -> str:
+    h = hashlib.sha256()
+    for key in sorted(params):
+        h.update(key.encode())
+        h.update(np.asarray(params[key], np.float32).tobytes())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("critic", sorted(MLP_DIGESTS))
+def test_an_mlp_iteration_is_bit_for_bit_what_it_was(critic: str) -> None:
+    if jax.__version__ != MLP_JAX:
+        pytest.skip(f"the digests are of jax {MLP_JAX}; this is {jax.__version__}")
+    variant, want = MLP_DIGESTS[critic]
+    ppo = make_learner(_mlp_config(critic, variant))
+    with backend.x64(ppo.env.xp):
+        state, _ = ppo.iteration(ppo.init())
+    assert _digest(state.params) == want
