@@ -50,7 +50,7 @@ from uuv_marl.io import (
     read_text_file,
     strict_json,
 )
-from uuv_marl.tasks import Task, get_task, make_task, task_ids
+from uuv_marl.tasks import Task, get_task, shortened, task_ids
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -78,17 +78,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def chosen_tasks(args: argparse.Namespace) -> list[Task]:
-    tasks = [get_task(name) for name in (args.tasks or task_ids())]
-    if args.episodes is None and args.horizon is None:
-        return tasks
-    out = []
-    for t in tasks:
-        changes: dict[str, Any] = {} if args.episodes is None else {"episodes": args.episodes}
-        if args.horizon is not None:
-            half = 0.5 * args.horizon * t.scenario().dt
-            changes.update(horizon=args.horizon, after=min(t.settings.after, half))
-        out.append(make_task(t, **changes))
-    return out
+    return [shortened(get_task(name), args.episodes, args.horizon)
+            for name in (args.tasks or task_ids())]
 
 
 def _number(value: Any) -> bool:

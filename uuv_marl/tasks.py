@@ -28,7 +28,8 @@ build another scenario under the id, and are a ConfigError naming the id and the
 --tasks <Name>-v0`` like the built-in ones once the module that registers it is imported,
 ``--plugin``); ``get_task`` finds one by ``Name-vK``, ``uuv_marl/Name-vK`` or ``Name`` (its
 latest version); ``make_task(name, episodes=2, horizon=50)`` is a reduced copy, not
-registered; ``task_ids()`` lists them.
+registered (``shortened(task, episodes, horizon)``: the scripts' ``--episodes`` /
+``--horizon``); ``task_ids()`` lists them.
 """
 
 from __future__ import annotations
@@ -288,6 +289,19 @@ def make_task(name: str | Task, **changes: Any) -> Task:
     out = dataclasses.replace(task, **mine)
     _check(out)
     return out
+
+
+def shortened(task: Task, episodes: int | None = None, horizon: int | None = None) -> Task:
+    """``task`` with another ``episodes`` count or ``horizon`` (steps; the estimation window
+    then starts at most half-way through), a quick, non-standard run (:func:`make_task`);
+    ``task`` itself when neither is given."""
+    if episodes is None and horizon is None:
+        return task
+    changes: dict[str, Any] = {} if episodes is None else {"episodes": episodes}
+    if horizon is not None:
+        half = 0.5 * horizon * task.scenario().dt
+        changes.update(horizon=horizon, after=min(task.settings.after, half))
+    return make_task(task, **changes)
 
 
 # ---------------------------------------------------------------------- env entry points
