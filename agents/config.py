@@ -43,6 +43,16 @@ TRAINERS = ("sb3", "jax")
 #: ``algorithm.critic``: local (each vehicle's value from its own observation: IPPO with a
 #: shared policy) or central (MAPPO: one critic on the global state, trainer jax)
 CRITICS = ("local", "central")
+#: ``algorithm.policy``: the network of the policy (and of the local critic): ``mlp`` (the
+#: observation as one vector) or ``deepsets`` (a shared per-slot network pooled over the
+#: neighbour slots, any number of them: :mod:`uuv_marl.agents.set_policy`; trainer jax)
+POLICIES = ("mlp", "deepsets")
+#: ``algorithm.set_arch.pool``: the masked mean of the slot features, or that mean and
+#: their sum side by side
+POOLS = ("mean", "mean_sum")
+#: the deepest network and the widest layer a policy of trainer jax may have: the limits its
+#: saved model.npz is read with (:mod:`uuv_marl.agents.jax_policy`)
+MAX_LAYERS, MAX_WIDTH = 16, 4096
 #: the analytical law a run from scratch (``residual.variant: null``) is compared against
 #: (its baseline.json and the held-out "baseline")
 REFERENCE_VARIANT = "smdo_apf"
@@ -87,6 +97,23 @@ class ResidualSection:
 
 
 @dataclass(frozen=True)
+class SetArchSection:
+    """``algorithm.set_arch``: the sizes of a ``policy: deepsets`` network
+    (:mod:`uuv_marl.agents.set_policy`).
+
+    ``phi``: the hidden widths of the per-slot network (tanh after every layer: the last
+    width is that of a slot's feature); ``rho``: the hidden widths of the network on the
+    vehicle's own entries and the pooled slot features (tanh, then a linear output);
+    ``pool``: ``mean`` (the mean of the features of the valid slots) or ``mean_sum`` (that
+    mean and their sum side by side).
+    """
+
+    phi: tuple[int, ...] = (64,)
+    rho: tuple[int, ...] = (64, 64)
+    pool: str = "mean"
+
+
+@dataclass(frozen=True)
 class AlgorithmSection:
     """The SB3 algorithm: ``copies`` batched fleets (copies × N vehicles sub-environments).
 
@@ -98,6 +125,12 @@ class AlgorithmSection:
     observation — with the shared policy this is IPPO) or ``central`` (MAPPO: one value
     network on the global state of the PettingZoo env's ``state()``, one output per vehicle;
     :mod:`uuv_marl.agents.jax_ppo`).
+    ``policy`` (trainer jax): ``mlp`` (default; ``net_arch``) or ``deepsets``: one network
+    shared by the neighbour slots, pooled over them, then one on the vehicle's own entries
+    and the pool (``set_arch``; :mod:`uuv_marl.agents.set_policy`), so the policy is
+    invariant to the order of the slots and runs unchanged with any number of them (another
+    fleet size or ``observation.max_neighbors``). The local critic has the same structure
+    (its own weights); the central critic stays the MLP of ``net_arch`` on the global state.
     """
 
     name: str
@@ -109,6 +142,8 @@ class AlgorithmSection:
     normalize_reward: bool = True
     max_wall_minutes: float | None = None  # stop early past this training wall time
     critic: str = "local"
+    policy: str = "mlp"
+    set_arch: SetArchSection = field(default_factory=SetArchSection)
 
 
 @dataclass(frozen=True)
@@ -278,6 +313,7 @@ def validate(cfg: TrainConfig) -> None:
     require(1 <= len(a.net_arch) <= 64 and all(1 <= h <= 65536 for h in a.net_arch),
             "algorithm.net_arch", a.net_arch, "a list of 1 to 64 layer widths in [1, 65536]")
     _finite(a.log_std_init, "algorithm.log_std_init", -20.0, 5.0, "(log of a std)")
+    _validate_policy(cfg)
     require(cfg.trainer in TRAINERS, "trainer", cfg.trainer, f"one of {list(TRAINERS)}")
     if cfg.trainer == "jax":
         _validate_jax(cfg)
@@ -339,6 +375,25 @@ def validate(cfg: TrainConfig) -> None:
     check_memory(cfg.run_scenario(), max(a.copies, e.episodes))  # the biggest batch we run
 
 
+def _validate_policy(cfg: TrainConfig) -> None:
+    """``algorithm.policy`` and ``algorithm.set_arch``."""
+    a = cfg.algorithm
+    require(a.policy in POLICIES, "algorithm.policy", a.policy, f"one of {list(POLICIES)}")
+    if a.policy == "mlp":
+        require(a.set_arch == SetArchSection(), "algorithm.set_arch", to_dict(a.set_arch),
+                "no set_arch with algorithm.policy mlp (it sizes a deepsets network)")
+        return
+    require(cfg.trainer == "jax", "algorithm.policy", a.policy,
+            "mlp with trainer sb3 (deepsets runs with trainer jax)")
+    for name in ("phi", "rho"):
+        widths = getattr(a.set_arch, name)
+        require(1 <= len(widths) <= MAX_LAYERS and all(1 <= h <= MAX_WIDTH for h in widths),
+                f"algorithm.set_arch.{name}", list(widths),
+                f"a list of 1 to {MAX_LAYERS} layer widths in [1, {MAX_WIDTH}]")
+    require(a.set_arch.pool in POOLS, "algorithm.set_arch.pool", a.set_arch.pool,
+            f"one of {list(POOLS)}")
+
+
 def _validate_jax(cfg: TrainConfig) -> None:
     """What ``trainer: jax`` supports (PPO, no safety filter yet) and its own section."""
     require(cfg.algorithm.name == "ppo", "algorithm.name", cfg.algorithm.name,
@@ -389,9 +444,20 @@ def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
     return train_config(read_yaml(train_config_path(path)), **overrides)
 
 
+#: keys of the algorithm section written only for ``policy: deepsets``: added after runs and
+#: grid cells were made, so the YAML of an MLP config (a run's config.yaml, a grid cell's
+#: digest, agents/grid.py) stays what it was
+DEEPSETS_KEYS = ("policy", "set_arch")
+
+
 def as_dict(cfg: TrainConfig) -> dict[str, Any]:
-    """The YAML-ready form (every default filled in)."""
-    return to_dict(cfg)
+    """The YAML-ready form (every default filled in; :data:`DEEPSETS_KEYS` only with
+    ``algorithm.policy: deepsets``)."""
+    data = to_dict(cfg)
+    if cfg.algorithm.policy == "mlp":
+        for key in DEEPSETS_KEYS:
+            del data["algorithm"][key]
+    return data
 
 
 def with_overrides(cfg: TrainConfig, **sections: Mapping[str, Any] | int | str) -> TrainConfig:

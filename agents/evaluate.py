@@ -30,7 +30,7 @@ from uuv_marl.baselines.evaluation import EvalSettings, score_policy
 from uuv_marl.config import Config, load_config
 from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet
-from uuv_marl.residual import ResidualCore, ResidualPolicy, learner_view
+from uuv_marl.residual import ResidualCore, ResidualPolicy, learner_view, unfiltered
 
 #: what --model accepts (error messages)
 MODEL_FILES = "an existing model file: SB3 .zip or the JAX trainer's .npz"
@@ -54,8 +54,12 @@ def check_space(name: str, theirs: Any, mine: Any, source: str) -> None:
 
 
 def check_spaces(model: Any, obs_space: Any, act_space: Any, source: str) -> None:
-    """Raise ConfigError when a model's spaces differ from the env's (another config)."""
-    check_space("observation", model.observation_space, obs_space, source)
+    """Raise ConfigError when a model's spaces differ from the env's (another config). A
+    model that reads any number of neighbour slots (a deepsets policy: ``space_for``) is
+    compared with the env's space with as many slots as the env has."""
+    space_for = getattr(model, "space_for", None)
+    theirs = model.observation_space if space_for is None else space_for(obs_space.shape[0])
+    check_space("observation", theirs, obs_space, source)
     check_space("action", model.action_space, act_space, source)
 
 
@@ -79,7 +83,9 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
     """The trained residual on top of a fresh baseline controller, deterministic actions;
     ``safety``: the safety filter after the residual (``run_cfg`` then observes relative
     velocities, perhaps over a larger sensing radius); the learner reads ``run_cfg`` as the
-    observation it was trained on (:meth:`TrainConfig.learner_scenario`)."""
+    observation it was trained on (:meth:`TrainConfig.learner_scenario`; a model that reads
+    any number of slots, a deepsets policy: the layout of ``run_cfg`` without the filter's
+    sensing, whose head, slot and tail the model's spaces were checked against)."""
     d = run_cfg.n_dof
 
     def residual_fn(obs: np.ndarray) -> np.ndarray:
@@ -92,7 +98,9 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
     if safety:
         from uuv_marl.baselines.safety import SafetyFilter
         filt = SafetyFilter(run_cfg)
-    view, low, high = learner_view(run_cfg, trained=cfg.learner_scenario())
+    trained = unfiltered(run_cfg) if getattr(model, "any_slots", False) \
+        else cfg.learner_scenario()
+    view, low, high = learner_view(run_cfg, trained=trained)
     return ResidualPolicy(base_controller(cfg, run_cfg), residual_fn, r.alpha,
                           r.augment, r.action_repeat, low, high, d,
                           run_cfg.observation.velocity_bound, learner_view=view, safety=filt)

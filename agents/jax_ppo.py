@@ -31,6 +31,13 @@ with every decision's batch and clipped to ±10 (VecNormalize's ``norm_obs``: th
 absolute positions, tens of metres, next to velocities of a few m/s); the policy is the same
 in both.
 
+Policy (``policy``): ``mlp`` (default) — the tanh MLPs above on the whole observation;
+``deepsets`` — the DeepSets network of :mod:`uuv_marl.agents.set_policy` (``set_arch``) for
+the policy mean and, with separate weights, the local critic: invariant to the order of the
+neighbour slots and defined for any number of them; the central critic stays the MLP of
+``net_arch`` on the global state. The MLP path is the program it was before (the same
+operations: tests/test_jax_trainer.py checks the parameters after an iteration bit for bit).
+
 Parameters are float32; the learner runs inside the env's x64 context, so every array here
 is created with an explicit dtype.
 """
@@ -38,14 +45,17 @@ is created with an explicit dtype.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from uuv_marl.agents.config import LR_SCHEDULES
+from uuv_marl.agents.config import LR_SCHEDULES, POLICIES, SetArchSection
 from uuv_marl.agents.jax_env import EnvCarry, ResidualJaxEnv
+
+if TYPE_CHECKING:
+    from uuv_marl.agents.set_policy import SetNet
 
 #: PPO hyperparameters of the training YAML the JAX trainer implements, with SB3's defaults
 DEFAULTS: dict[str, Any] = {
@@ -80,18 +90,24 @@ class PPOSettings:
     normalize_reward: bool
     critic: str = "local"
     lr_schedule: str = "constant"
+    policy: str = "mlp"
+    set_arch: SetArchSection = SetArchSection()
 
     @classmethod
     def of(cls, hyperparameters: Mapping[str, Any], net_arch: Sequence[int],
-           log_std_init: float, normalize_reward: bool, critic: str = "local") -> PPOSettings:
+           log_std_init: float, normalize_reward: bool, critic: str = "local",
+           policy: str = "mlp", set_arch: SetArchSection | None = None) -> PPOSettings:
         if critic not in CRITICS:
             raise ValueError(f"critic: got {critic!r}; allowed: one of {list(CRITICS)}")
+        if policy not in POLICIES:
+            raise ValueError(f"policy: got {policy!r}; allowed: one of {list(POLICIES)}")
         hp = dict(DEFAULTS, **hyperparameters)
         if hp["lr_schedule"] not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule: got {hp['lr_schedule']!r}; allowed: one of "
                              f"{list(LR_SCHEDULES)}")
         return cls(net_arch=tuple(net_arch), log_std_init=float(log_std_init),
-                   normalize_reward=bool(normalize_reward), critic=critic, **hp)
+                   normalize_reward=bool(normalize_reward), critic=critic, policy=policy,
+                   set_arch=set_arch or SetArchSection(), **hp)
 
 
 class TrainState(NamedTuple):
@@ -135,18 +151,50 @@ def init_params(key: Any, obs_size: int, n_dof: int, s: PPOSettings,
     vf_in, vf_out = (obs_size, 1) if critic_shape is None else critic_shape
     for net, in_size, out_size, out_gain in (("pi", obs_size, n_dof, 0.01),
                                              ("vf", vf_in, vf_out, 1.0)):
-        sizes = (in_size, *s.net_arch, out_size)
-        for i in range(len(sizes) - 1):
-            gain = math.sqrt(2.0) if i < len(sizes) - 2 else out_gain
-            init = jax.nn.initializers.orthogonal(gain)
-            params[f"{net}{i}_w"] = init(next(keys), (sizes[i], sizes[i + 1]), jnp.float32)
-            params[f"{net}{i}_b"] = jnp.zeros((sizes[i + 1],), jnp.float32)
+        params.update(dense_layers(keys, net, (in_size, *s.net_arch, out_size), out_gain))
+    params["log_std"] = jnp.full((n_dof,), s.log_std_init, jnp.float32)
+    return params
+
+
+def dense_layers(keys: Iterator[Any], net: str, sizes: Sequence[int], out_gain: float
+                 ) -> dict[str, Any]:
+    """``{net0_w, net0_b, ...}`` float32 of the layers through ``sizes`` (input, hidden...,
+    output): weights (in, out) orthogonal with gain √2, ``out_gain`` for the last layer,
+    one key of ``keys`` each in order; biases zero."""
+    import jax
+    import jax.numpy as jnp
+
+    params: dict[str, Any] = {}
+    for i in range(len(sizes) - 1):
+        gain = math.sqrt(2.0) if i < len(sizes) - 2 else out_gain
+        init = jax.nn.initializers.orthogonal(gain)
+        params[f"{net}{i}_w"] = init(next(keys), (sizes[i], sizes[i + 1]), jnp.float32)
+        params[f"{net}{i}_b"] = jnp.zeros((sizes[i + 1],), jnp.float32)
+    return params
+
+
+def init_set_params(key: Any, net: SetNet, n_dof: int, s: PPOSettings,
+                    critic_shape: tuple[int, int] | None = None) -> dict[str, Any]:
+    """A ``policy: deepsets`` network (:class:`uuv_marl.agents.set_policy.SetNet`): its actor
+    and local critic, or with ``critic_shape`` (S, N) the central critic's MLP of
+    ``net_arch`` (as :func:`init_params`), and ``log_std``; float32."""
+    import jax
+    import jax.numpy as jnp
+
+    sets = len(net.arch.phi) + len(net.arch.rho) + 1
+    central = 0 if critic_shape is None else len(s.net_arch) + 1
+    keys = iter(jax.random.split(key, sets * (1 if central else 2) + central))
+    params = net.init(keys, n_dof, critic=critic_shape is None)
+    if critic_shape is not None:
+        params.update(dense_layers(keys, "vf", (critic_shape[0], *s.net_arch,
+                                                critic_shape[1]), 1.0))
     params["log_std"] = jnp.full((n_dof,), s.log_std_init, jnp.float32)
     return params
 
 
 def mlp(xp: Any, params: Mapping[str, Any], net: str, x: Any) -> Any:
-    """The tanh MLP ``net`` ("pi" or "vf") on rows x (M, F), any namespace (numpy for the
+    """The tanh MLP ``net`` ("pi" or "vf"; a deepsets network's ``phi_pi``, ...) on rows x
+    (M, F) (or (..., F): the layers act on the last axis), any namespace (numpy for the
     saved policy, jax.numpy in training)."""
     depth = sum(1 for k in params if k.startswith(net) and k.endswith("_w"))
     for i in range(depth):
@@ -236,6 +284,10 @@ class PPO:
 
         self.env, self.s, self.seed = env, settings, int(seed)
         self.central = settings.critic == "central"
+        self.net: SetNet | None = None  # the deepsets network; None: the MLPs
+        if settings.policy == "deepsets":
+            from uuv_marl.agents.set_policy import SetLayout, SetNet
+            self.net = SetNet(SetLayout.of(env.sim.layout, env.obs_size), settings.set_arch)
         if self.central and not env.central:
             raise ValueError("critic: got 'central'; allowed with an env made with "
                              "central=True (it tracks the final global states)")
@@ -299,7 +351,10 @@ class PPO:
         with backend.x64(self.env.xp):
             key, sub = jax.random.split(jax.random.PRNGKey(self.seed))
             shape = (self.env.state_size, self.env.n_agents) if self.central else None
-            params = init_params(sub, self.env.obs_size, self.env.n_dof, self.s, shape)
+            if self.net is None:
+                params = init_params(sub, self.env.obs_size, self.env.n_dof, self.s, shape)
+            else:
+                params = init_set_params(sub, self.net, self.env.n_dof, self.s, shape)
             def zeros() -> dict[str, Any]:  # two trees: the state is donated buffer by buffer
                 return jax.tree_util.tree_map(jnp.zeros_like, params)
 
@@ -314,6 +369,23 @@ class PPO:
                                jnp.zeros((self.rows,), jnp.float64), self.env.reset(self.seed),
                                key, state_rms)
             return self.place(state)
+
+    # ------------------------------------------------------------------ networks
+    def _mean(self, params: Mapping[str, Any], obs: Any) -> Any:
+        """The action means (M, D) of observation rows (M, F)."""
+        import jax.numpy as jnp
+
+        if self.net is None:
+            return mlp(jnp, params, "pi", obs)
+        return self.net.apply(jnp, params, "pi", obs)
+
+    def _forward(self, params: Mapping[str, Any], obs: Any) -> tuple[Any, Any]:
+        """(mean (M, D), value (M,)) of the local critic: :func:`forward` of the MLPs."""
+        import jax.numpy as jnp
+
+        if self.net is None:
+            return forward(params, obs)
+        return self._mean(params, obs), self.net.apply(jnp, params, "vf", obs)[:, 0]
 
     # ------------------------------------------------------------------ rollout
     def _normalize(self, rms: Any, ret: Any, reward: Any, done: Any) -> tuple[Any, Any, Any]:
@@ -352,10 +424,10 @@ class PPO:
             if self.central:
                 srms = running_moments(srms, env.global_state(carry).astype(jnp.float64))
                 crit = self._normalize_state(srms, env.global_state(carry))
-                mean = mlp(jnp, st.params, "pi", obs)
+                mean = self._mean(st.params, obs)
                 value = self._copy_values(st.params, crit)
             else:
-                mean, value = forward(st.params, obs)
+                mean, value = self._forward(st.params, obs)
             std = jnp.exp(st.params["log_std"])
             action = mean + std * jax.random.normal(sub, mean.shape, jnp.float32)
             logp = log_prob(mean, st.params["log_std"], action)
@@ -369,7 +441,7 @@ class PPO:
                 final_value = self._copy_values(
                     st.params, self._normalize_state(srms, out.final_state))
             else:
-                final_value = forward(st.params, out.final_obs.reshape(rows, -1))[1]
+                final_value = self._forward(st.params, out.final_obs.reshape(rows, -1))[1]
             reward = reward.astype(jnp.float32) + jnp.where(trunc, s.gamma * final_value, 0.0)
             raw = out.reward.mean()
             return (carry, rms, ret, key, srms), (obs, action, logp, value, reward, done, raw,
@@ -381,7 +453,7 @@ class PPO:
             last_value = self._copy_values(
                 st.params, self._normalize_state(srms, env.global_state(carry)))
         else:
-            last_value = forward(st.params, env.observe(carry).reshape(rows, -1))[1]
+            last_value = self._forward(st.params, env.observe(carry).reshape(rows, -1))[1]
         return (st._replace(env=carry, rms=rms, ret=ret, key=key, state_rms=srms), batch,
                 last_value)
 
@@ -411,10 +483,10 @@ class PPO:
         s = self.s
         obs, action, old_logp, adv, ret = mb[:5]
         if self.central:  # mb[5:]: each row's normalized state (M, S) and vehicle (M,)
-            mean = mlp(jnp, params, "pi", obs)
+            mean = self._mean(params, obs)
             value = central_value(params, mb[5], mb[6])
         else:
-            mean, value = forward(params, obs)
+            mean, value = self._forward(params, obs)
         logp = log_prob(mean, params["log_std"], action)
         if s.normalize_advantage:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)

@@ -77,7 +77,7 @@ def make_learner(cfg: TrainConfig, copies: int | None = None) -> PPO:
                          a.copies if copies is None else copies, cfg.jax.dtype,
                          central=a.critic == "central")
     settings = PPOSettings.of(a.hyperparameters, a.net_arch, a.log_std_init,
-                              a.normalize_reward, a.critic)
+                              a.normalize_reward, a.critic, a.policy, a.set_arch)
     return PPO(env, settings, cfg.seed, cfg.jax.devices, a.total_timesteps)
 
 
@@ -154,6 +154,11 @@ def host_params(state: TrainState) -> dict[str, np.ndarray]:
     return {k: np.asarray(v) for k, v in state.params.items()}
 
 
+def host_policy(ppo: PPO, state: TrainState, obs_space: Any, timesteps: int) -> NumpyPolicy:
+    """The deterministic policy of ``state``'s parameters, in numpy."""
+    return NumpyPolicy(host_params(state), obs_space.low, obs_space.high, timesteps, ppo.net)
+
+
 # ------------------------------------------------------------------------------- logging
 class Scalars:
     """TensorBoard scalars under tb/run_1 when a writer is installed (torch's or
@@ -218,7 +223,7 @@ def _train_jax(cfg: TrainConfig, run_dir: Path, resume: bool) -> JaxRun:
             nonlocal last_at
             if timesteps <= last_at:
                 return
-            policy = NumpyPolicy(host_params(state), obs_space.low, obs_space.high, timesteps)
+            policy = host_policy(ppo, state, obs_space, timesteps)
             row = eval_row(cfg, run_cfg, policy, timesteps, wall(), counts_of(state))
             scalars.log({tag: row[key] for key, tag in ROW_SCALARS.items()}, timesteps)
             append_csv(run_dir / "eval.csv", row)
@@ -249,9 +254,9 @@ def _train_jax(cfg: TrainConfig, run_dir: Path, resume: bool) -> JaxRun:
                 next_ckpt = due(lg.checkpoint_every)
         bar.close()
         evaluate()
-        policy = NumpyPolicy(host_params(state), obs_space.low, obs_space.high, timesteps)
+        policy = host_policy(ppo, state, obs_space, timesteps)
         save_policy(run_dir / "model.npz", policy.params, obs_space.low, obs_space.high,
-                    timesteps, a.net_arch)
+                    timesteps, a.net_arch, ppo.net, a.critic)
         save_checkpoint(state, folder, timesteps, wall())
         scalars.close()
     return JaxRun(policy, timesteps, state)

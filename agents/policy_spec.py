@@ -7,7 +7,9 @@ filter), or ``module:callable`` (``scripts/benchmark.py`` and ``scripts/record.p
 (run_cfg, policy)`` for a task's scenario ``cfg``; a bad name is a ConfigError naming
 ``--policy`` before anything runs. A residual model is loaded once (nothing unpickled:
 :func:`uuv_marl.agents.evaluate.load_model`) and runs on a task only if its learner spaces equal the
-model's (:class:`uuv_marl.baselines.benchmark.NotApplicable` otherwise). ``module:callable`` is a
+model's (:class:`uuv_marl.baselines.benchmark.NotApplicable` otherwise; a deepsets model,
+``algorithm.policy: deepsets``, fits a task with any number of neighbour slots whose head,
+slot and tail hold its fields, e.g. another fleet size). ``module:callable`` is a
 factory called with the task's Config that returns a batched policy (``reset(batch,
 seed=None, mask=None)``, ``act(obs (B, N, obs_dim)) -> (B, N, D)`` in [-1, 1]); importing the
 module runs its code (docs/SECURITY.md). That policy runs behind :class:`CheckedPolicy`: an

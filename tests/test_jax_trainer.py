@@ -219,6 +219,7 @@ def test_an_mlp_iteration_is_bit_for_bit_what_it_was(critic: str) -> None:
         pytest.skip(f"the digests are of jax {MLP_JAX}; this is {jax.__version__}")
     variant, want = MLP_DIGESTS[critic]
     ppo = make_learner(_mlp_config(critic, variant))
+    assert ppo.net is None
     with backend.x64(ppo.env.xp):
         state, _ = ppo.iteration(ppo.init())
     assert _digest(state.params) == want
