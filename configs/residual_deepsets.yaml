@@ -22,7 +22,8 @@ env:
     observation: {max_neighbors: 6}
     reward: {proximity: 2.0, termination: 1.0}  # as configs/residual_ppo_jax.yaml
 residual:
-  alpha: 0.5
+  alpha: 0.04                   # 2 m/s^2 of tau_max 50, the grid's residual authority (the
+                                # challenge's 0.5 x 4); 0.5 here would be 25 m/s^2
   augment: true
   action_repeat: 20             # 0.2 s decisions, as configs/residual_ppo_jax.yaml
   variant: smdo_apf
