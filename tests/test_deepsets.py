@@ -7,8 +7,8 @@
   the same action;
 - model.npz round trip, and a damaged one names its entry;
 - a tiny deepsets run trains and saves, and its model, trained with 6 slots, runs on
-  Fleet16 (15 slots) through the benchmark's builder, behind the filter too; an MLP model
-  there is skipped.
+  Fleet16 (15 slots) and 32 vehicles (31) through the benchmark's builder and
+  scripts/eval_fleet_sizes.py, behind the filter too; an MLP model there is skipped.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import yaml
 
 jax = pytest.importorskip("jax")
 
-from script_helpers import load_script  # noqa: E402
+from script_helpers import load_script, one_line_error  # noqa: E402
 from tiny_runs import tiny_jax  # noqa: E402
 
 from uuv_marl.agents.config import (  # noqa: E402
@@ -243,9 +243,21 @@ def test_the_model_runs_on_fleets_of_other_sizes(trained: Path, tmp_path: Path) 
         "--json", str(out)]) == 0
     summary = json.loads(out.read_text())[str(trained)]
     assert {"baseline", "residual", "baseline+cbf", "residual+cbf"} <= set(summary)
+    script = load_script("eval_fleet_sizes")
+    out = tmp_path / "sizes.json"
+    assert script.main(["--model", str(trained), "--sizes", "16", "32", "--episodes", "2",
+                        "--horizon", "10", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["law"] == "smdo_apf" and sorted(doc["results"]) == ["N=16", "N=32"]
+    assert doc["fleets"]["N=32"]["overrides"]["n_vehicles"] == 32
+    assert doc["fleets"]["N=32"]["overrides"]["graph"]["radius"] == pytest.approx(0.6 / 2**0.5)
+    for rows in doc["results"].values():
+        assert sorted(rows) == ["law", "law+cbf", "model", "model+cbf"]
+        assert all("skipped" not in r for r in rows.values())
 
 
-def test_an_mlp_model_is_skipped_on_another_fleet_size(tmp_path: Path) -> None:
+def test_an_mlp_model_is_skipped_on_another_fleet_size(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture) -> None:
     cfg = with_overrides(load_train_config(SETS_CONFIG), algorithm={"policy": "mlp",
                                                                     "set_arch": {}})
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(as_dict(cfg)))
@@ -259,4 +271,6 @@ def test_an_mlp_model_is_skipped_on_another_fleet_size(tmp_path: Path) -> None:
     row = run_task(shortened(get_task("Fleet16-v0"), episodes=2, horizon=10),
                    builder(str(tmp_path / "model.npz")))
     assert "spaces differ" in row["skipped"]
+    one_line_error(capsys, load_script("eval_fleet_sizes").main,
+                   ["--model", str(tmp_path / "model.zip")], "--model", "model.npz")
 

@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("train_residual", "train a residual policy (PPO/SAC on SB3, or PPO on JAX)"),
     "grid": ("train_grid", "train and score methods on every task: the learned leaderboard"),
     "eval-residual": ("eval_residual", "a trained residual against its law, held-out seeds"),
+    "fleet-sizes": ("eval_fleet_sizes", "one residual model on fleets of 16, 32, 64 vehicles"),
     "error-budget": ("error_budget", "where the formation error comes from"),
     "summarize": ("summarize_runs", "one line per training run"),
     "plot": ("plot_learning_curves", "learning curves of training runs as a PNG"),
