@@ -141,6 +141,8 @@ def ppo_settings(cfg: TrainConfig, num_env_runners: int) -> PPOSettings:
     """Map the YAML's PPO to RLlib (ConfigError for what RLlib cannot do)."""
     a = cfg.algorithm
     require(a.name == "ppo", "algorithm.name", a.name, "ppo (RLlib runs the PPO config only)")
+    require(a.policy == "mlp", "algorithm.policy", a.policy,
+            "mlp with RLlib (fcnet_hiddens of net_arch; deepsets runs with trainer jax)")
     require(num_env_runners >= 0, "--num-env-runners", num_env_runners,
             "an integer >= 0 (0: sample in the driver)")
     hp = sb3_ppo_hyperparameters(cfg)
