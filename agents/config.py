@@ -136,6 +136,9 @@ class AlgorithmSection:
     invariant to the order of the slots and runs unchanged with any number of them (another
     fleet size or ``observation.max_neighbors``). The local critic has the same structure
     (its own weights); the central critic stays the MLP of ``net_arch`` on the global state.
+    ``normalize_observation`` (trainer jax, policy mlp): the policy and local critic read the
+    observation scaled by its running mean and variance, clipped to ±10 (VecNormalize's
+    ``norm_obs``; saved with the model and applied at evaluation).
     """
 
     name: str
@@ -150,6 +153,7 @@ class AlgorithmSection:
     reward: str = "own"
     policy: str = "mlp"
     set_arch: SetArchSection = field(default_factory=SetArchSection)
+    normalize_observation: bool = False
 
 
 @dataclass(frozen=True)
@@ -311,6 +315,10 @@ def validate(cfg: TrainConfig) -> None:
     require(a.critic == "local" or cfg.trainer == "jax", "algorithm.critic", a.critic,
             "local with trainer sb3 (the central critic runs with trainer jax)")
     require(a.reward in REWARDS, "algorithm.reward", a.reward, f"one of {list(REWARDS)}")
+    require(not a.normalize_observation or (cfg.trainer == "jax" and a.policy == "mlp"),
+            "algorithm.normalize_observation", a.normalize_observation,
+            "false unless trainer jax with algorithm.policy mlp (a deepsets policy reads any "
+            "number of slots; the statistics are per entry)")
     require(a.reward == "own" or cfg.trainer == "jax", "algorithm.reward", a.reward,
             "own with trainer sb3 (the team reward runs with trainer jax)")
     require(1 <= a.total_timesteps <= 10**12, "algorithm.total_timesteps", a.total_timesteps,
@@ -457,14 +465,20 @@ def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
 #: grid cells were made, so the YAML of an MLP config (a run's config.yaml, a grid cell's
 #: digest, agents/grid.py) stays what it was
 DEEPSETS_KEYS = ("policy", "set_arch")
+#: keys of the algorithm section written only when not at their default (added after runs
+#: and grid cells were made, for the same reason)
+DEFAULT_OMITTED = {"normalize_observation": False}
 
 
 def as_dict(cfg: TrainConfig) -> dict[str, Any]:
     """The YAML-ready form (every default filled in; :data:`DEEPSETS_KEYS` only with
-    ``algorithm.policy: deepsets``)."""
+    ``algorithm.policy: deepsets``, :data:`DEFAULT_OMITTED` only when set)."""
     data = to_dict(cfg)
     if cfg.algorithm.policy == "mlp":
         for key in DEEPSETS_KEYS:
+            del data["algorithm"][key]
+    for key, default in DEFAULT_OMITTED.items():
+        if data["algorithm"][key] == default:
             del data["algorithm"][key]
     return data
 

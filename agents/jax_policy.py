@@ -40,7 +40,7 @@ from uuv_marl.agents.config import (
     POOLS,
     SetArchSection,
 )
-from uuv_marl.agents.jax_ppo import mlp
+from uuv_marl.agents.jax_ppo import OBS_CLIP, mlp
 from uuv_marl.agents.set_policy import SetLayout, SetNet
 from uuv_marl.errors import ArtifactError
 from uuv_marl.io import atomic_write_bytes, atomic_write_text, load_npz, read_json_file
@@ -72,6 +72,9 @@ class NumpyPolicy:
             raise ValueError("deterministic: got False; allowed: True (the saved JAX policy "
                              "acts with its mean)")
         x = np.asarray(obs, dtype=np.float32)
+        if "obs_mean" in self.params:  # trained with normalize_observation
+            x = np.clip((x - self.params["obs_mean"]) / self.params["obs_std"],
+                        -OBS_CLIP, OBS_CLIP).astype(np.float32)
         mean = (mlp(np, self.params, "pi", x) if self.net is None
                 else self.net.apply(np, self.params, "pi", x))
         return np.clip(mean, -1.0, 1.0), None
@@ -113,6 +116,8 @@ def save_policy(path: Path, params: Mapping[str, Any], low: np.ndarray, high: np
                             "net_arch": list(net_arch)}
     if net is not None:
         meta.update(policy="deepsets", critic=critic, **net.meta())
+    if "obs_mean" in arrays:
+        meta["normalize_observation"] = True
     atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1))
 
 
@@ -147,6 +152,9 @@ def _meta_problem(meta: Any) -> tuple[str, Any, str] | None:
     policy = meta.get("policy", "mlp")
     if policy not in POLICIES:
         return "policy", policy, f"one of {list(POLICIES)} (absent: mlp)"
+    if meta.get("normalize_observation", False) is not True and "normalize_observation" in meta:
+        return ("normalize_observation", meta["normalize_observation"],
+                "true (the model carries obs_mean and obs_std) or absent")
     return _set_meta_problem(meta) if policy == "deepsets" else None
 
 
@@ -227,6 +235,9 @@ def _array_problem(arrays: Mapping[str, np.ndarray], meta: dict[str, Any]
     checked ``meta`` of model.json), or None."""
     net_arch, net = meta["net_arch"], _set_net(meta)
     shapes = expected_shapes(arrays, net_arch, net, meta.get("critic", "local"))
+    if meta.get("normalize_observation"):  # the running statistics of the observation
+        f = _length(arrays.get("space_low"))
+        shapes.update(obs_mean=(f,), obs_std=(f,))
     missing, extra = sorted(set(shapes) - set(arrays)), sorted(set(arrays) - set(shapes))
     what = (f"net_arch {net_arch}" if net is None
             else f"set_arch {meta['set_arch']}, critic {meta['critic']}")
@@ -240,6 +251,8 @@ def _array_problem(arrays: Mapping[str, np.ndarray], meta: dict[str, Any]
             return name, f"{got.dtype} {got.shape}", f"float of shape {want} (None: any)"
         if not np.isfinite(got).all():
             return name, "<not finite>", "finite numbers"
+    if "obs_std" in shapes and not (arrays["obs_std"] > 0).all():
+        return "obs_std", "<not positive>", "standard deviations > 0"
     if not (arrays["space_low"] <= arrays["space_high"]).all() or arrays["space_low"].size == 0:
         return "space_low", "<above space_high>", "bounds with low <= high"
     if net is not None and net.layout.slots(arrays["space_low"].shape[0]) is None:

@@ -38,6 +38,13 @@ neighbour slots and defined for any number of them; the central critic stays the
 ``net_arch`` on the global state. The MLP path is the program it was before (the same
 operations: tests/test_jax_trainer.py checks the parameters after an iteration bit for bit).
 
+Observations (``normalize_observation``, off by default): the policy's and the local critic's
+input is normalized the same way as the central critic's state, by the running mean and
+variance of the learner observations of every decision, clipped to ±10 (VecNormalize's
+``norm_obs``): from scratch the observation mixes position errors of tens of metres with
+flags and velocities of a few m/s, which saturate a tanh layer. The statistics are saved with
+the policy (``obs_mean``, ``obs_std`` of model.npz) and applied at evaluation.
+
 Parameters are float32; the learner runs inside the env's x64 context, so every array here
 is created with an explicit dtype.
 """
@@ -92,11 +99,13 @@ class PPOSettings:
     lr_schedule: str = "constant"
     policy: str = "mlp"
     set_arch: SetArchSection = SetArchSection()
+    normalize_observation: bool = False
 
     @classmethod
     def of(cls, hyperparameters: Mapping[str, Any], net_arch: Sequence[int],
            log_std_init: float, normalize_reward: bool, critic: str = "local",
-           policy: str = "mlp", set_arch: SetArchSection | None = None) -> PPOSettings:
+           policy: str = "mlp", set_arch: SetArchSection | None = None,
+           normalize_observation: bool = False) -> PPOSettings:
         if critic not in CRITICS:
             raise ValueError(f"critic: got {critic!r}; allowed: one of {list(CRITICS)}")
         if policy not in POLICIES:
@@ -107,7 +116,8 @@ class PPOSettings:
                              f"{list(LR_SCHEDULES)}")
         return cls(net_arch=tuple(net_arch), log_std_init=float(log_std_init),
                    normalize_reward=bool(normalize_reward), critic=critic, policy=policy,
-                   set_arch=set_arch or SetArchSection(), **hp)
+                   set_arch=set_arch or SetArchSection(),
+                   normalize_observation=bool(normalize_observation), **hp)
 
 
 class TrainState(NamedTuple):
@@ -119,7 +129,8 @@ class TrainState(NamedTuple):
     float64 count, mean, var of the discounted return;
     ret (B·N,) float64 the running discounted return; env: the copies; key: the PRNG key
     (raw uint32 (2,)); state_rms (3, S) float64 count (every column), mean, var of the global
-    state (the central critic's input normalization; None with the local critic).
+    state (the central critic's input normalization; None with the local critic); obs_rms
+    (3, F') the same for the learner observation (None unless ``normalize_observation``).
     """
 
     params: dict[str, Any]
@@ -131,6 +142,7 @@ class TrainState(NamedTuple):
     env: EnvCarry
     key: Any
     state_rms: Any = None
+    obs_rms: Any = None
 
 
 # ---------------------------------------------------------------------------- network
@@ -340,7 +352,7 @@ class PPO:
         return TrainState(tree(state.params, None), tree(state.adam_m, None),
                           tree(state.adam_v, None), put(state.adam_t, None),
                           put(state.rms, None), put(state.ret, 0), env, put(state.key, None),
-                          tree(state.state_rms, None))
+                          tree(state.state_rms, None), tree(state.obs_rms, None))
 
     def init(self) -> TrainState:
         """The state at the start of training for ``seed`` (env copies seeded by it too)."""
@@ -358,16 +370,17 @@ class PPO:
             def zeros() -> dict[str, Any]:  # two trees: the state is donated buffer by buffer
                 return jax.tree_util.tree_map(jnp.zeros_like, params)
 
-            state_rms = None
-            if self.central:  # VecNormalize's RunningMeanStd: count 1e-4, mean 0, var 1
-                size = self.env.state_size
-                state_rms = jnp.stack([jnp.full((size,), 1e-4, jnp.float64),
-                                       jnp.zeros((size,), jnp.float64),
-                                       jnp.ones((size,), jnp.float64)])
+            def moments(size: int) -> Any:  # VecNormalize's RunningMeanStd: 1e-4, 0, 1
+                return jnp.stack([jnp.full((size,), 1e-4, jnp.float64),
+                                  jnp.zeros((size,), jnp.float64),
+                                  jnp.ones((size,), jnp.float64)])
+
+            state_rms = moments(self.env.state_size) if self.central else None
+            obs_rms = moments(self.env.obs_size) if self.s.normalize_observation else None
             state = TrainState(params, zeros(), zeros(), jnp.zeros((), jnp.int32),
                                jnp.array([1e-4, 0.0, 1.0], jnp.float64),
                                jnp.zeros((self.rows,), jnp.float64), self.env.reset(self.seed),
-                               key, state_rms)
+                               key, state_rms, obs_rms)
             return self.place(state)
 
     # ------------------------------------------------------------------ networks
@@ -405,6 +418,11 @@ class PPO:
         scaled = (state - srms[1]) / jnp.sqrt(srms[2] + EPS)
         return jnp.clip(scaled, -OBS_CLIP, OBS_CLIP).astype(jnp.float32)
 
+    def _learner_obs(self, orms: Any, obs: Any) -> Any:
+        """Observation rows (M, F') as the networks read them: scaled by the running
+        statistics ``orms`` with ``normalize_observation``, else as they are."""
+        return obs if orms is None else self._normalize_state(orms, obs)
+
     def _copy_values(self, params: Mapping[str, Any], crit: Any) -> Any:
         """Central values (B·N,) of normalized states (B, S), vehicle-minor as the rows."""
         return mlp(self.env.jnp, params, "vf", crit).reshape(self.rows)
@@ -417,9 +435,12 @@ class PPO:
         rows = self.rows
 
         def decision(c: tuple[Any, ...], _: Any) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
-            carry, rms, ret, key, srms = c
+            carry, rms, ret, key, srms, orms = c
             key, sub = jax.random.split(key)
             obs = env.observe(carry).reshape(rows, -1)
+            if orms is not None:
+                orms = running_moments(orms, obs.astype(jnp.float64))
+                obs = self._learner_obs(orms, obs)
             crit = None
             if self.central:
                 srms = running_moments(srms, env.global_state(carry).astype(jnp.float64))
@@ -441,21 +462,24 @@ class PPO:
                 final_value = self._copy_values(
                     st.params, self._normalize_state(srms, out.final_state))
             else:
-                final_value = self._forward(st.params, out.final_obs.reshape(rows, -1))[1]
+                final_value = self._forward(
+                    st.params, self._learner_obs(orms, out.final_obs.reshape(rows, -1)))[1]
             reward = reward.astype(jnp.float32) + jnp.where(trunc, s.gamma * final_value, 0.0)
             raw = out.reward.mean()
-            return (carry, rms, ret, key, srms), (obs, action, logp, value, reward, done, raw,
-                                                  crit)
+            return (carry, rms, ret, key, srms, orms), (obs, action, logp, value, reward, done,
+                                                        raw, crit)
 
-        (carry, rms, ret, key, srms), batch = jax.lax.scan(
-            decision, (st.env, st.rms, st.ret, st.key, st.state_rms), None, length=s.n_steps)
+        (carry, rms, ret, key, srms, orms), batch = jax.lax.scan(
+            decision, (st.env, st.rms, st.ret, st.key, st.state_rms, st.obs_rms), None,
+            length=s.n_steps)
         if self.central:
             last_value = self._copy_values(
                 st.params, self._normalize_state(srms, env.global_state(carry)))
         else:
-            last_value = self._forward(st.params, env.observe(carry).reshape(rows, -1))[1]
-        return (st._replace(env=carry, rms=rms, ret=ret, key=key, state_rms=srms), batch,
-                last_value)
+            last_value = self._forward(
+                st.params, self._learner_obs(orms, env.observe(carry).reshape(rows, -1)))[1]
+        return (st._replace(env=carry, rms=rms, ret=ret, key=key, state_rms=srms, obs_rms=orms),
+                batch, last_value)
 
     def _gae(self, value: Any, reward: Any, done: Any, last_value: Any) -> tuple[Any, Any]:
         """Advantages and returns (T, M) as SB3's RolloutBuffer.compute_returns_and_advantage."""

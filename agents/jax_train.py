@@ -34,7 +34,7 @@ from uuv_marl.agents.config import TrainConfig
 from uuv_marl.agents.evaluate import learner_spaces
 from uuv_marl.agents.jax_env import COUNTS, ResidualJaxEnv
 from uuv_marl.agents.jax_policy import NumpyPolicy, save_policy
-from uuv_marl.agents.jax_ppo import PPO, PPOSettings, TrainState
+from uuv_marl.agents.jax_ppo import EPS, PPO, PPOSettings, TrainState
 from uuv_marl.agents.runs import (
     ROW_SCALARS,
     append_csv,
@@ -77,7 +77,8 @@ def make_learner(cfg: TrainConfig, copies: int | None = None) -> PPO:
                          a.copies if copies is None else copies, cfg.jax.dtype,
                          central=a.critic == "central", team=a.reward == "team")
     settings = PPOSettings.of(a.hyperparameters, a.net_arch, a.log_std_init,
-                              a.normalize_reward, a.critic, a.policy, a.set_arch)
+                              a.normalize_reward, a.critic, a.policy, a.set_arch,
+                              a.normalize_observation)
     return PPO(env, settings, cfg.seed, cfg.jax.devices, a.total_timesteps)
 
 
@@ -151,7 +152,13 @@ def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
 
 
 def host_params(state: TrainState) -> dict[str, np.ndarray]:
-    return {k: np.asarray(v) for k, v in state.params.items()}
+    """The parameters of ``state`` in numpy, with ``normalize_observation`` also the running
+    observation statistics the policy reads its input through (``obs_mean``, ``obs_std``)."""
+    params = {k: np.asarray(v) for k, v in state.params.items()}
+    if state.obs_rms is not None:
+        rms = np.asarray(state.obs_rms)
+        params.update(obs_mean=rms[1], obs_std=np.sqrt(rms[2] + EPS))
+    return params
 
 
 def host_policy(ppo: PPO, state: TrainState, obs_space: Any, timesteps: int) -> NumpyPolicy:

@@ -25,13 +25,15 @@ from uuv_marl import load_config  # noqa: E402
 from uuv_marl.agents.config import REFERENCE_VARIANT, load_train_config, with_overrides  # noqa: E402
 from uuv_marl.agents.evaluate import base_controller, compare, load_model, score  # noqa: E402
 from uuv_marl.agents.jax_env import ResidualJaxEnv  # noqa: E402
+from uuv_marl.agents.jax_policy import load_policy  # noqa: E402
+from uuv_marl.agents.jax_ppo import mlp  # noqa: E402
 from uuv_marl.agents.jax_train import make_learner, train_jax  # noqa: E402
 from uuv_marl.agents.runs import read_csv_rows  # noqa: E402
 from uuv_marl.baselines.controllers import FormationController, ZeroPolicy  # noqa: E402
 from uuv_marl.baselines.evaluation import EvalSettings  # noqa: E402
 from uuv_marl.core import backend  # noqa: E402
 from uuv_marl.envs import formation_v0  # noqa: E402
-from uuv_marl.errors import ConfigError  # noqa: E402
+from uuv_marl.errors import ArtifactError, ConfigError  # noqa: E402
 from uuv_marl.fleet import Fleet  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -132,6 +134,40 @@ def test_tiny_mappo_run_resumes_bit_for_bit(tmp_path: Path) -> None:
     for key, value in straight.policy.params.items():
         np.testing.assert_array_equal(resumed.policy.params[key], value, err_msg=key)
     np.testing.assert_array_equal(np.asarray(resumed.state.state_rms), srms)
+
+
+def test_observation_normalization_trains_saves_and_evaluates(tmp_path: Path) -> None:
+    """algorithm.normalize_observation: the running statistics of the learner observation
+    are updated every decision, saved with the model and applied by its numpy policy (its
+    actions those of the JAX network on the normalized rows); resume keeps them."""
+    cfg = tiny_jax(load_train_config(CONFIGS / "ippo_paper.yaml"), tmp_path / "a", 64,
+                   {"config": "paper_3d", "overrides": {"max_cycles": 60}}, copies=2,
+                   n_steps=4, batch_size=16, every=32, episodes=2, after=0.2, net_arch=[16],
+                   normalize_observation=True)
+    run = train_jax(cfg)
+    orms = np.asarray(run.state.obs_rms)
+    f = make_learner(cfg).env.obs_size
+    assert orms.shape == (3, f)
+    np.testing.assert_allclose(orms[0], 1e-4 + 2 * 4 * 2 * 4)  # iterations x decisions x rows
+    model = load_policy(tmp_path / "a" / "model.npz")
+    np.testing.assert_allclose(model.params["obs_std"], np.sqrt(orms[2] + 1e-8), rtol=1e-6)
+    rows = np.random.default_rng(0).normal(0, 20, (5, f)).astype(np.float32)
+    scaled = np.clip((rows - orms[1]) / np.sqrt(orms[2] + 1e-8), -10, 10).astype(np.float32)
+    want = np.clip(mlp(np, model.params, "pi", scaled), -1, 1)
+    np.testing.assert_allclose(model.predict(rows)[0], want, rtol=1e-5, atol=1e-6)
+    assert '"normalize_observation": true' in (tmp_path / "a" / "model.json").read_text()
+    train_jax(with_overrides(cfg, algorithm={"total_timesteps": 32},
+                             logging={"run_dir": str(tmp_path / "b")}))
+    resumed = train_jax(with_overrides(cfg, logging={"run_dir": str(tmp_path / "b")}),
+                        resume=True)
+    np.testing.assert_array_equal(np.asarray(resumed.state.obs_rms), orms)
+    with pytest.raises(ConfigError, match="policy mlp"):
+        with_overrides(cfg, algorithm={"policy": "deepsets"})
+    bad = dict(np.load(tmp_path / "a" / "model.npz"))
+    bad["obs_std"] = -bad["obs_std"]
+    np.savez(tmp_path / "a" / "model.npz", **bad)
+    with pytest.raises(ArtifactError, match="obs_std"):
+        load_policy(tmp_path / "a" / "model.npz")
 
 
 def test_ippo_config_trains_a_local_critic() -> None:
