@@ -36,6 +36,11 @@ methods:
     seeds: 1
     authority: 4.0
     set: ["residual.action_repeat=20"]
+  mappo_obs_norm:        # observation normalization: running mean and variance, clip 10
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["algorithm.normalize_observation=true"]
 tasks:
   ChallengeCurrent-v0: {law: sto_apf}
   PaperFormation3D-v0: {law: smdo_apf}
