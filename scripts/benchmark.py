@@ -50,7 +50,14 @@ from uuv_marl.io import (
     read_text_file,
     strict_json,
 )
-from uuv_marl.tasks import Task, get_task, make_task, task_ids
+from uuv_marl.tasks import (
+    MIN_HELD_OUT_SEED,
+    Task,
+    get_task,
+    held_out_seeds,
+    make_task,
+    task_ids,
+)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -78,17 +85,42 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def chosen_tasks(args: argparse.Namespace) -> list[Task]:
-    tasks = [get_task(name) for name in (args.tasks or task_ids())]
-    if args.episodes is None and args.horizon is None:
-        return tasks
+    """The tasks to run (``--tasks``, default every registered one) with ``--horizon`` and
+    ``--episodes`` applied; ConfigError naming the option (``--episodes`` before
+    ``--horizon``; the task id when neither is given) when a task's batch cannot fit in
+    memory, and naming ``--episodes`` when that many held-out seeds reach below
+    :data:`uuv_marl.tasks.MIN_HELD_OUT_SEED` (seeds training copies may use)."""
     out = []
-    for t in tasks:
-        changes: dict[str, Any] = {} if args.episodes is None else {"episodes": args.episodes}
+    for t in (get_task(name) for name in (args.tasks or task_ids())):
         if args.horizon is not None:
             half = 0.5 * args.horizon * t.scenario().dt
-            changes.update(horizon=args.horizon, after=min(t.settings.after, half))
-        out.append(make_task(t, **changes))
+            t = make_task(t, horizon=args.horizon, after=min(t.settings.after, half))
+        episodes = t.episodes if args.episodes is None else args.episodes
+        try:  # before the first rollout (and before the seeds of a huge count are drawn)
+            check_task_memory(t.scenario(), episodes)
+        except ConfigError as err:
+            field, value = (("--episodes", episodes) if args.episodes is not None else
+                            ("--horizon", args.horizon) if args.horizon is not None else
+                            (t.short_id, episodes))
+            raise ConfigError(field, value, f"{t.short_id}: {err.field}: {err.allowed}") \
+                from None
+        if args.episodes is not None:
+            _check_seeds(t, episodes)
+            t = make_task(t, episodes=episodes)
+        out.append(t)
     return out
+
+
+def _check_seeds(task: Task, episodes: int) -> None:
+    """ConfigError naming ``--episodes`` unless the first ``episodes`` held-out seeds of
+    ``task`` are all >= :data:`uuv_marl.tasks.MIN_HELD_OUT_SEED`; it says how many are."""
+    seeds = held_out_seeds(task.settings.seed, episodes)
+    low = next((i for i, s in enumerate(seeds) if s < MIN_HELD_OUT_SEED), None)
+    if low is not None:
+        raise ConfigError("--episodes", episodes,
+                          f"at most {low} for {task.short_id}: the held-out seed of its "
+                          f"episode {low + 1} would be {seeds[low]} < {MIN_HELD_OUT_SEED}, a "
+                          "seed training copies may use")
 
 
 def _number(value: Any) -> bool:
@@ -168,12 +200,6 @@ def run(argv: list[str] | None = None) -> int:
             print(f"{t.id}  ({t.config}, {t.episodes} episodes x {t.horizon} steps)\n"
                   f"    {t.doc}")
         return 0
-    for task in tasks:  # before the first rollout: every batch fits in memory
-        try:
-            check_task_memory(task.scenario(), task.episodes)
-        except ConfigError as err:
-            raise ConfigError("--episodes" if args.episodes else task.short_id,
-                              task.episodes, f"{err.field}: {err.allowed}") from None
     out = check_output_dir(args.out, "--out")
     md_path = check_output_file(args.markdown or out / "leaderboard.md", "--markdown")
     policies = {spec: builder(spec, args.model_config) for spec in args.policy}

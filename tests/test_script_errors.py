@@ -487,6 +487,30 @@ def test_benchmark_refuses_a_batch_that_cannot_fit(tmp_path: Path,
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.parametrize(("limit_gb", "needles"), [
+    (None, ("fits in memory",)),  # this machine's limit: the batch is refused first
+    ("1e9", ("at most 15635 for PaperFormation3D-v0", "< 65536")),  # it fits: the seeds
+])
+def test_benchmark_names_episodes_for_a_huge_count(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture,
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   limit_gb: str | None,
+                                                   needles: tuple[str, ...]) -> None:
+    """A huge --episodes is refused naming --episodes, never the task's ``seed``: by the
+    memory check, or (where the batch would fit) because its held-out seeds reach below
+    the training seeds."""
+    if limit_gb is None:
+        monkeypatch.delenv("UUV_MARL_MEMORY_LIMIT_GB", raising=False)
+    else:
+        monkeypatch.setenv("UUV_MARL_MEMORY_LIMIT_GB", limit_gb)
+    for tasks in (["--tasks", "PaperFormation3D-v0"], []):
+        one_line_error(capsys, load_script("benchmark").main,
+                       ["--policy", "smdo_apf", "--episodes", "1000000", "--horizon", "2",
+                        "--out", str(tmp_path / "b"), *tasks],
+                       "error: --episodes: got 1000000", *needles)
+    assert not (tmp_path / "b").exists()
+
+
 def test_jax_checkpoint_arrays_are_checked(tmp_path: Path) -> None:
     pytest.importorskip("jax")
     from uuv_marl.agents.jax_train import _saved_leaves
