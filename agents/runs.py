@@ -380,7 +380,7 @@ class RunLock:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             fh.seek(0)
-            holder = fh.read(32).strip() or "?"
+            holder = " ".join(fh.read(32).split()) or "?"  # one line, whatever it holds
             fh.close()
             raise ConfigError("logging.run_dir", str(run_dir),
                               f"a folder no other trainer uses; this run directory is in use "

@@ -14,7 +14,8 @@ Without ``RAY_ADDRESS`` a local Ray is started; with it, the script joins that c
 (``ray.init(address="auto")``). Cluster steps: docs/GUIDE.md. Writes into RUN_DIR
 (default ``logging.run_dir`` + ``_rllib``): config.yaml (resolved), progress.csv (one row per
 iteration) and checkpoint/ (``Algorithm.save_to_path``; restore with
-``Algorithm.from_checkpoint``).
+``Algorithm.from_checkpoint``). RUN_DIR is locked for the run (``RUN_DIR/.lock``, the lock of
+the other trainers, :class:`uuv_marl.agents.runs.RunLock`): a second trainer on it is refused.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from typing import Any
 import ray
 import torch
 
-from uuv_marl.agents.config import load_train_config, with_overrides
+from uuv_marl.agents.config import TrainConfig, load_train_config, with_overrides
 from uuv_marl.agents.rllib import (
     episode_return,
     init_ray,
@@ -42,7 +43,7 @@ from uuv_marl.agents.rllib import (
     ppo_settings,
     register_envs,
 )
-from uuv_marl.agents.runs import write_config
+from uuv_marl.agents.runs import RunLock, write_config
 from uuv_marl.errors import ScriptParser, int_option, script_main
 from uuv_marl.io import atomic_write_text, check_output_dir
 
@@ -120,6 +121,14 @@ def run(argv: list[str] | None = None) -> int:
     check_output_dir(given, "--run-dir")  # before Ray starts: the user's path in the error
     run_dir = Path(given).resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
+    # the run-directory lock of the other trainers, before Ray starts: a second trainer on
+    # this folder is refused at once instead of interleaving progress.csv and checkpoint/
+    with RunLock(run_dir):
+        return _train(cfg, args, run_dir)
+
+
+def _train(cfg: TrainConfig, args: Args, run_dir: Path) -> int:
+    """The run of :func:`run` in its created, locked ``run_dir``."""
     write_config(cfg, run_dir)
     n_agents = cfg.scenario().n_vehicles
     iterations = iterations_for(cfg, n_agents) if args.iterations is None else args.iterations

@@ -377,7 +377,8 @@ def test_sizes_of_a_model_come_from_the_config(tmp_path: Path) -> None:
 # the run-directory lock
 # --------------------------------------------------------------------------------------------
 HOLD = ("import fcntl, os, sys, time\n"
-        "f = open(sys.argv[1], 'a+'); fcntl.flock(f, fcntl.LOCK_EX); f.write(str(os.getpid()))\n"
+        "f = open(sys.argv[1], 'a+'); fcntl.flock(f, fcntl.LOCK_EX); f.seek(0); f.truncate()\n"
+        "f.write(str(os.getpid()))\n"
         "f.flush(); print('held', flush=True); time.sleep(60)\n")
 
 
@@ -397,6 +398,41 @@ def test_a_locked_run_dir_is_refused_at_once(tmp_path: Path,
                                           *extra], "run directory is in use by pid "
                            f"{holder.pid}")
         assert (run / "eval.csv").read_text() == "x"  # --overwrite removed nothing
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="fcntl")
+def test_train_rllib_takes_the_run_dir_lock(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """scripts/train_rllib.py holds the trainers' lock for its whole run (taken before Ray
+    starts), and a second trainer on its folder is refused with one line."""
+    import fcntl
+
+    script = load_script("train_rllib")
+    run = tmp_path / "run"
+    argv = ["--config", str(TRAIN_YAML), "--run-dir", str(run)]
+    held = []
+
+    def train(cfg: object, args: object, run_dir: Path) -> int:  # instead of Ray's run
+        with open(run_dir / ".lock") as other, pytest.raises(BlockingIOError):
+            fcntl.flock(other.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.append(run_dir)
+        return 0
+
+    monkeypatch.setattr(script, "_train", train)
+    assert script.main(argv) == 0 and held == [run]
+    with open(run / ".lock") as other:  # released at the end
+        fcntl.flock(other.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    monkeypatch.undo()
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run / ".lock")],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        one_line_error(capsys, script.main, argv, "--run-dir",
+                       f"run directory is in use by pid {holder.pid}")
+        assert not (run / "config.yaml").exists()  # refused before writing anything
     finally:
         holder.kill()
         holder.wait()
