@@ -39,18 +39,15 @@ from uuv_marl.agents.runs import (
     ROW_SCALARS,
     append_csv,
     eval_row,
-    older_checkpoint_note,
     prepare_run_dir,
-    read_state,
+    resume_checkpoint,
     resume_rows,
-    rotate_checkpoint,
-    with_older_note,
+    write_checkpoint,
     write_run_files,
-    write_state,
 )
 from uuv_marl.core import backend
 from uuv_marl.errors import ArtifactError, ConfigError
-from uuv_marl.io import atomic_write_bytes, load_npz
+from uuv_marl.io import load_npz
 
 
 @dataclass
@@ -89,18 +86,17 @@ def counts_of(state: TrainState) -> dict[str, int]:
 
 
 def save_checkpoint(state: TrainState, folder: Path, timesteps: int, wall_s: float) -> None:
-    """checkpoints/latest.npz (every leaf of ``state``) + latest.json
-    (:func:`uuv_marl.agents.runs.write_state`), atomically; an intact latest.* becomes
-    previous.*."""
+    """checkpoints/latest.npz (every leaf of ``state``) + latest.json, written so that a kill
+    at any point leaves a complete checkpoint (:func:`uuv_marl.agents.runs.write_checkpoint`);
+    the checkpoint before becomes previous.*."""
     import jax
 
-    rotate_checkpoint(folder, ".npz")
     leaves = jax.tree_util.tree_leaves(state)
     buf = io.BytesIO()
     arrays: dict[str, Any] = {f"leaf{i:04d}": np.asarray(x) for i, x in enumerate(leaves)}
     np.savez(buf, **arrays)
-    atomic_write_bytes(folder / "latest.npz", buf.getvalue())
-    write_state(folder, timesteps, counts_of(state), wall_s)
+    write_checkpoint(folder, ".npz", {".npz": buf.getvalue()}, timesteps, counts_of(state),
+                     wall_s)
 
 
 def _saved_leaves(path: Path, leaves: list[Any], learner: int) -> list[np.ndarray]:
@@ -127,27 +123,29 @@ def _saved_leaves(path: Path, leaves: list[Any], learner: int) -> list[np.ndarra
 
 def load_checkpoint(ppo: PPO, template: TrainState, folder: Path
                     ) -> tuple[TrainState, dict[str, Any]]:
-    """The state saved in checkpoints/latest.npz (:func:`_saved_leaves`) and checked against
-    latest.json's timesteps; an error says whether the older checkpoint is usable."""
+    """The state saved in the newest complete checkpoint (latest.npz, else previous.npz,
+    :func:`uuv_marl.agents.runs.resume_checkpoint`) whose arrays fit this config
+    (:func:`_saved_leaves`) and the timesteps its JSON names; ArtifactError naming each
+    damaged file when none does."""
     import jax
 
     leaves, treedef = jax.tree_util.tree_flatten(template)
-    meta = read_state(folder, ".npz")
-    steps = int(meta["timesteps"])
     # the learner's leaves come first (NamedTuple order) and must be finite; the copies'
     # state may hold inf by design (e.g. "never" trackers)
     learner = len(jax.tree_util.tree_leaves(template[:6]))
-    try:
-        saved = _saved_leaves(folder / "latest.npz", leaves, learner)
-    except ArtifactError as err:
-        raise with_older_note(err, folder, ".npz") from None
-    state = ppo.place(jax.tree_util.tree_unflatten(treedef, saved))
     per_iteration = ppo.s.n_epochs * (ppo.samples // ppo.s.batch_size)
-    if int(np.asarray(state.adam_t)) * ppo.samples != steps * per_iteration:
-        raise ArtifactError(str(folder / "latest.json"), steps,
-                            f"the timesteps of latest.npz ({int(np.asarray(state.adam_t))} "
-                            f"updates); {older_checkpoint_note(folder, '.npz')}")
-    return state, meta
+
+    def load(path: Path, meta: dict[str, Any]) -> TrainState:
+        state = ppo.place(jax.tree_util.tree_unflatten(treedef,
+                                                       _saved_leaves(path, leaves, learner)))
+        steps = int(meta["timesteps"])
+        if int(np.asarray(state.adam_t)) * ppo.samples != steps * per_iteration:
+            raise ArtifactError(str(path.with_suffix(".json")), steps,
+                                f"the timesteps of {path.name} "
+                                f"({int(np.asarray(state.adam_t))} updates)")
+        return state
+
+    return resume_checkpoint(folder, ".npz", load)
 
 
 def host_params(state: TrainState) -> dict[str, np.ndarray]:

@@ -9,14 +9,19 @@ Layout::
                            and the training run's cumulative collision events and episodes
     tb/                    TensorBoard logs
     checkpoints/latest.*   the latest checkpoint + latest.json ({"timesteps", "wall_s",
-                           "train_<count>"}); trainer sb3: latest.zip (+
-                           latest_vecnormalize.npz), trainer jax: latest.npz
-    checkpoints/previous.* the checkpoint before it (kept in case latest.* is damaged)
+                           "train_<count>", "sha256": {suffix: digest of each file}});
+                           trainer sb3: latest.zip (+ latest_vecnormalize.npz), trainer
+                           jax: latest.npz
+    checkpoints/previous.* the checkpoint before it (previous.json describes its files)
     model.*                the final model (sb3: model.zip (+ model_vecnormalize.npz); jax:
                            model.npz + model.json)
 
-Every file is written atomically (temporary file + ``os.replace``, :mod:`uuv_marl.io`), so an
-interrupted run leaves the previous checkpoint intact and ``--resume`` continues from it.
+Every file is written atomically (temporary file + fsync + ``os.replace``,
+:mod:`uuv_marl.io`). A checkpoint is several files, written in an order
+(:func:`write_checkpoint`) that keeps a complete one at every instant: a kill at any point
+of a checkpoint write leaves latest.* or previous.* complete (each file has the sha256 its
+JSON lists), and ``--resume`` takes the newest complete checkpoint by itself
+(:func:`resume_checkpoint`), saying so when it is not latest.*; no file needs renaming.
 
 A run directory describes one run: :func:`prepare_run_dir` refuses a non-empty one unless
 ``resume`` (continue it: the config may change only in the budget and logging keys, eval.csv
@@ -33,13 +38,18 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import math
 import os
+import re
 import shutil
+import sys
+import uuid
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
@@ -57,6 +67,7 @@ from uuv_marl.io import (
     read_json_file,
     read_text_file,
     strict_json,
+    write_temp,
 )
 
 EVAL_FIELDS = ("timesteps", "wall_s", "mean_formation_error", "iae_formation",
@@ -232,73 +243,208 @@ def eval_row(cfg: TrainConfig, run_cfg: Config, model: Any, timesteps: int, wall
 
 
 # ------------------------------------------------------------------------------- checkpoints
+#: a run's checkpoints, newest first: latest.* and the one before it, previous.*
+STEMS = ("latest", "previous")
+#: the data files of a checkpoint after its stem, by its main file type
+#: (:func:`checkpoint_ext`); the checkpoint's JSON lists the sha256 of each one it has
+CHECKPOINT_SUFFIXES = {".zip": (".zip", "_vecnormalize.npz"), ".npz": (".npz",)}
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+T = TypeVar("T")
+
+
 def checkpoint_ext(cfg: TrainConfig) -> str:
     """The checkpoint's main file type: ``.zip`` (SB3) or ``.npz`` (trainer jax)."""
     return ".npz" if cfg.trainer == "jax" else ".zip"
 
 
-def checkpoint_files(folder: Path, stem: str, ext: str = ".zip") -> list[Path]:
-    """The files of checkpoint ``stem`` (latest, previous) of type ``ext``."""
-    if ext == ".npz":
-        return [folder / f"{stem}.npz", folder / f"{stem}.json"]
-    return [folder / f"{stem}.zip", folder / f"{stem}_vecnormalize.npz",
-            folder / f"{stem}.json"]
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
-def _read_npz(path: Path) -> None:
-    load_npz(path, "a checkpoint of trainer jax")  # every member decompresses (CRC checked)
-
-
-def _intact(folder: Path, stem: str, ext: str = ".zip") -> int | None:
-    """The timesteps of checkpoint ``stem`` when its model file and JSON read back, else
-    None."""
+def _unlisted_problem(folder: Path, stem: str, ext: str) -> str | None:
+    """What makes checkpoint ``stem`` of an earlier version (its JSON lists no sha256)
+    unusable: its main file must read back (every member decompresses, CRC checked)."""
+    path = folder / f"{stem}{ext}"
     try:
         if ext == ".npz":
-            _read_npz(folder / f"{stem}.npz")
+            load_npz(path, "a checkpoint of trainer jax")
         else:
-            read_model_data(folder / f"{stem}.zip")
-        state = json.loads((folder / f"{stem}.json").read_text(encoding="utf-8"))
-        return None if _state_problem(state) else int(state["timesteps"])
-    except (ConfigError, OSError, ValueError, KeyError, TypeError, EOFError):
-        return None
+            read_model_data(path)
+    except (ConfigError, OSError, ValueError, KeyError, TypeError, EOFError) as err:
+        return str(err)
+    return None
 
 
-def older_checkpoint_note(folder: Path, ext: str = ".zip") -> str:
-    """Whether checkpoints/previous.* can replace a damaged latest.* (for error messages)."""
-    steps = _intact(folder, "previous", ext)
-    if steps is None:
-        return "no older checkpoint is usable (start again with --overwrite)"
-    names = ", ".join(p.name for p in checkpoint_files(folder, "previous", ext))
-    return (f"the older checkpoint {folder / ('previous' + ext)} ({steps} timesteps) is "
-            f"intact: rename {names} to latest.* to resume from it")
+def checkpoint_state(folder: Path, stem: str, ext: str = ".zip"
+                     ) -> tuple[dict[str, Any] | None, str]:
+    """``(state JSON, "")`` of checkpoint ``stem`` (``folder/stem.json`` and its files) when
+    it is complete: the JSON reads with every field checked and each file it lists has the
+    listed sha256 (an earlier version's JSON lists none: its main file reads back); else
+    ``(None, why not)``."""
+    path = folder / f"{stem}.json"
+    if not path.is_file():
+        return None, f"{path.name} is missing"
+    try:
+        state = _read_state_file(path)
+    except ArtifactError as err:
+        return None, str(err)
+    digests = state.get("sha256")
+    if digests is None:
+        problem = _unlisted_problem(folder, stem, ext)
+        return (None, problem) if problem else (state, "")
+    if ext not in digests:
+        return None, f"{path.name} lists no {stem}{ext}"
+    for suffix, digest in digests.items():
+        file = folder / f"{stem}{suffix}"
+        try:
+            same = _sha256(file) == digest
+        except OSError as err:
+            return None, f"{file.name} is unreadable ({err.strerror})"
+        if not same:
+            return None, (f"{file.name} is not the file {path.name} lists (a checkpoint write "
+                          "cut short, or a changed file)")
+    return state, ""
 
 
-def with_older_note(err: ArtifactError, folder: Path, ext: str = ".zip") -> ArtifactError:
-    """``err`` with :func:`older_checkpoint_note` appended (asked only once a checkpoint
-    file is found bad: the check reads the older checkpoint)."""
-    return ArtifactError(err.field, err.value, f"{err.allowed}; "
-                         f"{older_checkpoint_note(folder, ext)}")
+def complete_checkpoints(folder: Path, ext: str = ".zip"
+                         ) -> tuple[list[tuple[str, dict[str, Any]]], list[str]]:
+    """The complete checkpoints of ``folder`` (:func:`checkpoint_state`) as ``(stem, state)``,
+    the most timesteps first (latest first on a tie), and why each other one is not."""
+    found, problems = [], []
+    for stem in STEMS:
+        state, why = checkpoint_state(folder, stem, ext)
+        if state is None:
+            problems.append(f"{stem}: {why}")
+        else:
+            found.append((stem, state))
+    found.sort(key=lambda item: -int(item[1]["timesteps"]))  # stable: latest first on a tie
+    return found, problems
 
 
-def rotate_checkpoint(folder: Path, ext: str = ".zip") -> None:
-    """Before writing latest.*: an intact latest.* becomes previous.* (the fallback)."""
+def no_checkpoint_error(folder: Path, ext: str, problems: list[str]) -> ArtifactError:
+    """The error of a ``--resume`` that finds no usable checkpoint, with each one's reason."""
+    return ArtifactError(str(folder / f"latest{ext}"), "<no complete checkpoint>",
+                         f"a complete checkpoint (latest.*, else previous.*) to resume from; "
+                         f"{'; '.join(problems)}; start again with --overwrite (or without "
+                         "--resume)")
+
+
+def remove_temporaries(folder: Path) -> None:
+    """Remove the temporary files (``.*.tmp``) a killed write left in checkpoints/ (called
+    under the run's lock: no other writer is at work)."""
+    for path in folder.glob(".*.tmp"):
+        with contextlib.suppress(OSError):
+            path.unlink()
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make the renames in ``folder`` durable (where directories can be opened: not Windows)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _link_temp(source: Path, dest: Path) -> Path:
+    """A temporary name beside ``dest`` for the contents of ``source``: a hard link (no copy),
+    or a copied file where the file system has no hard links."""
+    tmp = dest.with_name(f".{dest.name}.{uuid.uuid4().hex[:12]}.tmp")
+    try:
+        os.link(source, tmp)
+    except OSError:
+        return write_temp(dest, source.read_bytes())
+    return tmp
+
+
+def _replace_all(pairs: list[tuple[Path, Path]], folder: Path) -> None:
+    """``os.replace`` each (temporary, destination) in order, then fsync ``folder``."""
+    for tmp, dest in pairs:
+        os.replace(tmp, dest)
+    _fsync_dir(folder)
+
+
+def write_checkpoint(folder: Path, ext: str, files: Mapping[str, bytes], timesteps: int,
+                     counts: Mapping[str, int], wall_s: float | None) -> None:
+    """Write checkpoint latest.* so that a kill at any point leaves a complete checkpoint
+    (this one or the one before) for ``--resume`` (:func:`resume_checkpoint`).
+
+    Args:
+        folder: the run's checkpoints/ (created if needed).
+        ext: the main file type (:func:`checkpoint_ext`).
+        files: the bytes of each data file by its suffix after the stem
+            (:data:`CHECKPOINT_SUFFIXES`: ``{".zip": ..., "_vecnormalize.npz": ...}`` or
+            ``{".npz": ...}``).
+        timesteps, counts, wall_s: latest.json's ``timesteps``, ``train_<count>`` and
+            ``wall_s`` (cumulative seconds; left out when None).
+
+    Order: (1) each file and latest.json (which also lists each file's sha256) is staged
+    as an fsynced temporary file; (2) a complete latest.* is copied to previous.* (hard
+    links; previous.json last), latest.* staying complete; (3) the staged files replace
+    latest.*, latest.json last, previous.* staying complete. A checkpoint whose files do
+    not match its JSON is incomplete (:func:`checkpoint_state`); an incomplete latest.* is
+    never copied over a complete previous.*. Temporary files a kill leaves are removed by
+    the next write and by a resume.
+    """
+    if ext not in files or not set(files) <= set(CHECKPOINT_SUFFIXES[ext]):
+        raise ValueError(f"files: got {sorted(files)}; allowed: {ext} and any of "
+                         f"{CHECKPOINT_SUFFIXES[ext]}")
     folder.mkdir(parents=True, exist_ok=True)
-    if _intact(folder, "latest", ext) is not None:
-        for old, new in zip(checkpoint_files(folder, "latest", ext),
-                            checkpoint_files(folder, "previous", ext), strict=True):
-            if old.is_file():
-                old.replace(new)
-
-
-def write_state(folder: Path, timesteps: int, counts: dict[str, int],
-                wall_s: float | None) -> None:
-    """checkpoints/latest.json: {"timesteps", "wall_s" (unless None), "train_<count>"} of
-    every training count, atomically."""
+    remove_temporaries(folder)
     state: dict[str, Any] = {"timesteps": int(timesteps)}
     if wall_s is not None:
         state["wall_s"] = round(float(wall_s), 2)
     state.update({f"train_{k}": int(v) for k, v in counts.items()})
-    atomic_write_text(folder / "latest.json", json.dumps(state))
+    state["sha256"] = {suffix: hashlib.sha256(data).hexdigest()
+                       for suffix, data in files.items()}
+    staged: list[tuple[Path, Path]] = []  # (temporary, destination), in replace order
+    copies: list[tuple[Path, Path]] = []
+    try:
+        for suffix, data in [*files.items(), (".json", json.dumps(state).encode())]:
+            dest = folder / f"latest{suffix}"
+            staged.append((write_temp(dest, data), dest))
+        old, _ = checkpoint_state(folder, "latest", ext)
+        if old is not None:
+            listed = old.get("sha256") or {s: "" for s in CHECKPOINT_SUFFIXES[ext]
+                                           if (folder / f"latest{s}").is_file()}
+            for suffix in [*listed, ".json"]:
+                dest = folder / f"previous{suffix}"
+                copies.append((_link_temp(folder / f"latest{suffix}", dest), dest))
+            _replace_all(copies, folder)
+        _replace_all(staged, folder)
+    except BaseException:
+        for tmp, _ in staged + copies:  # those not yet in place
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+        raise
+
+
+def resume_checkpoint(folder: Path, ext: str, load: Callable[[Path, dict[str, Any]], T]
+                      ) -> tuple[T, dict[str, Any]]:
+    """``(load(main file, state), state)`` of the newest complete checkpoint that ``load``
+    accepts (it raises ArtifactError for a file it cannot use): latest.*, else previous.*,
+    with a note on stderr saying which and why latest.* was skipped. ArtifactError
+    (:func:`no_checkpoint_error`) when none is usable. Removes a killed write's temporary
+    files."""
+    remove_temporaries(folder)
+    found, problems = complete_checkpoints(folder, ext)
+    for stem, state in found:
+        path = folder / f"{stem}{ext}"
+        try:
+            loaded = load(path, state)
+        except ArtifactError as err:
+            problems.append(f"{stem}: {err}")
+            continue
+        if stem != STEMS[0]:
+            print(f"note: resuming from {path} ({state['timesteps']} timesteps), the newest "
+                  f"complete checkpoint; not {'; '.join(problems)}", file=sys.stderr)
+        return loaded, state
+    raise no_checkpoint_error(folder, ext, problems)
 
 
 def _state_problem(state: Any) -> tuple[str, Any, str] | None:
@@ -307,30 +453,51 @@ def _state_problem(state: Any) -> tuple[str, Any, str] | None:
         return ".", "<not an object>", 'a JSON object {"timesteps": N, ...}'
     if "timesteps" not in state:
         return "timesteps", "<missing>", "a whole number >= 0"
+    suffixes = {s for group in CHECKPOINT_SUFFIXES.values() for s in group}
     for key, value in state.items():
         number = None if isinstance(value, str) else value  # JSON numbers, not their text
         if key == "wall_s" and _nonnegative(number) is None:
             return key, value, "a finite number of seconds >= 0"
         if (key == "timesteps" or key.startswith("train_")) and _count(number) is None:
             return key, value, "a whole number >= 0"
+        if key == "sha256" and not (
+                isinstance(value, dict) and set(value) <= suffixes
+                and all(isinstance(v, str) and _SHA256.fullmatch(v) for v in value.values())):
+            return key, value, (f"an object {{file suffix: sha256 hex}} of the suffixes "
+                                f"{sorted(suffixes)}")
     return None
 
 
-def read_state(folder: Path, ext: str = ".zip") -> dict[str, Any]:
-    """checkpoints/latest.json (:func:`write_state`), every field checked; ArtifactError
-    names it and the field when it does not read, and says whether the older checkpoint is
-    usable."""
-    path = folder / "latest.json"
-    try:
-        state = read_json_file(path, 'a JSON object {"timesteps": N, "wall_s": s, '
-                                     '"train_<count>": n}')
-        problem = _state_problem(state)
-        if problem:
-            key, value, allowed = problem
-            raise ArtifactError(f"{path}: {key}", value, allowed)
-    except ArtifactError as err:
-        raise with_older_note(err, folder, ext) from None
+def _read_state_file(path: Path) -> dict[str, Any]:
+    """A checkpoint's state JSON, every field checked; ArtifactError names it and the field."""
+    state = read_json_file(path, 'a JSON object {"timesteps": N, "wall_s": s, '
+                                 '"train_<count>": n, "sha256": {...}}')
+    problem = _state_problem(state)
+    if problem:
+        key, value, allowed = problem
+        raise ArtifactError(f"{path}: {key}", value, allowed)
     return dict(state)
+
+
+def older_checkpoint_note(folder: Path, ext: str = ".zip") -> str:
+    """Whether checkpoints/previous.* is complete, so that ``--resume`` falls back to it
+    (for error messages)."""
+    state, _ = checkpoint_state(folder, "previous", ext)
+    if state is None:
+        return "no older checkpoint is usable (start again with --overwrite)"
+    return (f"the older checkpoint {folder / ('previous' + ext)} ({state['timesteps']} "
+            "timesteps) is complete: --resume falls back to it")
+
+
+def read_state(folder: Path, ext: str = ".zip") -> dict[str, Any]:
+    """checkpoints/latest.json (:func:`write_checkpoint`), every field checked; ArtifactError
+    names it and the field when it does not read, and says whether the older checkpoint is
+    usable. (Its files are not checked: :func:`checkpoint_state` does.)"""
+    try:
+        return _read_state_file(folder / "latest.json")
+    except ArtifactError as err:
+        raise ArtifactError(err.field, err.value, f"{err.allowed}; "
+                            f"{older_checkpoint_note(folder, ext)}") from None
 
 
 # ------------------------------------------------------------------------------- the folder
@@ -439,12 +606,9 @@ def _check_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: boo
     contents = sorted(p.name for p in run_dir.iterdir() if p.name != LOCK_FILE)
     if resume:
         ext = checkpoint_ext(cfg)
-        latest = run_dir / "checkpoints" / f"latest{ext}"
-        if not latest.is_file():
-            raise ArtifactError(str(latest), "<missing>",
-                                "a checkpoint to resume from; "
-                                f"{older_checkpoint_note(latest.parent, ext)}; or start "
-                                "without --resume")
+        found, problems = complete_checkpoints(run_dir / "checkpoints", ext)
+        if not found:
+            raise no_checkpoint_error(run_dir / "checkpoints", ext, problems)
         saved = run_dir / "config.yaml"
         if saved.is_file():
             changed = [p for p in _differences(_saved_config(saved), as_dict(cfg))

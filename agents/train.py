@@ -30,17 +30,15 @@ from uuv_marl.agents.runs import (
     ROW_SCALARS,
     append_csv,
     eval_row,
-    older_checkpoint_note,
     prepare_run_dir,
-    read_state,
+    resume_checkpoint,
     resume_rows,
-    rotate_checkpoint,
-    with_older_note,
+    write_checkpoint,
     write_run_files,
-    write_state,
 )
 from uuv_marl.agents.sb3_adapter import BatchedVecEnv
 from uuv_marl.agents.sb3_files import (
+    NORMALIZER_SUFFIX,
     algorithm_class,
     known_objects,
     load_normalizer,
@@ -92,14 +90,22 @@ def make_model(cfg: TrainConfig, env: VecEnv, tb_dir: Path | None) -> BaseAlgori
 
 
 # ------------------------------------------------------------------------------- saving
-def save_model(model: BaseAlgorithm, path: Path) -> None:
-    """Save an SB3 model (and its VecNormalize statistics as .npz) atomically."""
+def model_files(model: BaseAlgorithm) -> dict[str, bytes]:
+    """The bytes of a saved SB3 model by suffix: ``.zip`` and, when its env normalizes
+    rewards, the VecNormalize statistics ``_vecnormalize.npz`` (no pickle)."""
     buf = io.BytesIO()
     model.save(buf)
-    atomic_write_bytes(path, buf.getvalue())
+    files = {".zip": buf.getvalue()}
     env = model.get_env()
     if isinstance(env, VecNormalize):
-        atomic_write_bytes(normalizer_path(path), normalizer_bytes(env))
+        files[NORMALIZER_SUFFIX] = normalizer_bytes(env)
+    return files
+
+
+def save_model(model: BaseAlgorithm, path: Path) -> None:
+    """Save an SB3 model (and its VecNormalize statistics as .npz) atomically."""
+    for suffix, data in model_files(model).items():
+        atomic_write_bytes(path.with_name(path.stem + suffix), data)
 
 
 def restore_normalizer(env: VecEnv, path: Path) -> None:
@@ -237,35 +243,31 @@ class WallClockLimit(BaseCallback):
 
 
 def save_checkpoint(model: BaseAlgorithm, folder: Path, wall_s: float | None = None) -> None:
-    """checkpoints/latest.zip, latest_vecnormalize.npz and latest.json
-    (:func:`uuv_marl.agents.runs.write_state`), atomically; the checkpoint before becomes
-    previous.* (a fallback should latest.zip be damaged)."""
-    rotate_checkpoint(folder)
-    save_model(model, folder / "latest.zip")
-    write_state(folder, model.num_timesteps, training_counts(model), wall_s)
+    """checkpoints/latest.zip, latest_vecnormalize.npz and latest.json, written so that a
+    kill at any point leaves a complete checkpoint (:func:`uuv_marl.agents.runs.
+    write_checkpoint`); the checkpoint before becomes previous.*."""
+    write_checkpoint(folder, ".zip", model_files(model), model.num_timesteps,
+                     training_counts(model), wall_s)
 
 
 def load_checkpoint(cfg: TrainConfig, env: VecEnv, run_dir: Path, tb: Path | None
                     ) -> tuple[BaseAlgorithm, dict[str, Any]]:
-    """Model and state JSON of checkpoints/latest.*; ArtifactError names a damaged file and
-    says whether the older checkpoint is usable."""
-    folder = run_dir / "checkpoints"
-    latest = folder / "latest.zip"
-    state = read_state(folder)
-    steps = int(state["timesteps"])
-    try:
-        model, _ = load_sb3(algorithm_class(cfg.algorithm.name), latest,
+    """Model and state JSON of the newest complete checkpoint (latest.*, else previous.*,
+    :func:`uuv_marl.agents.runs.resume_checkpoint`) whose model loads with the statistics
+    and timesteps its JSON names; ArtifactError naming each damaged file when none does."""
+
+    def load(path: Path, state: dict[str, Any]) -> BaseAlgorithm:
+        model, _ = load_sb3(algorithm_class(cfg.algorithm.name), path,
                             known_objects(cfg, env.observation_space, env.action_space),
                             env=env, device="cpu",
                             tensorboard_log=None if tb is None else str(tb))
-        restore_normalizer(env, latest)
-    except ArtifactError as err:
-        raise with_older_note(err, folder) from None
-    if model.num_timesteps != steps:
-        raise ArtifactError(str(folder / "latest.json"), steps,
-                            f"the timesteps of latest.zip ({model.num_timesteps}); "
-                            f"{older_checkpoint_note(folder)}")
-    return model, state
+        restore_normalizer(env, path)
+        if model.num_timesteps != int(state["timesteps"]):
+            raise ArtifactError(str(path.with_suffix(".json")), state["timesteps"],
+                                f"the timesteps of {path.name} ({model.num_timesteps})")
+        return model
+
+    return resume_checkpoint(run_dir / "checkpoints", ".zip", load)
 
 
 def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> BaseAlgorithm:

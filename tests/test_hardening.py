@@ -10,10 +10,12 @@ covered without a new test.
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import math
 import os
 import pickle
+import shutil
 import stat
 import time
 import zipfile
@@ -23,6 +25,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from kills import Killed, killed_at
 from script_helpers import load_script, one_line_error
 
 from uuv_marl.agents.runs import EVAL_FIELDS, write_csv_rows
@@ -612,9 +615,10 @@ def _rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def test_run_dir_resume_and_damaged_checkpoints(tmp_path: Path) -> None:
+def test_run_dir_resume_and_damaged_checkpoints(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
     from uuv_marl.agents.config import with_overrides
-    from uuv_marl.agents.train import train
+    from uuv_marl.agents.train import load_checkpoint, make_env, save_checkpoint, train
 
     run = tmp_path / "run"
     cfg = _small(run)
@@ -648,23 +652,48 @@ def test_run_dir_resume_and_damaged_checkpoints(tmp_path: Path) -> None:
     walls = [float(r["wall_s"]) for r in rows]
     assert walls == sorted(walls) and walls[-1] > last_wall  # cumulative wall time
 
-    # a truncated latest.zip: the error names it and says the older checkpoint is usable
-    ck = run / "checkpoints"
-    assert (ck / "previous.zip").is_file()
+    # a kill at every point of a checkpoint write of this trainer's files: --resume then
+    # loads the newest complete checkpoint by itself (no file to rename)
+    ck, kept = run / "checkpoints", tmp_path / "kept"
+    model, _ = load_checkpoint(cfg, make_env(cfg), run, None)
+    assert model.num_timesteps == steps[-1]
+    model.num_timesteps += 512  # what the run's next checkpoint holds
+    shutil.copytree(ck, kept)
+    with killed_at(monkeypatch, None) as made:
+        save_checkpoint(model, ck, 99.0)
+    replaces = [i for i, call in enumerate(made) if call == "replace"]
+    assert len(replaces) == 6  # previous.* from latest.*, then latest.* (3 files each)
+    for at in range(len(made)):
+        shutil.rmtree(ck)
+        shutil.copytree(kept, ck)
+        with killed_at(monkeypatch, at), contextlib.suppress(Killed):
+            save_checkpoint(model, ck, 99.0)
+        loaded, state = load_checkpoint(cfg, make_env(cfg), run, None)
+        assert loaded.num_timesteps == state["timesteps"] == \
+            steps[-1] + (512 if at > replaces[-1] else 0), at
+    capsys.readouterr()
+    # killed after the new latest.zip replaced the old one, before its JSON: the whole
+    # --resume runs from previous.* (and says so)
+    shutil.rmtree(ck)
+    shutil.copytree(kept, ck)
+    with killed_at(monkeypatch, replaces[3] + 1), contextlib.suppress(Killed):
+        save_checkpoint(model, ck, 99.0)
+    more = with_overrides(cfg, algorithm={"total_timesteps": steps[-1] + 512})
+    train(more, resume=True)
+    assert f"resuming from {ck / 'previous.zip'} ({steps[-1]} timesteps)" in \
+        capsys.readouterr().err
+    assert [int(r["timesteps"]) for r in _rows(run)][-1] >= steps[-1] + 512
+    assert not list(ck.glob(".*.tmp"))
+    # damaged files: with no complete checkpoint left, the error names each damaged file
     data = (ck / "latest.zip").read_bytes()
     (ck / "latest.zip").write_bytes(data[: len(data) // 2])
-    more = with_overrides(cfg, algorithm={"total_timesteps": 4096})
+    stats = (ck / "previous_vecnormalize.npz").read_bytes()
+    (ck / "previous_vecnormalize.npz").write_bytes(stats[:40])
     with pytest.raises(ArtifactError) as info:
         train(more, resume=True)
-    assert str(ck / "latest.zip") in str(info.value) and "previous.zip" in str(info.value)
-    assert "intact" in str(info.value)
-    # a truncated normalization file: named, and whether an older checkpoint is usable
-    (ck / "latest.zip").write_bytes(data)
-    stats = (ck / "latest_vecnormalize.npz").read_bytes()
-    (ck / "latest_vecnormalize.npz").write_bytes(stats[:40])
-    with pytest.raises(ArtifactError) as info:
-        train(more, resume=True)
-    assert "latest_vecnormalize.npz" in str(info.value) and "older checkpoint" in str(info.value)
+    for needle in (str(ck / "latest.zip"), "no complete checkpoint", "latest: latest.zip",
+                   "previous: previous_vecnormalize.npz", "--overwrite"):
+        assert needle in str(info.value), needle
     # --overwrite replaces the run: a single fresh eval.csv and a new baseline
     train(with_overrides(cfg, eval={"episodes": 3}), overwrite=True)
     steps = [int(r["timesteps"]) for r in _rows(run)]

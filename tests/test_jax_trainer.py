@@ -4,14 +4,16 @@
 - a nonzero residual gives the decisions of the numpy ResidualVectorEnv (held residual,
   summed rewards, augmented observation, final observation at an episode end);
 - a tiny run writes the run directory, the saved policy evaluates through the SB3 path,
-  a resumed run has the uninterrupted run's parameters bit for bit, the same seed the same
-  parameters and another seed others;
+  a resumed run has the uninterrupted run's parameters bit for bit (also one killed inside
+  a checkpoint write), the same seed the same parameters and another seed others;
 - config errors name the field.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,13 +21,14 @@ import pytest
 
 jax = pytest.importorskip("jax")
 
+from kills import Killed, killed_at  # noqa: E402
 from tiny_runs import tiny_jax  # noqa: E402
 
 from uuv_marl import load_config  # noqa: E402
 from uuv_marl.agents.config import load_train_config, with_overrides  # noqa: E402
 from uuv_marl.agents.evaluate import compare, load_model  # noqa: E402
 from uuv_marl.agents.jax_env import ResidualJaxEnv  # noqa: E402
-from uuv_marl.agents.jax_train import train_jax  # noqa: E402
+from uuv_marl.agents.jax_train import save_checkpoint, train_jax  # noqa: E402
 from uuv_marl.agents.runs import EVAL_FIELDS, read_csv_rows  # noqa: E402
 from uuv_marl.baselines.compiled import ClosedLoop  # noqa: E402
 from uuv_marl.baselines.controllers import FormationController  # noqa: E402
@@ -95,7 +98,9 @@ def _tiny(run_dir: Path, total: int, seed: int = 0) -> object:
                     seed=seed)
 
 
-def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path) -> None:
+def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     # samples per iteration: 5 decisions x 4 copies x 4 vehicles = 80
     straight = train_jax(_tiny(tmp_path / "a", 160))
     run = tmp_path / "a"
@@ -118,9 +123,22 @@ def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path) -> None:
     assert np.isfinite(scores["residual"]["mean_formation_error"]).all()
     assert not np.array_equal(scores["residual"]["iae_formation"],
                               scores["baseline"]["iae_formation"])
-    # half the budget, then --resume: the same parameters, bit for bit
+    # half the budget, then --resume: the same parameters, bit for bit, also when the run
+    # was killed inside its next checkpoint write (latest.npz replaced, not yet its JSON):
+    # --resume takes previous.npz by itself
     train_jax(_tiny(tmp_path / "b", 80))
+    ck, whole = tmp_path / "b" / "checkpoints", tmp_path / "whole"
+    shutil.copytree(ck, whole)
+    with killed_at(monkeypatch, None) as made:  # the calls of a whole write, to pick one
+        save_checkpoint(straight.state, whole, 160, 1.0)
+    replaces = [i for i, call in enumerate(made) if call == "replace"]
+    assert len(replaces) == 4  # previous.npz, previous.json, then latest.npz, latest.json
+    with killed_at(monkeypatch, replaces[2] + 1), contextlib.suppress(Killed):
+        save_checkpoint(straight.state, ck, 160, 1.0)
+    assert (ck / "latest.npz").read_bytes() == (whole / "latest.npz").read_bytes()
+    assert json.loads((ck / "latest.json").read_text())["timesteps"] == 80
     resumed = train_jax(_tiny(tmp_path / "b", 160), resume=True)
+    assert f"resuming from {ck / 'previous.npz'} (80 timesteps)" in capsys.readouterr().err
     assert resumed.num_timesteps == 160
     for key, value in straight.policy.params.items():
         np.testing.assert_array_equal(resumed.policy.params[key], value, err_msg=key)
@@ -132,9 +150,10 @@ def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path) -> None:
                            for k in (0, 0, 1))
     np.testing.assert_array_equal(first, again)
     assert not np.array_equal(first, other)
-    # a damaged checkpoint is named, with the older one offered
-    (tmp_path / "b" / "checkpoints" / "latest.npz").write_bytes(b"not an npz")
-    with pytest.raises(ArtifactError, match="latest.npz.*previous.npz"):
+    # with no complete checkpoint left, the error names each damaged file
+    (ck / "latest.npz").write_bytes(b"not an npz")
+    (ck / "previous.npz").write_bytes(b"not an npz either")
+    with pytest.raises(ArtifactError, match="latest: latest.npz.*previous: previous.npz"):
         train_jax(_tiny(tmp_path / "b", 240), resume=True)
 
 

@@ -179,7 +179,9 @@ def test_damaged_files_name_the_file(tmp_path: Path, capsys: pytest.CaptureFixtu
     ("{", "not JSON"), ("[1]", "not an object"), ('{"wall_s": 1}', "timesteps"),
     ('{"timesteps": 10, "wall_s": NaN}', "wall_s"), ('{"timesteps": -5}', "timesteps"),
     ('{"timesteps": 10, "train_episodes": 1.5}', "train_episodes"),
-    ('{"timesteps": true}', "timesteps"), ('{"timesteps": "10"}', "timesteps")])
+    ('{"timesteps": true}', "timesteps"), ('{"timesteps": "10"}', "timesteps"),
+    ('{"timesteps": 10, "sha256": {".zip": "abc"}}', "sha256"),
+    ('{"timesteps": 10, "sha256": {"../x": "%s"}}' % ("0" * 64), "sha256")])
 def test_corrupt_latest_json_is_an_artifact_error(tmp_path: Path, text: str,
                                                   needle: str) -> None:
     (tmp_path / "latest.json").write_text(text)

@@ -106,6 +106,35 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         fh.write(data)
 
 
+def write_temp(path: str | Path, data: bytes) -> Path:
+    """``data`` in a new temporary file beside ``path`` (``.NAME.*.tmp``): written, fsynced
+    and given the mode ``path`` would get (as :func:`atomic_open` does), but not yet in
+    place; ``os.replace(temp, path)`` puts it there atomically. For a writer that replaces
+    several files in an order of its own (the checkpoints of :mod:`uuv_marl.agents.runs`).
+    On an error the temporary file is removed; an OSError names ``path``."""
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as err:
+        raise OSError(err.errno, f"cannot write {path}: {err.strerror}") from err
+    try:
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.chmod(tmp, _target_mode(path))
+    except BaseException as err:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        if isinstance(err, OSError):
+            raise OSError(err.errno, f"cannot write {path}: {err.strerror}") from err
+        raise
+    return Path(tmp)
+
+
 # ------------------------------------------------------------------------------- strict JSON
 def nonfinite_token(x: float) -> str:
     """``"inf"``, ``"-inf"`` or ``"nan"``: how CSV files and the ``non_finite`` map spell it."""
