@@ -469,7 +469,7 @@ def test_the_lock_is_released_and_a_stale_lock_file_blocks_nothing(tmp_path: Pat
 def _view(name: str) -> tuple[object, object, object]:
     """(env, its step call, its reset call) of the numpy view ``name``."""
     from uuv_marl.envs.formation_v0 import env, parallel_env
-    from uuv_marl.vector import FormationVectorEnv
+    from uuv_marl.vector import FormationVectorEnv, JointVectorEnv
     from uuv_marl.wrappers import CentralizedFormationEnv
 
     if name == "parallel":
@@ -482,11 +482,14 @@ def _view(name: str) -> tuple[object, object, object]:
     if name == "gymnasium":
         one = CentralizedFormationEnv()
         return one, lambda: one.step(np.zeros(one.action_space.shape, np.float32)), one.reset
+    if name == "joint":
+        joint = JointVectorEnv(num_envs=2)
+        return joint, lambda: joint.step(np.zeros((2, 4, 5), np.float32)), joint.reset
     vec = FormationVectorEnv(num_envs=2)
     return vec, lambda: vec.step(np.zeros((2, 4, 5), np.float32)), vec.reset
 
 
-@pytest.mark.parametrize("name", ["parallel", "aec", "gymnasium", "vector"])
+@pytest.mark.parametrize("name", ["parallel", "aec", "gymnasium", "vector", "joint"])
 def test_every_view_refuses_step_and_reset_after_close(name: str) -> None:
     view, step, reset = _view(name)
     reset()  # type: ignore[operator]

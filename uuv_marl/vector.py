@@ -13,6 +13,16 @@ in ``SAME_STEP`` mode; the masks ``_final_obs`` / ``done`` are present at every 
 copies continue their own random streams, so a run is reproducible from the seed given to the
 first ``reset``.
 
+``autoreset_mode=AutoresetMode.NEXT_STEP`` (numpy backend) gives Gymnasium's other
+convention instead: a copy that ends returns its last observation, and on the next step it
+returns the first observation of its next episode with reward 0, neither terminated nor
+truncated, its action ignored; the infos then hold the reward terms only (no ``final_obs``,
+``_final_obs`` or ``done``). The episodes are those of ``SAME_STEP``, step for step.
+
+:class:`JointVectorEnv` is the view of Gymnasium's vector contract exactly (one copy = one
+env: joint observation and action spaces, a team reward (B,)), on which Gymnasium's own
+vector wrappers work.
+
 Backends (``backend=``):
 
 - ``"numpy"`` (default): float32 observations, float64 rewards, numpy arrays.
@@ -42,6 +52,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
 
 from uuv_marl.config import Config, check_memory, load_config
 from uuv_marl.core import backend as bk
@@ -73,6 +84,30 @@ def _step_fleet(fleet: Fleet, actions: np.ndarray, obs: np.ndarray) -> StepResul
             with_final(infos, out.done, out.final_obs if out.done.any() else None))
 
 
+def _step_fleet_next(fleet: Fleet, actions: np.ndarray, pending: np.ndarray,
+                     obs: np.ndarray) -> StepResult:
+    """Step one fleet in ``NEXT_STEP`` mode, writing observations into ``obs``.
+
+    Every copy takes a plain step (:meth:`Fleet.transition`); then the copies whose episode
+    ended on the step before (``pending`` (B,)) start their next episode instead (their step
+    is discarded, their actions ignored): they report its first observation and reset
+    terms, reward 0, neither terminated nor truncated. The infos are the reward terms.
+    """
+    tr = fleet.transition(actions)
+    reward, terminated, truncated = batch_first(tr.reward), tr.terminated, tr.truncated
+    infos = {k: batch_first(tr.terms[k]) for k in fleet.sim.info_keys}
+    obs[...] = tr.obs
+    if pending.any():
+        fleet.reset(mask=pending)  # reset depends only on the copy's key and episode
+        first, terms = fleet.observe(), fleet.reward_terms()
+        obs[pending] = first[pending]
+        held = pending[:, None]
+        reward = np.where(held, 0.0, reward)
+        terminated, truncated = terminated & ~pending, truncated & ~pending
+        infos = {k: np.where(held, terms[k], v) for k, v in infos.items()}
+    return obs, reward, terminated, truncated, infos
+
+
 def with_final(infos: dict[str, Any], done: Any, final: Any) -> dict[str, Any]:
     """``infos`` with the autoreset keys of every backend, Gymnasium 1.x's ``SAME_STEP``
     convention: the masks ``done`` and ``_final_obs`` (B,) at every step; ``final_obs`` (and
@@ -82,6 +117,21 @@ def with_final(infos: dict[str, Any], done: Any, final: Any) -> dict[str, Any]:
     if final is not None:
         infos["final_observation"] = infos["final_obs"] = final
     return infos
+
+
+def autoreset_mode_of(value: Any) -> AutoresetMode:
+    """``value`` (an :class:`gymnasium.vector.AutoresetMode` or its value, ``"SameStep"`` /
+    ``"NextStep"``) as a mode the vector envs implement; ValueError naming
+    ``autoreset_mode`` otherwise."""
+    try:
+        mode = AutoresetMode(value)
+    except (ValueError, TypeError):
+        mode = AutoresetMode.DISABLED
+    if mode is AutoresetMode.DISABLED:
+        raise ValueError(f"autoreset_mode: got {abbreviate(value, 80)}; allowed: "
+                         "AutoresetMode.SAME_STEP or AutoresetMode.NEXT_STEP ('SameStep' or "
+                         "'NextStep')")
+    return mode
 
 
 class _Compiled:
@@ -168,6 +218,9 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         compile: torch: compile the step with ``torch.compile`` (jax always jits).
         shard: jax: spread the copies over all local JAX devices
             (:func:`uuv_marl.core.backend.shard_copies`).
+        autoreset_mode: ``AutoresetMode.SAME_STEP`` (default, every backend) or
+            ``AutoresetMode.NEXT_STEP`` (numpy backend; see the module docstring), also as
+            ``metadata["autoreset_mode"]``.
         **overrides: as for :func:`uuv_marl.load_config`.
     """
 
@@ -176,7 +229,9 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
     def __init__(self, config: str | Mapping[str, Any] | Config = "paper_3d",
                  num_envs: int = 1, threads: int = 1, backend: str = "numpy",
                  device: Any = None, dtype: str = "float32", layout: str = "batch_first",
-                 compile: bool = False, shard: bool = False, **overrides: Any) -> None:
+                 compile: bool = False, shard: bool = False,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+                 **overrides: Any) -> None:
         self.cfg = load_config(config, **overrides)
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) \
                 or num_envs < 1:
@@ -197,6 +252,12 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         if backend != "numpy" and threads != 1:
             raise ValueError(f"threads: got {threads}; allowed: 1 with backend {backend!r} "
                              "(its compiled step uses the backend's own threads)")
+        mode = autoreset_mode_of(autoreset_mode)
+        if mode is AutoresetMode.NEXT_STEP and backend != "numpy":
+            raise ValueError(f"autoreset_mode: got NEXT_STEP with backend {backend!r}; "
+                             "allowed: SAME_STEP on the jax and torch backends (NEXT_STEP: "
+                             "numpy)")
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         check_memory(self.cfg, int(num_envs))
         self.backend, self.layout = backend, layout
         self.num_envs, self.n_agents = int(num_envs), self.cfg.n_vehicles
@@ -225,6 +286,9 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
             np.broadcast_to(low if first else low[:, None], obs_shape),
             np.broadcast_to(high if first else high[:, None], obs_shape), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, act_shape, dtype=np.float32)
+        #: NEXT_STEP: the copies whose episode ended on the last step (None: SAME_STEP)
+        self._pending = np.zeros(self.num_envs, dtype=bool) \
+            if mode is AutoresetMode.NEXT_STEP else None
         self._started = False
         self.closed = False
 
@@ -278,6 +342,8 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
             raise ValueError(f"options: got {options!r}; allowed: None (no reset options)")
         seqs = seed_sequences(seed, self.num_envs)
         self._started = True
+        if self._pending is not None:
+            self._pending[:] = False
         if self._compiled is not None:
             return self._compiled.reset(seqs)
 
@@ -300,6 +366,13 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
                                self.agents)
         obs = np.empty((self.num_envs, self.n_agents, self._obs_dim),
                        dtype=np.float32)
+        if self._pending is not None:
+            parts = self._map(_step_fleet_next, self._split(actions),
+                              self._split(self._pending), self._split(obs))
+            rewards, terminated, truncated, infos = (
+                self._join([p[i] for p in parts]) for i in (1, 2, 3, 4))
+            self._pending = np.logical_or(terminated, truncated)
+            return obs, rewards, terminated, truncated, infos
         parts = self._map(_step_fleet, self._split(actions), self._split(obs))
         rewards, terminated, truncated = (self._join([p[i] for p in parts]) for i in (1, 2, 3))
         keys = ("done", *self._shards[0].sim.info_keys)
@@ -308,6 +381,19 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         final = self._join([p[4].get("final_obs", p[0]) for p in parts]) \
             if infos["done"].any() else None
         return obs, rewards, terminated, truncated, with_final(infos, infos["done"], final)
+
+    def _current_terms(self) -> dict[str, np.ndarray]:
+        """The info terms (B, N) of every copy's current state (numpy backend): after a
+        same-step autoreset, those of the new episodes' first states."""
+        parts = self._map(lambda fleet: fleet.reward_terms())
+        return {k: np.concatenate([p[k] for p in parts]) for k in self.info_keys}
+
+    @property
+    def info_keys(self) -> tuple[str, ...]:
+        """The per-vehicle reward terms and metrics of the infos (:data:`uuv_marl.fleet.
+        INFO_KEYS` and the world features' keys)."""
+        sim = self._shards[0].sim if self._shards else self.sim
+        return tuple(sim.info_keys)
 
     def _check_backend_action(self, actions: Any) -> Any:
         """Shape and finiteness of a jax/torch action (one device reduction, no host copy of
@@ -338,3 +424,110 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class JointVectorEnv(gymnasium.vector.VectorEnv):
+    """B copies of the fleet under Gymnasium's vector contract: one copy is one env, the
+    whole fleet its agent (numpy backend).
+
+    Where :class:`FormationVectorEnv` is multi-agent (single spaces of one vehicle, rewards
+    (B, N)), this view is what :class:`gymnasium.vector.SyncVectorEnv` over the joint
+    single-agent view (:class:`uuv_marl.wrappers.CentralizedFormationEnv`) returns, with the
+    vehicle axis kept, so Gymnasium's own vector wrappers (``RecordEpisodeStatistics``,
+    ``NormalizeReward``, ``NormalizeObservation``, ``ClipAction``, ...) apply unchanged:
+
+    - ``single_observation_space`` is one copy's joint observation, Box (N, obs_dim);
+      ``single_action_space`` its joint action, Box (N, D) in [-1, 1]; ``observation_space``
+      / ``action_space`` are their ``batch_space`` (B, N, ·);
+    - the reward is the **team reward**, (B,) float64: the mean over the vehicles of their
+      rewards (as ``CentralizedFormationEnv``'s); the per-vehicle rewards are
+      ``infos["vehicle_reward"]`` (B, N); terminated / truncated are (B,) bool;
+    - ``metadata["autoreset_mode"]`` is the ``autoreset_mode`` given: ``SAME_STEP``
+      (default) — an ended copy is reset in the same step, its last observation in
+      ``infos["final_obs"]`` (an object array (B,), None where ``_final_obs`` is False) and
+      its last infos in ``infos["final_info"]`` (``_final_info``); or ``NEXT_STEP`` — the
+      step after an end returns the first observation of the next episode with reward 0,
+      neither terminated nor truncated, that copy's action ignored (the mode
+      ``NormalizeObservation`` needs). Episodes are the same in both modes;
+    - infos: the per-vehicle reward terms and metrics of each copy's returned observation
+      (:attr:`FormationVectorEnv.info_keys`, (B, N) float64) and ``vehicle_reward``, each
+      with its mask ``_<key>`` (B,) as Gymnasium's vector envs give.
+
+    Seeds as :meth:`FormationVectorEnv.reset` (an int ``s``: copy ``i`` gets child ``i`` of
+    ``SeedSequence(s)``; a list: copy ``i`` is the episode ``CentralizedFormationEnv``'s
+    ``reset(seed=seeds[i])`` gives).
+
+    Args:
+        config: a bundled config name, a YAML path, a mapping or a Config.
+        num_envs: B >= 1.
+        autoreset_mode: ``AutoresetMode.SAME_STEP`` or ``AutoresetMode.NEXT_STEP``.
+        threads: shards stepped in parallel (as :class:`FormationVectorEnv`).
+        **overrides: as for :func:`uuv_marl.load_config`.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, config: str | Mapping[str, Any] | Config = "paper_3d",
+                 num_envs: int = 1,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+                 threads: int = 1, **overrides: Any) -> None:
+        #: the multi-agent vector env this view steps
+        self.vector = FormationVectorEnv(config, num_envs, threads=threads,
+                                         autoreset_mode=autoreset_mode, **overrides)
+        v = self.vector
+        self.cfg, self.num_envs, self.n_agents = v.cfg, v.num_envs, v.n_agents
+        self.agents = v.agents
+        self.metadata = dict(v.metadata)
+        self._same_step = self.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
+        one = v.single_observation_space
+        assert isinstance(one, spaces.Box)  # one vehicle's observation
+        shape = (self.n_agents, *(one.shape or ()))
+        self.single_observation_space = spaces.Box(np.broadcast_to(one.low, shape),
+                                                   np.broadcast_to(one.high, shape),
+                                                   dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (self.n_agents, self.cfg.n_dof),
+                                              dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.closed = False
+
+    def _masked(self, infos: dict[str, Any]) -> dict[str, Any]:
+        """``infos`` with a mask ``_<key>`` (every copy has it) for each key."""
+        for key in list(infos):
+            infos[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
+        return infos
+
+    def reset(self, *, seed: SeedLike = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every copy (seeds as :meth:`FormationVectorEnv.reset`); returns the joint
+        observations (B, N, obs_dim) and the infos of the first states."""
+        check_open(self.closed, "reset", "JointVectorEnv")
+        obs, infos = self.vector.reset(seed=seed, options=options)
+        return obs, self._masked(dict(infos))
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          dict[str, Any]]:
+        """Step every copy under joint actions (B, N, D) in [-1, 1]; returns observations
+        (B, N, obs_dim), team rewards (B,), terminated (B,), truncated (B,) and the infos
+        (see the class docstring)."""
+        check_open(self.closed, "step", "JointVectorEnv")
+        obs, rewards, terminated, truncated, step_infos = self.vector.step(actions)
+        terms = {k: step_infos[k] for k in self.vector.info_keys}
+        infos: dict[str, Any] = self._masked({**terms, "vehicle_reward": rewards})
+        done = np.logical_or(terminated, truncated)
+        if self._same_step and done.any():
+            final = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                final[i] = step_infos["final_obs"][i]
+            # the infos of the returned (first) observation of a reset copy; the last
+            # step's under final_info, as SyncVectorEnv gives them
+            first = self.vector._current_terms()
+            infos.update({k: np.where(done[:, None], first[k], v) for k, v in terms.items()})
+            last = {k: np.where(done[:, None], v, 0.0) for k, v in terms.items()}
+            infos.update(final_obs=final, _final_obs=done, _final_info=done,
+                         final_info={**last, **{f"_{k}": done for k in terms}})
+        return obs, rewards.mean(axis=1), terminated, truncated, infos
+
+    def close(self, **kwargs: Any) -> None:
+        self.vector.close()
+        self.closed = True
