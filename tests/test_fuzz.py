@@ -3,7 +3,15 @@
 random order (reset, step, close, step after close). Each call either gives finite
 observations and rewards or raises a clear error: ConfigError / ValueError / TypeError /
 RuntimeError whose message names what was wrong. Any other exception, or a NaN / inf in an
-output, fails. Seeded, so a failure replays; about 15 s."""
+output, fails. Seeded, so a failure replays.
+
+The numpy views (PettingZoo, Gymnasium, the vector env and its Gymnasium-contract view) get
+random calls on 40 drawn configs. The views that compile (torch, TorchRL, the JAX vector
+env, the jitted functional env) get one drawn config and every kind of action once, in
+random order: their cost is compiling (JAX compiles each eager operation of the first
+reset once per shape, so the JAX vector env runs one copy, the functional env's shapes,
+and the functional env then reuses those programs). About 20 s on a loaded 2-core machine,
+most of it JAX compiling."""
 
 from __future__ import annotations
 
@@ -58,11 +66,11 @@ def draw_config(rng: np.random.Generator) -> Config | ConfigError:
 
 
 # ------------------------------------------------------------------------ actions
-def draw_action(rng: np.random.Generator, shape: tuple[int, ...]) -> Any:
-    """An action for ``shape``: real in range, out of range, every dtype, NaN / inf, the
-    wrong shape, or not numbers at all."""
+def _action_kinds(rng: np.random.Generator, shape: tuple[int, ...]) -> list[Callable[[], Any]]:
+    """Every kind of action for ``shape``: real in range, out of range, every dtype, NaN /
+    inf, the wrong shape, or not numbers at all."""
     values = rng.uniform(-2.0, 2.0, shape)
-    kinds: list[Callable[[], Any]] = [
+    return [
         lambda: values,
         lambda: values.astype(np.float32),
         lambda: values.astype(np.float16),
@@ -81,7 +89,18 @@ def draw_action(rng: np.random.Generator, shape: tuple[int, ...]) -> Any:
         lambda: values.tolist(),
         lambda: None,
     ]
-    return kinds[int(rng.integers(len(kinds)))]()
+
+
+#: how many kinds of action :func:`draw_action` draws from
+KINDS = len(_action_kinds(np.random.default_rng(0), (1,)))
+
+
+def draw_action(rng: np.random.Generator, shape: tuple[int, ...], kind: int | None = None
+                ) -> Any:
+    """An action for ``shape`` of kind ``kind`` (an index of :func:`_action_kinds`), or of a
+    random kind."""
+    kinds = _action_kinds(rng, shape)
+    return kinds[int(rng.integers(len(kinds))) if kind is None else kind]()
 
 
 # ------------------------------------------------------------------------ views
@@ -132,10 +151,10 @@ class Centralized(View):
 
 
 class Vector(View):
-    def __init__(self, cfg: Config, backend: str) -> None:
+    def __init__(self, cfg: Config, backend: str, copies: int = 2) -> None:
         from uuv_marl.vector import FormationVectorEnv
-        self.env = FormationVectorEnv(cfg, num_envs=2, backend=backend)
-        self.shape = (2, cfg.n_vehicles, cfg.n_dof)
+        self.env = FormationVectorEnv(cfg, num_envs=copies, backend=backend)
+        self.shape = (copies, cfg.n_vehicles, cfg.n_dof)
         self.convert = _converter(backend)
 
     def reset(self, seed: int) -> Any:
@@ -143,6 +162,22 @@ class Vector(View):
 
     def step(self, action: Any) -> tuple[Any, Any]:
         obs, rew, *_ = self.env.step(self.convert(action))
+        return obs, rew
+
+
+class Joint(View):
+    """The Gymnasium-contract vector view (team reward)."""
+
+    def __init__(self, cfg: Config) -> None:
+        from uuv_marl.vector import JointVectorEnv
+        self.env = JointVectorEnv(cfg, num_envs=2)
+        self.shape = (2, cfg.n_vehicles, cfg.n_dof)
+
+    def reset(self, seed: int) -> Any:
+        return self.env.reset(seed=seed)[0]
+
+    def step(self, action: Any) -> tuple[Any, Any]:
+        obs, rew, *_ = self.env.step(action)
         return obs, rew
 
 
@@ -184,13 +219,17 @@ class Functional(View):
 
     def reset(self, seed: int) -> Any:
         import jax
-        obs, self.state = self.env.reset(jax.random.key(seed))
+        obs, state = self.env.reset(jax.random.key(seed))
+        # committed to the device as the jitted step's outputs are: else the step's first
+        # call (on the eager reset's uncommitted arrays) compiles a program of its own
+        self.state = jax.device_put(state, jax.devices()[0])
         return obs
 
     def step(self, action: Any) -> tuple[Any, Any]:
         if self.state is None:
             raise RuntimeError("step() before reset() (the functional env has no state)")
-        arr = _converter("jax")(action)
+        # a user's jitted program takes arrays: a list of numbers becomes one first
+        arr = _converter("jax")(np.asarray(action) if isinstance(action, list) else action)
         numeric = getattr(arr, "dtype", None) is not None and arr.dtype.kind in "fiu"
         if numeric:  # a user's jitted program sees one dtype (each new one would compile)
             arr = arr.astype("float32")
@@ -239,22 +278,41 @@ def _clear(err: BaseException, call: str) -> None:
     assert 0 < len(text) < 2000 and any(n in text for n in NAMES), (call, text)
 
 
+def _call(view: View, rng: np.random.Generator, call: str, kind: int | None = None) -> None:
+    """One call on ``view``: a finite result or a clear error."""
+    try:
+        if call == "reset":
+            _finite(view.reset(int(rng.integers(0, 2**31))))
+        elif call == "step":
+            _finite(*view.step(draw_action(rng, view.shape, kind)))
+        else:
+            view.close()
+    except AssertionError:
+        raise
+    except Exception as err:  # noqa: BLE001 - classified by _clear
+        _clear(err, call)
+
+
 def exercise(view: View, rng: np.random.Generator, calls: int) -> None:
-    """``calls`` random calls on ``view``; each a finite result or a clear error."""
+    """``calls`` random calls on ``view`` with random actions; each a finite result or a
+    clear error."""
     for _ in range(calls):
-        call = str(rng.choice(["reset", "step", "step", "step", "close"], p=[.2, .25, .25,
-                                                                            .25, .05]))
-        try:
-            if call == "reset":
-                _finite(view.reset(int(rng.integers(0, 2**31))))
-            elif call == "step":
-                _finite(*view.step(draw_action(rng, view.shape)))
-            else:
-                view.close()
-        except AssertionError:
-            raise
-        except Exception as err:  # noqa: BLE001 - classified by _clear
-            _clear(err, call)
+        _call(view, rng, str(rng.choice(["reset", "step", "close"], p=[.2, .75, .05])))
+
+
+def exercise_every_kind(view: View, rng: np.random.Generator) -> None:
+    """Every kind of action once on ``view`` (the views that compile: each kind costs its
+    first call, so each is drawn once rather than by chance), in random order: a step
+    before any reset, a reset, the kinds with more resets among them, then close and a
+    step and a reset after it."""
+    _call(view, rng, "step", int(rng.integers(KINDS)))
+    _call(view, rng, "reset")
+    for kind in rng.permutation(KINDS):
+        if rng.random() < 0.2:
+            _call(view, rng, "reset")
+        _call(view, rng, "step", int(kind))
+    for call in ("close", "step", "reset"):
+        _call(view, rng, call)
 
 
 def test_numpy_views_fuzzed_over_drawn_configs() -> None:
@@ -267,7 +325,7 @@ def test_numpy_views_fuzzed_over_drawn_configs() -> None:
                 "n_vehicles", "initial.positions"), cfg
             continue
         built += 1
-        for make in (Parallel, Centralized, lambda c: Vector(c, "numpy")):
+        for make in (Parallel, Centralized, lambda c: Vector(c, "numpy"), Joint):
             exercise(make(cfg), rng, 15)
     assert built >= 20  # the draws reach the views, not only the config errors
 
@@ -290,9 +348,11 @@ def test_compiled_and_torch_views_fuzzed(view: str) -> None:
         old = jax.config.jax_enable_x64
         jax.config.update("jax_enable_x64", True)
         try:
-            exercise(Functional(cfg), rng, 15)
+            exercise_every_kind(Functional(cfg), rng)
         finally:
             jax.config.update("jax_enable_x64", old)
         return
-    made = TorchRL(cfg) if view == "torchrl" else Vector(cfg, view)
-    exercise(made, rng, 15 if view == "jax" else 25)
+    # jax: one copy, the functional view's shapes, so that its eager reset reuses the
+    # operations compiled here (each eager JAX operation compiles once per shape)
+    made = TorchRL(cfg) if view == "torchrl" else Vector(cfg, view, 1 if view == "jax" else 2)
+    exercise_every_kind(made, rng)
