@@ -179,7 +179,9 @@ def test_damaged_files_name_the_file(tmp_path: Path, capsys: pytest.CaptureFixtu
     ("{", "not JSON"), ("[1]", "not an object"), ('{"wall_s": 1}', "timesteps"),
     ('{"timesteps": 10, "wall_s": NaN}', "wall_s"), ('{"timesteps": -5}', "timesteps"),
     ('{"timesteps": 10, "train_episodes": 1.5}', "train_episodes"),
-    ('{"timesteps": true}', "timesteps"), ('{"timesteps": "10"}', "timesteps")])
+    ('{"timesteps": true}', "timesteps"), ('{"timesteps": "10"}', "timesteps"),
+    ('{"timesteps": 10, "sha256": {".zip": "abc"}}', "sha256"),
+    ('{"timesteps": 10, "sha256": {"../x": "%s"}}' % ("0" * 64), "sha256")])
 def test_corrupt_latest_json_is_an_artifact_error(tmp_path: Path, text: str,
                                                   needle: str) -> None:
     (tmp_path / "latest.json").write_text(text)
@@ -377,7 +379,8 @@ def test_sizes_of_a_model_come_from_the_config(tmp_path: Path) -> None:
 # the run-directory lock
 # --------------------------------------------------------------------------------------------
 HOLD = ("import fcntl, os, sys, time\n"
-        "f = open(sys.argv[1], 'a+'); fcntl.flock(f, fcntl.LOCK_EX); f.write(str(os.getpid()))\n"
+        "f = open(sys.argv[1], 'a+'); fcntl.flock(f, fcntl.LOCK_EX); f.seek(0); f.truncate()\n"
+        "f.write(str(os.getpid()))\n"
         "f.flush(); print('held', flush=True); time.sleep(60)\n")
 
 
@@ -397,6 +400,41 @@ def test_a_locked_run_dir_is_refused_at_once(tmp_path: Path,
                                           *extra], "run directory is in use by pid "
                            f"{holder.pid}")
         assert (run / "eval.csv").read_text() == "x"  # --overwrite removed nothing
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="fcntl")
+def test_train_rllib_takes_the_run_dir_lock(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """scripts/train_rllib.py holds the trainers' lock for its whole run (taken before Ray
+    starts), and a second trainer on its folder is refused with one line."""
+    import fcntl
+
+    script = load_script("train_rllib")
+    run = tmp_path / "run"
+    argv = ["--config", str(TRAIN_YAML), "--run-dir", str(run)]
+    held = []
+
+    def train(cfg: object, args: object, run_dir: Path) -> int:  # instead of Ray's run
+        with open(run_dir / ".lock") as other, pytest.raises(BlockingIOError):
+            fcntl.flock(other.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.append(run_dir)
+        return 0
+
+    monkeypatch.setattr(script, "_train", train)
+    assert script.main(argv) == 0 and held == [run]
+    with open(run / ".lock") as other:  # released at the end
+        fcntl.flock(other.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    monkeypatch.undo()
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run / ".lock")],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        one_line_error(capsys, script.main, argv, "--run-dir",
+                       f"run directory is in use by pid {holder.pid}")
+        assert not (run / "config.yaml").exists()  # refused before writing anything
     finally:
         holder.kill()
         holder.wait()
@@ -431,7 +469,7 @@ def test_the_lock_is_released_and_a_stale_lock_file_blocks_nothing(tmp_path: Pat
 def _view(name: str) -> tuple[object, object, object]:
     """(env, its step call, its reset call) of the numpy view ``name``."""
     from uuv_marl.envs.formation_v0 import env, parallel_env
-    from uuv_marl.vector import FormationVectorEnv
+    from uuv_marl.vector import FormationVectorEnv, JointVectorEnv
     from uuv_marl.wrappers import CentralizedFormationEnv
 
     if name == "parallel":
@@ -444,11 +482,14 @@ def _view(name: str) -> tuple[object, object, object]:
     if name == "gymnasium":
         one = CentralizedFormationEnv()
         return one, lambda: one.step(np.zeros(one.action_space.shape, np.float32)), one.reset
+    if name == "joint":
+        joint = JointVectorEnv(num_envs=2)
+        return joint, lambda: joint.step(np.zeros((2, 4, 5), np.float32)), joint.reset
     vec = FormationVectorEnv(num_envs=2)
     return vec, lambda: vec.step(np.zeros((2, 4, 5), np.float32)), vec.reset
 
 
-@pytest.mark.parametrize("name", ["parallel", "aec", "gymnasium", "vector"])
+@pytest.mark.parametrize("name", ["parallel", "aec", "gymnasium", "vector", "joint"])
 def test_every_view_refuses_step_and_reset_after_close(name: str) -> None:
     view, step, reset = _view(name)
     reset()  # type: ignore[operator]
@@ -484,6 +525,30 @@ def test_benchmark_refuses_a_batch_that_cannot_fit(tmp_path: Path,
     one_line_error(capsys, load_script("benchmark").main,
                    ["--policy", "smdo_apf", "--episodes", "5000", "--out", str(tmp_path / "b")],
                    "--episodes", "5000", "fits in memory")
+    assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize(("limit_gb", "needles"), [
+    (None, ("fits in memory",)),  # this machine's limit: the batch is refused first
+    ("1e9", ("at most 15635 for PaperFormation3D-v0", "< 65536")),  # it fits: the seeds
+])
+def test_benchmark_names_episodes_for_a_huge_count(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture,
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   limit_gb: str | None,
+                                                   needles: tuple[str, ...]) -> None:
+    """A huge --episodes is refused naming --episodes, never the task's ``seed``: by the
+    memory check, or (where the batch would fit) because its held-out seeds reach below
+    the training seeds."""
+    if limit_gb is None:
+        monkeypatch.delenv("UUV_MARL_MEMORY_LIMIT_GB", raising=False)
+    else:
+        monkeypatch.setenv("UUV_MARL_MEMORY_LIMIT_GB", limit_gb)
+    for tasks in (["--tasks", "PaperFormation3D-v0"], []):
+        one_line_error(capsys, load_script("benchmark").main,
+                       ["--policy", "smdo_apf", "--episodes", "1000000", "--horizon", "2",
+                        "--out", str(tmp_path / "b"), *tasks],
+                       "error: --episodes: got 1000000", *needles)
     assert not (tmp_path / "b").exists()
 
 
