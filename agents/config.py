@@ -194,11 +194,17 @@ class JaxSection:
     numpy float64 path either way. ``devices``: spread the copies over this many JAX devices
     (on a CPU: XLA host devices, one per core; ``scripts/train_residual.py`` sets
     ``XLA_FLAGS=--xla_force_host_platform_device_count`` for it); ``algorithm.copies`` must be
-    a multiple of it. 1 (default): one device.
+    a multiple of it. 1 (default): one device. ``stagger_starts``: spread the copies'
+    episodes over the horizon (:class:`uuv_marl.agents.jax_env.ResidualJaxEnv`): copy b's
+    first episode starts at step ⌊b T / B⌋ (rounded down to a decision) and every later one
+    is whole, so each rollout holds every phase of an episode instead of one window of it
+    (with fixed horizons and no termination the copies otherwise stay in step for the whole
+    run).
     """
 
     dtype: str = "float32"
     devices: int = 1
+    stagger_starts: bool = False
 
 
 @dataclass(frozen=True)
@@ -332,6 +338,8 @@ def validate(cfg: TrainConfig) -> None:
     _finite(a.log_std_init, "algorithm.log_std_init", -20.0, 5.0, "(log of a std)")
     _validate_policy(cfg)
     require(cfg.trainer in TRAINERS, "trainer", cfg.trainer, f"one of {list(TRAINERS)}")
+    require(not cfg.jax.stagger_starts or cfg.trainer == "jax", "jax.stagger_starts", True,
+            "false with trainer sb3 (the staggered starts are the JAX trainer's)")
     if cfg.trainer == "jax":
         _validate_jax(cfg)
         allowed = sorted(JAX_HYPERPARAMETERS)
@@ -467,7 +475,8 @@ def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
 DEEPSETS_KEYS = ("policy", "set_arch")
 #: keys of the algorithm section written only when not at their default (added after runs
 #: and grid cells were made, for the same reason)
-DEFAULT_OMITTED = {"normalize_observation": False}
+DEFAULT_OMITTED = {("algorithm", "normalize_observation"): False,
+                   ("jax", "stagger_starts"): False}
 
 
 def as_dict(cfg: TrainConfig) -> dict[str, Any]:
@@ -477,9 +486,9 @@ def as_dict(cfg: TrainConfig) -> dict[str, Any]:
     if cfg.algorithm.policy == "mlp":
         for key in DEEPSETS_KEYS:
             del data["algorithm"][key]
-    for key, default in DEFAULT_OMITTED.items():
-        if data["algorithm"][key] == default:
-            del data["algorithm"][key]
+    for (section, key), default in DEFAULT_OMITTED.items():
+        if section in data and data[section].get(key, default) == default:
+            data[section].pop(key, None)
     return data
 
 

@@ -89,18 +89,21 @@ class ResidualJaxEnv:
         batch: copies B.
         dtype: ``"float32"`` or ``"float64"`` (physics and controller).
         central: also track the global state of the copies that end (a centralized critic).
+        stagger: spread the copies' first episodes over the horizon (``jax.stagger_starts``:
+            copy b starts at step ⌊b T / B⌋ rounded down to a decision, :meth:`offsets`).
         team: every vehicle's reward is the fleet's mean reward (``algorithm.reward: team``).
     """
 
     def __init__(self, cfg: Config, variant: str | None, alpha: float, augment: bool,
                  action_repeat: int, batch: int, dtype: str = "float32",
-                 central: bool = False, team: bool = False) -> None:
+                 central: bool = False, team: bool = False, stagger: bool = False) -> None:
         import jax.numpy as jnp
 
         # from scratch the loop only starts the copies: its controller ("none") never runs
         self.loop = ClosedLoop(cfg, "none" if variant is None else variant, batch, "jax", dtype)
         self.sim, self.xp = self.loop.sim, self.loop.xp
         self.from_scratch, self.central, self.team = variant is None, bool(central), bool(team)
+        self.stagger = bool(stagger)
         self.alpha, self.augment, self.repeat = float(alpha), bool(augment), int(action_repeat)
         self.batch, self.n_agents, self.n_dof = batch, cfg.n_vehicles, cfg.n_dof
         # ResidualCore appends an estimate for every FormationController (zeros without an
@@ -138,7 +141,8 @@ class ResidualJaxEnv:
         xp = self.xp
 
         def start(keys: Any) -> EnvCarry:
-            state, obs, cstates, fresh = self.loop.start(keys)
+            offsets = self.offsets() if self.stagger else None
+            state, obs, cstates, fresh = self.loop.start(keys, offsets)
             cstates, base, est = self.control(cstates, obs, fresh)
             return EnvCarry(state, obs, cstates, base, est,
                             xp.zeros((len(COUNTS),), dtype=xp.int64))
@@ -146,6 +150,13 @@ class ResidualJaxEnv:
         with backend.x64(xp):  # jitted: the same values as ClosedLoop.reset, seconds faster
             keys = initial_keys(seed_sequences(seed, self.batch))
             return backend.commit(xp, jax.jit(start)(keys))
+
+    def offsets(self) -> Any:
+        """(B,) int64 the step each copy's first episode starts at with ``stagger``:
+        ⌊b T / B⌋ rounded down to a multiple of the action repeat (T = ``max_cycles``)."""
+        xp, b, horizon = self.xp, self.batch, self.sim.cfg.max_cycles
+        spread = xp.arange(b, dtype=xp.int64) * horizon // b
+        return spread // self.repeat * self.repeat
 
     def learner_obs(self, obs: Any, base: Any, est: Any) -> Any:
         """(B, N, F') float32 from batch-last obs (N, F, B), base and estimate (N, D, B)."""

@@ -72,7 +72,8 @@ def make_learner(cfg: TrainConfig, copies: int | None = None) -> PPO:
                           "does)")
     env = ResidualJaxEnv(cfg.env_scenario(), r.variant, r.alpha, r.augment, r.action_repeat,
                          a.copies if copies is None else copies, cfg.jax.dtype,
-                         central=a.critic == "central", team=a.reward == "team")
+                         central=a.critic == "central", team=a.reward == "team",
+                         stagger=cfg.jax.stagger_starts)
     settings = PPOSettings.of(a.hyperparameters, a.net_arch, a.log_std_init,
                               a.normalize_reward, a.critic, a.policy, a.set_arch,
                               a.normalize_observation)

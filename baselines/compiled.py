@@ -97,12 +97,17 @@ class ClosedLoop:
             return jax.jit(step, donate_argnums=(0,))
         return step
 
-    def start(self, keys: Any) -> tuple[Any, ...]:
+    def start(self, keys: Any, offsets: Any = None) -> tuple[Any, ...]:
         """The initial carry of the copies keyed by ``keys`` ((B,) int64,
         :func:`uuv_marl.core.initial_keys`): pure, so a caller may ``jax.jit`` it (the same
-        values as eagerly, and seconds faster at large B)."""
+        values as eagerly, and seconds faster at large B). ``offsets`` (B,) int64: the step
+        each copy's first episode starts at (its clock ``t`` and step count set to it, so it
+        ends ``max_cycles - offset`` steps later); None: 0."""
         xp, e = self.xp, self.block
         state = self.sim.init(keys)
+        if offsets is not None:
+            state = state._replace(steps=offsets,
+                                   t=xp.astype(offsets, self.sim.dtype) * self.sim.dt)
         obs = self.sim.observe_state(state)
         pub = self.public(obs)
         cstates = tuple(init_state(p, pub[k * e:(k + 1) * e]) for k, p in enumerate(self.params))

@@ -21,14 +21,19 @@ methods:
     config: residual_ppo_jax
     seeds: 5
     authority: 2.0       # m/s^2: alpha = min(1, authority / max tau_max) (challenge: 0.5)
+    set: ["jax.stagger_starts=true"]  # the copies' episodes spread over the horizon, so
+                         # every rollout holds every phase of an episode (without it they run
+                         # in step and PPO made the residual worse: configs/grid_synchronized.yaml)
   mappo:                 # from scratch, centralized critic
     config: mappo_challenge
     seeds: 3
     authority: 4.0       # m/s^2 (challenge: alpha 1)
+    set: ["jax.stagger_starts=true"]
   ippo:                  # from scratch, local critic
     config: ippo_challenge
     seeds: 3
     authority: 4.0
+    set: ["jax.stagger_starts=true"]
 # The residual's base law per task: the task's top-ranked analytical variant without the
 # safety filter on docs/LEADERBOARD.md (the JAX trainer trains without the filter; the
 # trained residual is also scored behind it). tests/test_grid.py checks these against

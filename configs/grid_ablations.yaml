@@ -41,6 +41,16 @@ methods:
     seeds: 1
     authority: 4.0
     set: ["algorithm.normalize_observation=true"]
+  mappo_stagger:         # the copies' episodes spread over the horizon (configs/grid.yaml's)
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true"]
+  mappo_stagger_obs_norm:  # both
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "algorithm.normalize_observation=true"]
 tasks:
   ChallengeCurrent-v0: {law: sto_apf}
   PaperFormation3D-v0: {law: smdo_apf}

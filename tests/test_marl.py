@@ -224,3 +224,32 @@ def test_a_central_critic_with_trainer_sb3_is_refused() -> None:
     with pytest.raises(ConfigError, match="central critic runs with trainer jax") as info:
         with_overrides(cfg, algorithm={"critic": "central"})
     assert info.value.field == "algorithm.critic"
+
+
+def test_staggered_starts_spread_the_copies_over_the_horizon() -> None:
+    """jax.stagger_starts: copy b's first episode starts at step floor(b T / B) rounded down
+    to a decision and ends T - that later; the next episodes are whole, so the copies stay
+    spread over the horizon."""
+    cfg = load_config("challenge_current", max_cycles=12)
+    b, n, d = 3, cfg.n_vehicles, cfg.n_dof
+    env = ResidualJaxEnv(cfg, "smdo_apf", 0.5, True, 4, b, "float64", stagger=True)
+    zero = np.zeros((b, n, d), np.float32)
+    ends = []
+    with backend.x64(env.xp):
+        np.testing.assert_array_equal(np.asarray(env.offsets()), [0, 4, 8])
+        carry = env.reset(3)
+        np.testing.assert_array_equal(np.asarray(carry.state.steps), [0, 4, 8])
+        np.testing.assert_allclose(np.asarray(carry.state.t), [0.0, 4 * cfg.dt, 8 * cfg.dt])
+        decide = jax.jit(env.decide)
+        for _ in range(6):
+            carry, out = decide(carry, zero)
+            ends.append(np.asarray(out.truncated).tolist())
+    assert [k for k, row in enumerate(ends) if row[0]] == [2, 5]  # whole episodes of 3
+    assert [k for k, row in enumerate(ends) if row[1]] == [1, 4]
+    assert [k for k, row in enumerate(ends) if row[2]] == [0, 3]
+    plain = ResidualJaxEnv(cfg, "smdo_apf", 0.5, True, 4, b, "float64")
+    with backend.x64(plain.xp):  # without it every copy starts at step 0
+        np.testing.assert_array_equal(np.asarray(plain.reset(3).state.steps), 0)
+    with pytest.raises(ConfigError, match="staggered starts are the JAX trainer's"):
+        with_overrides(load_train_config(CONFIGS / "residual_ppo.yaml"),
+                       jax={"stagger_starts": True})
