@@ -262,6 +262,8 @@ def test_the_script_shows_a_cells_training_config(capsys: pytest.CaptureFixture[
     (None, "docs/learned/cells", "docs/LEARNED.md"),
     ("configs/grid_residual_screen.yaml", "docs/results/residual_screen",
      "docs/results/residual_screen/SCREEN.md"),
+    ("configs/grid_synchronized.yaml", "docs/results/grid_synchronized/cells",
+     "docs/results/grid_synchronized/SYNCHRONIZED.md"),
 ])
 def test_docs_learned_is_what_the_committed_cells_give(grid_file: str | None, cells: str,
                                                        report: str) -> None:
