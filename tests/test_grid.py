@@ -264,6 +264,8 @@ def test_the_script_shows_a_cells_training_config(capsys: pytest.CaptureFixture[
      "docs/results/residual_screen/SCREEN.md"),
     ("configs/grid_synchronized.yaml", "docs/results/grid_synchronized/cells",
      "docs/results/grid_synchronized/SYNCHRONIZED.md"),
+    ("configs/grid_ablations.yaml", "docs/results/mappo_ablations/cells",
+     "docs/results/mappo_ablations/ABLATIONS.md"),
 ])
 def test_docs_learned_is_what_the_committed_cells_give(grid_file: str | None, cells: str,
                                                        report: str) -> None:
