@@ -1,0 +1,55 @@
+env:
+  config: challenge_current
+  overrides:
+    reward:
+      proximity: 2.0
+      termination: 1.0
+residual:
+  alpha: 1.0
+  augment: false
+  action_repeat: 10
+  variant: null
+  safety_filter: false
+  sensing_radius: null
+algorithm:
+  name: ppo
+  total_timesteps: 200000000
+  copies: 256
+  hyperparameters:
+    learning_rate: 0.001
+    n_steps: 16
+    batch_size: 2048
+    n_epochs: 10
+    gamma: 0.97
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    max_grad_norm: 0.5
+  net_arch:
+  - 64
+  - 64
+  log_std_init: -0.5
+  normalize_reward: true
+  max_wall_minutes: 15.0
+  critic: central
+  reward: own
+eval:
+  episodes: 32
+  seed: 10000
+  every: 500000
+  init_noise: 1.0
+  current_sigma: 0.1
+  band: 1.0
+  after: 5.0
+logging:
+  run_dir: docs/results/marl/mappo_stagger_15min/seed1
+  checkpoint_every: 5000000
+  tensorboard: false
+  progress_bar: false
+seed: 1
+torch_threads: 1
+trainer: jax
+jax:
+  dtype: float32
+  devices: 1
+  stagger_starts: true
