@@ -101,9 +101,10 @@ def check_package_data() -> None:
     check(True, f"every bundled scenario config loads by name ({len(scenarios)})")
     from uuv_marl.agents.grid import load_grid
 
-    grids = [load_grid(n) for n in names if n.startswith("grid")]
-    check(len(grids) == 2 and len(grids[0].tasks) == 17,
-          f"the bundled grids load by name: {[len(g.tasks) for g in grids]} tasks")
+    grids = {n: load_grid(n) for n in names if n.startswith("grid")}
+    check(len(grids) >= 2 and len(grids["grid"].tasks) == 17,
+          f"the bundled grids load by name: { {n: len(g.tasks) for n, g in grids.items()} } "
+          "tasks (the learned leaderboard's: 17)")
     check(load_config("paper_3d").n_vehicles == 4, "paper_3d is the paper's 4 vehicles")
     check(available() == ["residual_ppo_challenge"], f"shipped models: {available()}")
     model = path("residual_ppo_challenge")
