@@ -52,7 +52,7 @@ is created with an explicit dtype.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -60,6 +60,7 @@ import numpy as np
 
 from uuv_marl.agents.config import LR_SCHEDULES, POLICIES, SetArchSection
 from uuv_marl.agents.jax_env import EnvCarry, ResidualJaxEnv
+from uuv_marl.agents.networks import dense_layers, mlp  # noqa: F401  (re-exported: jax_ppo.mlp)
 
 if TYPE_CHECKING:
     from uuv_marl.agents.set_policy import SetNet
@@ -168,23 +169,6 @@ def init_params(key: Any, obs_size: int, n_dof: int, s: PPOSettings,
     return params
 
 
-def dense_layers(keys: Iterator[Any], net: str, sizes: Sequence[int], out_gain: float
-                 ) -> dict[str, Any]:
-    """``{net0_w, net0_b, ...}`` float32 of the layers through ``sizes`` (input, hidden...,
-    output): weights (in, out) orthogonal with gain √2, ``out_gain`` for the last layer,
-    one key of ``keys`` each in order; biases zero."""
-    import jax
-    import jax.numpy as jnp
-
-    params: dict[str, Any] = {}
-    for i in range(len(sizes) - 1):
-        gain = math.sqrt(2.0) if i < len(sizes) - 2 else out_gain
-        init = jax.nn.initializers.orthogonal(gain)
-        params[f"{net}{i}_w"] = init(next(keys), (sizes[i], sizes[i + 1]), jnp.float32)
-        params[f"{net}{i}_b"] = jnp.zeros((sizes[i + 1],), jnp.float32)
-    return params
-
-
 def init_set_params(key: Any, net: SetNet, n_dof: int, s: PPOSettings,
                     critic_shape: tuple[int, int] | None = None) -> dict[str, Any]:
     """A ``policy: deepsets`` network (:class:`uuv_marl.agents.set_policy.SetNet`): its actor
@@ -202,18 +186,6 @@ def init_set_params(key: Any, net: SetNet, n_dof: int, s: PPOSettings,
                                                 critic_shape[1]), 1.0))
     params["log_std"] = jnp.full((n_dof,), s.log_std_init, jnp.float32)
     return params
-
-
-def mlp(xp: Any, params: Mapping[str, Any], net: str, x: Any) -> Any:
-    """The tanh MLP ``net`` ("pi" or "vf"; a deepsets network's ``phi_pi``, ...) on rows x
-    (M, F) (or (..., F): the layers act on the last axis), any namespace (numpy for the
-    saved policy, jax.numpy in training)."""
-    depth = sum(1 for k in params if k.startswith(net) and k.endswith("_w"))
-    for i in range(depth):
-        x = x @ params[f"{net}{i}_w"] + params[f"{net}{i}_b"]
-        if i < depth - 1:
-            x = xp.tanh(x)
-    return x
 
 
 def forward(params: Mapping[str, Any], x: Any) -> tuple[Any, Any]:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from uuv_marl.agents.config import SetArchSection
-from uuv_marl.agents.jax_ppo import dense_layers, mlp
+from uuv_marl.agents.networks import dense_layers, mlp
 from uuv_marl.obs import SLOT, ObsLayout
 
 #: the slot fields whose maximum is the slot's validity (1: a vehicle it says something of)
