@@ -83,10 +83,20 @@ def make_env(cfg: TrainConfig, copies: int | None = None) -> VecEnv:
 def make_model(cfg: TrainConfig, env: VecEnv, tb_dir: Path | None) -> BaseAlgorithm:
     """A fresh SB3 model, seeded with ``cfg.seed`` (which also seeds the env copies)."""
     a = cfg.algorithm
-    return algorithm_class(a.name)(
+    return quiet_logger(algorithm_class(a.name)(
         "MlpPolicy", env, seed=cfg.seed, device="cpu", verbose=0,
         tensorboard_log=None if tb_dir is None else str(tb_dir),
-        policy_kwargs=policy_kwargs(cfg), **dict(a.hyperparameters))
+        policy_kwargs=policy_kwargs(cfg), **dict(a.hyperparameters)), tb_dir)
+
+
+def quiet_logger(model: BaseAlgorithm, tb_dir: Path | None) -> BaseAlgorithm:
+    """``model``, logging nowhere when there is no TensorBoard folder: SB3's default logger
+    for ``verbose=0`` without one still creates an empty ``<tmp>/SB3-<date>`` folder per
+    ``learn`` call."""
+    if tb_dir is None:
+        from stable_baselines3.common.logger import Logger
+        model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 # ------------------------------------------------------------------------------- saving
@@ -261,6 +271,7 @@ def load_checkpoint(cfg: TrainConfig, env: VecEnv, run_dir: Path, tb: Path | Non
                             known_objects(cfg, env.observation_space, env.action_space),
                             env=env, device="cpu",
                             tensorboard_log=None if tb is None else str(tb))
+        quiet_logger(model, tb)
         restore_normalizer(env, path)
         if model.num_timesteps != int(state["timesteps"]):
             raise ArtifactError(str(path.with_suffix(".json")), state["timesteps"],

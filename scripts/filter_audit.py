@@ -25,6 +25,7 @@ Bad input: one line ``error: ...`` and exit status 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -41,9 +42,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help="training YAML of a model (default: config.yaml next to it)")
     p.add_argument("--config", default="challenge_current",
                    help="scenario of a variant (default challenge_current)")
-    p.add_argument("--episodes", type=int_option(1, 10**6), default=1024)
-    p.add_argument("--seed", type=int_option(0, 2**63), default=40000,
-                   help="base seed of the held-out episodes (SeedSequence words)")
+    p.add_argument("--task", default=None,
+                   help="a registered task (e.g. HeterogeneousFleet-v0): its scenario, "
+                        "horizon and held-out episodes (count, seed, randomization) for the "
+                        "policy, variant or model; --episodes / --seed replace its own")
+    p.add_argument("--episodes", type=int_option(1, 10**6), default=None,
+                   help="held-out episodes (default 1024, or the task's)")
+    p.add_argument("--seed", type=int_option(0, 2**63), default=None,
+                   help="base seed of the held-out episodes (SeedSequence words; default "
+                        "40000, or the task's)")
     p.add_argument("--sensing-radius", type=float_option(0.0), default=None,
                    help="range of the filter's neighbour slots (m; default r_s)")
     p.add_argument("--margin", type=float_option(0.0), default=None,
@@ -71,13 +78,24 @@ def run(argv: list[str] | None = None) -> int:
     from uuv_marl.tasks import EvalSettings
 
     model = spec[:-4]
-    if model.endswith((".zip", ".npz")):
+    episodes = 1024 if args.episodes is None else args.episodes
+    seed = 40000 if args.seed is None else args.seed
+    if args.task is not None:
+        from uuv_marl.tasks import get_task
+
+        task = get_task(args.task)
+        base = load_config(task.config, **{**dict(task.overrides), "max_cycles": task.horizon})
+        settings = dataclasses.replace(
+            task.settings, **{k: v for k, v in (("episodes", args.episodes),
+                                                 ("seed", args.seed)) if v is not None})
+        seed = settings.seed
+    elif model.endswith((".zip", ".npz")):
         from uuv_marl.agents.config import load_train_config
 
         train_cfg = load_train_config(args.model_config or Path(model).parent / "config.yaml")
-        base, settings = train_cfg.scenario(), train_cfg.settings(args.episodes, args.seed)
+        base, settings = train_cfg.scenario(), train_cfg.settings(episodes, seed)
     else:
-        base, settings = load_config(args.config), EvalSettings(args.episodes, args.seed)
+        base, settings = load_config(args.config), EvalSettings(episodes, seed)
     cfg = with_relative_velocity(scenario(base, settings))
     if args.sensing_radius is not None:
         cfg = load_config(cfg, observation={"sensing_radius": args.sensing_radius})
@@ -92,7 +110,7 @@ def run(argv: list[str] | None = None) -> int:
                                                       file=sys.stderr, flush=True))
     wall = time.perf_counter() - start
     print(f"{spec} on {run_cfg.name}: {report['episodes']} held-out episodes (seed "
-          f"{args.seed}), sensing range {report['r_sense']:g} m: a pair entering it can stop "
+          f"{seed}), sensing range {report['r_sense']:g} m: a pair entering it can stop "
           f"when closing at <= {report['entry_speed']:.2f} m/s; the fastest entry closed at "
           f"{report['fastest_entry']:.2f} m/s, stoppable from {report['r_sense_needed']:.2f} m; "
           f"{wall:.0f} s")
@@ -109,7 +127,7 @@ def run(argv: list[str] | None = None) -> int:
         print(f"  {k:9s} {text}")
     if args.json is not None:
         atomic_write_text(args.json, strict_json({
-            **report, "policy": spec, "scenario": run_cfg.name, "seed": args.seed,
+            **report, "policy": spec, "scenario": run_cfg.name, "seed": seed,
             "wall_s": wall, "assumptions": ASSUMPTIONS,
             "command": "python scripts/filter_audit.py " + " ".join(
                 argv if argv is not None else sys.argv[1:])}))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -216,3 +218,26 @@ def test_the_audit_counts_the_evaluations_events_and_names_what_failed() -> None
     outside = np.asarray(scores["unstoppable_steps"])
     assert np.all(outside[per_episode > 0] > 0)
     assert report["r_sense_needed"] > report["r_sense"]
+
+
+def test_the_audit_script_runs_a_task_on_its_own_held_out_episodes(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``--task`` audits the task's scenario on its held-out seeds (the seed set the
+    leaderboard scores), ``--episodes`` replacing only the count; an unknown task is refused
+    in one line naming it."""
+    import json
+
+    from script_helpers import load_script, one_line_error
+
+    from uuv_marl.tasks import get_task
+
+    main = load_script("filter_audit").main
+    out = tmp_path / "audit.json"
+    assert main(["--policy", "smdo+cbf", "--task", "Saturation-v0", "--episodes", "2",
+                 "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    task = get_task("Saturation-v0")
+    assert (report["seed"], report["episodes"]) == (task.settings.seed, 2)
+    assert report["entry_speed"] < 1.10  # Saturation's tau_max 1.5: less braking than a_v 4
+    capsys.readouterr()
+    one_line_error(capsys, main, ["--policy", "smdo+cbf", "--task", "Nope-v0"], "Nope-v0")

@@ -9,6 +9,7 @@ end to end, kept short.
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -105,9 +106,12 @@ def test_training_behind_the_filter_counts_events_and_resumes(tmp_path: Path) ->
         with_overrides(cfg, residual=dict(as_dict(cfg)["residual"], sensing_radius=0.1))
 
 
-def test_same_seed_same_first_updates(tmp_path: Path) -> None:
+def test_same_seed_same_first_updates(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     torch.set_num_threads(1)
     cfg = _small(tmp_path / "x", total_timesteps=512)
+    scratch = tmp_path / "tmp"  # SB3's default logger would leave <tmp>/SB3-<date> folders
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
 
     def params() -> list[torch.Tensor]:
         env = make_env(cfg)
@@ -120,6 +124,7 @@ def test_same_seed_same_first_updates(tmp_path: Path) -> None:
     c = make_model(with_overrides(cfg, seed=cfg.seed + 1), make_env(cfg), None)
     c.learn(512)
     assert not all(torch.equal(x, y) for x, y in zip(a, c.policy.parameters(), strict=True))
+    assert list(scratch.glob("SB3-*")) == []  # no logger folder without TensorBoard
 
 
 def _data() -> dict:
