@@ -12,6 +12,7 @@
 trainer: jax
 jax:
   dtype: float32
+  stagger_starts: true          # the copies' episodes spread over the horizon (as the grid)
 env:
   config: formation_3d
   overrides:
@@ -34,8 +35,8 @@ algorithm:
     phi: [64]                   # per-slot network (tanh): 64 features per slot
     rho: [64, 64]               # on [own entries, masked mean of the valid slots' features]
     pool: mean                  # mean | mean_sum
-  total_timesteps: 200000000    # vehicle decisions; the wall guard below ends the run
-  max_wall_minutes: 3
+  total_timesteps: 4000000      # vehicle decisions: a sample budget, not a wall-clock one,
+  max_wall_minutes: null        # so the run is the same on a loaded machine
   copies: 128                   # 128 x 8 = 1024 samples per decision
   net_arch: [64, 64]            # unused by deepsets with the local critic (the central
                                 # critic's MLP)
@@ -54,7 +55,7 @@ algorithm:
 eval:
   episodes: 32
   seed: 10000
-  every: 1000000
+  every: 1000000               # four points of the learning curve
   init_noise: 1.0               # Fleet16-v0's randomization
   current_sigma: 0.1
   band: 1.0
