@@ -14,7 +14,7 @@ import importlib.resources
 import inspect
 import math
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -469,26 +469,25 @@ def load_train_config(path: str | Path, **overrides: Any) -> TrainConfig:
     return train_config(read_yaml(train_config_path(path)), **overrides)
 
 
-#: keys of the algorithm section written only for ``policy: deepsets``: added after runs and
-#: grid cells were made, so the YAML of an MLP config (a run's config.yaml, a grid cell's
-#: digest, agents/grid.py) stays what it was
-DEEPSETS_KEYS = ("policy", "set_arch")
-#: keys of the algorithm section written only when not at their default (added after runs
-#: and grid cells were made, for the same reason)
-DEFAULT_OMITTED = {("algorithm", "normalize_observation"): False,
-                   ("jax", "stagger_starts"): False}
+#: (section, key) -> when it is left out of the YAML. These keys came after runs and grid
+#: cells were made; a config that does not use them (a run's config.yaml, a grid cell's digest,
+#: agents/grid.py) keeps the YAML it had: the deepsets keys with ``policy: mlp``, the others
+#: at their defaults
+OMITTED_WHEN: dict[tuple[str, str], Callable[[dict[str, Any]], bool]] = {
+    ("algorithm", "policy"): lambda d: d["algorithm"]["policy"] == "mlp",
+    ("algorithm", "set_arch"): lambda d: d["algorithm"]["policy"] == "mlp",
+    ("algorithm", "normalize_observation"): lambda d: not d["algorithm"]["normalize_observation"],
+    ("jax", "stagger_starts"): lambda d: not d["jax"]["stagger_starts"],
+}
 
 
 def as_dict(cfg: TrainConfig) -> dict[str, Any]:
-    """The YAML-ready form (every default filled in; :data:`DEEPSETS_KEYS` only with
-    ``algorithm.policy: deepsets``, :data:`DEFAULT_OMITTED` only when set)."""
+    """The YAML-ready form: every default filled in, less the keys :data:`OMITTED_WHEN` leaves
+    out."""
     data = to_dict(cfg)
-    if cfg.algorithm.policy == "mlp":
-        for key in DEEPSETS_KEYS:
-            del data["algorithm"][key]
-    for (section, key), default in DEFAULT_OMITTED.items():
-        if section in data and data[section].get(key, default) == default:
-            data[section].pop(key, None)
+    dropped = [k for k, when in OMITTED_WHEN.items() if k[0] in data and when(data)]
+    for section, key in dropped:
+        data[section].pop(key, None)
     return data
 
 
