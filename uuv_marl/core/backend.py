@@ -239,6 +239,21 @@ def check_real_action(action: Any) -> None:
 
 
 
+def scatter(xp: Any, size: int, index: Any, values: Any, fill: Any) -> Any:
+    """A new 1-D array of ``size`` entries, ``fill`` everywhere except ``out[index] =
+    values`` (index, values 1-D of one length, the indices all distinct: the result does not
+    depend on an order of writes). The one write the array API standard lacks: a fancy
+    assignment on numpy, ``index_put`` on torch, ``.at[].set`` on JAX (compiles)."""
+    dev = array_api_compat.device(values)
+    out = xp.full((size,), fill, dtype=values.dtype, device=dev)
+    if is_jax(xp):
+        return out.at[index].set(values, unique_indices=True)
+    if xp is np:
+        out[index] = values
+        return out
+    return out.index_put((index,), values)
+
+
 def rows_last(xp: Any, x: Any) -> Any:
     """A new array (never a view: :func:`kth_smallest` may partition it in place): x (N, M,
     B) as (N, B, M), contiguous, the rows x[i, :, b] along the last axis, where the

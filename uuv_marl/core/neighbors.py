@@ -200,5 +200,162 @@ def search_reference(xp: Any, p: Any, k: int, s: int, radius: float | None = Non
     return Neighbours(index, _within(xp, d, radius), rel_k, d)
 
 
-__all__ = ["Neighbours", "gather", "pair_differences", "pair_distances", "search",
+# ------------------------------------------------------------------------ the cell list
+#: the cells' edge is 2 (1 + CELL_MARGIN) radii: a vehicle's 2^S stencil then covers every
+#: point within the radius with a margin far above the rounding of p / h
+CELL_MARGIN = 2.0**-20
+
+
+class Cells(NamedTuple):
+    """The cell list's candidates of each vehicle, batch-last (see :func:`cell_candidates`):
+    index (N, M, B) int64 the candidate vehicles j ascending, ``n`` (= N) in the empty
+    entries; dist (N, M, B) ‖p_i - p_j‖ m, +inf in the empty entries and at j = i;
+    overflow (B,) int64 the vehicles of each copy left out of a full cell (0: the
+    candidates hold every vehicle within the radius, exactly)."""
+
+    index: Any
+    dist: Any
+    overflow: Any
+
+
+def cell_grid(n: int, s: int) -> int:
+    """The hashed grid's cells per axis G for ``n`` vehicles in ``s`` dimensions: G^S >= 16 N
+    (so a sparse fleet's vehicles rarely share a hashed cell by aliasing), at least 2 (the
+    stencil's two cells per axis stay distinct)."""
+    g = 2
+    while g**s < 16 * n:
+        g += 1
+    return g
+
+
+def cell_candidates(xp: Any, p: Any, s: int, radius: float, capacity: int,
+                    grid: int | None = None) -> Cells:
+    """Every vehicle's candidates within ``radius``: a uniform grid of cells (a cell list),
+    O(N (log N + 2^S C)) per copy, static shapes (it jits).
+
+    Cells have an edge h = 2 radius (1 + :data:`CELL_MARGIN`); a vehicle's stencil is its own
+    cell and, on every axis, the neighbouring cell on the side of the cell's half it lies in
+    (2^S cells: every point within ``radius`` lies in one of them). Cell coordinates wrap
+    modulo ``grid`` per axis (a hashed grid of G^S cells per copy: the region is unbounded;
+    vehicles of far-apart cells that share a hashed cell are candidates at their true
+    distance, so they cost capacity, never correctness). The cells are filled as jax-md's
+    ``partition.cell_list`` fills them: one sort of the (copy, cell) keys, then the k-th
+    vehicle of the sorted order in slot k mod C of its cell (distinct while a cell holds at
+    most C); a vehicle whose slot is taken (the (C + 1)-th and later of a cell in index
+    order) is left out and counted in ``overflow``, never silently: the results are exact
+    where ``overflow`` is 0.
+
+    Args:
+        xp: the array namespace (numpy, JAX, torch).
+        p: positions (N, D, B) m, spatial components first.
+        s: spatial dimensions S.
+        radius: the search radius m (> 0).
+        capacity: C, the vehicles a cell holds (static).
+        grid: G, cells per axis of the hashed grid (None: :func:`cell_grid`).
+
+    Returns:
+        :class:`Cells` with M = 2^S C candidates per vehicle.
+    """
+    n, _, b = p.shape
+    g = cell_grid(n, s) if grid is None else grid
+    dev = _device(p)
+    h = 2.0 * radius * (1.0 + CELL_MARGIN)
+    x = p[:, :s] / h  # (N, S, B) in cell units
+    q = xp.floor(x)
+    qi = xp.astype(q, xp.int64)
+    side = 2 * xp.astype(x - q >= 0.5, xp.int64) - 1  # (N, S, B) the other cell, per axis
+    cells = g**s
+    copy = xp.arange(b, dtype=xp.int64, device=dev)[None, :] * cells  # (1, B)
+    corners = [[(c >> a) & 1 for a in range(s)] for c in range(2**s)]
+
+    def hashed(offsets: list[int]) -> Any:  # (N, B) the hashed cell of q + offsets * side
+        key: Any = None
+        for a in range(s):
+            c = (qi[:, a] + side[:, a] * offsets[a]) % g
+            key = c if key is None else key * g + c
+        return key
+
+    own = hashed([0] * s) + copy  # (N, B) the (copy, cell) key of each vehicle
+    flat = xp.reshape(own, (-1,))  # entry f = i B + b
+    order = xp.argsort(flat, stable=True)  # within a cell: ascending i
+    key = xp.take(flat, order)
+    slot = xp.arange(n * b, dtype=xp.int64, device=dev) % capacity
+    full = n * b > capacity
+    dropped = (xp.concat([xp.zeros((capacity,), dtype=xp.bool, device=dev),
+                          key[capacity:] == key[:-capacity]]) if full else
+               xp.zeros((n * b,), dtype=xp.bool, device=dev))
+    dump = b * cells * capacity  # the one entry the left-out vehicles are written to
+    where = xp.where(dropped, dump + xp.arange(n * b, dtype=xp.int64, device=dev),
+                     key * capacity + slot)
+    vehicle = order // b
+    table = backend.scatter(xp, dump + n * b, where, vehicle, n)
+    lost = backend.scatter(xp, n * b, order, xp.astype(dropped, xp.int64), 0)
+    overflow = xp.sum(xp.reshape(lost, (n, b)), axis=0)
+    base = xp.stack([hashed(c) + copy for c in corners], axis=1) * capacity  # (N, 2^S, B)
+    within = xp.arange(capacity, dtype=xp.int64, device=dev)[None, None, :, None]
+    entry = xp.reshape(base[:, :, None] + within, (-1,))
+    index = xp.reshape(xp.take(table, entry), (n, 2**s * capacity, b))
+    index = xp.sort(index, axis=1)  # ascending j: ties of the keys resolve by index
+    return Cells(index, _candidate_distances(xp, p, index, s), overflow)
+
+
+def _candidate_distances(xp: Any, p: Any, index: Any, s: int) -> Any:
+    """‖p_i - p_j‖ (N, M, B) at the candidates ``index`` (N, M, B) (``n`` marks empty
+    entries: +inf there and at j = i), the squares summed axis by axis as
+    :func:`pair_distances` sums them (the same bits)."""
+    n = p.shape[0]
+    empty = xp.logical_or(index >= n, index == xp.arange(n, dtype=xp.int64,
+                                                         device=_device(p))[:, None, None])
+    other = gather(xp, p[:, :s], xp.where(index >= n, 0, index))  # (N, M, S, B)
+    square: Any = None
+    for a in range(s):
+        d = p[:, None, a] - other[:, :, a]
+        square = d * d if square is None else square + d * d
+    return xp.where(empty, xp.inf, xp.sqrt(square))
+
+
+def cell_search(xp: Any, p: Any, cells: Cells, k: int, s: int, radius: float,
+                linked: Any, linked_valid: Any, adjacency: Any) -> Neighbours:
+    """The ``k`` slots of every vehicle from the cell list: its linked vehicles (at any
+    distance, first) and the others within ``radius``, ordered by (d_ij - priority_ij, j)
+    as :func:`search` orders them (priority 1e12 m for a link); a slot with nobody left is
+    empty: index i itself, valid False, dist +inf, d_ij 0. Where :func:`search` with the
+    same priority fills a slot with a vehicle beyond ``radius`` that is not linked, this one
+    leaves it empty; every other slot is the same vehicle with the same bits.
+
+    Args:
+        xp, p, s: as :func:`search`.
+        cells: :func:`cell_candidates` of ``p`` within ``radius``.
+        k: slots per vehicle (static, <= L + M).
+        radius: m, the cell list's radius.
+        linked: (N, L) int64 each vehicle's linked vehicles ascending (padded with any index).
+        linked_valid: (N, L) bool the real entries of ``linked``.
+        adjacency: (N (N + 1)) bool the links a_ij flat at i (N + 1) + j, False at j = N.
+
+    Returns:
+        :class:`Neighbours`.
+    """
+    n, _, b = p.shape
+    dev = _device(p)
+    lk = xp.broadcast_to(linked[:, :, None], (*linked.shape, b))
+    lk_dist = xp.where(linked_valid[:, :, None],
+                       _candidate_distances(xp, p, lk, s), xp.inf)
+    me = xp.arange(n, dtype=xp.int64, device=dev)[:, None, None]
+    is_link = xp.take(adjacency, xp.reshape(me * (n + 1) + cells.index, (-1,)))
+    is_link = xp.reshape(is_link, cells.index.shape)
+    near = xp.logical_and(cells.dist <= radius, xp.logical_not(is_link))
+    index = xp.concat([lk, cells.index], axis=1)
+    dist = xp.concat([lk_dist, cells.dist], axis=1)
+    key = xp.concat([lk_dist - 1e12, xp.where(near, cells.dist, xp.inf)], axis=1)
+    pick = smallest(xp, key, k)  # ascending: the finite keys first
+    count = xp.sum(xp.astype(key < xp.inf, xp.int64), axis=1, keepdims=True)  # (N, 1, B)
+    found = xp.arange(k, dtype=xp.int64, device=dev)[None, :, None] < count
+    j = xp.where(found, xp.take_along_axis(index, pick, axis=1), me)
+    d = xp.where(found, xp.take_along_axis(dist, pick, axis=1), xp.inf)
+    rel = p[:, None, :s] - gather(xp, p[:, :s], j)
+    return Neighbours(j, d <= radius, rel, d)
+
+
+__all__ = ["CELL_MARGIN", "Cells", "Neighbours", "cell_candidates", "cell_grid",
+           "cell_search", "gather", "pair_differences", "pair_distances", "search",
            "ordering_key", "priority", "search_reference", "slot_geometry", "smallest"]

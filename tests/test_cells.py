@@ -1,0 +1,139 @@
+"""The cell list (uuv_marl.core.neighbors.cell_candidates, cell_search) against brute force on
+numpy, JAX (under jit) and torch: the candidates hold exactly the vehicles within the radius
+(with their distances bit for bit), the slots equal the all-pairs search's wherever a slot is
+linked or within the radius, a full cell is counted, never silent, and the hashed grid's
+aliasing of far cells costs capacity only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uuv_marl.core import backend, namespace
+from uuv_marl.core import neighbors as nb
+
+BACKENDS = ("numpy", "jax", "torch")
+
+
+def _namespace(name):
+    pytest.importorskip(name)
+    return namespace(name)
+
+
+def _run(xp, fn, *args):
+    """``fn(*args)`` jitted on JAX (the static shapes compile), eager elsewhere."""
+    if backend.is_jax(xp):
+        import jax
+        return jax.jit(fn)(*args)
+    return fn(*args)
+
+
+def _same(name, got, want, what=""):
+    """Bit for bit on numpy; within 2 ulp under XLA (it fuses the sum of squares, an FMA)
+    and torch (tests/test_neighbors.py)."""
+    if name == "numpy" or got.dtype.kind != "f":
+        np.testing.assert_array_equal(got, want, err_msg=what)
+    else:
+        np.testing.assert_allclose(got, want, rtol=5e-16, atol=1e-15, err_msg=what)
+
+
+def _brute(p, s):
+    d = np.linalg.norm(p[:, None, :s] - p[None, :, :s], axis=2)  # (N, N, B)
+    return np.where(np.eye(p.shape[0], dtype=bool)[:, :, None], np.inf, d)
+
+
+CASES = [  # N, S, radius, capacity, grid (None: cell_grid), spread m, lattice (ties)
+    (2, 3, 1.0, 2, None, 1.0, None), (9, 2, 1.0, 4, None, 2.0, 0.5),
+    (20, 3, 1.2, 8, None, 3.0, None), (40, 3, 0.8, 20, 2, 6.0, None),
+    (33, 2, 1.5, 8, 3, 5.0, 0.75), (64, 3, 1.0, 16, None, 2.5, 0.5),
+]
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+@pytest.mark.parametrize(("n", "s", "radius", "cap", "grid", "spread", "lattice"), CASES)
+def test_candidates_hold_every_vehicle_within_the_radius(name, n, s, radius, cap, grid,
+                                                         spread, lattice):
+    xp = _namespace(name)
+    rng = np.random.default_rng(n * 10 + s)
+    p = rng.uniform(-spread, spread, (n, s + 2, 5)) + rng.uniform(-50, 50, (1, s + 2, 5))
+    if lattice is not None:  # exact ties and points on cell faces
+        p = np.round(p / lattice) * lattice
+    with backend.x64(xp):
+        cells = _run(xp, lambda q: nb.cell_candidates(xp, q, s, radius, cap, grid),
+                     xp.asarray(p))
+        pd = backend.to_numpy(nb.pair_distances(xp, xp.asarray(p), s))
+    index, dist = backend.to_numpy(cells.index), backend.to_numpy(cells.dist)
+    assert index.shape == (n, 2**s * cap, 5)
+    np.testing.assert_array_equal(backend.to_numpy(cells.overflow), 0)
+    assert np.all(np.diff(index, axis=1) >= 0)  # ascending j
+    want = _brute(p, s) <= radius
+    for i in range(n):
+        for b in range(5):
+            j = index[i, :, b][index[i, :, b] < n]
+            assert len(set(j.tolist())) == len(j)  # no vehicle twice
+            np.testing.assert_array_equal(np.sort(j[dist[i, :, b][index[i, :, b] < n]
+                                                    <= radius]),
+                                          np.flatnonzero(want[i, :, b]), err_msg=f"{i} {b}")
+            real = (index[i, :, b] < n) & (index[i, :, b] != i)
+            got = dist[i, :, b][real]  # the pair distances' bits (the same additions)
+            _same(name, got, pd[i, index[i, :, b][real], b])
+            assert np.all(np.isinf(dist[i, :, b][~real]))
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_a_full_cell_is_counted(name):
+    xp = _namespace(name)
+    # copy 0: 7 vehicles in one cell (capacity 3: 4 left out), copy 1: spread apart (none)
+    p = np.zeros((7, 3, 2))
+    p[:, 0, 0] = 0.1 + 0.01 * np.arange(7)
+    p[:, 0, 1] = 10.0 * np.arange(7)
+    with backend.x64(xp):
+        cells = _run(xp, lambda q: nb.cell_candidates(xp, q, 3, 1.0, 3, 50), xp.asarray(p))
+    np.testing.assert_array_equal(backend.to_numpy(cells.overflow), [4, 0])
+    index = backend.to_numpy(cells.index)[:, :, 0]
+    assert set(index[0][index[0] < 7].tolist()) == {0, 1, 2}  # the first C in index order
+
+
+def _slots_case(n, k, radius, seed):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-3, 3, (n, 5, 4))
+    a = np.triu(rng.uniform(size=(n, n)) < 0.15, 1)
+    a = a | a.T
+    deg = max(1, int(a.sum(axis=1).max()))
+    linked = np.zeros((n, deg), dtype=np.int64)
+    valid = np.zeros((n, deg), dtype=bool)
+    for i in range(n):
+        js = np.flatnonzero(a[i])
+        linked[i, :len(js)], valid[i, :len(js)] = js, True
+    flat = np.concatenate([a, np.zeros((n, 1), dtype=bool)], axis=1).reshape(-1)
+    return p, a, linked, valid, flat
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+@pytest.mark.parametrize(("n", "k", "radius", "seed"), [(12, 4, 1.5, 0), (30, 6, 1.0, 1),
+                                                        (25, 10, 2.5, 2), (6, 5, 4.0, 3)])
+def test_slots_equal_the_all_pairs_search(name, n, k, radius, seed):
+    xp = _namespace(name)
+    p, a, linked, valid, flat = _slots_case(n, k, radius, seed)
+    with backend.x64(xp):
+        args = [xp.asarray(x) for x in (p, linked, valid, flat)]
+
+        def run(q, lk, va, fl):
+            cells = nb.cell_candidates(xp, q, 3, radius, n)
+            return nb.cell_search(xp, q, cells, k, 3, radius, lk, va, fl)
+
+        got = [backend.to_numpy(x) for x in _run(xp, run, *args)]
+        prio = xp.asarray(nb.priority(a.astype(float)))
+        want = [backend.to_numpy(x) for x in nb.search(xp, args[0], k, 3, radius, prio)]
+    index, valid_k, rel, dist = got
+    w_index, w_valid, w_rel, w_dist = want
+    kept = w_valid | a[np.arange(n)[:, None, None], w_index]  # linked or within the radius
+    assert kept.any() and (~kept).any()
+    for g, w in ((index, w_index), (rel, w_rel), (dist, w_dist), (valid_k, w_valid)):
+        keep = kept if g.ndim == 3 else kept[:, :, None]
+        _same(name, np.where(keep, g, 0), np.where(keep, w, 0))
+    me = np.broadcast_to(np.arange(n)[:, None, None], index.shape)
+    np.testing.assert_array_equal(index[~kept], me[~kept])  # empty: i itself
+    assert np.all(np.isinf(dist[~kept])) and not valid_k[~kept].any()
+    np.testing.assert_array_equal(np.where(kept[:, :, None], 0.0, rel), 0.0)
