@@ -137,3 +137,97 @@ def test_slots_equal_the_all_pairs_search(name, n, k, radius, seed):
     np.testing.assert_array_equal(index[~kept], me[~kept])  # empty: i itself
     assert np.all(np.isinf(dist[~kept])) and not valid_k[~kept].any()
     np.testing.assert_array_equal(np.where(kept[:, :, None], 0.0, rel), 0.0)
+
+
+# ------------------------------------------------------------------ the simulator on the cells
+def _swarm(**changes):
+    """A dense fleet (24 vehicles, 1.5 m grid slots, a 3 m sensing radius), capped slots with
+    relative velocities, autoresets within the run: every vehicle has a neighbour within the
+    radius, so the cell list and the all-pairs path must agree on everything."""
+    from uuv_marl import load_config
+
+    base = {"n_vehicles": 24, "max_cycles": 25,
+            "formation": {"offsets": "square", "scale": 1.5},
+            "initial": {"spread": 1.0, "min_separation": 0.3},
+            "observation": {"max_neighbors": 6, "sensing_radius": 3.0, "cell_capacity": 12,
+                            "relative_velocity": True},
+            "reward": {"proximity": 1.0}}
+    return load_config("formation_3d", **{**base, **changes})
+
+
+def _sim_rollout(xp, cfg, mode, steps=30):
+    from uuv_marl.core import Sim, initial_keys
+
+    with backend.x64(xp):
+        sim = Sim(cfg, xp, neighbours=mode)
+        step = sim.env_step
+        if backend.is_jax(xp):
+            import jax
+            step = jax.jit(step)
+        state = sim.init(initial_keys(np.random.SeedSequence(5).spawn(3)))
+        first = sim.outputs(state)
+        rows = [{"obs": first.obs, "reward": first.reward, **first.terms}]
+        rng = np.random.default_rng(1)
+        for _ in range(steps):
+            res = step(state, xp.asarray(rng.uniform(-1, 1, (cfg.n_vehicles, cfg.n_dof, 3))))
+            state = res.state
+            rows.append({"obs": res.obs, "reward": res.reward, "done": res.done,
+                         "final_obs": res.final_obs, **res.infos})
+        return [{k: backend.to_numpy(v) for k, v in r.items()} for r in rows], sim
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_step_equals_all_pairs_within_the_radius(name):
+    xp = _namespace(name)
+    cfg = _swarm()
+    got, sim = _sim_rollout(xp, cfg, None)
+    want, _ = _sim_rollout(xp, cfg, "all_pairs")
+    assert sim.neighbours == "cells" and "cell_overflow" in sim.info_keys
+    assert sum(int(r["done"].sum()) for r in want[1:]) >= 3  # crosses episode ends
+    assert sum(float(r["collisions"].sum()) for r in want) > 0  # contacts happen
+    assert sum(float(r["collision_events"].sum()) for r in want) > 0
+    for k, (g, w) in enumerate(zip(got, want, strict=True)):
+        np.testing.assert_array_equal(g.pop("cell_overflow"), 0)
+        assert set(g) == set(w)
+        radius = sim.sensing_radius
+        assert np.all(w["min_distance"] <= radius)  # the case where both apply
+        for key in w:
+            if key in ("reward", "reward_proximity"):  # a sum over other candidates: 1e-12
+                np.testing.assert_allclose(g[key], w[key], rtol=0, atol=1e-12,
+                                           err_msg=f"{key} at step {k}")
+            else:
+                _same(name, g[key], w[key], f"{key} at step {k}")
+
+
+def test_min_distance_beyond_the_radius_reports_the_radius():
+    xp = _namespace("numpy")
+    cfg = _swarm(initial={"spread": 0.0, "min_separation": 0.3},
+                 formation={"offsets": "square", "scale": 5.0})
+    got, sim = _sim_rollout(xp, cfg, None, steps=3)
+    want, _ = _sim_rollout(xp, cfg, "all_pairs", steps=3)
+    for g, w in zip(got, want, strict=True):
+        assert np.all(w["min_distance"] > sim.sensing_radius)  # 5 m apart: none within 3 m
+        np.testing.assert_array_equal(g["min_distance"], sim.sensing_radius)
+
+
+def test_cell_overflow_is_reported():
+    xp = _namespace("numpy")
+    cfg = _swarm(observation={"max_neighbors": 6, "sensing_radius": 3.0, "cell_capacity": 1})
+    got, _ = _sim_rollout(xp, cfg, None, steps=2)
+    assert all(r["cell_overflow"].min() > 0 for r in got)  # every copy, every vehicle's row
+
+
+def test_cells_config_errors():
+    from uuv_marl.core import Sim
+    from uuv_marl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="observation.cell_capacity"):
+        _swarm(observation={"max_neighbors": 6, "cell_capacity": 0})
+    with pytest.raises(ConfigError, match="observation.max_neighbors"):
+        _swarm(observation={"max_neighbors": 23, "cell_capacity": 4})
+    with pytest.raises(ConfigError, match="communication"):
+        _swarm(communication={"neighbours": {"range": 4.0}})
+    with pytest.raises(ConfigError, match="observation.max_neighbors"):
+        Sim(_swarm(n_vehicles=40, observation={"max_neighbors": 30, "cell_capacity": 1}))
+    with pytest.raises(ValueError, match="cell_capacity"):
+        Sim(_swarm(observation={"max_neighbors": 6}), neighbours="cells")

@@ -244,6 +244,14 @@ class ObservationConfig:
     ``sensing_radius`` (m, >= r_s; null: r_s): the range of the slots' ``near`` flag,
     relative position and relative velocity. A safety filter needs to see a vehicle before
     it is too close to stop (BENCHMARKS.md); the APF still acts within r_s only.
+    ``cell_capacity`` (null: off): the vehicles one cell of the cell list holds. With it the
+    simulator finds the pairs with a cell list within the sensing radius
+    (``Sim(neighbours="cells")``, :func:`uuv_marl.core.neighbors.cell_candidates`): O(N·K)
+    work per step instead of O(N²); the slots hold the linked vehicles and the others within
+    the sensing radius (a slot with nobody left is empty), ``min_distance`` is capped at the
+    sensing radius, and the ``cell_overflow`` info counts the vehicles a full cell left out
+    (0: every number equals the all-pairs path's). It needs ``max_neighbors`` < N - 1 and no
+    ``communication`` or ``sensing`` section (their per-pair state is (N, N)).
     """
 
     max_neighbors: Union[None, int] = None
@@ -251,6 +259,7 @@ class ObservationConfig:
     velocity_bound: float = 100.0
     relative_velocity: bool = False
     sensing_radius: Union[None, float] = None
+    cell_capacity: Union[None, int] = None
 
     def sensing(self, safety_radius: float) -> float:
         """The radius within which the slots see other vehicles: sensing_radius or r_s."""
@@ -384,6 +393,7 @@ declare("", {
     "observation.position_bound": (0.0, 1e7, "m", True),
     "observation.velocity_bound": (0.0, 1e5, "m/s", True),
     "observation.sensing_radius": (0.0, 1e4, "m", True),
+    "observation.cell_capacity": (1, 4096, "(vehicles per cell)", False),
 })
 
 
@@ -478,6 +488,8 @@ def validate(cfg: Config) -> None:
         in_range(obs.sensing_radius, "observation.sensing_radius")
         require(obs.sensing_radius >= cfg.safety_radius, "observation.sensing_radius",
                 obs.sensing_radius, f"null or a radius >= safety_radius = {cfg.safety_radius} m")
+    if obs.cell_capacity is not None:
+        _validate_cells(cfg)
     check_memory(cfg)  # before anything of size N x N is allocated
     ini = cfg.initial
     for name in ("spread", "noise", "min_separation"):
@@ -569,6 +581,23 @@ def _validate_obstacles(cfg: Config) -> None:
                 f"null or an integer in [1, the number of obstacles = {obst.count}]")
     if obst.sensing_radius is not None:
         in_range(obst.sensing_radius, "obstacles.sensing_radius")
+
+
+def _validate_cells(cfg: Config) -> None:
+    """The cell list's preconditions (``observation.cell_capacity``)."""
+    obs = cfg.observation
+    cap = obs.cell_capacity
+    require(isinstance(cap, int) and not isinstance(cap, bool), "observation.cell_capacity",
+            cap, "null or an integer (vehicles per cell)")
+    in_range(cap, "observation.cell_capacity")
+    require(obs.max_neighbors is not None and obs.max_neighbors < cfg.n_vehicles - 1,
+            "observation.max_neighbors", obs.max_neighbors,
+            f"an integer < n_vehicles - 1 = {cfg.n_vehicles - 1} with observation.cell_capacity "
+            "(the cell list fills capped slots: linked first, then the others in range)")
+    for name in ("communication", "sensing"):
+        require(not getattr(cfg, name).enabled, name, "enabled",
+                "off with observation.cell_capacity (its per-pair state is (N, N); the cell "
+                "list does not cover it yet)")
 
 
 def _validate_tau_max(cfg: Config) -> None:

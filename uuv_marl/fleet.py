@@ -9,7 +9,8 @@ other backends use ``Sim`` directly.
 
 Public arrays are batch first and float64: p, v, tau (B, N, D); t (B,) s; steps (B,) int64;
 e_p, e_v (B, N, D); leader_p/v/a (B, D); rel (B, N, N, S); dist (B, N, N); contact (B, N, N)
-bool. They are views of the core's batch-last state (read them; assign whole arrays, then
+bool (with the cell list, ``observation.cell_capacity``: dist None, contact (B, N, M) over each
+vehicle's M candidates). They are views of the core's batch-last state (read them; assign whole arrays, then
 ``_refresh()``).
 """
 
@@ -283,13 +284,14 @@ class Fleet:
         already computed by the step)."""
         if der is None:
             der = self.sim.derive(self.sim_state)
-            if not np.array_equal(der.contact, self.sim_state.contact):
-                self.sim_state = self.sim_state._replace(contact=der.contact)
+            contact = self.sim.contact_state(der)
+            if not np.array_equal(contact, self.sim_state.contact):
+                self.sim_state = self.sim_state._replace(contact=contact)
         self.der = der
         self.leader_p, self.leader_v = _first(der.leader_p), _first(der.leader_v)
         self.leader_a = _first(der.leader_a)
         self.e_p, self.e_v = _first(der.e_p), _first(der.e_v)
-        self.dist = _first(der.dist)
+        self.dist = None if der.dist is None else _first(der.dist)  # None: the cell list
         self.contact = _first(der.contact)
         #: (B, N, O) signed distance from each vehicle to each obstacle's surface (m), None
         #: without obstacles

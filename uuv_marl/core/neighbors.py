@@ -296,10 +296,10 @@ def cell_candidates(xp: Any, p: Any, s: int, radius: float, capacity: int,
     entry = xp.reshape(base[:, :, None] + within, (-1,))
     index = xp.reshape(xp.take(table, entry), (n, 2**s * capacity, b))
     index = xp.sort(index, axis=1)  # ascending j: ties of the keys resolve by index
-    return Cells(index, _candidate_distances(xp, p, index, s), overflow)
+    return Cells(index, candidate_distances(xp, p, index, s), overflow)
 
 
-def _candidate_distances(xp: Any, p: Any, index: Any, s: int) -> Any:
+def candidate_distances(xp: Any, p: Any, index: Any, s: int) -> Any:
     """‖p_i - p_j‖ (N, M, B) at the candidates ``index`` (N, M, B) (``n`` marks empty
     entries: +inf there and at j = i), the squares summed axis by axis as
     :func:`pair_distances` sums them (the same bits)."""
@@ -339,7 +339,7 @@ def cell_search(xp: Any, p: Any, cells: Cells, k: int, s: int, radius: float,
     dev = _device(p)
     lk = xp.broadcast_to(linked[:, :, None], (*linked.shape, b))
     lk_dist = xp.where(linked_valid[:, :, None],
-                       _candidate_distances(xp, p, lk, s), xp.inf)
+                       candidate_distances(xp, p, lk, s), xp.inf)
     me = xp.arange(n, dtype=xp.int64, device=dev)[:, None, None]
     is_link = xp.take(adjacency, xp.reshape(me * (n + 1) + cells.index, (-1,)))
     is_link = xp.reshape(is_link, cells.index.shape)
@@ -356,6 +356,6 @@ def cell_search(xp: Any, p: Any, cells: Cells, k: int, s: int, radius: float,
     return Neighbours(j, d <= radius, rel, d)
 
 
-__all__ = ["CELL_MARGIN", "Cells", "Neighbours", "cell_candidates", "cell_grid",
-           "cell_search", "gather", "pair_differences", "pair_distances", "search",
+__all__ = ["CELL_MARGIN", "Cells", "Neighbours", "candidate_distances", "cell_candidates",
+           "cell_grid", "cell_search", "gather", "pair_differences", "pair_distances", "search",
            "ordering_key", "priority", "search_reference", "slot_geometry", "smallest"]

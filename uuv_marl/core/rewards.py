@@ -4,7 +4,8 @@
 formation_error ‖e_p‖ and velocity_error ‖e_v‖ (all D channels, as the paper), collisions c_i
 the vehicles in contact with i, collision_events the fleet's pairs entering contact this step
 (the same for every vehicle), min_distance to the nearest other vehicle (m, capped at
-``observation.position_bound``).
+``observation.position_bound``; with the cell list also at the sensing radius: the nearest
+vehicle is exact when it is within it, else the radius is reported, a lower bound).
 
 A reward term is a function ``term(sim, state, der, metrics) -> (N, B)``, registered in
 :data:`REWARD_TERMS` under its info key (``reward_<name>``, in the order the infos list them);
@@ -30,7 +31,10 @@ METRIC_KEYS = ("formation_error", "velocity_error", "collisions", "collision_eve
 
 
 def _masked_distance(sim: Sim, der: Derived) -> Any:
-    """(N, N, B) pair distances with +inf on the diagonal."""
+    """(N, N, B) pair distances with +inf on the diagonal; with the cell list (N, M, B) the
+    candidates' (+inf at i and in the empty entries)."""
+    if der.cells is not None:
+        return der.cells.dist
     return der.dist + sim.self_inf
 
 
@@ -38,6 +42,8 @@ def metrics(sim: Sim, state: State, der: Derived) -> Metrics:
     """The METRIC_KEYS metrics of ``state``, each (N, B) (see the module docstring)."""
     xp, n, b = sim.xp, sim.n, state.t.shape[0]
     pb = sim.cfg.observation.position_bound
+    if der.cells is not None:  # the candidates beyond the radius are not all the vehicles
+        pb = min(pb, sim.sensing_radius)
     min_d = xp.minimum(xp.min(_masked_distance(sim, der), axis=1), pb) if n > 1 else \
         xp.full((n, b), pb, dtype=sim.dtype, device=sim.device)
     return {

@@ -75,12 +75,22 @@ INFO_KEYS = (
 )
 """Per-vehicle numeric info keys, the same at reset and at every step."""
 
-NEIGHBOURS = ("search", "all_pairs")
+NEIGHBOURS = ("search", "all_pairs", "cells")
 """How :class:`Sim` finds the pairs it needs (``Sim(neighbours=...)``): ``"search"`` (the
 default) computes the pair distances only (``Derived.rel`` is None) and picks the capped
 observation slots with :func:`uuv_marl.core.neighbors.search` (O(N) per vehicle, not a
 sort); ``"all_pairs"`` is the reference: the (N, N, S, B) differences in ``Derived.rel`` and
-a stable argsort of every row. Both give the same numbers (tests/test_neighbors.py)."""
+a stable argsort of every row. Both give the same numbers (tests/test_neighbors.py).
+``"cells"`` (the default when the config sets ``observation.cell_capacity``) finds them
+with a cell list within the sensing radius (:func:`uuv_marl.core.neighbors.cell_candidates`):
+``Derived.dist`` and ``rel`` are None, ``Derived.cells`` holds each vehicle's candidates,
+``Derived.contact`` is (N, M, B) over them and ``State.contact`` (N, 1, B) (i in contact with
+anyone); O(N·K) per step. It equals the all-pairs path wherever the nearest vehicle is
+within the sensing radius and no cell is full (``cell_overflow`` 0): tests/test_cells.py."""
+
+CELL_INFO_KEYS = ("cell_overflow",)
+"""The info key added with the cell list: the vehicles of the copy that a full cell left out
+(the same for every vehicle of a copy; 0: the step's numbers are exact)."""
 
 FEATURES: dict[str, FeatureBuilder] = {
     "sensing": Sensing.build,
@@ -137,7 +147,12 @@ class Derived(NamedTuple):
     "search"``: :func:`uuv_marl.core.neighbors.pair_differences` of ``state.p`` gives it);
     dist (N, N, B); contact (N, N, B) bool; with obstacles
     obst_distance (N, O, B) the signed distance to each obstacle's surface (m) and
-    obst_normal (N, O, S, B) the outward normal there (None without obstacles)."""
+    obst_normal (N, O, S, B) the outward normal there (None without obstacles); with the cell
+    list (``Sim.neighbours == "cells"``) dist and rel are None, cells is the
+    :class:`uuv_marl.core.neighbors.Cells` of the state (M candidates per vehicle within the
+    sensing radius), contact (N, M, B) is over those candidates and slots the
+    :class:`uuv_marl.core.neighbors.Neighbours` of the observation's K slots
+    (:func:`uuv_marl.core.neighbors.cell_search`); both None without the cell list."""
 
     leader_p: Any
     leader_v: Any
@@ -149,6 +164,8 @@ class Derived(NamedTuple):
     contact: Any
     obst_distance: Any = None
     obst_normal: Any = None
+    cells: Any = None
+    slots: Any = None
 
 
 class Transition(NamedTuple):
@@ -209,14 +226,21 @@ class Sim:
         xp: an array namespace (:func:`uuv_marl.core.backend.namespace`); default numpy.
         dtype: the floating dtype of the state and outputs (default float64).
         device: the device of the arrays (torch/JAX), default the backend's.
-        neighbours: ``"search"`` (default) or ``"all_pairs"``, the reference
-            (:data:`NEIGHBOURS`); the same numbers either way.
+        neighbours: ``"search"``, ``"all_pairs"`` (the reference) or ``"cells"`` (the cell
+            list, needs ``observation.cell_capacity``) (:data:`NEIGHBOURS`); None (default):
+            ``"cells"`` when the config sets a cell capacity, else ``"search"``.
     """
 
     def __init__(self, cfg: Config, xp: Any = None, dtype: Any = None,
-                 device: Any = None, neighbours: str = "search") -> None:
+                 device: Any = None, neighbours: str | None = None) -> None:
+        capacity = cfg.observation.cell_capacity
+        if neighbours is None:
+            neighbours = "search" if capacity is None else "cells"
         if neighbours not in NEIGHBOURS:
             raise ValueError(f"neighbours: got {neighbours!r}; allowed: one of {NEIGHBOURS}")
+        if neighbours == "cells" and capacity is None:
+            raise ValueError("neighbours: got 'cells'; allowed: 'cells' only with a config "
+                             "that sets observation.cell_capacity (it is null here)")
         self.neighbours = neighbours
         self.xp = xp = backend.namespace("numpy") if xp is None else xp
         self.cfg = cfg
@@ -260,6 +284,9 @@ class Sim:
         self.upper = backend.asarray(xp, np.triu(np.ones((n, n), dtype=bool), 1)[:, :, None],
                                      device=device)
         self.others_np.setflags(write=False)
+        self.cells = neighbours == "cells"
+        if self.cells:
+            self._cell_constants(adj, int(capacity or 0))
         self.self_inf = c(np.where(np.eye(n, dtype=bool), np.inf, 0.0)[:, :, None])
         ini = cfg.initial
         if isinstance(ini.positions, str):  # the formation slots around the leader's start
@@ -277,7 +304,8 @@ class Sim:
         self.sense: Sensing | None = self.feature(Sensing)
         self.obstacles: Obstacles | None = self.feature(Obstacles)
         self.info_keys = (METRIC_KEYS + tuple(k for k, _ in self.rewards) + ("out_of_envelope",)
-                          + tuple(k for f in self.features for k in f.info_keys))
+                          + tuple(k for f in self.features for k in f.info_keys)
+                          + (CELL_INFO_KEYS if self.cells else ()))
         bounds: dict[str, float] = {}
         for f in self.features:
             bounds |= f.bounds()
@@ -285,6 +313,28 @@ class Sim:
             cfg.observation.velocity_bound, cfg.observation.position_bound, self.tau_max_np,
             self.sensing_radius, cfg.observation.velocity_bound, cfg.max_cycles * self.dt,
             **bounds)
+
+    def _cell_constants(self, adj: np.ndarray, capacity: int) -> None:
+        """The cell list's constants: capacity C, the grid, each vehicle's linked vehicles
+        (N, L) ascending (padded with its own index) and the links flat at i (N + 1) + j."""
+        xp, n = self.xp, self.n
+        self.cell_capacity = capacity
+        self.cell_grid = neighbors.cell_grid(n, self.s)
+        deg = max(1, int(adj.sum(axis=1).max()))
+        linked = np.repeat(np.arange(n, dtype=np.int64)[:, None], deg, axis=1)
+        valid = np.zeros((n, deg), dtype=bool)
+        for i in range(n):
+            js = np.flatnonzero(adj[i])
+            linked[i, :len(js)], valid[i, :len(js)] = js, True
+        k, m = self.layout.n_slots, 2**self.s * capacity
+        if k > deg + m:
+            raise ConfigError("observation.max_neighbors", k,
+                              f"at most {deg + m} with observation.cell_capacity = {capacity} "
+                              f"(the largest degree {deg} + 2^S C = {m} candidates)")
+        self.cell_linked = backend.asarray(xp, linked, xp.int64, self.device)
+        self.cell_linked_valid = backend.asarray(xp, valid, device=self.device)
+        flat = np.concatenate([adj > 0, np.zeros((n, 1), dtype=bool)], axis=1).reshape(-1)
+        self.cell_links = backend.asarray(xp, flat, device=self.device)
 
     def feature(self, kind: type[F]) -> F | None:
         """The active feature of class ``kind`` (None when the config leaves it off)."""
@@ -353,7 +403,14 @@ class Sim:
         der = self.derive(new)
         for f in self.features:
             new = f.start(self, new, der)
-        return new._replace(contact=der.contact)
+        return new._replace(contact=self.contact_state(der))
+
+    def contact_state(self, der: Derived) -> Any:
+        """``State.contact`` of a state with derived quantities ``der``: ``der.contact``
+        (N, N, B), or with the cell list (N, 1, B) whether i touches any other vehicle."""
+        if self.cells:
+            return self.xp.any(der.contact, axis=1, keepdims=True)
+        return der.contact
 
     def reset(self, state: State, mask: Any) -> State:
         """Start the next episode of the copies where ``mask`` (B,) is True; others unchanged."""
@@ -397,6 +454,13 @@ class Sim:
 
         def ok(p: Any) -> Any:
             if n < 2:
+                return xp.ones((b,), dtype=xp.bool, device=self.device)
+            if self.cells and ini.min_separation > 0:  # a copy with a full cell: redrawn
+                near = neighbors.cell_candidates(xp, p, s, ini.min_separation,
+                                                 self.cell_capacity, self.cell_grid)
+                return xp.logical_and(xp.min(xp.min(near.dist, axis=0), axis=0)
+                                      >= ini.min_separation, near.overflow == 0)
+            if self.cells:
                 return xp.ones((b,), dtype=xp.bool, device=self.device)
             dist = self._distances(p) + self.self_inf
             return xp.min(xp.min(dist, axis=0), axis=0) >= ini.min_separation
@@ -448,9 +512,23 @@ class Sim:
         der = self.derive(new)
         for f in self.features:
             new = f.step(self, state, new, der)
-        entered = xp.logical_and(der.contact, xp.logical_not(state.contact))
-        events = xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
-        return new._replace(contact=der.contact, new_events=events), der
+        events = self._entered(state, der)
+        return new._replace(contact=self.contact_state(der), new_events=events), der
+
+    def _entered(self, old: State, der: Derived) -> Any:
+        """(B,) int64 the pairs i < j in contact in ``der`` that were not in ``old``. With the
+        cell list the old contact of each candidate pair is recomputed from ``old.p`` (the
+        formula ``derive`` applied to it: the same bits as a stored (N, N) contact)."""
+        xp = self.xp
+        if not self.cells:
+            entered = xp.logical_and(der.contact, xp.logical_not(old.contact))
+            return xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
+        index = der.cells.index
+        was = neighbors.candidate_distances(xp, old.p, index, self.s) \
+            <= 2.0 * self.cfg.collision_radius
+        upper = index > xp.arange(self.n, dtype=xp.int64, device=self.device)[:, None, None]
+        entered = xp.logical_and(xp.logical_and(der.contact, xp.logical_not(was)), upper)
+        return xp.sum(entered, axis=(0, 1), dtype=xp.int64)
 
     def disturbance_nodes(self, state: State) -> tuple[list[Any], tuple[Any, ...]]:
         """The configured disturbance summed over its terms at the step's 3 Gauss nodes
@@ -484,12 +562,22 @@ class Sim:
         lp, lv, la = self.leader(xp, state.t)
         e_p = state.p - lp[None] - self.offsets
         e_v = state.v - lv[None]
-        if self.neighbours == "search":
-            rel, dist = None, neighbors.pair_distances(xp, state.p, self.s)
+        cells = slots = None
+        if self.cells:
+            rel = dist = None
+            cells = neighbors.cell_candidates(xp, state.p, self.s, self.sensing_radius,
+                                              self.cell_capacity, self.cell_grid)
+            contact = cells.dist <= 2.0 * self.cfg.collision_radius  # +inf at i and empty
+            slots = neighbors.cell_search(xp, state.p, cells, self.layout.n_slots, self.s,
+                                          self.sensing_radius, self.cell_linked,
+                                          self.cell_linked_valid, self.cell_links)
         else:
-            rel, dist = self._pairs(state.p)
-        contact = xp.logical_and(dist <= 2.0 * self.cfg.collision_radius, self.off_diag)
-        der = Derived(lp, lv, la, e_p, e_v, rel, dist, contact)
+            if self.neighbours == "search":
+                rel, dist = None, neighbors.pair_distances(xp, state.p, self.s)
+            else:
+                rel, dist = self._pairs(state.p)
+            contact = xp.logical_and(dist <= 2.0 * self.cfg.collision_radius, self.off_diag)
+        der = Derived(lp, lv, la, e_p, e_v, rel, dist, contact, cells=cells, slots=slots)
         for f in self.features:
             der = f.derive(self, state, der)
         return der
@@ -525,6 +613,8 @@ class Sim:
         """(N, K, B) int64 index j of the vehicle in each observation slot (capped K only:
         linked vehicles first, then the nearest, stable for ties)."""
         xp, n = self.xp, self.n
+        if self.cells:
+            return der.slots.index
         if self.neighbours == "search":
             key = neighbors.ordering_key(xp, der.dist, self.slot_priority)
             return neighbors.smallest(xp, key, self.layout.n_slots)
@@ -620,6 +710,10 @@ class Sim:
             nb = NeighbourView(sl.link, sl.gather(e_p), sl.gather(e_v),
                                self.zeros((n, k, 0, b)))
         rv = provided(self.features, "relative_view", self, state, der, sl)
+        if rv is None and der.slots is not None:  # the cell list's slots: their geometry
+            rv = RelativeView(der.slots.dist[:, :, None], der.slots.rel,
+                              e_v[:, None, :s] - sl.gather(e_v[:, :s])
+                              if self.layout.rel_velocity else None)
         if rv is None:  # the true geometry, d_ij of the slots only when searching
             rel = (sl.pairs(der.rel) if der.rel is not None else
                    state.p[:, None, :s] - sl.gather(state.p[:, :s]))
@@ -651,6 +745,9 @@ class Sim:
         terms["out_of_envelope"] = self.xp.astype(state.out_of_envelope, self.dtype)
         for f in self.features:
             terms |= f.terms(self, state, der)
+        if self.cells:
+            terms["cell_overflow"] = self.xp.astype(der.cells.overflow, self.dtype)[None] \
+                + self.zeros((self.n, 1))
         return terms
 
     @staticmethod
@@ -793,5 +890,5 @@ def initial_keys(seeds: Any) -> np.ndarray:
                     dtype=np.uint64).view(np.int64)
 
 
-__all__ = ["COMM_INFO_KEYS", "FEATURES", "INFO_KEYS", "NEIGHBOURS", "OBSTACLE_INFO_KEYS",
-           "Derived", "Sim", "State", "StepOut", "Transition", "initial_keys"]
+__all__ = ["CELL_INFO_KEYS", "COMM_INFO_KEYS", "FEATURES", "INFO_KEYS", "NEIGHBOURS",
+           "OBSTACLE_INFO_KEYS", "Derived", "Sim", "State", "StepOut", "Transition", "initial_keys"]
