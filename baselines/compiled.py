@@ -40,12 +40,13 @@ class ClosedLoop:
         shard: JAX: spread the copies over all local JAX devices
             (:func:`uuv_marl.core.backend.shard_copies`).
         neighbours: the simulator's pair search (:data:`uuv_marl.core.sim.NEIGHBOURS`:
-            ``"search"``, or the ``"all_pairs"`` reference; the same numbers).
+            ``"search"``, the ``"all_pairs"`` reference, ``"cells"``; None: the config's
+            choice, ``Sim``'s default).
     """
 
     def __init__(self, cfg: Config, variants: str | Sequence[str] = "smdo_apf",
                  batch: int = 1, backend_name: str = "numpy", dtype: str = "float64",
-                 device: Any = None, shard: bool = False, neighbours: str = "search") -> None:
+                 device: Any = None, shard: bool = False, neighbours: str | None = None) -> None:
         names = [variants] if isinstance(variants, str) else list(variants)
         if not names or batch % len(names):
             raise ValueError(f"batch: got {batch}; allowed: a multiple of the {len(names)} "

@@ -299,25 +299,39 @@ def bench_closed_loop(name: str, batch: int, dtype: str, quick: bool, repeats: i
 SCALING_VEHICLES = 65536
 
 
+#: vehicles per cell of the scaling rows' cell list (their sparse random starts: a full cell
+#: is reported in the rows, ``overflow``)
+CELL_CAPACITY = 4
+
+
+def cells_apply(n: int) -> bool:
+    """Whether the cell list runs at ``n`` vehicles in the scaling rows (capped slots)."""
+    return min(8, n - 1) < n - 1
+
+
 def scaling_config(n: int, variant: str | None = None) -> Any:
     """formation_3d with ``n`` vehicles (ring graph, ring offsets), K = min(8, N - 1)
     neighbour slots, random starts spread 8 (N/4)^(2/3) m around the slots (the expected
     number of pairs closer than min_separation then stays that of N = 4, so the reset's
     redraws succeed at any N); with the relative velocities the safety filter reads when
-    ``variant`` ends with +cbf."""
+    ``variant`` ends with +cbf; where K < N - 1, a cell capacity of CELL_CAPACITY (the cell
+    list's mode, ``Sim(neighbours="cells")``; the other modes ignore it)."""
     from uuv_marl.config import load_config
 
     obs: dict[str, Any] = {"max_neighbors": min(8, n - 1)}
+    if min(8, n - 1) < n - 1:
+        obs["cell_capacity"] = CELL_CAPACITY
     if variant is not None and variant.endswith("+cbf"):
         obs["relative_velocity"] = True
     return load_config("formation_3d", n_vehicles=n, max_cycles=10**9, observation=obs,
                        initial={"spread": 8.0 * (n / 4) ** (2 / 3)})
 
 
-def _scaling_stepper(name: str, cfg: Any, b: int, mode: str,
-                     variant: str | None) -> tuple[Callable[[], None], Callable[[], None]]:
-    """(step, wait) of one copy of the scaling run: the core's env_step under random
-    actions (jitted on JAX), or with ``variant`` the closed loop, with pair search ``mode``."""
+def _scaling_stepper(name: str, cfg: Any, b: int, mode: str, variant: str | None
+                     ) -> tuple[Callable[[], None], Callable[[], None], Callable[[], int]]:
+    """(step, wait, overflow) of one copy of the scaling run: the core's env_step under
+    random actions (jitted on JAX), or with ``variant`` the closed loop, with pair search
+    ``mode``; overflow() the vehicles a full cell leaves out in the current state (cells)."""
     from uuv_marl.core import Sim, backend, initial_keys, namespace
 
     xp = namespace(name)
@@ -328,6 +342,10 @@ def _scaling_stepper(name: str, cfg: Any, b: int, mode: str,
 
         loop = ClosedLoop(cfg, variant, b, name, "float64", neighbours=mode)
         carry.append(loop.reset(0))
+        sim = loop.sim
+
+        def state() -> Any:
+            return carry[0][0]
 
         def step() -> None:
             carry[0] = loop.step(carry[0])
@@ -344,29 +362,40 @@ def _scaling_stepper(name: str, cfg: Any, b: int, mode: str,
             carry.append(sim.init(initial_keys(np.random.SeedSequence(0).spawn(b))))
         count = [0]
 
+        def state() -> Any:
+            return carry[0]
+
         def step() -> None:
             count[0] += 1
             with backend.x64(xp):
                 carry[0] = run(carry[0], acts[count[0] % 2]).state
 
-    return step, lambda: sync(carry[0])
+    def overflow() -> int:
+        if mode != "cells":
+            return 0
+        with backend.x64(xp):
+            return int(backend.to_numpy(sim.derive(state()).cells.overflow).sum())
+
+    return step, lambda: sync(carry[0]), overflow
 
 
 def bench_scaling(name: str, n: int, modes: list[str], quick: bool, repeats: int,
                   variant: str | None = None) -> dict[str, Any]:
     """One step of SCALING_VEHICLES vehicles (N = ``n``, B = SCALING_VEHICLES // n), float64,
     for each pair search in ``modes`` (``Sim(neighbours=...)``: "search", the "all_pairs"
-    reference): the core's ``env_step``, or with ``variant`` the closed loop (core +
-    controller, e.g. smdo_apf+cbf: the law and the safety filter) in one program. The modes
-    run in one process, their timed runs interleaved (A B A B ...), so a change of the
-    machine's load hits both alike; each run lasts about 1 s (0.3 s quick), >= 2 steps."""
+    reference, the "cells" list; ``overflow``: the vehicles its full cells left out in the
+    last state, summed over the copies): the core's ``env_step``, or with ``variant`` the
+    closed loop (core + controller, e.g. smdo_apf+cbf: the law and the safety filter) in one
+    program. The modes run in one process, their timed runs interleaved (A B A B ...), so a
+    change of the machine's load hits both alike; each run lasts about 1 s (0.3 s quick),
+    >= 2 steps."""
     b = SCALING_VEHICLES // n
     cfg = scaling_config(n, variant)
-    runs: dict[str, tuple[Callable[[], None], Callable[[], None]]] = {}
+    runs: dict[str, tuple[Callable[[], None], Callable[[], None], Callable[[], int]]] = {}
     out: dict[str, Any] = {}
     warm = 0.0
     for mode in modes:
-        step, wait = runs[mode] = _scaling_stepper(name, cfg, b, mode, variant)
+        step, wait, _ = runs[mode] = _scaling_stepper(name, cfg, b, mode, variant)
         t0 = time.perf_counter()
         step()
         wait()
@@ -378,7 +407,7 @@ def bench_scaling(name: str, n: int, modes: list[str], quick: bool, repeats: int
     steps = max(2, min(100, round((0.3 if quick else 1.0) / warm)))
     times: dict[str, list[float]] = {mode: [] for mode in modes}
     for _ in range(repeats):
-        for mode, (step, wait) in runs.items():
+        for mode, (step, wait, _) in runs.items():
             gc.collect()
             t0 = time.perf_counter()
             for _ in range(steps):
@@ -388,7 +417,8 @@ def bench_scaling(name: str, n: int, modes: list[str], quick: bool, repeats: int
     for mode in modes:
         sec = statistics.median(times[mode])
         out[mode] |= {**rate(b, sec, n), "us_per_vehicle_step": 1e6 * sec / (b * n),
-                      "min_us_per_vehicle_step": 1e6 * min(times[mode]) / (b * n)}
+                      "min_us_per_vehicle_step": 1e6 * min(times[mode]) / (b * n),
+                      "overflow": runs[mode][2]()}
     return out
 
 
@@ -402,33 +432,40 @@ def scaling_rows(args: Any) -> list[dict[str, Any]]:
           "the reference path, search = the neighbour search (Sim(neighbours=...)), timed "
           "interleaved in one process")
     print(f"  {'backend':>7} {'N':>5} {'B':>6} {'all_pairs':>10} {'search':>10} "
-          f"{'speed-up':>8} {'search/N=4':>10}")
+          f"{'cells':>10} {'speed-up':>8} {'search/N=4':>10} {'cells/N=4':>10}")
     rows: list[dict[str, Any]] = []
     for name in names:
         base: float | None = None
         for n in args.scaling_n:
             modes = ["all_pairs", "search"] if n <= args.scaling_reference_max else ["search"]
+            if cells_apply(n):
+                modes.append("cells")
             r = isolated("bench_scaling", name=name, n=n, modes=modes, quick=args.quick,
                          repeats=args.repeats)
             new = r["search"]["us_per_vehicle_step"]
             old = r["all_pairs"]["us_per_vehicle_step"] if "all_pairs" in r else None
-            base = new if base is None else base
+            cell = r["cells"]["us_per_vehicle_step"] if "cells" in r else None
+            base = new if base is None else base  # the first N's search: the peer of both
             rows.append({"backend": name, "n_vehicles": n, "batch": SCALING_VEHICLES // n,
                          **r})
             fastest = {m: f"{v['min_us_per_vehicle_step']:.3f}" for m, v in r.items()}
             print(f"  {name:>7} {n:>5} {SCALING_VEHICLES // n:>6} "
                   f"{f'{old:.3f}' if old else '—':>10} {new:>10.3f} "
-                  f"{ratio(old, new):>8} {new / base:>9.2f}x   (fastest runs: {fastest})",
+                  f"{f'{cell:.3f}' if cell else '—':>10} "
+                  f"{ratio(old, cell or new):>8} {new / base:>9.2f}x "
+                  f"{f'{cell / base:.2f}x' if cell else '—':>10}   (fastest runs: {fastest}"
+                  f"{'; cells overflow ' + str(r['cells']['overflow']) if cell else ''})",
                   flush=True)
     for variant in args.scaling_law:
         for name in names:
             for n in (4, max(args.scaling_n)):
-                r = isolated("bench_scaling", name=name, n=n, modes=["search"],
-                             quick=args.quick, repeats=args.repeats, variant=variant)["search"]
+                mode = "cells" if cells_apply(n) else "search"
+                r = isolated("bench_scaling", name=name, n=n, modes=[mode],
+                             quick=args.quick, repeats=args.repeats, variant=variant)[mode]
                 rows.append({"backend": name, "n_vehicles": n, "variant": variant,
-                             "search": r})
+                             mode: r})
                 print(f"  {name:>7} {n:>5} {SCALING_VEHICLES // n:>6} closed loop {variant}, "
-                      f"search: {r['us_per_vehicle_step']:.3f} µs per vehicle-step "
+                      f"{mode}: {r['us_per_vehicle_step']:.3f} µs per vehicle-step "
                       f"(first call {r['first_call_s']:.1f} s)", flush=True)
     return rows
 

@@ -225,9 +225,47 @@ def test_cells_config_errors():
         _swarm(observation={"max_neighbors": 6, "cell_capacity": 0})
     with pytest.raises(ConfigError, match="observation.max_neighbors"):
         _swarm(observation={"max_neighbors": 23, "cell_capacity": 4})
-    with pytest.raises(ConfigError, match="communication"):
-        _swarm(communication={"neighbours": {"range": 4.0}})
+    with pytest.raises(ConfigError, match="sensing"):
+        _swarm(sensing={"relative": {"position_noise": 0.1}})
     with pytest.raises(ConfigError, match="observation.max_neighbors"):
         Sim(_swarm(n_vehicles=40, observation={"max_neighbors": 30, "cell_capacity": 1}))
     with pytest.raises(ValueError, match="cell_capacity"):
         Sim(_swarm(observation={"max_neighbors": 6}), neighbours="cells")
+
+
+COMM = {  # range-limited links with loss and delay (the sparse channel's every branch)
+    "ranged_loss": {"neighbours": {"range": 2.5, "loss": {"kind": "bernoulli", "rate": 0.3}}},
+    "bursty_delay": {"neighbours": {"range": 3.0, "delay": {"kind": "uniform", "min_steps": 0,
+                                                            "max_steps": 3},
+                                    "loss": {"kind": "gilbert_elliott"}},
+                     "leader": {"loss": {"kind": "bernoulli", "rate": 0.2}}},
+}
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+@pytest.mark.parametrize("comm", sorted(COMM))
+def test_links_on_the_cells_equal_the_dense_channel(name, comm):
+    """The cell list's channel keeps per-link state on the configured graph's links only
+    (N, L): the same messages, losses, delays and ages as the (N, N) channel."""
+    if name == "jax" and comm != "bursty_delay":
+        pytest.skip("one compiled scenario: the delayed one covers the ring buffers")
+    xp = _namespace(name)
+    cfg = _swarm(communication=COMM[comm],
+                 graph={"adjacency": "random_geometric", "radius": 0.45, "seed": 1,
+                        "leader_access": "first"})
+    got, sim = _sim_rollout(xp, cfg, None)
+    want, ref = _sim_rollout(xp, cfg, "all_pairs")
+    assert sim.comm is not None and sim.comm.neighbours.sparse
+    assert "lambda2" in ref.info_keys and "lambda2" not in sim.info_keys
+    possible = sim.formation.adjacency.sum() * 3  # every link up, in the 3 copies
+    assert 0 < min(float(r["links_up"].sum()) for r in want) < possible  # the range cuts
+    for k, (g, w) in enumerate(zip(got, want, strict=True)):
+        np.testing.assert_array_equal(g.pop("cell_overflow"), 0)
+        w.pop("lambda2")
+        assert set(g) == set(w)
+        for key in w:
+            if key in ("reward", "reward_proximity", "message_age"):  # sums: 1e-12
+                np.testing.assert_allclose(g[key], w[key], rtol=0, atol=1e-12,
+                                           err_msg=f"{key} at step {k}")
+            else:
+                _same(name, g[key], w[key], f"{key} at step {k}")

@@ -250,8 +250,10 @@ class ObservationConfig:
     work per step instead of O(N²); the slots hold the linked vehicles and the others within
     the sensing radius (a slot with nobody left is empty), ``min_distance`` is capped at the
     sensing radius, and the ``cell_overflow`` info counts the vehicles a full cell left out
-    (0: every number equals the all-pairs path's). It needs ``max_neighbors`` < N - 1 and no
-    ``communication`` or ``sensing`` section (their per-pair state is (N, N)).
+    (0: every number equals the all-pairs path's); communication keeps its per-link state on
+    the configured graph's links only (without ``lambda2`` when links are range-limited: an
+    (N, N) eigensolve). It needs ``max_neighbors`` < N - 1 and no ``sensing`` section (the
+    relative sensor draws per ordered pair).
     """
 
     max_neighbors: Union[None, int] = None
@@ -594,10 +596,9 @@ def _validate_cells(cfg: Config) -> None:
             "observation.max_neighbors", obs.max_neighbors,
             f"an integer < n_vehicles - 1 = {cfg.n_vehicles - 1} with observation.cell_capacity "
             "(the cell list fills capped slots: linked first, then the others in range)")
-    for name in ("communication", "sensing"):
-        require(not getattr(cfg, name).enabled, name, "enabled",
-                "off with observation.cell_capacity (its per-pair state is (N, N); the cell "
-                "list does not cover it yet)")
+    require(not cfg.sensing.enabled, "sensing", "enabled",
+            "off with observation.cell_capacity (the relative sensor draws per ordered pair, "
+            "(N, N); the cell list does not cover it)")
 
 
 def _validate_tau_max(cfg: Config) -> None:

@@ -10,8 +10,8 @@ other backends use ``Sim`` directly.
 Public arrays are batch first and float64: p, v, tau (B, N, D); t (B,) s; steps (B,) int64;
 e_p, e_v (B, N, D); leader_p/v/a (B, D); rel (B, N, N, S); dist (B, N, N); contact (B, N, N)
 bool (with the cell list, ``observation.cell_capacity``: dist None, contact (B, N, M) over each
-vehicle's M candidates). They are views of the core's batch-last state (read them; assign whole arrays, then
-``_refresh()``).
+vehicle's M candidates). They are views of the core's batch-last state (read them; assign
+whole arrays, then ``_refresh()``).
 """
 
 from __future__ import annotations

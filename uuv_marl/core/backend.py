@@ -239,6 +239,16 @@ def check_real_action(action: Any) -> None:
 
 
 
+def cond(xp: Any, pred: Any, true: Callable[[Any], Any], false: Callable[[Any], Any],
+         operand: Any) -> Any:
+    """``true(operand)`` where the scalar bool ``pred`` holds, else ``false(operand)``: a
+    ``lax.cond`` on JAX (one branch runs), a Python branch elsewhere (a host sync)."""
+    if is_jax(xp):
+        import jax
+        return jax.lax.cond(pred, true, false, operand)
+    return true(operand) if bool(pred) else false(operand)
+
+
 def scatter(xp: Any, size: int, index: Any, values: Any, fill: Any) -> Any:
     """A new 1-D array of ``size`` entries, ``fill`` everywhere except ``out[index] =
     values`` (index, values 1-D of one length, the indices all distinct: the result does not

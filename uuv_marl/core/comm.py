@@ -32,7 +32,7 @@ import array_api_compat
 import numpy as np
 
 from uuv_marl import ranges, schema
-from uuv_marl.core import backend, rng
+from uuv_marl.core import backend, neighbors, rng
 from uuv_marl.core.features import Feature, LeaderView, NeighbourView, Slots, clip
 
 if TYPE_CHECKING:
@@ -198,24 +198,53 @@ class Channel:
         index: the channel's number c in the counter layout.
         xp, dtype, device: the simulator's namespace (used here to build the constants; the
             methods take it as an argument, so a channel pickles), floating dtype and device.
+        senders: None (dense: every array per link is (R, S, ·, B)) or (R, L) int64 the
+            sender of each of a receiver's L link entries (sparse, the cell list's channel:
+            the per-link arrays are (R, L, ·, B), the entries where ``links`` is 0 padding);
+            the same draws per link as the dense channel (its element r S + s).
     """
 
     def __init__(self, cfg: ChannelConfig, links: np.ndarray, index: int, xp: Any,
-                 dtype: Any, device: Any) -> None:
+                 dtype: Any, device: Any, senders: np.ndarray | None = None) -> None:
         self.cfg, self.index, self.dtype, self.device = cfg, index, dtype, device
         self.r, self.s = links.shape
         self.h = cfg.max_delay + 1
-        self.links = backend.asarray(xp, np.array(links[:, :, None] > 0), device=device)
         self.slots = backend.asarray(xp, np.arange(self.h, dtype=np.int64)[:, None, None, None],
                                      xp.int64, device)
-        self.sender = backend.asarray(xp, np.arange(self.s, dtype=np.int64)[None, :, None],
-                                      xp.int64, device)
+        self.sparse = senders is not None
+        if senders is None:
+            self.links = backend.asarray(xp, np.array(links[:, :, None] > 0), device=device)
+            sender = np.arange(self.s, dtype=np.int64)[None, :, None]
+            self.width = self.s
+        else:
+            real = links[np.arange(self.r)[:, None], senders] > 0  # (R, L)
+            self.links = backend.asarray(xp, np.array(real[:, :, None]), device=device)
+            sender = np.array(senders, dtype=np.int64)[:, :, None]
+            self.width = senders.shape[1]
+            self.element = backend.asarray(  # the dense draw's element of each link
+                xp, np.arange(self.r, dtype=np.int64)[:, None, None] * self.s + sender,
+                xp.int64, device)
+            self.senders = backend.asarray(xp, np.array(senders, dtype=np.int64), xp.int64,
+                                           device)
+        self.sender = backend.asarray(xp, sender, xp.int64, device)
 
     def _uniform(self, xp: Any, key: Any, counter: Any) -> Any:
+        if self.sparse:
+            return rng.uniform_at(xp, key, counter, self.element, xp.float64)
         return rng.uniform(xp, key, counter, (self.r, self.s), xp.float64)
 
+    def at_links(self, xp: Any, content: Any) -> Any:
+        """The senders' messages ``content`` (S, F, B) on every link: (1, S, F, B) dense (a
+        broadcast), (R, L, F, B) sparse (a gather)."""
+        if not self.sparse:
+            return content[None]
+        r, w = self.senders.shape
+        flat = xp.take(content, xp.reshape(self.senders, (-1,)), axis=0)
+        return xp.reshape(flat, (r, w, *content.shape[1:]))
+
     def exists(self, xp: Any, dist: Any) -> Any:
-        """(R, S, B) bool: the links that exist at distances ``dist`` (R, S, B) m."""
+        """(R, S, B) bool: the links that exist at distances ``dist`` (R, S, B) m (sparse:
+        (R, L, B))."""
         if self.cfg.range is None:
             return xp.broadcast_to(self.links, dist.shape)
         return xp.logical_and(self.links, dist <= self.cfg.range)
@@ -223,12 +252,13 @@ class Channel:
     def start(self, xp: Any, key: Any, content: Any, dist: Any) -> ChannelState:
         """Every receiver holding every sender's message ``content`` (S, F, B) of step 0."""
         b = key.shape[0]
-        held = xp.broadcast_to(content[None], (self.r, *content.shape))
-        stamp = xp.zeros((self.r, self.s, b), dtype=xp.int64, device=self.device)
+        held = xp.broadcast_to(self.at_links(xp, content),
+                               (self.r, self.width, *content.shape[1:]))
+        stamp = xp.zeros((self.r, self.width, b), dtype=xp.int64, device=self.device)
         hist = arrival = None  # no ring buffers without delay: a sent message arrives now
         if self.h > 1:
             hist = xp.broadcast_to(content[None], (self.h, *content.shape))
-            arrival = xp.zeros((self.h, self.r, self.s, b), dtype=xp.int64,
+            arrival = xp.zeros((self.h, self.r, self.width, b), dtype=xp.int64,
                                device=self.device) - 1
         bad = None
         loss = self.cfg.loss
@@ -257,7 +287,7 @@ class Channel:
         else:
             sent = up
         if h == 1:  # the ring buffers below with one slot, in short
-            held = xp.where(sent[:, :, None], content[None], st.held)
+            held = xp.where(sent[:, :, None], self.at_links(xp, content), st.held)
             return ChannelState(held, xp.where(sent, steps, st.stamp), None, None, bad, up,
                                 sent)
         delay = self.cfg.delay
@@ -276,7 +306,7 @@ class Channel:
         fresh = arrived > st.stamp
         src = xp.where(fresh, arrived % h, 0) * self.s + self.sender  # flat (slot, sender)
         flat = xp.reshape(hist, (h * self.s, hist.shape[2], hist.shape[3]))
-        idx = xp.reshape(src, (self.r * self.s, 1, src.shape[-1]))
+        idx = xp.reshape(src, (self.r * self.width, 1, src.shape[-1]))
         got = xp.reshape(xp.take_along_axis(flat, idx, axis=0), st.held.shape)
         held = xp.where(fresh[:, :, None], got, st.held)
         stamp = xp.where(fresh, arrived, st.stamp)
@@ -299,22 +329,27 @@ class Comm(Feature):
 
     name = "communication"
     field = "comm"
-    info_keys = COMM_INFO_KEYS
+    info_keys: tuple[str, ...] = COMM_INFO_KEYS
 
     def __init__(self, cfg: Config, adjacency: np.ndarray, leader_access: np.ndarray, xp: Any,
-                 dtype: Any, device: Any, dt: float) -> None:
+                 dtype: Any, device: Any, dt: float, linked: np.ndarray | None = None
+                 ) -> None:
         comm = cfg.communication
         self.dt, self.d, self.s = dt, cfg.n_dof, cfg.n_spatial
-        self.neighbours = Channel(comm.neighbours, adjacency, 0, xp, dtype, device)
+        self.neighbours = Channel(comm.neighbours, adjacency, 0, xp, dtype, device, linked)
         self.leader = Channel(comm.leader, leader_access[:, None], 1, xp, dtype, device)
         self.ranged = comm.neighbours.range is not None
+        self.sparse = linked is not None
+        if self.sparse and self.ranged:  # λ2 of the current graph: an (N, N) eigensolve
+            self.info_keys = tuple(k for k in COMM_INFO_KEYS if k != "lambda2")
         n = adjacency.shape[0]
 
         def c(x: np.ndarray) -> Any:
             return backend.asarray(xp, np.array(x, dtype=np.float64), dtype, device)
 
         self.base_degree = c(np.maximum(adjacency.sum(axis=1), 1.0)[:, None])  # (N, 1)
-        self.adj_pairs = c(adjacency[:, :, None])  # (N, N, 1)
+        self.adj_pairs = (self.neighbours.links if self.sparse  # (N, L, 1) or (N, N, 1)
+                          else c(adjacency[:, :, None]))
         lap = np.diag(adjacency.sum(axis=1)) - adjacency
         self.lambda2_fixed = float(np.linalg.eigvalsh(lap)[1]) if n > 1 else 0.0
 
@@ -323,8 +358,9 @@ class Comm(Feature):
         """The communication of ``sim``'s scenario, None when it is off."""
         if not sim.cfg.communication.enabled:
             return None
+        linked = backend.to_numpy(sim.cell_linked) if sim.cells else None  # sparse links
         return cls(sim.cfg, sim.formation.adjacency, sim.formation.leader_access, sim.xp,
-                   sim.dtype, sim.device, sim.dt)
+                   sim.dtype, sim.device, sim.dt, linked)
 
     @staticmethod
     def key(xp: Any, ekey: Any) -> Any:
@@ -341,7 +377,12 @@ class Comm(Feature):
         lead = xp.concat([der.leader_p, der.leader_v, der.leader_a], axis=0)[None]  # (1, 3D, B)
         gap = p[:, :s] - der.leader_p[None, :s]
         lead_dist = xp.sqrt(xp.sum(gap * gap, axis=1))[:, None]  # (N, 1, B)
-        return xp.concat(sent, axis=1), der.dist, lead, lead_dist
+        dist = der.dist
+        if self.sparse:  # the links' ends only, (N, L, B), the pair distances' bits
+            ch = self.neighbours
+            index = xp.broadcast_to(ch.senders[:, :, None], (*ch.senders.shape, p.shape[-1]))
+            dist = neighbors.candidate_distances(xp, p, index, s)
+        return xp.concat(sent, axis=1), dist, lead, lead_dist
 
     def start(self, sim: Sim, state: State, der: Derived) -> State:
         """Both channels at step 0 of new episodes: every receiver holds the messages of
@@ -382,33 +423,53 @@ class Comm(Feature):
         from the held messages, the links up now, the messages' ages."""
         xp, d, ocfg = sim.xp, sim.d, sim.cfg.observation
         nb = self.split(state.comm)[0]
-        held = nb.held  # (N, N, 2D, B): p_j, v_j as i last received them
-        other_p = slots.pairs(clip(xp, held[:, :, :d] - der.leader_p[None, None]
-                                   - sim.offsets[None], ocfg.position_bound))
-        other_v = slots.pairs(clip(xp, held[:, :, d:] - der.leader_v[None, None],
-                                   ocfg.velocity_bound))
-        age = slots.pairs(self.neighbours.age(xp, nb, state.steps, sim.dt)) * slots.link
-        return NeighbourView(slots.pairs(xp.astype(nb.up, sim.dtype)), other_p, other_v, age)
+        held = nb.held  # (N, N or L, 2D, B): p_j, v_j as i last received them
+        pairs = self._slot_pairs(slots)
+        offsets = sim.offsets[None]  # (1, N, D, 1): the sender's; sparse: at each link
+        if self.sparse:
+            senders = self.neighbours.senders
+            offsets = xp.reshape(xp.take(sim.offsets, xp.reshape(senders, (-1,)), axis=0),
+                                 (*senders.shape, sim.d, 1))
+        other_p = pairs(clip(xp, held[:, :, :d] - der.leader_p[None, None]
+                             - offsets, ocfg.position_bound))
+        other_v = pairs(clip(xp, held[:, :, d:] - der.leader_v[None, None],
+                             ocfg.velocity_bound))
+        age = pairs(self.neighbours.age(xp, nb, state.steps, sim.dt)) * slots.link
+        return NeighbourView(pairs(xp.astype(nb.up, sim.dtype)), other_p, other_v, age)
+
+    def _slot_pairs(self, slots: Slots) -> Any:
+        """The per-link arrays at the slots: ``slots.pairs`` (dense), or ``slots.edges``
+        masked by the slot's link (sparse: an unlinked slot reads 0)."""
+        edges = slots.edges
+        if not self.sparse or edges is None:
+            return slots.pairs
+
+        def pairs(x: Any) -> Any:
+            return edges(x) * slots.link
+
+        return pairs
 
     def terms(self, sim: Sim, state: State, der: Derived) -> dict[str, Any]:
         """The COMM_INFO_KEYS terms, each (N, B)."""
         xp, n = sim.xp, sim.n
         nb, ld = self.split(state.comm)
-        if self.ranged:  # (N, B): the same for every vehicle of a copy
-            lam = xp.astype(algebraic_connectivity(xp, nb.up), sim.dtype)[None] \
-                + sim.zeros((n, 1))
-        else:
-            lam = sim.zeros((n, state.t.shape[0])) + self.lambda2_fixed
         age = self.neighbours.age(xp, nb, state.steps, self.dt)
-        return {
+        terms = {
             "links_up": xp.sum(xp.astype(nb.up, sim.dtype), axis=1),
             "messages_received": xp.sum(xp.astype(nb.fresh, sim.dtype), axis=1),
             "message_age": xp.sum(age * self.adj_pairs, axis=1) / self.base_degree,
             "leader_link_up": sim.theta[:, 0] * xp.astype(ld.up, sim.dtype)[:, 0],
             "leader_message_age": sim.theta[:, 0] * self.leader.age(xp, ld, state.steps,
                                                                      self.dt)[:, 0],
-            "lambda2": lam,
         }
+        if "lambda2" not in self.info_keys:  # sparse and range-limited: an (N, N) eigensolve
+            return terms
+        if self.ranged:  # (N, B): the same for every vehicle of a copy
+            lam = xp.astype(algebraic_connectivity(xp, nb.up), sim.dtype)[None] \
+                + sim.zeros((n, 1))
+        else:
+            lam = sim.zeros((n, state.t.shape[0])) + self.lambda2_fixed
+        return terms | {"lambda2": lam}
 
 
 def algebraic_connectivity(xp: Any, up: Any) -> Any:

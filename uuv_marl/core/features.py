@@ -75,11 +75,15 @@ class RelativeView(NamedTuple):
 class Slots(NamedTuple):
     """How the slots pick their vehicles: gather(x (N, F, B)) -> (N, K, F, B) at the slots'
     vehicles j, pairs(x (N, N, ·, B)) -> (N, K, F, B) at the slots' pairs (i, j), link (N, K,
-    1, B) the configured graph's link in each slot."""
+    1, B) the configured graph's link in each slot; with the cell list (``Sim.cells``)
+    edges(x (N, L, ·, B)) -> (N, K, F, B) at each slot's entry among i's L links
+    (``Sim.cell_linked``; an unlinked slot gets entry 0: mask it with ``link``), None
+    otherwise."""
 
     gather: Callable[[Any], Any]
     pairs: Callable[[Any], Any]
     link: Any
+    edges: Callable[[Any], Any] | None = None
 
 
 class Feature:

@@ -219,11 +219,11 @@ class Cells(NamedTuple):
 
 
 def cell_grid(n: int, s: int) -> int:
-    """The hashed grid's cells per axis G for ``n`` vehicles in ``s`` dimensions: G^S >= 16 N
+    """The hashed grid's cells per axis G for ``n`` vehicles in ``s`` dimensions: G^S >= 8 N
     (so a sparse fleet's vehicles rarely share a hashed cell by aliasing), at least 2 (the
     stencil's two cells per axis stay distinct)."""
     g = 2
-    while g**s < 16 * n:
+    while g**s < 8 * n:
         g += 1
     return g
 
@@ -266,16 +266,16 @@ def cell_candidates(xp: Any, p: Any, s: int, radius: float, capacity: int,
     side = 2 * xp.astype(x - q >= 0.5, xp.int64) - 1  # (N, S, B) the other cell, per axis
     cells = g**s
     copy = xp.arange(b, dtype=xp.int64, device=dev)[None, :] * cells  # (1, B)
-    corners = [[(c >> a) & 1 for a in range(s)] for c in range(2**s)]
+    axis = [(qi[:, a] % g, (qi[:, a] + side[:, a]) % g) for a in range(s)]  # (N, B) each
 
-    def hashed(offsets: list[int]) -> Any:  # (N, B) the hashed cell of q + offsets * side
+    def hashed(corner: int) -> Any:  # (N, B) the (copy, cell) key of q + corner's sides
         key: Any = None
         for a in range(s):
-            c = (qi[:, a] + side[:, a] * offsets[a]) % g
+            c = axis[a][(corner >> a) & 1]
             key = c if key is None else key * g + c
-        return key
+        return key + copy
 
-    own = hashed([0] * s) + copy  # (N, B) the (copy, cell) key of each vehicle
+    own = hashed(0)  # (N, B) the (copy, cell) key of each vehicle
     flat = xp.reshape(own, (-1,))  # entry f = i B + b
     order = xp.argsort(flat, stable=True)  # within a cell: ascending i
     key = xp.take(flat, order)
@@ -291,12 +291,27 @@ def cell_candidates(xp: Any, p: Any, s: int, radius: float, capacity: int,
     table = backend.scatter(xp, dump + n * b, where, vehicle, n)
     lost = backend.scatter(xp, n * b, order, xp.astype(dropped, xp.int64), 0)
     overflow = xp.sum(xp.reshape(lost, (n, b)), axis=0)
-    base = xp.stack([hashed(c) + copy for c in corners], axis=1) * capacity  # (N, 2^S, B)
+    base = xp.stack([hashed(c) for c in range(2**s)], axis=1) * capacity  # (N, 2^S, B)
     within = xp.arange(capacity, dtype=xp.int64, device=dev)[None, None, :, None]
     entry = xp.reshape(base[:, :, None] + within, (-1,))
     index = xp.reshape(xp.take(table, entry), (n, 2**s * capacity, b))
     index = xp.sort(index, axis=1)  # ascending j: ties of the keys resolve by index
     return Cells(index, candidate_distances(xp, p, index, s), overflow)
+
+
+def _flat_rows(xp: Any, index: Any) -> Any:
+    """The flat entries j B + b (N M B,) of the rows ``index`` (N, M, B) in an (N, B) array
+    (one ``take`` per gathered axis: faster than ``take_along_axis`` on numpy)."""
+    b = index.shape[-1]
+    return xp.reshape(index * b + xp.arange(b, dtype=xp.int64, device=_device(index)), (-1,))
+
+
+def differences(xp: Any, p: Any, index: Any, s: int) -> list[Any]:
+    """d_ij = p_i - p_j per spatial axis, S arrays (N, M, B) m, at the vehicles ``index``
+    (N, M, B) (every entry < N): the subtraction of :func:`pair_differences` (its bits)."""
+    flat = _flat_rows(xp, index)
+    return [p[:, None, a] - xp.reshape(xp.take(xp.reshape(p[:, a], (-1,)), flat),
+                                       index.shape) for a in range(s)]
 
 
 def candidate_distances(xp: Any, p: Any, index: Any, s: int) -> Any:
@@ -306,10 +321,8 @@ def candidate_distances(xp: Any, p: Any, index: Any, s: int) -> Any:
     n = p.shape[0]
     empty = xp.logical_or(index >= n, index == xp.arange(n, dtype=xp.int64,
                                                          device=_device(p))[:, None, None])
-    other = gather(xp, p[:, :s], xp.where(index >= n, 0, index))  # (N, M, S, B)
     square: Any = None
-    for a in range(s):
-        d = p[:, None, a] - other[:, :, a]
+    for d in differences(xp, p, xp.where(index >= n, 0, index), s):
         square = d * d if square is None else square + d * d
     return xp.where(empty, xp.inf, xp.sqrt(square))
 
@@ -346,16 +359,28 @@ def cell_search(xp: Any, p: Any, cells: Cells, k: int, s: int, radius: float,
     near = xp.logical_and(cells.dist <= radius, xp.logical_not(is_link))
     index = xp.concat([lk, cells.index], axis=1)
     dist = xp.concat([lk_dist, cells.dist], axis=1)
-    key = xp.concat([lk_dist - 1e12, xp.where(near, cells.dist, xp.inf)], axis=1)
-    pick = smallest(xp, key, k)  # ascending: the finite keys first
-    count = xp.sum(xp.astype(key < xp.inf, xp.int64), axis=1, keepdims=True)  # (N, 1, B)
-    found = xp.arange(k, dtype=xp.int64, device=dev)[None, :, None] < count
-    j = xp.where(found, xp.take_along_axis(index, pick, axis=1), me)
+    # nobody (an unlinked vehicle out of range, an empty entry): distinct keys above every
+    # real one (|d| < 1e8 m: the position ranges), so no tie at the K-th key costs a pass
+    m = index.shape[1]
+    nobody = EMPTY_KEY + xp.astype(xp.arange(m, dtype=xp.int64, device=dev),
+                                   dist.dtype)[None, :, None]
+    key = xp.concat([lk_dist - 1e12, cells.dist], axis=1)
+    key = xp.where(xp.concat([linked_valid[:, :, None] + xp.zeros_like(lk_dist, dtype=xp.bool),
+                              near], axis=1), key, nobody)
+    pick = smallest(xp, key, k)  # ascending: the vehicles found first
+    j = xp.take_along_axis(index, pick, axis=1)
+    found = xp.take_along_axis(key, pick, axis=1) < EMPTY_KEY
+    j = xp.where(found, j, me)
     d = xp.where(found, xp.take_along_axis(dist, pick, axis=1), xp.inf)
-    rel = p[:, None, :s] - gather(xp, p[:, :s], j)
+    rel = xp.stack(differences(xp, p, j, s), axis=2)
     return Neighbours(j, d <= radius, rel, d)
 
 
-__all__ = ["CELL_MARGIN", "Cells", "Neighbours", "candidate_distances", "cell_candidates",
-           "cell_grid", "cell_search", "gather", "pair_differences", "pair_distances", "search",
-           "ordering_key", "priority", "search_reference", "slot_geometry", "smallest"]
+#: the ordering key of "nobody" in :func:`cell_search` (plus the entry's position: distinct)
+EMPTY_KEY = 1e15
+
+
+__all__ = ["CELL_MARGIN", "EMPTY_KEY", "Cells", "Neighbours", "candidate_distances",
+           "cell_candidates", "cell_grid", "cell_search", "differences", "gather",
+           "ordering_key", "pair_differences", "pair_distances", "priority", "search",
+           "search_reference", "slot_geometry", "smallest"]

@@ -75,6 +75,15 @@ def uniform(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], dtype: Any 
     return xp.reshape(u, tuple(shape) + (key.shape[0],))
 
 
+def uniform_at(xp: Any, key: Any, counter: Any, index: Any, dtype: Any = None) -> Any:
+    """The uniforms of :func:`uniform` at element ``index`` (int64, any shape broadcasting
+    against (B,)): ``uniform(key, counter, shape)[e]`` for e = index (the same bits), without
+    the other elements (a sparse draw: the links of the cell list's channel)."""
+    dtype = xp.float64 if dtype is None else dtype
+    base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,)
+    return _unit(xp, splitmix64(xp, base + index * 2), dtype)
+
+
 #: Taylor coefficients of cos and sin on |x| <= pi/4 (truncation below 1e-20)
 _COS = tuple((-1) ** k / math.factorial(2 * k) for k in range(10))
 _SIN = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(10))

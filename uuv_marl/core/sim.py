@@ -35,6 +35,7 @@ Units: positions m (angles rad), velocities m/s, τ and ω m/s^2, t s.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import numpy as np
@@ -524,11 +525,19 @@ class Sim:
             entered = xp.logical_and(der.contact, xp.logical_not(old.contact))
             return xp.sum(xp.logical_and(entered, self.upper), axis=(0, 1), dtype=xp.int64)
         index = der.cells.index
-        was = neighbors.candidate_distances(xp, old.p, index, self.s) \
-            <= 2.0 * self.cfg.collision_radius
-        upper = index > xp.arange(self.n, dtype=xp.int64, device=self.device)[:, None, None]
-        entered = xp.logical_and(xp.logical_and(der.contact, xp.logical_not(was)), upper)
-        return xp.sum(entered, axis=(0, 1), dtype=xp.int64)
+        b = index.shape[-1]
+
+        def count(_: Any) -> Any:
+            was = neighbors.candidate_distances(xp, old.p, index, self.s) \
+                <= 2.0 * self.cfg.collision_radius
+            upper = index > xp.arange(self.n, dtype=xp.int64, device=self.device)[:, None, None]
+            entered = xp.logical_and(xp.logical_and(der.contact, xp.logical_not(was)), upper)
+            return xp.sum(entered, axis=(0, 1), dtype=xp.int64)
+
+        def none(_: Any) -> Any:
+            return self.zeros((b,), xp.int64)
+
+        return backend.cond(xp, xp.any(der.contact), count, none, None)  # rare: contacts
 
     def disturbance_nodes(self, state: State) -> tuple[list[Any], tuple[Any, ...]]:
         """The configured disturbance summed over its terms at the step's 3 Gauss nodes
@@ -674,6 +683,7 @@ class Sim:
         """How the observation slots pick their vehicles (capped K: per copy, by
         :meth:`slot_indices`; else every other vehicle in index order)."""
         xp, n, k = self.xp, self.n, self.layout.n_slots
+        j = None
         if self.capped:
             j = self.slot_indices(der)  # (N, K, B)
             pair = xp.arange(n, dtype=xp.int64, device=self.device)[:, None, None] * n + j
@@ -698,7 +708,25 @@ class Sim:
         def pairs(x: Any) -> Any:  # (N, N, F, B) or (N, N, B) -> (N, K, F, B) at the slots
             return gather_pair(xp.reshape(x, (n * n, -1, b)))
 
-        return Slots(gather, pairs, link)
+        return Slots(gather, pairs, link, self._edges(j) if self.cells else None)
+
+    def _edges(self, j: Any) -> Callable[[Any], Any]:
+        """The cell list's :attr:`Slots.edges` of slots ``j`` (N, K, B): each slot's entry
+        among its vehicle's L links (``cell_linked``; 0 where the slot is not linked)."""
+        xp, n = self.xp, self.n
+        lk, real = self.cell_linked, self.cell_linked_valid  # (N, L)
+        width = lk.shape[1]
+        hit = xp.logical_and(lk[:, None, :, None] == j[:, :, None, :], real[:, None, :, None])
+        pos = xp.argmax(xp.astype(hit, xp.int64), axis=2)  # (N, K, B); no hit: 0
+        flat = xp.arange(n, dtype=xp.int64, device=self.device)[:, None, None] * width + pos
+        k, b = j.shape[1], j.shape[2]
+
+        def edges(x: Any) -> Any:  # x (N, L, F, B) -> (N, K, F, B)
+            rows = xp.reshape(x, (n * width, -1, b))
+            got = xp.take_along_axis(rows, xp.reshape(flat, (n * k, 1, b)), axis=0)
+            return xp.reshape(got, (n, k, rows.shape[1], b))
+
+        return edges
 
     def _slot_fields(self, state: State, der: Derived, e_p: Any, e_v: Any,
                      b: int) -> dict[str, Any]:
