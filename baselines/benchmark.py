@@ -90,6 +90,8 @@ def row_of(scores: Mapping[str, np.ndarray]) -> Row:
     if "obstacle_events" in scores:  # a task with obstacles: their contacts, apart
         row.update(metrics.obstacle_summary(scores["obstacle_events"],
                                             scores["min_obstacle_distance"]))
+    if "cell_overflow" in scores:  # the cell list: vehicles its full cells left out (0: exact)
+        row["cell_overflow"] = float(np.sum(scores["cell_overflow"]))
     for key in FILTER_KEYS:  # a policy behind the safety filter: what the filter did
         if key in scores:
             row[key] = float(np.mean(scores[key]))

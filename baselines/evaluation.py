@@ -109,11 +109,17 @@ def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSetti
                  observer: bool) -> dict[str, np.ndarray]:
     """Per-copy scores (B,) of a rollout's series (see
     :func:`uuv_marl.baselines.rollout.rollout`)."""
-    keys = ("e_p", "e_v", "tau", "p") + (("omega_hat", "omega") if observer else ()) \
+    cells = "pair_min" in series  # the cell list's pair scores (rollout), not all pairs of p
+    keys = ("e_p", "e_v", "tau") + (() if cells else ("p",)) \
+        + (("omega_hat", "omega") if observer else ()) \
         + (("obstacle_distance",) if "obstacle_distance" in series else ())
     scores = metrics.summarize({k: series[k] for k in keys}, cfg.dt, band=settings.band,
                                r_c=cfg.collision_radius, after=settings.after,
                                n_spatial=cfg.n_spatial)
+    if cells:
+        scores["min_distance"] = series["pair_min"].min(axis=0)
+        scores["collision_events"] = series["pair_events"].sum(axis=0)
+        scores["cell_overflow"] = series["cell_overflow"].sum(axis=0).astype(np.float64)
     duration = (series["e_p"].shape[0] - 1) * cfg.dt
     scores["mean_formation_error"] = scores["iae_formation"] / duration
     scores["tau_peak"] = np.abs(series["tau"]).max(axis=(0, 2, 3))

@@ -14,6 +14,22 @@ from uuv_marl.config import Config
 from uuv_marl.fleet import Fleet, SeedLike
 
 
+def cell_pairs(fleet: Fleet, first: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pair scores of a fleet on the cell list now, each (B,): the smallest pair distance
+    (m, capped at the sensing radius), the pairs entering contact (``first``: every pair in
+    contact; else the last step's events, ``Fleet.new_events``) and the vehicles a full cell
+    left out."""
+    sim, der = fleet.sim, fleet.der
+    cells = der.cells
+    nearest = np.minimum(cells.dist.min(axis=(0, 1)), sim.sensing_radius)
+    if first:
+        upper = cells.index > np.arange(sim.n)[:, None, None]
+        events = (der.contact & upper).sum(axis=(0, 1))
+    else:
+        events = fleet.new_events
+    return nearest, np.asarray(events, dtype=np.int64), np.asarray(cells.overflow)
+
+
 def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
             steps: int | None = None, record: bool = True,
             progress: Any = None) -> dict[str, np.ndarray]:
@@ -26,6 +42,12 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     (T, B, N, O) (signed distances to the surfaces, m), and ``ended`` (B,): the time a copy
     terminated (inf if it ran to the end). After a copy terminates its series hold their
     values at termination (the error at failure is held, so the scores penalize it).
+    With the cell list (``observation.cell_capacity``) the pairs are scored from the fleet's
+    own pair search instead of all pairs of ``p``: ``pair_min`` (T, B) the smallest pair
+    distance (m, capped at the sensing radius: :func:`uuv_marl.core.rewards.metrics`),
+    ``pair_events`` (T, B) the pairs entering contact at each sample (those in contact at
+    the first sample included, 0 after termination: what the scores count from ``p``) and
+    ``cell_overflow`` (T, B) the vehicles a full cell left out (0: exact).
     ``omega`` is what the estimates are scored against (:meth:`Fleet.scored_disturbance`:
     ω(t), or the lumped disturbance for a plant that sets ``lumped``). With
     ``record=False`` only the final state is returned (for benchmarks).
@@ -36,7 +58,9 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     steps = cfg.max_cycles if steps is None else steps
     keys = ("p", "e_p", "e_v", "tau", "omega", "omega_hat")
     obstacles = fleet.obstacle_distance is not None
-    extra = ("leader_p",) + (("obstacle_distance",) if obstacles else ())
+    cells = fleet.sim.cells
+    extra = ("leader_p",) + (("obstacle_distance",) if obstacles else ()) + \
+        (("pair_min", "pair_events", "cell_overflow") if cells else ())
     series: dict[str, list[np.ndarray]] = {k: [] for k in keys + extra}
     zero = np.zeros((batch, cfg.n_vehicles, cfg.n_dof))
     end = np.full(batch, steps, dtype=np.int64)
@@ -53,6 +77,10 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
             series["leader_p"].append(fleet.leader_p)
             if fleet.obstacle_distance is not None:
                 series["obstacle_distance"].append(fleet.obstacle_distance)
+            if cells:
+                for key, value in zip(("pair_min", "pair_events", "cell_overflow"),
+                                      cell_pairs(fleet, first=k == 0), strict=True):
+                    series[key].append(value)
             series["tau"].append(fleet.scale_action(action))
         if k < steps:
             fleet.step(action)
@@ -64,6 +92,9 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     hold = np.minimum(np.arange(steps + 1)[:, None], end[None, :])  # (T, B)
     copies = np.arange(batch)[None, :]
     out = {k: np.stack(v)[hold, copies] for k, v in series.items()}
+    if cells:  # a held sample enters no contact
+        out["pair_events"] = np.where(np.arange(steps + 1)[:, None] <= end[None, :],
+                                      out["pair_events"], 0)
     out["t"] = np.arange(steps + 1) * cfg.dt
     out["ended"] = np.where(end < steps, end * cfg.dt, np.inf)
     return out

@@ -269,3 +269,26 @@ def test_links_on_the_cells_equal_the_dense_channel(name, comm):
                                            err_msg=f"{key} at step {k}")
             else:
                 _same(name, g[key], w[key], f"{key} at step {k}")
+
+
+def test_scores_on_the_cells_equal_the_all_pairs_scores():
+    """The rollout's pair scores from the cell list (pair_min, pair_events) give the
+    min_distance (capped at the sensing radius) and collision_events that all pairs of the
+    recorded positions give."""
+    from uuv_marl import metrics
+    from uuv_marl.baselines.controllers import FormationController
+    from uuv_marl.baselines.evaluation import score_series
+    from uuv_marl.baselines.rollout import rollout
+    from uuv_marl.tasks import EvalSettings
+
+    cfg = _swarm(max_cycles=60, initial={"spread": 1.5, "min_separation": 0.0})
+    series = rollout(cfg, FormationController(cfg, "none"), batch=3, seed=[3, 4, 5])
+    settings = EvalSettings(episodes=3, after=0.1)
+    got = score_series(cfg, series, settings, observer=False)
+    want = metrics.summarize({"p": series["p"]}, cfg.dt, r_c=cfg.collision_radius,
+                             n_spatial=cfg.n_spatial)
+    assert want["collision_events"].sum() > 0  # pairs meet (no APF)
+    np.testing.assert_array_equal(got["collision_events"], want["collision_events"])
+    np.testing.assert_array_equal(got["min_distance"],
+                                  np.minimum(want["min_distance"], 3.0))
+    np.testing.assert_array_equal(got["cell_overflow"], 0)

@@ -121,11 +121,23 @@ GRAPHS: dict[str, Callable[[int, float, int], np.ndarray]] = {
 
 
 def graph_preset(name: str, n: int, radius: float = 0.6, seed: int = 0) -> np.ndarray:
-    """Adjacency (n, n) of a named graph (:data:`GRAPHS`)."""
+    """Adjacency (n, n) of a named graph (:data:`GRAPHS`); a fresh copy of a cached result
+    (a preset is a pure function of its arguments: the random geometric graph's redraws
+    until connected cost a second at N = 1024, and every load of a config builds it)."""
     if name not in GRAPHS:
         raise ConfigError("graph.adjacency", name,
                           f"an (N, N) 0/1 list or one of {sorted(GRAPHS)}")
-    return np.asarray(GRAPHS[name](n, radius, seed), dtype=np.float64)
+    make = GRAPHS[name]
+    key = (make, n, radius, seed)  # the function too: a preset replaced is not the cached one
+    if key not in _PRESET_CACHE:
+        _PRESET_CACHE[key] = np.asarray(make(n, radius, seed), dtype=np.float64)
+        _PRESET_CACHE[key].setflags(write=False)
+    return _PRESET_CACHE[key].copy()
+
+
+#: graph_preset's results by (preset function, n, radius, seed)
+_PRESET_CACHE: dict[tuple[Callable[[int, float, int], np.ndarray], int, float, int],
+                    np.ndarray] = {}
 
 
 # ------------------------------------------------------------------ offset presets
@@ -198,15 +210,16 @@ def build(cfg: Config) -> Formation:
                       (n,))
     else:
         adj = _matrix(g.adjacency, "graph.adjacency", n, (n,))
-    shown = g.adjacency if not isinstance(g.adjacency, str) else to_list(adj)
-    require(bool(np.isin(adj, (0.0, 1.0)).all()), "graph.adjacency", shown,
-            "entries a_ij in {0, 1}")
-    require(bool((np.diag(adj) == 0).all()), "graph.adjacency", shown,
-            "a zero diagonal (a_ii = 0)")
-    require(bool((adj == adj.T).all()), "graph.adjacency", shown,
-            "a symmetric matrix (undirected graph, a_ij = a_ji)")
-    require(is_connected(adj), "graph.adjacency", to_list(adj),
-            "a connected graph (Assumption 3)")
+    explicit = not isinstance(g.adjacency, str)
+    checks = ((bool(np.isin(adj, (0.0, 1.0)).all()), "entries a_ij in {0, 1}", explicit),
+              (bool((np.diag(adj) == 0).all()), "a zero diagonal (a_ii = 0)", explicit),
+              (bool((adj == adj.T).all()), "a symmetric matrix (undirected graph, a_ij = a_ji)",
+               explicit),
+              (is_connected(adj), "a connected graph (Assumption 3)", False))
+    for ok, allowed, as_given in checks:
+        if not ok:  # the matrix as lists only for the message (1M entries at N = 1024)
+            raise ConfigError("graph.adjacency", g.adjacency if as_given else to_list(adj),
+                              allowed)
 
     if isinstance(g.leader_access, str):
         require(g.leader_access in ACCESS_PRESETS, "graph.leader_access", g.leader_access,

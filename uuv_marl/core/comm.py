@@ -350,8 +350,10 @@ class Comm(Feature):
         self.base_degree = c(np.maximum(adjacency.sum(axis=1), 1.0)[:, None])  # (N, 1)
         self.adj_pairs = (self.neighbours.links if self.sparse  # (N, L, 1) or (N, N, 1)
                           else c(adjacency[:, :, None]))
-        lap = np.diag(adjacency.sum(axis=1)) - adjacency
-        self.lambda2_fixed = float(np.linalg.eigvalsh(lap)[1]) if n > 1 else 0.0
+        self.lambda2_fixed = 0.0  # λ2 of the configured graph: the infos' without a range
+        if n > 1 and not self.ranged:
+            lap = np.diag(adjacency.sum(axis=1)) - adjacency
+            self.lambda2_fixed = float(np.linalg.eigvalsh(lap)[1])
 
     @classmethod
     def build(cls, sim: Sim) -> Comm | None:
