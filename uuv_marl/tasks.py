@@ -388,32 +388,33 @@ _PAYLOAD = {"mass": 18.0, "volume": 0.0134 * 18.0 / 13.5, "i_yy": 0.31, "i_zz": 
             "quadratic_damping": [183.3, 282.1, 247.0, 0.611, 1.95]}
 
 def _swarm(n: int, radius: float) -> dict[str, Any]:
-    """The overrides of a swarm task (formation_3d): ``n`` vehicles on a 1.2 m grid, a
-    random geometric graph of ``radius`` (unit square, seed 0) with every vehicle receiving
-    the leader, links only within 10 m, 20 slots within a 1.2 m sensing radius on the cell
-    list (8 vehicles per cell)."""
-    return {"n_vehicles": n, "formation": {"offsets": "square", "scale": 1.2},
-            "initial": {"positions": "random", "spread": 0.25, "min_separation": 0.0},
+    """The overrides of a swarm task (formation_3d): ``n`` vehicles on a 1 m grid, a random
+    geometric graph of ``radius`` (unit square, seed 0) with every vehicle receiving the
+    leader, links only within 10 m, 20 slots within a 1 m sensing radius on the cell list
+    (12 vehicles per cell)."""
+    return {"n_vehicles": n, "formation": {"offsets": "square", "scale": 1.0},
+            "initial": {"positions": "random", "spread": 0.15, "min_separation": 0.0},
             "graph": {"adjacency": "random_geometric", "radius": radius, "seed": 0,
                       "leader_access": "all"},
             "communication": {"neighbours": {"range": 10.0}},
-            "observation": {"max_neighbors": 20, "sensing_radius": 1.2, "cell_capacity": 8,
+            "observation": {"max_neighbors": 20, "sensing_radius": 1.0, "cell_capacity": 12,
                             "relative_velocity": True}}
 
 
 _SWARM_DOC = (
-    "{n} UUVs on a {side}x{side} grid of 1.2 m spacing (configs/formation_3d.yaml's helix "
-    "leader), each starting within 0.25 m of its slot, on a fixed random geometric graph "
-    "(preset random_geometric, radius {radius}, seed 0: mean degree {degree}) whose links "
-    "exist only while their two ends are within 10 m (range-limited: the graph is unrelated "
-    "to the grid, so most long links are cut and the consensus runs on what is left), every "
-    "vehicle receiving the leader. A per-vehicle current of std 1 m/s² pushes neighbours "
-    "1.2 m apart into each other's 0.8 m safety radius: the APF and the safety filter act in "
-    "a crowd, each vehicle seeing its linked vehicles and the others within 1.2 m in 20 "
+    "{n} UUVs on a {side}x{side} grid of 1 m spacing (configs/formation_3d.yaml's helix "
+    "leader), each starting within 0.15 m of its slot (0.7 m from its neighbours: no "
+    "contact at the start), on a fixed random geometric graph (preset random_geometric, "
+    "radius {radius}, seed 0: mean degree {degree}) whose links exist only while their two "
+    "ends are within 10 m (range-limited: the graph is unrelated to the grid, so many links "
+    "are cut and the consensus runs on what is left), every vehicle receiving the leader. A "
+    "per-vehicle current of std 3 m/s², beyond the SMDO's gain, pushes neighbours 1 m apart "
+    "into each other's 0.8 m safety radius and into contact: the APF and the safety filter "
+    "act in a crowd, each vehicle seeing its linked vehicles and the others within 1 m in 20 "
     "slots. Runs on the cell list (observation.cell_capacity: O(N·K) per step; the rows' "
-    "cell_overflow says it stayed exact); d_min is capped at the 1.2 m sensing radius. "
-    "{episodes} episodes of {seconds} s: scored with fewer, shorter episodes than the "
-    "4-vehicle tasks (a 2-core machine), and not in the learned grid.")
+    "cell_overflow says it stayed exact); d_min is capped at the 1 m sensing radius. "
+    "{episodes} episodes of {seconds} s: fewer and shorter than the 4-vehicle tasks' (scored "
+    "on a 2-core machine), analytical rows only (not in the learned grid).")
 
 _LAWNMOWER = {"kind": "lawnmower", "start": [0.0, 0.0, 0.0], "speed": 1.0, "amplitude": 6.0,
               "period": 12.0}
@@ -550,15 +551,16 @@ BUILTIN: tuple[Task, ...] = (
              "avoidance pairs meet more often; the heavier, more damped vehicles leave the "
              "pitch envelope less often, so fewer episodes end early than in "
              "NonlinearBlueROV2.")),
-    Task("Swarm256", 0, "formation_3d", horizon=1000,
-         settings=EvalSettings(episodes=8, seed=1416, init_noise=0.0, current_sigma=1.0),
-         overrides=_swarm(256, 0.1), doc=_SWARM_DOC.format(
-             n=256, side=16, radius=0.1, degree=7.2, episodes=8, seconds=10)),
-    Task("Swarm1024", 0, "formation_3d", horizon=500,
-         settings=EvalSettings(episodes=4, seed=1417, init_noise=0.0, current_sigma=1.0,
+    Task("Swarm256", 0, "formation_3d", horizon=500,
+         settings=EvalSettings(episodes=4, seed=1416, init_noise=0.0, current_sigma=3.0,
                                after=2.0),
+         overrides=_swarm(256, 0.1), doc=_SWARM_DOC.format(
+             n=256, side=16, radius=0.1, degree=7.2, episodes=4, seconds=5)),
+    Task("Swarm1024", 0, "formation_3d", horizon=300,
+         settings=EvalSettings(episodes=2, seed=1417, init_noise=0.0, current_sigma=3.0,
+                               after=1.0),
          overrides=_swarm(1024, 0.055), doc=_SWARM_DOC.format(
-             n=1024, side=32, radius=0.055, degree=9.2, episodes=4, seconds=5)),
+             n=1024, side=32, radius=0.055, degree=9.2, episodes=2, seconds=3)),
 )
 
 #: the swarm tasks (analytical rows only: never in the learned grid, configs/grid.yaml)
