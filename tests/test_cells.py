@@ -14,6 +14,9 @@ from uuv_marl.core import backend, namespace
 from uuv_marl.core import neighbors as nb
 
 BACKENDS = ("numpy", "jax", "torch")
+#: a compile of JAX per shape: the unit cases on JAX are these (one in 2-D, one in 3-D with
+#: hashed aliasing); numpy and torch run every case
+JAX_CASES = (1, 3)
 
 
 def _namespace(name):
@@ -54,6 +57,8 @@ CASES = [  # N, S, radius, capacity, grid (None: cell_grid), spread m, lattice (
 @pytest.mark.parametrize(("n", "s", "radius", "cap", "grid", "spread", "lattice"), CASES)
 def test_candidates_hold_every_vehicle_within_the_radius(name, n, s, radius, cap, grid,
                                                          spread, lattice):
+    if name == "jax" and CASES.index((n, s, radius, cap, grid, spread, lattice)) not in JAX_CASES:
+        pytest.skip("numpy and torch run it; JAX_CASES compile the search under jit")
     xp = _namespace(name)
     rng = np.random.default_rng(n * 10 + s)
     p = rng.uniform(-spread, spread, (n, s + 2, 5)) + rng.uniform(-50, 50, (1, s + 2, 5))
@@ -114,6 +119,8 @@ def _slots_case(n, k, radius, seed):
 @pytest.mark.parametrize(("n", "k", "radius", "seed"), [(12, 4, 1.5, 0), (30, 6, 1.0, 1),
                                                         (25, 10, 2.5, 2), (6, 5, 4.0, 3)])
 def test_slots_equal_the_all_pairs_search(name, n, k, radius, seed):
+    if name == "jax" and seed != 1:
+        pytest.skip("numpy and torch run it; one case compiles the slots under jit")
     xp = _namespace(name)
     p, a, linked, valid, flat = _slots_case(n, k, radius, seed)
     with backend.x64(xp):
@@ -176,7 +183,8 @@ def _sim_rollout(xp, cfg, mode, steps=30):
         return [{k: backend.to_numpy(v) for k, v in r.items()} for r in rows], sim
 
 
-@pytest.mark.parametrize("name", BACKENDS)
+@pytest.mark.parametrize("name", [
+    "numpy", "torch", pytest.param("jax", marks=pytest.mark.slow)])  # 2 compiles: minutes
 def test_step_equals_all_pairs_within_the_radius(name):
     xp = _namespace(name)
     cfg = _swarm()
@@ -197,6 +205,34 @@ def test_step_equals_all_pairs_within_the_radius(name):
                                            err_msg=f"{key} at step {k}")
             else:
                 _same(name, g[key], w[key], f"{key} at step {k}")
+
+
+def test_derive_and_observe_under_jit_equal_all_pairs():
+    """The cell list's derive and observation compiled by JAX (one state of the dense fleet;
+    the whole run under jit is the slow test above): the same slots, contacts and
+    observation as the all-pairs path within 2 ulp."""
+    xp = _namespace("jax")
+    import jax
+
+    from uuv_marl.core import Sim, initial_keys
+
+    cfg = _swarm()
+    out = {}
+    with backend.x64(xp):
+        for mode in ("cells", "all_pairs"):
+            sim = Sim(cfg, xp, neighbours=mode)
+            state = sim.init(initial_keys(np.random.SeedSequence(5).spawn(3)))
+
+            def run(st, sim=sim):
+                der = sim.derive(st)
+                terms = sim.reward_terms(st, der)
+                return sim.observe(st, der), terms["collisions"], terms["min_distance"]
+
+            out[mode] = [backend.to_numpy(x) for x in jax.jit(run)(state)]
+    for g, w, what in zip(out["cells"], out["all_pairs"], ("obs", "collisions", "min_d"),
+                          strict=True):
+        _same("jax", g, w, what)
+    assert out["all_pairs"][1].sum() > 0  # contacts at the start of the dense fleet
 
 
 def test_min_distance_beyond_the_radius_reports_the_radius():
@@ -242,7 +278,8 @@ COMM = {  # range-limited links with loss and delay (the sparse channel's every 
 }
 
 
-@pytest.mark.parametrize("name", BACKENDS)
+@pytest.mark.parametrize("name", [
+    "numpy", "torch", pytest.param("jax", marks=pytest.mark.slow)])  # 2 compiles: minutes
 @pytest.mark.parametrize("comm", sorted(COMM))
 def test_links_on_the_cells_equal_the_dense_channel(name, comm):
     """The cell list's channel keeps per-link state on the configured graph's links only
