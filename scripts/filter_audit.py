@@ -84,7 +84,7 @@ def run(argv: list[str] | None = None) -> int:
         from uuv_marl.tasks import get_task
 
         task = get_task(args.task)
-        base = load_config(task.config, **{**dict(task.overrides), "max_cycles": task.horizon})
+        base = task.base()
         settings = dataclasses.replace(
             task.settings, **{k: v for k, v in (("episodes", args.episodes),
                                                  ("seed", args.seed)) if v is not None})

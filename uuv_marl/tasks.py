@@ -184,11 +184,14 @@ class Task:
         """``<name>-v<version>``."""
         return f"{self.name}-v{self.version}"
 
+    def base(self) -> Config:
+        """The task's config with its overrides and horizon, before randomization."""
+        return load_config(self.config, **{**dict(self.overrides), "max_cycles": self.horizon})
+
     def scenario(self, **overrides: Any) -> Config:
         """The validated config every episode runs (randomization included); ``overrides``
         on top of the task's."""
-        base = load_config(self.config, **{**dict(self.overrides), "max_cycles": self.horizon})
-        cfg = randomize(base, self.settings.init_noise, self.settings.current_sigma)
+        cfg = randomize(self.base(), self.settings.init_noise, self.settings.current_sigma)
         return load_config(cfg, **overrides) if overrides else cfg
 
     def seeds(self) -> list[int]:
