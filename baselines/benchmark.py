@@ -98,25 +98,29 @@ def row_of(scores: Mapping[str, np.ndarray]) -> Row:
     return row
 
 
-def check_task_memory(cfg: Config, episodes: int) -> None:
+def check_task_memory(cfg: Config, episodes: int, streamed: bool = False) -> None:
     """ConfigError unless one batch of ``episodes`` copies of ``cfg`` fits in memory: the
-    fleet (:func:`uuv_marl.config.check_memory`) and its recorded series."""
+    fleet (:func:`uuv_marl.config.check_memory`) and, unless ``streamed``, its recorded
+    series."""
     check_memory(cfg, episodes)
-    check_series_memory(cfg, episodes, 1)
+    if not streamed:
+        check_series_memory(cfg, episodes, 1)
 
 
-def run_task(task: Task, build: Builder) -> Row:
+def run_task(task: Task, build: Builder, streamed: bool = False) -> Row:
     """One leaderboard row: ``build``'s policy on the task's episodes (one batch), with
     ``episodes`` and ``wall_time`` (s, building included); ``{"skipped": reason}`` when the
-    builder raises :class:`NotApplicable`."""
+    builder raises :class:`NotApplicable`. ``streamed``: score each sample as it comes and
+    record no series (:func:`uuv_marl.baselines.evaluation.score_policy`): the same row to
+    rounding, in O(B·N²) memory."""
     start = time.perf_counter()
     cfg = task.scenario()
     try:
         run_cfg, policy = build(cfg)
     except NotApplicable as why:
         return {"skipped": str(why)}
-    check_task_memory(run_cfg, task.episodes)
-    scores, _ = score_policy(run_cfg, policy, task.settings)
+    check_task_memory(run_cfg, task.episodes, streamed)
+    scores, _ = score_policy(run_cfg, policy, task.settings, streamed=streamed)
     return {**row_of(scores), "episodes": task.episodes,
             "wall_time": time.perf_counter() - start}
 

@@ -23,7 +23,7 @@ from uuv_marl.baselines.controllers import (
     StackedPolicy,
     variant_names,
 )
-from uuv_marl.baselines.rollout import rollout
+from uuv_marl.baselines.rollout import rollout, streamed_rollout
 from uuv_marl.config import Config, load_config, memory_limit
 from uuv_marl.errors import ConfigError, require
 from uuv_marl.streaming import Scorer
@@ -136,19 +136,31 @@ def filter_scores(policy: Any, n_vehicles: int) -> dict[str, np.ndarray]:
 
 
 def score_policy(cfg: Config, policy: Any, settings: EvalSettings,
-                 observer: bool | None = None, progress: Any = None
+                 observer: bool | None = None, progress: Any = None, streamed: bool = False
                  ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Roll out any batched policy on ``settings.episodes`` copies and score it.
+    """Roll out any batched policy on ``settings.episodes`` copies and score it: the per-copy
+    scores and the recorded series.
 
     ``observer``: score the disturbance estimate; None: if the policy reports one
     (``policy.estimate`` is not None after the rollout).
+    ``streamed``: score every sample as it comes
+    (:func:`uuv_marl.baselines.rollout.streamed_rollout`) and record no series (``{}``):
+    memory O(B·N²) whatever the horizon, the same scores to rounding.
     """
     start = time.perf_counter()
-    series = rollout(cfg, policy, settings.episodes, seed=episode_seeds(settings),
-                     progress=progress)
-    if observer is None:
-        observer = getattr(policy, "estimate", None) is not None
-    scores = score_series(cfg, series, settings, observer)
+    if streamed:
+        scorer = Scorer(np, cfg.n_vehicles, cfg.max_cycles + 1, cfg.dt, settings.band,
+                        cfg.collision_radius, after=settings.after)
+        scores = streamed_rollout(cfg, policy, scorer, settings.episodes,
+                                  seed=episode_seeds(settings), observer=observer,
+                                  progress=progress)
+        series: dict[str, np.ndarray] = {}
+    else:
+        series = rollout(cfg, policy, settings.episodes, seed=episode_seeds(settings),
+                         progress=progress)
+        if observer is None:
+            observer = getattr(policy, "estimate", None) is not None
+        scores = score_series(cfg, series, settings, observer)
     scores.update(filter_scores(policy, cfg.n_vehicles))
     scores["wall_time"] = np.full(settings.episodes, time.perf_counter() - start)
     return scores, series

@@ -11,7 +11,9 @@ from typing import Any
 import numpy as np
 
 from uuv_marl.config import Config
+from uuv_marl.errors import ConfigError
 from uuv_marl.fleet import Fleet, SeedLike
+from uuv_marl.streaming import Sample, Scorer, Totals
 
 
 def cell_pairs(fleet: Fleet, first: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -98,3 +100,56 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     out["t"] = np.arange(steps + 1) * cfg.dt
     out["ended"] = np.where(end < steps, end * cfg.dt, np.inf)
     return out
+
+
+def streamed_rollout(cfg: Config, policy: Any, scorer: Scorer, batch: int = 1,
+                     seed: SeedLike = 0, observer: bool | None = None,
+                     progress: Any = None) -> dict[str, np.ndarray]:
+    """:func:`rollout` + :func:`uuv_marl.metrics.summarize` of any batched policy without
+    recording a series: every sample is streamed into ``scorer`` (a numpy
+    :class:`uuv_marl.streaming.Scorer` of ``cfg.max_cycles + 1`` samples), so memory stays
+    O(B·N²) whatever the episode length.
+
+    The same copies, samples and termination hold as :func:`rollout` (the policy acts on
+    every sample, the final one included; a terminated copy holds its terminal sample), and
+    the same (B,) scores as :func:`uuv_marl.baselines.evaluation.score_series`, equal to
+    rounding (summation order): ``scorer.result`` plus ``mean_formation_error``.
+    ``observer``: score the estimate (``policy.estimate``, zero where it is None); None: if
+    the policy reports one after the rollout, as for the recorded series.
+    The cell list (``observation.cell_capacity``) is refused: its pairs are scored from the
+    fleet's own search by the recorded :func:`rollout`.
+    """
+    if cfg.observation.cell_capacity is not None:
+        raise ConfigError("observation.cell_capacity", cfg.observation.cell_capacity,
+                          "None for the streamed scores (the cell list's pair scores come "
+                          "from the recorded rollout)")
+    if scorer.n_samples != cfg.max_cycles + 1:
+        raise ConfigError("scorer.n_samples", scorer.n_samples,
+                          f"cfg.max_cycles + 1 = {cfg.max_cycles + 1}")
+    fleet = Fleet(cfg, batch)
+    fleet.reset(seed=seed)
+    policy.reset(batch)
+    sim, steps = fleet.sim, cfg.max_cycles
+    zero = np.zeros((cfg.n_vehicles, cfg.n_dof, batch))
+    acc: Totals | None = None
+    for k in range(steps + 1):
+        action = policy.act(fleet.observe(np.float64))
+        est = getattr(policy, "estimate", None)
+        der = fleet.der
+        sample = Sample(der.e_p, der.e_v, np.moveaxis(fleet.scale_action(action), 0, -1),
+                        sim.scored_disturbance(fleet.sim_state),
+                        zero if est is None else np.moveaxis(np.asarray(est), 0, -1),
+                        der.dist, der.contact, der.obst_distance)
+        # a copy ending at the last step counts as run to the end, as in rollout's ``ended``
+        acc = scorer.update(scorer.init(sample) if acc is None else acc, sample,
+                            fleet.terminated if k < steps else None)
+        if k < steps:
+            fleet.step(action)
+        if progress is not None:
+            progress.update(1)
+    if observer is None:
+        observer = getattr(policy, "estimate", None) is not None
+    assert acc is not None  # steps + 1 >= 1 samples were taken
+    scores = scorer.result(acc, observer)
+    scores["mean_formation_error"] = scores["iae_formation"] / (steps * cfg.dt)
+    return scores

@@ -19,7 +19,9 @@ keeps the expected degree of a random geometric graph (~ N r^2) near Fleet16's (
 8.75 at N = 16, 11.2 at 32, 11.9 at 64); same seeds, randomization and horizon. The table
 gives the mean formation error (m), its change against the law alone (the law+cbf row for
 the +cbf rows), the collision events over all episodes and the safety rate (the scores of
-scripts/benchmark.py); --json writes every row's metrics atomically.
+scripts/benchmark.py); --json writes every row's metrics atomically. --streamed scores each
+sample as it comes instead of recording the episodes (the same scores to rounding), which
+lets N = 64 run its 32 episodes in a few GB.
 
 Examples:
     python scripts/eval_fleet_sizes.py --model runs/residual_deepsets/seed0/model.npz
@@ -81,6 +83,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help="override every fleet's episode count (a quick, non-standard run)")
     p.add_argument("--horizon", type=int_option(1, 10**9), default=None,
                    help="override every fleet's horizon in steps (a quick, non-standard run)")
+    p.add_argument("--streamed", action="store_true",
+                   help="score each sample as it comes and record no series: O(B N^2) "
+                        "memory whatever the horizon (N = 64 on 32 episodes: the recorded "
+                        "rollout needs ~20 GB); the same scores to rounding")
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
     return p.parse_args(argv)
 
@@ -139,7 +145,7 @@ def run(argv: list[str] | None = None) -> int:
     for fleet, task in tasks.items():
         results[fleet] = {}
         for key, build in policies.items():
-            row = run_task(task, build)
+            row = run_task(task, build, streamed=args.streamed)
             results[fleet][key] = row
             done = row.get("skipped") or f"e_p {row['mean_formation_error']:.3f} m"
             print(f"{fleet:6s} {names[key]:14s} {done}", flush=True)
@@ -150,6 +156,7 @@ def run(argv: list[str] | None = None) -> int:
         doc = {"command": "python scripts/eval_fleet_sizes.py " + " ".join(
                    shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),
                "model": model, "law": law, "policies": specs, "wall_time": wall,
+               "scoring": "streamed" if args.streamed else "recorded",
                "fleets": {fleet: {"task": t.name, "config": t.config,
                                   "overrides": dict(t.overrides), "episodes": t.episodes,
                                   "horizon": t.horizon, "seed": t.settings.seed, "doc": t.doc}

@@ -1,16 +1,26 @@
-"""Streaming scores (uuv_marl.streaming) against metrics.summarize, and the streamed
-evaluation on the compiled closed loop against the recorded rollout, on every backend."""
+"""Streaming scores (uuv_marl.streaming) against metrics.summarize, the streamed
+evaluation on the compiled closed loop against the recorded rollout, on every backend, and the
+streamed rows of any policy (learned ones included) against the recorded rows."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from uuv_marl import metrics
+from uuv_marl.agents.policy_spec import builder
+from uuv_marl.baselines.benchmark import run_task
+from uuv_marl.baselines.controllers import FormationController
 from uuv_marl.baselines.evaluation import EvalSettings, evaluate, evaluate_streamed
+from uuv_marl.baselines.rollout import streamed_rollout
 from uuv_marl.config import load_config
 from uuv_marl.errors import ConfigError
 from uuv_marl.streaming import Sample, Scorer
+from uuv_marl.tasks import get_task, shortened
+
+ROOT = Path(__file__).resolve().parents[1]
 
 BACKENDS = ["numpy"] + [pytest.param(b, marks=pytest.mark.skipif(
     not __import__("importlib").util.find_spec(b), reason=f"{b} not installed"))
@@ -147,3 +157,43 @@ def test_recorded_evaluation_refuses_series_that_do_not_fit(monkeypatch):
     got, _ = evaluate_streamed(load_config("paper_3d", max_cycles=20), ["smdo_apf", "apf"],
                                EvalSettings(episodes=64, after=0.1), traces=False)
     assert got["apf"]["iae_formation"].shape == (64,)
+
+
+CELLS = ROOT / "docs" / "learned" / "cells"
+#: task -> the policies streamed and recorded on it: a learned residual (a grid cell) alone
+#: and behind the filter, obstacles, and a plant whose copies terminate
+STREAMED_ROWS = {
+    "ChallengeCurrent-v0": [f"{CELLS}/ChallengeCurrent-v0/residual/seed0/model.npz",
+                            f"{CELLS}/ChallengeCurrent-v0/residual/seed0/model.npz+cbf",
+                            "smdo_apf"],
+    "ObstacleField-v0": ["smdo+cbf"],
+    "NonlinearBlueROV2-v0": ["none", f"{CELLS}/NonlinearBlueROV2-v0/residual/seed0/model.npz"],
+}
+
+
+@pytest.mark.parametrize("task_id", sorted(STREAMED_ROWS))
+def test_streamed_rows_equal_recorded_rows(task_id: str) -> None:
+    """run_task(streamed=True), the path that scores learned policies at N = 64 without
+    recording the episodes, gives the recorded rows to rounding."""
+    task = shortened(get_task(task_id), 4, 240)
+    ended = 0.0
+    for spec in STREAMED_ROWS[task_id]:
+        ref = run_task(task, builder(spec))
+        got = run_task(task, builder(spec), streamed=True)
+        keys = sorted(set(ref) - {"wall_time"})
+        assert sorted(set(got) - {"wall_time"}) == keys, spec
+        _close(ref, got, keys, 1e-9)
+        ended = max(ended, ref["terminated"])
+    if task_id == "NonlinearBlueROV2-v0":  # the termination hold is exercised
+        assert ended > 0
+
+
+def test_streamed_rollout_refuses_the_cell_list_and_a_wrong_scorer() -> None:
+    cfg = load_config("formation_3d", max_cycles=10)
+    with pytest.raises(ConfigError, match="scorer.n_samples"):
+        streamed_rollout(cfg, FormationController(cfg), Scorer(np, 4, 5, cfg.dt, 1.0, 0.1))
+    cells = load_config("formation_3d", max_cycles=10,
+                        observation={"cell_capacity": 4, "max_neighbors": 2})
+    with pytest.raises(ConfigError, match="cell_capacity"):
+        streamed_rollout(cells, FormationController(cells),
+                         Scorer(np, 4, 11, cfg.dt, 1.0, 0.1))
