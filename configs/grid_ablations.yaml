@@ -51,6 +51,36 @@ methods:
     seeds: 1
     authority: 4.0
     set: ["jax.stagger_starts=true", "algorithm.normalize_observation=true"]
+  # the same axes on top of the staggered starts (the change that mattered), run on the paper's
+  # 3-D task, where MAPPO stays worse than no control at all (102.9 m):
+  #   python scripts/train_grid.py --grid configs/grid_ablations.yaml --tasks PaperFormation3D \
+  #       --methods ippo_stagger mappo_stagger_raw_reward mappo_stagger_authority30 \
+  #       mappo_stagger_gamma99 mappo_stagger_informed --out runs/grid_ablations
+  ippo_stagger:          # critic input: the vehicle's own observation
+    config: ippo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true"]
+  mappo_stagger_raw_reward:  # reward scale: no running normalization of the return
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "algorithm.normalize_reward=false"]
+  mappo_stagger_authority30:  # action scale: 30 m/s^2, the paper law's peak (alpha 0.5)
+    config: mappo_challenge
+    seeds: 1
+    authority: 30.0
+    set: ["jax.stagger_starts=true"]
+  mappo_stagger_gamma99:  # horizon: gamma 0.99 (100 decisions = 10 s) instead of 0.97
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "algorithm.hyperparameters.gamma=0.99"]
+  mappo_stagger_informed:  # information: every vehicle sees the leader (the task: 2 of 4)
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "env.overrides.graph.leader_access=[1,1,1,1]"]
 tasks:
   ChallengeCurrent-v0: {law: sto_apf}
   PaperFormation3D-v0: {law: smdo_apf}
