@@ -20,11 +20,14 @@ validation seeds, model.npz, checkpoints) plus ``score.json``::
 
     {"cell": {"task", "method", "seed"}, "digest": sha256 of config.yaml's content,
      "timesteps", "train_wall_s", "score_wall_s", "resumed", "commit": the code's git commit,
+     "machine": the CPU and jaxlib it trained on (:func:`machine`),
      "rows": {"<method>": leaderboard row, "<method>+cbf": row behind the filter}}
 
 The budget is counted in samples (vehicle decisions), not in wall-clock time, so that a cell
-gives the same numbers on a loaded machine or a cluster node (the trainer is deterministic
-for a seed); the wall time of each run is recorded beside it.
+gives the same numbers on a loaded or a quiet machine (the trainer is deterministic for a
+seed); the wall time of each run is recorded beside it. Another CPU is another machine: the
+same commit and seed trained a different model on two x86-64 CPUs (XLA compiles float32 code
+for the CPU it runs on), so ``score.json`` names the machine too.
 """
 
 from __future__ import annotations
@@ -288,9 +291,37 @@ def run_cell(grid: Grid, cell: Cell, out: Path) -> dict[str, Any]:
     score = {"cell": {"task": cell.task, "method": cell.method, "seed": cell.seed},
              "digest": digest(cfg), "timesteps": timesteps,
              "train_wall_s": trained, "score_wall_s": time.perf_counter() - start - trained,
-             "resumed": resume, "commit": _commit(), "rows": rows}
+             "resumed": resume, "commit": _commit(), "machine": machine(), "rows": rows}
     atomic_write_text(folder / "score.json", strict_json(score))
     return score
+
+
+def machine() -> str:
+    """What a cell's numbers depend on besides the code and the seed: the CPU model, a digest
+    of its instruction-set flags (XLA compiles for the CPU it runs on), the core count and the
+    jaxlib version, e.g. ``"AMD EPYC, flags 3f2a9c01, 2 cores, jaxlib 0.10.2"``."""
+    import os
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:  # not Linux: the platform's own name, no flags
+        info = ""
+    fields: dict[str, str] = {}
+    for line in info.splitlines():
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())  # the first CPU's
+    model = fields.get("model name") or platform.processor() or platform.machine()
+    flags = fields.get("flags", "")
+    if flags:
+        flags = hashlib.sha256(" ".join(sorted(flags.split())).encode()).hexdigest()[:8]
+    try:
+        jaxlib = version("jaxlib")
+    except PackageNotFoundError:
+        jaxlib = "none"
+    return ", ".join(part for part in (model, f"flags {flags}" if flags else "",
+                                       f"{os.cpu_count()} cores", f"jaxlib {jaxlib}") if part)
 
 
 def _commit() -> str | None:

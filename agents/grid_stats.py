@@ -218,13 +218,16 @@ def statistics(grid: Any, scores: Mapping[Any, Mapping[str, Any]],
 
 def provenance(scores: Mapping[Any, Mapping[str, Any]]) -> dict[str, Any]:
     """Where the cells come from and what they cost: the cells per commit they were trained
-    at (``score.json``'s ``commit``; "unknown" outside a git checkout) and the median, least,
-    most and total wall seconds of training and of scoring per run."""
+    at (``score.json``'s ``commit``; "unknown" outside a git checkout), the cells per machine
+    they were trained on (``machine``; "not recorded" for cells older than the field) and the
+    median, least, most and total wall seconds of training and of scoring per run."""
     commits: dict[str, int] = {}
+    machines: dict[str, int] = {}
     for score in scores.values():
-        key = score.get("commit") or "unknown"
-        commits[key] = commits.get(key, 0) + 1
-    out: dict[str, Any] = {"cells": len(scores), "commits": commits}
+        for counts, key in ((commits, score.get("commit") or "unknown"),
+                            (machines, score.get("machine") or "not recorded")):
+            counts[key] = counts.get(key, 0) + 1
+    out: dict[str, Any] = {"cells": len(scores), "commits": commits, "machines": machines}
     for part in ("train_wall_s", "score_wall_s"):
         walls = np.array([float(s[part]) for s in scores.values()])
         out[part] = ({"median": float(np.median(walls)), "min": float(walls.min()),
@@ -254,8 +257,13 @@ def _provenance_lines(runs: Mapping[str, Any] | None) -> list[str]:
     if not runs or not runs["cells"]:
         return []
     at = ", ".join(f"`{c[:12]}` ({n})" for c, n in sorted(runs["commits"].items()))
+    machines = runs.get("machines", {})
+    on = "" if set(machines) <= {"not recorded"} else " on " + ", ".join(
+        f"{m} ({n})" for m, n in sorted(machines.items())) + \
+        " (another CPU trains another model from the same commit and seed)"
     t, sc = runs["train_wall_s"], runs["score_wall_s"]
-    return [f"{runs['cells']} cells, trained at commit {at}. Wall time per run (the machine's "
+    return [f"{runs['cells']} cells, trained at commit {at}{on}. Wall time per run (the "
+            f"machine's "
             f"load varies): training median {t['median']:.0f} s ({t['min']:.0f}–"
             f"{t['max']:.0f} s), scoring median {sc['median']:.0f} s ({sc['min']:.0f}–"
             f"{sc['max']:.0f} s); {(t['total'] + sc['total']) / 3600:.1f} h of runs in all.",

@@ -127,6 +127,7 @@ def test_the_grid_runs_scores_and_resumes_without_redoing_a_cell(
         assert score["rows"]["residual"]["episodes"] == 2
         assert score["digest"] == grid_mod.digest(grid_mod.cell_config(grid, cell, out))
         assert (cell.folder(out) / "model.npz").is_file()
+        assert score["machine"] == grid_mod.machine() and "jaxlib" in score["machine"]
     first = grid_mod.read_score(todo[0].folder(out))
 
     def no_training(*args: object, **kwargs: object) -> None:
@@ -223,14 +224,16 @@ def test_statistics_compare_with_the_tasks_best_entry(tmp_path: Path) -> None:
     scores = {grid_mod.Cell("ChallengeCurrent-v0", "residual", s): {
         "rows": {"residual": {"mean_formation_error": best * f, "safety_rate": 1.0,
                               "events_per_1000": 0.0}},
-        "train_wall_s": 10.0 * (s + 1), "score_wall_s": 1.0, "commit": "ab" * 20 if s else None}
+        "train_wall_s": 10.0 * (s + 1), "score_wall_s": 1.0, "commit": "ab" * 20 if s else None,
+        **({"machine": "CPU X"} if s == 2 else {})}
         for s, f in enumerate([0.5, 0.6, 0.7])}
     stats = grid_stats.statistics(grid, scores, board)
     runs = stats["runs"]  # where the cells come from and what they cost
     assert runs["commits"] == {"ab" * 20: 2, "unknown": 1}
+    assert runs["machines"] == {"CPU X": 1, "not recorded": 2}
     assert runs["train_wall_s"] == {"median": 20.0, "min": 10.0, "max": 30.0, "total": 60.0}
-    assert "3 cells, trained at commit `abababababab` (2), `unknown` (1)" in \
-        grid_stats.markdown(stats)
+    assert "3 cells, trained at commit `abababababab` (2), `unknown` (1) on CPU X (1), " \
+        "not recorded (2)" in grid_stats.markdown(stats)
     entry = stats["tasks"]["ChallengeCurrent-v0"]
     assert entry["best_law"] == law and entry["solved_below"] == pytest.approx(0.85 * best)
     r = entry["rows"]["residual"]
