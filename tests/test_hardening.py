@@ -365,17 +365,22 @@ def test_memory_estimate_refuses_what_does_not_fit(monkeypatch: pytest.MonkeyPat
     assert _error(n_vehicles=10).field == "UUV_MARL_MEMORY_LIMIT_GB"
 
 
-def test_memory_estimate_is_an_upper_bound_of_the_measured_peak() -> None:
+@pytest.mark.parametrize("fleet", ["all pairs", "cell list"])
+def test_memory_estimate_is_an_upper_bound_of_the_measured_peak(fleet: str) -> None:
+    """Within 4x of the measured peak, also with the cell list, whose pairs and links grow as
+    N K, not N^2 (the all-pairs count overestimated Swarm1024-v0 4.7x at 2 copies)."""
     import tracemalloc
 
+    from uuv_marl.tasks import get_task
     from uuv_marl.vector import FormationVectorEnv
 
-    cfg = load_config("formation_3d", n_vehicles=150, initial={"min_separation": 0.0})
+    cfg = load_config("formation_3d", n_vehicles=150, initial={"min_separation": 0.0}) \
+        if fleet == "all pairs" else get_task("Swarm256-v0").base()
     tracemalloc.start()
     try:
         env = FormationVectorEnv(cfg, 2)
         env.reset(seed=0)
-        env.step(np.zeros((2, 150, 5)))
+        env.step(np.zeros((2, cfg.n_vehicles, cfg.n_dof)))
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()

@@ -33,16 +33,31 @@ def memory_estimate(cfg: Config, copies: int = 1) -> float:
     """Estimated peak bytes of ``copies`` batched copies of ``cfg``'s fleet (sim + obs)."""
     n = float(cfg.n_vehicles)  # float: no integer overflow in the products, ever
     k = n - 1 if cfg.observation.max_neighbors is None else float(cfg.observation.max_neighbors)
-    per_copy = BYTES_PER_SLOT * n * max(k, 1.0) + BYTES_PER_PAIR * n * n + BYTES_PER_VEHICLE * n
+    capacity = cfg.observation.cell_capacity
+    # the pairs a vehicle's geometry and contacts span: all N, or the cell list's 2^S C candidates
+    pairs = n if capacity is None else min(n, float(2**cfg.n_spatial * capacity))
+    per_copy = BYTES_PER_SLOT * n * max(k, 1.0) + BYTES_PER_PAIR * n * pairs \
+        + BYTES_PER_VEHICLE * n
     comm = cfg.communication
     if comm.enabled:  # held messages per link and the ring buffers of max delay + 1 steps
         d = float(cfg.n_dof)
-        for ch, senders, width in ((comm.neighbours, n, 2 * d), (comm.leader, 1.0, 3 * d)):
+        # senders per receiver: N (dense), or the cell list's sparse channel: the links of
+        # the graph's largest degree
+        links = n if capacity is None else float(max(1, _largest_degree(cfg)))
+        for ch, senders, per, width in ((comm.neighbours, n, links, 2 * d),
+                                        (comm.leader, 1.0, 1.0, 3 * d)):
             h = ch.max_delay + 1.0
-            per_copy += 8.0 * (n * senders * (width + 4) + h * senders * (width + n))
+            per_copy += 8.0 * (n * per * (width + 4) + h * senders * (width + n))
     if cfg.obstacles.enabled:  # per vehicle-obstacle pair: distance, normal, contact
         per_copy += 8.0 * n * cfg.obstacles.count * (cfg.n_spatial + 3)
     return copies * per_copy + BYTES_PER_SHARED_PAIR * n * n
+
+
+def _largest_degree(cfg: Config) -> int:
+    """The largest degree of ``cfg``'s graph (the graph is built, as the Sim builds it)."""
+    from uuv_marl.formation import build
+
+    return int(build(cfg).adjacency.sum(axis=1).max())
 
 
 def memory_limit() -> float:
