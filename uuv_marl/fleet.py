@@ -248,27 +248,33 @@ class Fleet:
         return np.empty((self.batch, self.n, self.layout.size), dtype=dtype)
 
     def transition(self, action: np.ndarray, names: Sequence[str] | None = None,
-                   dtype: type = np.float32) -> Transition:
+                   dtype: type = np.float32, infos: tuple[str, ...] | None = None
+                   ) -> Transition:
         """One non-resetting RL step under normalized actions (B, N, D)
         (:meth:`uuv_marl.core.Sim.transition`); the fleet holds the new state. The
         Transition is the core's, batch-last, except ``obs``: (B, N, obs_dim) of ``dtype``.
-        Bad actions raise ValueError as in :meth:`step`."""
+        ``infos``: the info keys of its terms (:meth:`uuv_marl.core.Sim.info_selection`;
+        None: all). Bad actions raise ValueError as in :meth:`step`."""
         a = self.check_action(action, names)
-        tr = self.sim.transition(self.sim_state, _last(a), out=self._obs_out(dtype))
+        tr = self.sim.transition(self.sim_state, _last(a), out=self._obs_out(dtype),
+                                 infos=infos)
         self.sim_state = tr.state
         self._refresh(tr.derived)
         return tr
 
     def env_step(self, action: np.ndarray, names: Sequence[str] | None = None,
-                 out: np.ndarray | None = None) -> StepOut:
+                 out: np.ndarray | None = None, infos: tuple[str, ...] | None = None
+                 ) -> StepOut:
         """:meth:`transition` plus the same-step autoreset of the ended copies
         (:meth:`uuv_marl.core.Sim.env_step`); the fleet holds the state after it. ``obs`` is
         written into ``out`` (B, N, obs_dim) (a new float32 array when None); ``final_obs`` is
         ``obs`` itself where no copy ended, else a copy of the observation before the reset;
-        the other fields are the core's, batch-last."""
+        the other fields are the core's, batch-last; ``infos``: the info keys of its infos
+        (:meth:`uuv_marl.core.Sim.info_selection`; None: all)."""
         a = self.check_action(action, names)
         res = self.sim.env_step(self.sim_state, _last(a), final_obs=True,
-                                out=self._obs_out(np.float32) if out is None else out)
+                                out=self._obs_out(np.float32) if out is None else out,
+                                infos=infos)
         self.sim_state = res.state
         self._refresh(res.derived)
         return res

@@ -16,13 +16,13 @@ registry when it is built; ``Sim.info_keys`` then lists the new key).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from uuv_marl.core.sim import Derived, Sim, State
 
-Metrics = dict[str, Any]
+Metrics = Mapping[str, Any]
 RewardTerm = Callable[["Sim", "State", "Derived", Metrics], Any]
 
 METRIC_KEYS = ("formation_error", "velocity_error", "collisions", "collision_events",
@@ -38,21 +38,79 @@ def _masked_distance(sim: Sim, der: Derived) -> Any:
     return der.dist + sim.self_inf
 
 
-def metrics(sim: Sim, state: State, der: Derived) -> Metrics:
-    """The METRIC_KEYS metrics of ``state``, each (N, B) (see the module docstring)."""
+def _min_distance(sim: Sim, state: State, der: Derived) -> Any:
+    """Distance to the nearest other vehicle (N, B), capped (see the module docstring)."""
     xp, n, b = sim.xp, sim.n, state.t.shape[0]
     pb = sim.cfg.observation.position_bound
     if der.cells is not None:  # the candidates beyond the radius are not all the vehicles
         pb = min(pb, sim.sensing_radius)
-    min_d = xp.minimum(xp.min(_masked_distance(sim, der), axis=1), pb) if n > 1 else \
+    return xp.minimum(xp.min(_masked_distance(sim, der), axis=1), pb) if n > 1 else \
         xp.full((n, b), pb, dtype=sim.dtype, device=sim.device)
-    return {
-        "formation_error": xp.sqrt(xp.sum(der.e_p * der.e_p, axis=1)),
-        "velocity_error": xp.sqrt(xp.sum(der.e_v * der.e_v, axis=1)),
-        "collisions": xp.sum(der.contact, axis=1, dtype=sim.dtype),
-        "collision_events": xp.astype(state.new_events, sim.dtype)[None] + sim.zeros((n, 1)),
-        "min_distance": min_d,
-    }
+
+
+def _formation_error(sim: Sim, state: State, der: Derived) -> Any:
+    """‖e_p‖ over all D channels (N, B)."""
+    return sim.xp.sqrt(sim.xp.sum(der.e_p * der.e_p, axis=1))
+
+
+def _velocity_error(sim: Sim, state: State, der: Derived) -> Any:
+    """‖e_v‖ over all D channels (N, B)."""
+    return sim.xp.sqrt(sim.xp.sum(der.e_v * der.e_v, axis=1))
+
+
+def _collisions(sim: Sim, state: State, der: Derived) -> Any:
+    """c_i, the vehicles in contact with i (N, B)."""
+    return sim.xp.sum(der.contact, axis=1, dtype=sim.dtype)
+
+
+def _collision_events(sim: Sim, state: State, der: Derived) -> Any:
+    """The fleet's pairs entering contact this step, the same for every vehicle (N, B)."""
+    return sim.xp.astype(state.new_events, sim.dtype)[None] + sim.zeros((sim.n, 1))
+
+
+Metric = Callable[["Sim", "State", "Derived"], Any]
+
+METRICS: dict[str, Metric] = {
+    "formation_error": _formation_error,
+    "velocity_error": _velocity_error,
+    "collisions": _collisions,
+    "collision_events": _collision_events,
+    "min_distance": _min_distance,
+}
+"""Each metric of METRIC_KEYS by key: ``metric(sim, state, der) -> (N, B)``."""
+
+
+class LazyMetrics(Mapping[str, Any]):
+    """The metrics of one state, each computed on first access (then kept): what
+    :func:`metrics` gives when only some are needed (the reward terms read three of five)."""
+
+    def __init__(self, sim: Sim, state: State, der: Derived) -> None:
+        self._args = (sim, state, der)
+        self._done: dict[str, Any] = {}
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self._done:
+            self._done[key] = METRICS[key](*self._args)  # KeyError: no such metric
+        return self._done[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(METRICS)
+
+    def __len__(self) -> int:
+        return len(METRICS)
+
+
+def metrics(sim: Sim, state: State, der: Derived, lazy: bool = False) -> Metrics:
+    """The METRIC_KEYS metrics of ``state``, each (N, B) (see the module docstring).
+
+    Args:
+        sim, state, der: the simulator, a state and its derived quantities.
+        lazy: a :class:`LazyMetrics` (each computed when first read) instead of a dict of
+            all five; the values are the same bits.
+    """
+    if lazy:
+        return LazyMetrics(sim, state, der)
+    return {key: fn(sim, state, der) for key, fn in METRICS.items()}
 
 
 def formation(sim: Sim, state: State, der: Derived, m: Metrics) -> Any:
@@ -119,5 +177,6 @@ def is_reward(key: str) -> bool:
     return key.startswith("reward_")
 
 
-__all__ = ["METRIC_KEYS", "REWARD_TERMS", "Metrics", "RewardTerm", "collision", "effort",
-           "formation", "is_reward", "metrics", "proximity", "termination", "velocity"]
+__all__ = ["METRICS", "METRIC_KEYS", "REWARD_TERMS", "LazyMetrics", "Metrics", "RewardTerm",
+           "collision", "effort", "formation", "is_reward", "metrics", "proximity", "termination",
+           "velocity"]

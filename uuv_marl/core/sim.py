@@ -176,7 +176,8 @@ class Transition(NamedTuple):
     state: the :class:`State`; derived: its :class:`Derived`; obs (N, F, B) the per-vehicle
     observations (:mod:`uuv_marl.obs` layout; with ``out``: that (B, N, F) array);
     reward (N, B) the sum of the weighted ``reward_*`` terms; terms: dict of (N, B) per
-    ``Sim.info_keys`` (metrics in m, m/s, counts; reward terms); terminated (B,) bool a
+    ``Sim.info_keys`` (metrics in m, m/s, counts; reward terms), or per the keys the caller
+    asked for (``infos`` of :meth:`Sim.outputs`; none in the lean step); terminated (B,) bool a
     vehicle left the pitch envelope or (``terminate_on_collision``) a contact; truncated (B,)
     bool the episode reached ``max_cycles`` and did not terminate; done = terminated or
     truncated; nonfinite (N, B) int64 the NaN or inf entries of each vehicle's action, which
@@ -197,8 +198,9 @@ class Transition(NamedTuple):
 class StepOut(NamedTuple):
     """One RL step (:meth:`Sim.env_step`): state after autoreset; obs (N, F, B) of the new
     state; reward (N, B); terminated, truncated, done (B,) bool; infos (N, B) per
-    ``Sim.info_keys``; final_obs (N, F, B) the observation before autoreset (equal to obs
-    where not done; None when not asked for); last_state the state before autoreset; derived
+    ``Sim.info_keys`` (or per the ``infos`` asked of :meth:`Sim.env_step`); final_obs (N, F,
+    B) the observation before autoreset (equal to obs where not done; None when not asked
+    for); last_state the state before autoreset; derived
     the :class:`Derived` of ``state`` (the returned one); nonfinite (N, B) the non-finite
     action entries that acted as 0 (:attr:`Transition.nonfinite`). With ``out``, obs is that
     (B, N, F) array and final_obs a (B, N, F) array of its dtype."""
@@ -761,22 +763,58 @@ class Sim:
         }
 
     # ------------------------------------------------------------------ reward
-    def reward_terms(self, state: State, der: Derived) -> dict[str, Any]:
+    def reward_terms(self, state: State, der: Derived,
+                     keys: tuple[str, ...] | None = None) -> dict[str, Any]:
         """Per-vehicle metrics and weighted reward terms, each (N, B), keyed by
         ``info_keys``: the metrics of :func:`uuv_marl.core.rewards.metrics`, the registered
         reward terms (:data:`uuv_marl.core.rewards.REWARD_TERMS`: by default -w_f‖e_p‖,
         -w_v‖e_v‖, -w_u‖τ/τ_max‖², -w_c c_i, -w_p h_i), out_of_envelope, then every active
         feature's terms.
+
+        ``keys`` (:meth:`info_selection`): only these and every ``reward_*`` term (what the
+        reward sums), in the same order; the metrics the terms read are computed, the others
+        not (None: all ``info_keys``). The values are the same bits either way.
         """
-        m = metrics(self, state, der)
-        terms = m | {key: term(self, state, der, m) for key, term in self.rewards}
-        terms["out_of_envelope"] = self.xp.astype(state.out_of_envelope, self.dtype)
+        if keys is None:
+            wanted: Any = None
+            m = metrics(self, state, der)
+        else:
+            wanted = set(keys)
+            m = metrics(self, state, der, lazy=True)
+        terms: dict[str, Any] = {}
+        for key in METRIC_KEYS:
+            if wanted is None or key in wanted:
+                terms[key] = m[key]
+        for key, term in self.rewards:
+            terms[key] = term(self, state, der, m)
+        if wanted is None or "out_of_envelope" in wanted:
+            terms["out_of_envelope"] = self.xp.astype(state.out_of_envelope, self.dtype)
         for f in self.features:
-            terms |= f.terms(self, state, der)
-        if self.cells:
+            if wanted is None or any(is_reward(k) or k in wanted for k in f.info_keys):
+                terms |= f.terms(self, state, der)
+        if self.cells and (wanted is None or "cell_overflow" in wanted):
             terms["cell_overflow"] = self.xp.astype(der.cells.overflow, self.dtype)[None] \
                 + self.zeros((self.n, 1))
         return terms
+
+    def info_selection(self, infos: Any = True) -> tuple[str, ...] | None:
+        """The info keys a caller asks for, checked: ``True`` (or None) all ``info_keys``
+        (returned as None, the full step), ``False`` none (the lean step: the reward alone),
+        or an iterable of keys of ``info_keys`` (in ``info_keys``' order). ValueError naming
+        ``infos`` for anything else."""
+        if infos is None or infos is True:
+            return None
+        if infos is False:
+            return ()
+        if isinstance(infos, str) or not hasattr(infos, "__iter__"):
+            raise ValueError(f"infos: got {infos!r}; allowed: True (all info keys), False "
+                             f"(none) or a list of keys of {list(self.info_keys)}")
+        asked = list(infos)
+        bad = [k for k in asked if k not in self.info_keys]
+        if bad:
+            raise ValueError(f"infos: got unknown key(s) {bad}; allowed: keys of "
+                             f"{list(self.info_keys)} (or True / False)")
+        return tuple(k for k in self.info_keys if k in asked)
 
     @staticmethod
     def total_reward(terms: dict[str, Any]) -> Any:
@@ -843,24 +881,29 @@ class Sim:
                                 state)
         return self.reset(state, done) if bool(xp.any(done)) else state
 
-    def outputs(self, state: State, der: Derived | None = None, out: Any = None) -> Transition:
+    def outputs(self, state: State, der: Derived | None = None, out: Any = None,
+                infos: tuple[str, ...] | None = None) -> Transition:
         """What the RL interface reports of ``state`` (``der``: its :meth:`derive`, computed
         when None): observation, reward terms and reward, termination and truncation (see
         :class:`Transition`); the one place these are composed, after a step and at a reset.
 
         ``out``: a (B, N, F) numpy/torch array the observation is written into
-        (:meth:`observe`).
+        (:meth:`observe`). ``infos``: the info keys of ``terms`` (:meth:`info_selection`;
+        None: all ``info_keys``; ``()``: none, the lean step); the reward is the same bits.
         """
         xp = self.xp
         der = self.derive(state) if der is None else der
-        terms = self.reward_terms(state, der)
+        terms = self.reward_terms(state, der, infos)
+        reward = self.total_reward(terms)
+        if infos is not None:
+            terms = {k: terms[k] for k in infos}
         terminated = self.terminated(state)
         truncated = xp.logical_and(self.truncated(state), xp.logical_not(terminated))
-        return Transition(state, der, self.observe(state, der, out=out),
-                          self.total_reward(terms), terms, terminated, truncated,
-                          xp.logical_or(terminated, truncated))
+        return Transition(state, der, self.observe(state, der, out=out), reward, terms,
+                          terminated, truncated, xp.logical_or(terminated, truncated))
 
-    def transition(self, state: State, action: Any, out: Any = None) -> Transition:
+    def transition(self, state: State, action: Any, out: Any = None,
+                   infos: tuple[str, ...] | None = None) -> Transition:
         """One non-resetting RL step of every copy, Gymnasium-style.
 
         Args:
@@ -871,6 +914,8 @@ class Sim:
                 vehicle at its own saturation
                 (:meth:`scale_action`, the one place actions are scaled).
             out: optional (B, N, F) numpy/torch array the observation is written into.
+            infos: the info keys of ``terms`` (:meth:`info_selection`): None (default) all
+                ``info_keys``, ``()`` none (the lean step; the reward is the same bits).
 
         Returns:
             :class:`Transition` of the state after dt: obs (N, F, B) (each vehicle's own
@@ -878,11 +923,12 @@ class Sim:
             terminated / truncated / done (B,) bool. A copy that ended stays ended: the
             caller resets it (:meth:`env_step` does, in the same call). Pure: jits on JAX.
         """
-        tr = self.outputs(*self.step_derive(state, self.scale_action(action)), out=out)
+        tr = self.outputs(*self.step_derive(state, self.scale_action(action)), out=out,
+                          infos=infos)
         return tr._replace(nonfinite=self.nonfinite_entries(action))
 
     def env_step(self, state: State, action: Any, final_obs: bool = True,
-                 out: Any = None) -> StepOut:
+                 out: Any = None, infos: tuple[str, ...] | None = None) -> StepOut:
         """:meth:`transition` under normalized actions (N, D, B), then :meth:`autoreset`:
         ended copies start their next episode in the same call (the one autoreset; like
         Brax's ``AutoResetWrapper`` around a plain step).
@@ -891,11 +937,13 @@ class Sim:
         where not done); without it ``final_obs`` is None and a caller that needs it computes
         ``observe_state(last_state)`` only when some copy is done (one observation less per
         step on JAX). ``out``: a (B, N, F) numpy/torch array ``obs`` is written into
-        (``final_obs`` is then a copy of the pre-reset one where a copy ended). Pure: on
-        JAX this whole function jits into one program.
+        (``final_obs`` is then a copy of the pre-reset one where a copy ended). ``infos``:
+        the keys of ``StepOut.infos`` (:meth:`info_selection`; None: all ``info_keys``,
+        ``()``: none, the lean step: observation, reward and flags are the same bits). Pure:
+        on JAX this whole function jits into one program.
         """
         xp = self.xp
-        tr = self.transition(state, action, out=out)
+        tr = self.transition(state, action, out=out, infos=infos)
         last = tr.state
         state = self.autoreset(last, tr.done)
         final = tr.obs if final_obs else None
