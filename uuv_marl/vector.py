@@ -38,13 +38,19 @@ Backends (``backend=``):
   learner, whose first layer is one matmul in either layout). ``shard=True`` (JAX) spreads
   the copies over the local JAX devices, e.g. one per CPU core.
 
+Infos (``infos=``): ``True`` (default) every per-vehicle info key (:attr:`FormationVectorEnv.
+info_keys`) at every step; ``False`` the lean step: none of them is computed (observations,
+rewards, terminated / truncated and the autoreset keys ``done``, ``_final_obs``, ``final_obs``
+are the same bits), only what the reward sums; or a list of keys, only those. The infos are an
+:class:`Infos` dict: reading a key that was not computed raises KeyError naming ``infos``.
+
 Spaces: ``single_observation_space`` / ``single_action_space`` are one vehicle's (the same as
 the PettingZoo env's); ``observation_space`` / ``action_space`` cover the whole batch.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -71,31 +77,33 @@ StepResult = tuple[Any, Any, Any, Any, dict[str, Any]]
 LAYOUTS = ("batch_first", "batch_last")
 
 
-def _step_fleet(fleet: Fleet, actions: np.ndarray, obs: np.ndarray) -> StepResult:
+def _step_fleet(fleet: Fleet, actions: np.ndarray, obs: np.ndarray,
+                keys: tuple[str, ...] | None = None) -> StepResult:
     """Step one fleet and autoreset its ended copies (:meth:`Fleet.env_step`), writing
     observations into ``obs``.
 
     The vector env's step for one shard; ``final_obs`` is in the infos only when a copy
-    ended (:func:`with_final`).
+    ended (:func:`with_final`); ``keys``: the info keys computed (None: all).
     """
-    out = fleet.env_step(actions, out=obs)
-    infos: dict[str, Any] = {k: batch_first(out.infos[k]) for k in fleet.sim.info_keys}
+    out = fleet.env_step(actions, out=obs, infos=keys)
+    infos: dict[str, Any] = {k: batch_first(v) for k, v in out.infos.items()}
     return (obs, batch_first(out.reward), out.terminated, out.truncated,
             with_final(infos, out.done, out.final_obs if out.done.any() else None))
 
 
 def _step_fleet_next(fleet: Fleet, actions: np.ndarray, pending: np.ndarray,
-                     obs: np.ndarray) -> StepResult:
+                     obs: np.ndarray, keys: tuple[str, ...] | None = None) -> StepResult:
     """Step one fleet in ``NEXT_STEP`` mode, writing observations into ``obs``.
 
     Every copy takes a plain step (:meth:`Fleet.transition`); then the copies whose episode
     ended on the step before (``pending`` (B,)) start their next episode instead (their step
     is discarded, their actions ignored): they report its first observation and reset
-    terms, reward 0, neither terminated nor truncated. The infos are the reward terms.
+    terms, reward 0, neither terminated nor truncated. The infos are the reward terms
+    (``keys``: those computed; None: all).
     """
-    tr = fleet.transition(actions)
+    tr = fleet.transition(actions, infos=keys)
     reward, terminated, truncated = batch_first(tr.reward), tr.terminated, tr.truncated
-    infos = {k: batch_first(tr.terms[k]) for k in fleet.sim.info_keys}
+    infos = {k: batch_first(v) for k, v in tr.terms.items()}
     obs[...] = tr.obs
     if pending.any():
         fleet.reset(mask=pending)  # reset depends only on the copy's key and episode
@@ -119,6 +127,33 @@ def with_final(infos: dict[str, Any], done: Any, final: Any) -> dict[str, Any]:
     return infos
 
 
+class Infos(dict):  # type: ignore[type-arg]
+    """The infos of a vector env step or reset: a dict that names ``infos`` when asked for a
+    per-vehicle info key the env was built not to compute (``FormationVectorEnv(...,
+    infos=False)`` or a list without it), instead of a bare KeyError.
+
+    Args:
+        values: the computed entries.
+        skipped: the info keys not computed.
+        asked: the ``infos`` argument the env was built with (for the message).
+    """
+
+    def __init__(self, values: Mapping[str, Any], skipped: tuple[str, ...] = (),
+                 asked: Any = True) -> None:
+        super().__init__(values)
+        self.skipped, self.asked = skipped, asked
+
+    def __missing__(self, key: str) -> Any:
+        if key in self.skipped:
+            raise KeyError(f"infos[{key!r}]: not computed: this vector env was built with "
+                           f"infos={abbreviate(self.asked, 60)}; build it with infos=True "
+                           f"(every info key) or a list that includes {key!r}")
+        raise KeyError(key)
+
+    def __reduce__(self) -> Any:  # pickles (and copies) with its skipped keys
+        return (Infos, (dict(self), self.skipped, self.asked))
+
+
 def autoreset_mode_of(value: Any) -> AutoresetMode:
     """``value`` (an :class:`gymnasium.vector.AutoresetMode` or its value, ``"SameStep"`` /
     ``"NextStep"``) as a mode the vector envs implement; ValueError naming
@@ -138,7 +173,7 @@ class _Compiled:
     """The core on a jax/torch backend with one compiled step (see the module docstring)."""
 
     def __init__(self, cfg: Config, num_envs: int, backend: str, device: Any, dtype: str,
-                 layout: str, compile: bool, shard: bool) -> None:
+                 layout: str, compile: bool, shard: bool, infos: Any = True) -> None:
         self.xp = xp = bk.namespace(backend)
         self.backend, self.layout, self.num_envs = backend, layout, num_envs
         self._place: Callable[[Any], Any] = lambda tree: bk.commit(xp, tree, device)
@@ -151,6 +186,8 @@ class _Compiled:
             # torch.compile: a namespace Dynamo traces without graph breaks (same values)
             sim_xp = bk.torch_compile_namespace() if compile and backend == "torch" else xp
             self.sim = Sim(cfg, sim_xp, getattr(xp, dtype), device)
+        #: the info keys computed (None: all ``sim.info_keys``)
+        self.keys = self.sim.info_selection(infos)
         self.state: State | None = None
         self._step = self._make_step(compile)
 
@@ -161,23 +198,30 @@ class _Compiled:
         return self.xp.permute_dims(x, (x.ndim - 1, *range(x.ndim - 1)))
 
     def _make_step(self, compile: bool) -> Callable[[State, Any], Any]:
-        sim, xp, out_ = self.sim, self.xp, self._out
+        sim, xp, out_, keys = self.sim, self.xp, self._out, self.keys
 
         def step(state: State, action: Any) -> Any:
             if self.layout == "batch_first":
                 action = xp.permute_dims(action, (1, 2, 0))
-            out = sim.env_step(state, action, final_obs=False)
-            infos = {k: out_(out.infos[k]) for k in sim.info_keys}
+            out = sim.env_step(state, action, final_obs=False, infos=keys)
+            infos = {k: out_(v) for k, v in out.infos.items()}
+            # whether any copy ended, read by the host (no reduction dispatched after)
             return (out.state, out_(out.obs), out_(out.reward), out.terminated, out.truncated,
-                    out.done, infos, out.last_state)
+                    out.done, infos, out.last_state, xp.any(out.done))
+
+        def all_finite(action: Any) -> Any:
+            return xp.all(xp.isfinite(action))
 
         def observe(state: State) -> Any:
             return out_(sim.observe_state(state))
 
         self._observe = observe
+        #: whether every entry of an action is finite (one program on JAX: one dispatch)
+        self.all_finite: Callable[[Any], Any] = all_finite
         if self.backend == "jax":
             import jax
             self._observe = jax.jit(observe)
+            self.all_finite = jax.jit(all_finite)
             return jax.jit(step, donate_argnums=(0,))  # the env owns its state: reuse buffers
         if compile:
             import torch
@@ -187,19 +231,20 @@ class _Compiled:
     def reset(self, seeds: list[np.random.SeedSequence]) -> tuple[Any, dict[str, Any]]:
         with bk.x64(self.xp):
             self.state = self._place(self.sim.init(initial_keys(seeds)))
-            first = self.sim.outputs(self.state)
-            return (self._out(first.obs),
-                    {k: self._out(first.terms[k]) for k in self.sim.info_keys})
+            first = self.sim.outputs(self.state, infos=self.keys)
+            return self._out(first.obs), {k: self._out(v) for k, v in first.terms.items()}
 
     def step(self, action: Any) -> StepResult:
         if self.state is None:
             raise RuntimeError("step() called before reset(); call reset() first")
         with bk.x64(self.xp):
             # cast before the compiled step: one program whatever dtype the caller sends
-            action = self.xp.astype(action, self.sim.dtype)
-            st, obs, rew, term, trunc, done, infos, last = self._step(self.state, action)
+            if action.dtype != self.sim.dtype:
+                action = self.xp.astype(action, self.sim.dtype)
+            st, obs, rew, term, trunc, done, infos, last, ended = self._step(self.state,
+                                                                            action)
             # the observation before autoreset, computed only when a copy ended
-            final = self._observe(last) if bool(self.xp.any(done)) else None
+            final = self._observe(last) if bool(ended) else None
         self.state = st
         return obs, rew, term, trunc, with_final(dict(infos), done, final)
 
@@ -221,6 +266,10 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         autoreset_mode: ``AutoresetMode.SAME_STEP`` (default, every backend) or
             ``AutoresetMode.NEXT_STEP`` (numpy backend; see the module docstring), also as
             ``metadata["autoreset_mode"]``.
+        infos: the per-vehicle info keys computed and returned: ``True`` (default) all of
+            them, ``False`` none (the lean step: observations, rewards and flags are the same
+            bits), or a list of keys (:attr:`info_keys` lists the ones computed). Reading
+            one that was not computed raises KeyError naming ``infos`` (:class:`Infos`).
         **overrides: as for :func:`uuv_marl.load_config`.
     """
 
@@ -231,7 +280,7 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
                  device: Any = None, dtype: str = "float32", layout: str = "batch_first",
                  compile: bool = False, shard: bool = False,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
-                 **overrides: Any) -> None:
+                 infos: bool | Sequence[str] = True, **overrides: Any) -> None:
         self.cfg = load_config(config, **overrides)
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) \
                 or num_envs < 1:
@@ -273,8 +322,14 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
             low, high = self._shards[0].obs_low, self._shards[0].obs_high
         else:
             self._compiled = _Compiled(self.cfg, self.num_envs, backend, device, dtype, layout,
-                                       compile, shard)
+                                       compile, shard, infos)
             low, high = self._compiled.sim.obs_low, self._compiled.sim.obs_high
+        sim = self._shards[0].sim if self._shards else self._compiled.sim  # type: ignore
+        #: the info keys computed (None: all), and those not (:class:`Infos`)
+        self._keys = sim.info_selection(infos)
+        self._skipped = tuple(k for k in sim.info_keys
+                              if self._keys is not None and k not in self._keys)
+        self._asked = infos
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self._obs_dim = int(low.shape[0])
         self.single_action_space = spaces.Box(-1.0, 1.0, (self.cfg.n_dof,), dtype=np.float32)
@@ -345,15 +400,22 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         if self._pending is not None:
             self._pending[:] = False
         if self._compiled is not None:
-            return self._compiled.reset(seqs)
+            obs, infos = self._compiled.reset(seqs)
+            return obs, self._infos(infos)
+        keys = self.info_keys
 
         def reset_shard(fleet: Fleet, s: np.ndarray) -> tuple[np.ndarray, dict]:
             fleet.reset(seed=list(s))
             terms = fleet.reward_terms()
-            return fleet.observe(), {k: terms[k] for k in fleet.sim.info_keys}
+            return fleet.observe(), {k: terms[k] for k in keys}
 
         parts = self._map(reset_shard, self._split(np.array(seqs, dtype=object)))
-        return self._join([p[0] for p in parts]), self._join([p[1] for p in parts])
+        return (self._join([p[0] for p in parts]),
+                self._infos(self._join([p[1] for p in parts])))
+
+    def _infos(self, infos: Mapping[str, Any]) -> Infos:
+        """``infos`` as the :class:`Infos` of this env (naming the keys it skips)."""
+        return Infos(infos, self._skipped, self._asked)
 
     def step(self, actions: Any) -> StepResult:
         """Step all copies under normalized actions; autoreset the ones that end."""
@@ -361,26 +423,32 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         if not self._started:
             raise RuntimeError("step() called before reset(); call reset() first")
         if self._compiled is not None:
-            return self._compiled.step(self._check_backend_action(actions))
+            *res, infos = self._compiled.step(self._check_backend_action(actions))
+            return (*res, self._infos(infos))  # type: ignore[return-value]
         actions = check_action(actions, (self.num_envs, self.n_agents, self.cfg.n_dof),
                                self.agents)
         obs = np.empty((self.num_envs, self.n_agents, self._obs_dim),
                        dtype=np.float32)
         if self._pending is not None:
+            n_shards = len(self._shards)
             parts = self._map(_step_fleet_next, self._split(actions),
-                              self._split(self._pending), self._split(obs))
-            rewards, terminated, truncated, infos = (
-                self._join([p[i] for p in parts]) for i in (1, 2, 3, 4))
+                              self._split(self._pending), self._split(obs),
+                              [self._keys] * n_shards)
+            rewards, terminated, truncated = (
+                self._join([p[i] for p in parts]) for i in (1, 2, 3))
+            infos = self._join([p[4] for p in parts])
             self._pending = np.logical_or(terminated, truncated)
-            return obs, rewards, terminated, truncated, infos
-        parts = self._map(_step_fleet, self._split(actions), self._split(obs))
+            return obs, rewards, terminated, truncated, self._infos(infos)
+        parts = self._map(_step_fleet, self._split(actions), self._split(obs),
+                          [self._keys] * len(self._shards))
         rewards, terminated, truncated = (self._join([p[i] for p in parts]) for i in (1, 2, 3))
-        keys = ("done", *self._shards[0].sim.info_keys)
+        keys = ("done", *self.info_keys)
         infos = self._join([{k: p[4][k] for k in keys} for p in parts])
         # shards without an ended copy give their current observation
         final = self._join([p[4].get("final_obs", p[0]) for p in parts]) \
             if infos["done"].any() else None
-        return obs, rewards, terminated, truncated, with_final(infos, infos["done"], final)
+        return (obs, rewards, terminated, truncated,
+                self._infos(with_final(infos, infos["done"], final)))
 
     def _current_terms(self) -> dict[str, np.ndarray]:
         """The info terms (B, N) of every copy's current state (numpy backend): after a
@@ -391,9 +459,10 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
     @property
     def info_keys(self) -> tuple[str, ...]:
         """The per-vehicle reward terms and metrics of the infos (:data:`uuv_marl.fleet.
-        INFO_KEYS` and the world features' keys)."""
+        INFO_KEYS` and the world features' keys): all of them, or the ones ``infos`` asked
+        for (none with ``infos=False``)."""
         sim = self._shards[0].sim if self._shards else self.sim
-        return tuple(sim.info_keys)
+        return tuple(sim.info_keys) if self._keys is None else self._keys
 
     def _check_backend_action(self, actions: Any) -> Any:
         """Shape and finiteness of a jax/torch action (one device reduction, no host copy of
@@ -410,7 +479,8 @@ class FormationVectorEnv(gymnasium.vector.VectorEnv):
         if tuple(actions.shape) != shape:
             raise ValueError(f"action: got shape {tuple(actions.shape)}; allowed: {shape} "
                              f"({self.layout}) in [-1, 1]")
-        check_finite_action(xp, actions, self.agents, self.layout == "batch_last")
+        if not bool(self._compiled.all_finite(actions)):  # type: ignore[union-attr]
+            check_finite_action(xp, actions, self.agents, self.layout == "batch_last")
         return actions
 
     def close(self, **kwargs: Any) -> None:
