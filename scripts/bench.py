@@ -14,7 +14,9 @@ Measures, on this machine, N = 4 vehicles, 3-D (paper_3d), pre-drawn random acti
   5. peak memory of the numpy vector env, scaling with N, the default paper evaluation,
      training throughput: SB3 PPO through the batched adapter and the JAX trainer's compiled
      PPO iteration (configs/residual_ppo.yaml / residual_ppo_jax.yaml, both on the challenge);
-  6. optionally (--legacy PATH) the vector env of an older checkout, same timing code.
+  6. optionally (--legacy PATH) the vector env of an older checkout, same timing code;
+  7. the lean step (``infos=False``) against the full one and the --legacy checkout's, on
+     the batch-last path of numpy (the core), JAX and torch, in turns (section "lean").
 
 Every rate is the median of --repeats timed runs after a warm-up. A missing peer (mpe2, VMAS,
 JAX, torch) is reported as missing, loudly, and recorded under "missing" in the JSON.
@@ -42,7 +44,7 @@ import numpy as np
 
 N_AGENTS = 4
 SECTIONS = ("parallel", "numpy", "backends", "closed_loop", "filter", "scaling", "eval",
-            "train")
+            "train", "lean")
 MISSING: list[str] = []
 
 
@@ -209,8 +211,11 @@ def _sync_for(name: str) -> Callable[[Any], None]:
 
 
 def bench_backend(name: str, batch: int, dtype: str, layout: str, quick: bool, repeats: int,
-                  device: str, shard: bool = False, compile: bool = False) -> dict[str, Any]:
-    """The vector env on backend ``name``: agent-steps/s and the first (compiling) call."""
+                  device: str, shard: bool = False, compile: bool = False,
+                  infos: bool | None = None) -> dict[str, Any]:
+    """The vector env on backend ``name``: agent-steps/s and the first (compiling) call;
+    ``infos`` (None: the env's default, which an older checkout without the option also
+    runs): ``FormationVectorEnv(infos=...)``, False the lean step."""
     from uuv_marl.core import namespace
     from uuv_marl.vector import FormationVectorEnv
 
@@ -222,9 +227,10 @@ def bench_backend(name: str, batch: int, dtype: str, layout: str, quick: bool, r
             dev = jax.devices("gpu")[0]
         else:
             dev = "cuda"
+    lean: dict[str, Any] = {} if infos is None else {"infos": infos}
     env = FormationVectorEnv("paper_3d", num_envs=batch, max_cycles=10**9, backend=name,
                              dtype=dtype, layout=layout, device=dev, shard=shard,
-                             compile=compile)
+                             compile=compile, **lean)
     env.reset(seed=0)
     shape = env.action_space.shape
     rng = np.random.default_rng(0)
@@ -624,6 +630,83 @@ def closed_loop_rows(args: Any) -> list[dict[str, Any]]:
     return rows
 
 
+def bench_core_numpy(batch: int, quick: bool, repeats: int,
+                     infos: bool | None = None) -> dict[str, Any]:
+    """The core's own batch-last step on numpy (``Sim.env_step`` on a float64 state, actions
+    (N, D, B), the final observation not asked for): agent-steps/s. ``infos`` as for
+    :func:`bench_backend` (False: ``env_step(..., infos=())``, the lean step)."""
+    from uuv_marl.config import load_config
+    from uuv_marl.core import Sim, initial_keys, namespace
+
+    cfg = load_config("paper_3d", max_cycles=10**9)
+    sim = Sim(cfg, namespace("numpy"))
+    state = [sim.init(initial_keys(np.random.SeedSequence(0).spawn(batch)))]
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (cfg.n_vehicles, cfg.n_dof, batch)) for _ in range(4)]
+    lean: dict[str, Any] = {} if infos is None or infos else {"infos": ()}
+    k = [0]
+
+    def step() -> None:
+        state[0] = sim.env_step(state[0], acts[k[0] % 4], final_obs=False, **lean).state
+        k[0] += 1
+
+    return rate(batch, timed(step, steps_for(batch, quick), repeats))
+
+
+#: the batch-last rows of the lean-step section: (backend, worker function, its kwargs)
+LEAN_ROWS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("numpy", "bench_core_numpy", {}),
+    ("jax", "bench_backend", {"name": "jax", "dtype": "float32", "layout": "batch_last",
+                              "device": "cpu"}),
+    ("torch", "bench_backend", {"name": "torch", "dtype": "float32", "layout": "batch_last",
+                                "device": "cpu"}))
+
+
+def lean_rows(args: Any) -> list[dict[str, Any]]:
+    """The lean step (infos off) against the full one and against the --legacy checkout's
+    full step, on the batch-last path of every backend at the --backend-batches: each
+    variant in its own process, the three run in turn for --lean-rounds rounds (so a change
+    of the machine's load hits all alike); the rates are the medians over the rounds."""
+    names = [n for n in ("numpy", "jax", "torch") if n == "numpy" or _importable(n)]
+    print(f"\nThe lean step (issue 23, part 2): batch-last, N = 4, 3-D, float32 (numpy: the "
+          f"core's float64 env_step), agent-steps/s, median of {args.lean_rounds} rounds; "
+          "legacy = the --legacy checkout (default infos), full = this one's default, lean "
+          "= infos=False")
+    print(f"  {'B':>6} {'backend':>7} {'legacy':>10} {'full':>10} {'lean':>10} "
+          f"{'lean/legacy':>11} {'lean/full':>9}")
+    rows: list[dict[str, Any]] = []
+    for b in args.backend_batches:
+        for name, func, kw in LEAN_ROWS:
+            if name not in names:
+                continue
+            variants: list[tuple[str, str | None, bool | None]] = [("full", None, None),
+                                                                   ("lean", None, False)]
+            if args.legacy:
+                variants.insert(0, ("legacy", args.legacy, None))
+            runs: dict[str, list[float]] = {v: [] for v, _, _ in variants}
+            packages: dict[str, str | None] = {}
+            for _ in range(args.lean_rounds):
+                for key, path, infos in variants:
+                    try:
+                        r = isolated(func, pythonpath=path, batch=b, quick=args.quick,
+                                     repeats=args.repeats, **kw,
+                                     **({} if infos is None else {"infos": infos}))
+                    except RuntimeError as err:
+                        missing(f"lean section {name} {key} B={b}", str(err))
+                        continue
+                    runs[key].append(r["agent_steps_per_s"])
+                    packages[key] = r.get("package")
+            med: dict[str, float | None] = {k: statistics.median(v) if v else None
+                                            for k, v in runs.items()}
+            rows.append({"batch": b, "backend": name, "runs": runs, "packages": packages,
+                         **med})
+            cols = [fmt(v) if v else "—" for v in (med.get("legacy"), med["full"], med["lean"])]
+            print(f"  {b:>6} {name:>7} {cols[0]:>10} {cols[1]:>10} {cols[2]:>10} "
+                  f"{ratio(med['lean'], med.get('legacy')):>11} "
+                  f"{ratio(med['lean'], med['full']):>9}", flush=True)
+    return rows
+
+
 # ------------------------------------------------------------------ isolation
 def isolated(func: str, pythonpath: str | None = None, **kwargs: Any) -> Any:
     """``func(**kwargs)`` of this script in a fresh interpreter, its result as JSON.
@@ -649,7 +732,11 @@ def isolated(func: str, pythonpath: str | None = None, **kwargs: Any) -> Any:
 
 def worker(spec: str) -> int:
     func, kwargs = json.loads(spec)
-    print(json.dumps(globals()[func](**kwargs)))
+    res = globals()[func](**kwargs)
+    pkg = sys.modules.get("uuv_marl")
+    if isinstance(res, dict) and pkg is not None and pkg.__file__:  # which checkout ran
+        res = {**res, "package": os.path.dirname(pkg.__file__)}
+    print(json.dumps(res))
     return 0
 
 
@@ -784,6 +871,8 @@ def run(argv: list[str] | None = None) -> int:
                    "safety filter) with the search at N = 4 and the largest --scaling-n")
     p.add_argument("--scaling-only-new", action="store_true",
                    help="in the scaling section, skip the older B = 256 vector-env rows")
+    p.add_argument("--lean-rounds", type=int_option(1, 20), default=3,
+                   help="rounds of the lean section (legacy, full and lean in turn)")
     p.add_argument("--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
                    help="run only these sections (default: all)")
     args = p.parse_args(argv)
@@ -846,6 +935,9 @@ def run(argv: list[str] | None = None) -> int:
 
     if "closed_loop" in args.sections:
         out["closed_loop"] = closed_loop_rows(args)
+
+    if "lean" in args.sections:
+        out["lean"] = lean_rows(args)
 
     if "filter" in args.sections:
         out["filter"] = filter_rows(args)
