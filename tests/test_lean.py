@@ -27,6 +27,12 @@ CONFIGS = {
     "challenge_current": {},
     "comm_bursty": {},
     "obstacle_field": {},
+    # the cell list (its cell_overflow info) on 12 vehicles with capped slots
+    "formation_3d": {
+        "n_vehicles": 12,
+        "observation": {"max_neighbors": 4, "cell_capacity": 4},
+        "initial": {"spread": 6.0},
+    },
 }
 MAX_CYCLES = 11  # several same-step autoresets in STEPS steps
 STEPS = 25
