@@ -296,26 +296,37 @@ def run_cell(grid: Grid, cell: Cell, out: Path) -> dict[str, Any]:
     return score
 
 
+def _cpuinfo() -> dict[str, str]:
+    """The first CPU's fields of /proc/cpuinfo ({} where there is none: not Linux)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return {}
+    fields: dict[str, str] = {}
+    for line in info.splitlines():
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    return fields
+
+
+def cpu_flags() -> str:
+    """A digest (8 hex digits) of this CPU's instruction-set flags, "" where unknown: what XLA
+    compiles for, so two CPUs with the same digest run the same float32 code."""
+    flags = _cpuinfo().get("flags", "")
+    return hashlib.sha256(" ".join(sorted(flags.split())).encode()).hexdigest()[:8] \
+        if flags else ""
+
+
 def machine() -> str:
-    """What a cell's numbers depend on besides the code and the seed: the CPU model, a digest
-    of its instruction-set flags (XLA compiles for the CPU it runs on), the core count and the
-    jaxlib version, e.g. ``"AMD EPYC, flags 3f2a9c01, 2 cores, jaxlib 0.10.2"``."""
+    """What a cell's numbers depend on besides the code and the seed: the CPU model, the
+    digest of its flags (:func:`cpu_flags`), the core count and the jaxlib version, e.g.
+    ``"AMD EPYC, flags e9d92046, 2 cores, jaxlib 0.10.2"``."""
     import os
     import platform
     from importlib.metadata import PackageNotFoundError, version
 
-    try:
-        info = Path("/proc/cpuinfo").read_text()
-    except OSError:  # not Linux: the platform's own name, no flags
-        info = ""
-    fields: dict[str, str] = {}
-    for line in info.splitlines():
-        key, _, value = line.partition(":")
-        fields.setdefault(key.strip(), value.strip())  # the first CPU's
-    model = fields.get("model name") or platform.processor() or platform.machine()
-    flags = fields.get("flags", "")
-    if flags:
-        flags = hashlib.sha256(" ".join(sorted(flags.split())).encode()).hexdigest()[:8]
+    model = _cpuinfo().get("model name") or platform.processor() or platform.machine()
+    flags = cpu_flags()
     try:
         jaxlib = version("jaxlib")
     except PackageNotFoundError:

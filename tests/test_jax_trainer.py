@@ -207,8 +207,18 @@ def test_a_model_of_another_config_is_refused(tmp_path: Path) -> None:
         load_model(tmp_path / "m.npz", cfg)
 
 
-#: sha256 of the parameters after one iteration of :func:`_mlp_config`, before deepsets
+#: sha256 of the parameters after one iteration of :func:`_mlp_config` (critic: (variant,
+#: digest)), per CPU: XLA compiles float32 code for the CPU it runs on, so the bits depend on
+#: it (the same commit gave other digests on two x86-64 CPUs). Keyed by the flag digest of
+#: :func:`uuv_marl.agents.grid.cpu_flags`; EARLIER_DIGESTS were recorded (before deepsets) on a
+#: machine whose flags were not recorded.
 MLP_DIGESTS = {
+    "e9d92046": {  # AMD EPYC, 2 cores, jaxlib 0.10.2 (recorded at 0851410; same at 5f73a7f)
+        "local": ("smdo_apf", "15bd84410570dcdceec6b60c9a4f44e1a9a4fde568ef3cccff891b600e3d1ff7"),
+        "central": (None, "ec60ba45a40473bc922ccca4012aabb6c23dc3c4b1f9aaff15ebc4bda4efa110"),
+    },
+}
+EARLIER_DIGESTS = {
     "local": ("smdo_apf", "ee6d8594c99464db0b61f1e533d5821d49f9df15b005f220e44253a9ea21ddc4"),
     "central": (None, "27f399ada68b884210c2c4d9b1d2b8694eef530aebf89187aba6cf226e04d9a7"),
 }
@@ -232,13 +242,22 @@ def _digest(params: dict[str, Any]) -> str:
     return h.hexdigest()
 
 
-@pytest.mark.parametrize("critic", sorted(MLP_DIGESTS))
+@pytest.mark.parametrize("critic", sorted(EARLIER_DIGESTS))
 def test_an_mlp_iteration_is_bit_for_bit_what_it_was(critic: str) -> None:
+    """On a CPU with recorded digests, one iteration gives the recorded bits; on another CPU
+    it is skipped (naming the machine), unless it gives the earlier machine's bits."""
+    from uuv_marl.agents.grid import cpu_flags, machine
+
     if jax.__version__ != MLP_JAX:
         pytest.skip(f"the digests are of jax {MLP_JAX}; this is {jax.__version__}")
-    variant, want = MLP_DIGESTS[critic]
+    here, flags = machine(), cpu_flags()
+    variant, want = MLP_DIGESTS.get(flags, EARLIER_DIGESTS)[critic]
     ppo = make_learner(_mlp_config(critic, variant))
     assert ppo.net is None
     with backend.x64(ppo.env.xp):
         state, _ = ppo.iteration(ppo.init())
-    assert _digest(state.params) == want
+    got = _digest(state.params)
+    if flags not in MLP_DIGESTS and got != want:
+        pytest.skip(f"no digest recorded for this CPU ({here}): got {got}; add it to "
+                    "MLP_DIGESTS under its flag digest")
+    assert got == want
