@@ -32,6 +32,7 @@ for the CPU it runs on), so ``score.json`` names the machine too.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -296,6 +297,7 @@ def run_cell(grid: Grid, cell: Cell, out: Path) -> dict[str, Any]:
     return score
 
 
+@functools.cache
 def _cpuinfo() -> dict[str, str]:
     """The first CPU's fields of /proc/cpuinfo ({} where there is none: not Linux)."""
     try:

@@ -263,8 +263,7 @@ def _provenance_lines(runs: Mapping[str, Any] | None) -> list[str]:
         " (another CPU trains another model from the same commit and seed)"
     t, sc = runs["train_wall_s"], runs["score_wall_s"]
     return [f"{runs['cells']} cells, trained at commit {at}{on}. Wall time per run (the "
-            f"machine's "
-            f"load varies): training median {t['median']:.0f} s ({t['min']:.0f}–"
+            f"machine's load varies): training median {t['median']:.0f} s ({t['min']:.0f}–"
             f"{t['max']:.0f} s), scoring median {sc['median']:.0f} s ({sc['min']:.0f}–"
             f"{sc['max']:.0f} s); {(t['total'] + sc['total']) / 3600:.1f} h of runs in all.",
             ""]

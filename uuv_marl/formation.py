@@ -50,6 +50,11 @@ def laplacian(adjacency: np.ndarray) -> np.ndarray:
     return np.diag(adjacency.sum(axis=1)) - adjacency
 
 
+def largest_degree(adjacency: np.ndarray) -> int:
+    """The most links any vehicle has in ``adjacency`` (N, N), at least 1."""
+    return max(1, int(adjacency.sum(axis=1).max()))
+
+
 def is_connected(adjacency: np.ndarray) -> bool:
     """True when the undirected graph is connected (breadth-first search from node 0)."""
     n = adjacency.shape[0]

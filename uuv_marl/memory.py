@@ -41,9 +41,9 @@ def memory_estimate(cfg: Config, copies: int = 1) -> float:
     comm = cfg.communication
     if comm.enabled:  # held messages per link and the ring buffers of max delay + 1 steps
         d = float(cfg.n_dof)
-        # senders per receiver: N (dense), or the cell list's sparse channel: the links of
+        # links per receiver: N (dense), or the cell list's sparse channel: the links of
         # the graph's largest degree
-        links = n if capacity is None else float(max(1, _largest_degree(cfg)))
+        links = n if capacity is None else float(_largest_degree(cfg))
         for ch, senders, per, width in ((comm.neighbours, n, links, 2 * d),
                                         (comm.leader, 1.0, 1.0, 3 * d)):
             h = ch.max_delay + 1.0
@@ -54,10 +54,11 @@ def memory_estimate(cfg: Config, copies: int = 1) -> float:
 
 
 def _largest_degree(cfg: Config) -> int:
-    """The largest degree of ``cfg``'s graph (the graph is built, as the Sim builds it)."""
-    from uuv_marl.formation import build
+    """The largest degree of ``cfg``'s graph, at least 1 (the graph is built, as the Sim
+    builds it)."""
+    from uuv_marl.formation import build, largest_degree
 
-    return int(build(cfg).adjacency.sum(axis=1).max())
+    return largest_degree(build(cfg).adjacency)
 
 
 def memory_limit() -> float:

@@ -59,7 +59,7 @@ from uuv_marl.core.plants import PLANTS
 from uuv_marl.core.rewards import METRIC_KEYS, REWARD_TERMS, is_reward, metrics
 from uuv_marl.core.sensing import Sensing
 from uuv_marl.errors import ConfigError
-from uuv_marl.formation import build
+from uuv_marl.formation import build, largest_degree
 from uuv_marl.obs import HEAD, ObsLayout
 
 if TYPE_CHECKING:
@@ -323,7 +323,7 @@ class Sim:
         xp, n = self.xp, self.n
         self.cell_capacity = capacity
         self.cell_grid = neighbors.cell_grid(n, self.s)
-        deg = max(1, int(adj.sum(axis=1).max()))
+        deg = largest_degree(adj)
         linked = np.repeat(np.arange(n, dtype=np.int64)[:, None], deg, axis=1)
         valid = np.zeros((n, deg), dtype=bool)
         for i in range(n):
