@@ -82,10 +82,11 @@ ROW_SCALARS = {**{k: f"eval/{k}" for k in EVAL_FIELDS[2:-2]},
 RUN_FILES = ("config.yaml", "scenario.yaml", "baseline.json", "eval.csv", "model.zip",
              "model_vecnormalize.npz", "model_vecnormalize.pkl", "model.npz", "model.json",
              "checkpoints", "tb")
-#: keys that may change when a run is resumed: the budget and how it is logged
+#: keys that may change when a run is resumed: the budget, how it is logged, and where the
+#: run folder is (a moved folder resumes; its config.yaml is rewritten with the new place)
 RESUMABLE = {("algorithm", "total_timesteps"), ("algorithm", "max_wall_minutes"),
              ("logging", "checkpoint_every"), ("logging", "tensorboard"),
-             ("logging", "progress_bar"), ("torch_threads",)}
+             ("logging", "progress_bar"), ("logging", "run_dir"), ("torch_threads",)}
 
 
 # ------------------------------------------------------------------------------- checks
@@ -615,10 +616,11 @@ def _check_run_dir(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: boo
                        if p not in RESUMABLE]
             if changed:
                 names = ", ".join(".".join(p) for p in changed[:6])
+                free = ", ".join(sorted(".".join(p) for p in RESUMABLE))
                 raise ConfigError("--resume", str(run_dir),
-                                  f"the run's own config except the budget and logging keys; "
-                                  f"these differ from {saved}: {names} (start a new run "
-                                  "directory, or --overwrite)")
+                                  f"the run's own config except {free}; these differ from "
+                                  f"{saved}: {names} (start a new run directory, or "
+                                  "--overwrite)")
         return
     if contents and not overwrite:
         raise ConfigError("logging.run_dir", str(run_dir),

@@ -141,12 +141,17 @@ def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path,
         save_checkpoint(straight.state, ck, 160, 1.0)
     assert (ck / "latest.npz").read_bytes() == (whole / "latest.npz").read_bytes()
     assert json.loads((ck / "latest.json").read_text())["timesteps"] == 80
-    resumed = train_jax(_tiny(tmp_path / "b", 160), resume=True)
-    assert f"resuming from {ck / 'previous.npz'} (80 timesteps)" in capsys.readouterr().err
+    # ... and from where the folder was moved to (its config.yaml then says where it is)
+    moved = tmp_path / "moved"
+    shutil.move(tmp_path / "b", moved)
+    resumed = train_jax(_tiny(moved, 160), resume=True)
+    assert f"resuming from {moved / 'checkpoints' / 'previous.npz'} (80 timesteps)" \
+        in capsys.readouterr().err
     assert resumed.num_timesteps == 160
     for key, value in straight.policy.params.items():
         np.testing.assert_array_equal(resumed.policy.params[key], value, err_msg=key)
-    assert [r["timesteps"] for r in read_csv_rows(tmp_path / "b" / "eval.csv")] == ["80", "160"]
+    assert [r["timesteps"] for r in read_csv_rows(moved / "eval.csv")] == ["80", "160"]
+    assert load_train_config(moved / "config.yaml").logging.run_dir == str(moved)
     # the seed decides the initial parameters (and the copies' streams): another seed, others
     from uuv_marl.agents.jax_ppo import PPOSettings, init_params
     s = PPOSettings.of({}, (8,), -1.0, True)
@@ -155,10 +160,11 @@ def test_tiny_run_writes_resumes_and_is_deterministic(tmp_path: Path,
     np.testing.assert_array_equal(first, again)
     assert not np.array_equal(first, other)
     # with no complete checkpoint left, the error names each damaged file
+    ck = moved / "checkpoints"
     (ck / "latest.npz").write_bytes(b"not an npz")
     (ck / "previous.npz").write_bytes(b"not an npz either")
     with pytest.raises(ArtifactError, match="latest: latest.npz.*previous: previous.npz"):
-        train_jax(_tiny(tmp_path / "b", 240), resume=True)
+        train_jax(_tiny(moved, 240), resume=True)
 
 
 @pytest.mark.parametrize(("setting", "field"), [
