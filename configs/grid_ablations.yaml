@@ -81,6 +81,24 @@ methods:
     seeds: 1
     authority: 4.0
     set: ["jax.stagger_starts=true", "env.overrides.graph.leader_access=[1,1,1,1]"]
+  # the start: PaperFormation3D's vehicles start about 30 m from their slots (ChallengeCurrent's
+  # within 2 m, where MAPPO learns); here the training episodes start anywhere within a cube
+  # of half-width 30 m around the slots (near and far starts alike), scored on the task's own
+  # far starts:
+  #   python scripts/train_grid.py --grid configs/grid_ablations.yaml --tasks PaperFormation3D \
+  #       --methods mappo_stagger_start30 mappo_stagger_start5 --out runs/grid_ablations
+  mappo_stagger_start30:
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "env.overrides.initial.positions=random",
+          "env.overrides.initial.spread=30.0"]
+  mappo_stagger_start5:  # near starts only: does it learn the formation at all from there?
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "env.overrides.initial.positions=random",
+          "env.overrides.initial.spread=5.0"]
 tasks:
   ChallengeCurrent-v0: {law: sto_apf}
   PaperFormation3D-v0: {law: smdo_apf}
