@@ -19,6 +19,7 @@ from uuv_marl.config import load_config
 from uuv_marl.core import Sim, initial_keys, namespace
 from uuv_marl.core import backend as core_backend
 from uuv_marl.core.rewards import METRIC_KEYS, LazyMetrics, metrics
+from uuv_marl.errors import ConfigError
 from uuv_marl.vector import FormationVectorEnv, Infos
 
 #: scenarios whose step draws random numbers, ends episodes and runs world features
@@ -134,8 +135,9 @@ def test_skipped_info_raises_naming_the_option() -> None:
 
 @pytest.mark.parametrize("bad", ["min_distance", 3, ["min_distance", "nope"]])
 def test_bad_infos_refused(bad: Any) -> None:
-    with pytest.raises(ValueError, match="infos: got"):
+    with pytest.raises(ConfigError, match="infos: got") as err:
         FormationVectorEnv("paper_3d", num_envs=2, infos=bad)
+    assert err.value.field == "infos" and "formation_error" in err.value.allowed
 
 
 def test_default_infos_unchanged() -> None:

@@ -800,20 +800,20 @@ class Sim:
     def info_selection(self, infos: Any = True) -> tuple[str, ...] | None:
         """The info keys a caller asks for, checked: ``True`` (or None) all ``info_keys``
         (returned as None, the full step), ``False`` none (the lean step: the reward alone),
-        or an iterable of keys of ``info_keys`` (in ``info_keys``' order). ValueError naming
+        or an iterable of keys of ``info_keys`` (in ``info_keys``' order). ConfigError naming
         ``infos`` for anything else."""
         if infos is None or infos is True:
             return None
         if infos is False:
             return ()
         if isinstance(infos, str) or not hasattr(infos, "__iter__"):
-            raise ValueError(f"infos: got {infos!r}; allowed: True (all info keys), False "
-                             f"(none) or a list of keys of {list(self.info_keys)}")
+            raise ConfigError("infos", infos, "True (all info keys), False (none) or a list "
+                              f"of keys of {list(self.info_keys)}")
         asked = list(infos)
         bad = [k for k in asked if k not in self.info_keys]
         if bad:
-            raise ValueError(f"infos: got unknown key(s) {bad}; allowed: keys of "
-                             f"{list(self.info_keys)} (or True / False)")
+            raise ConfigError("infos", bad, f"keys of {list(self.info_keys)} (or True / "
+                              "False)")
         return tuple(k for k in self.info_keys if k in asked)
 
     @staticmethod
