@@ -105,6 +105,15 @@ def with_relative_velocity(cfg: Config) -> Config:
     return load_config(cfg, observation={"relative_velocity": True})
 
 
+def scorer_for(cfg: Config, settings: EvalSettings, xp: Any = np, hold: bool = True,
+               device: Any = None) -> Scorer:
+    """The streaming scorer of a whole episode of ``cfg`` (``max_cycles + 1`` samples) with
+    ``settings``' band and estimation start: what :func:`score_series` computes, sample by
+    sample."""
+    return Scorer(xp, cfg.n_vehicles, cfg.max_cycles + 1, cfg.dt, settings.band,
+                  cfg.collision_radius, after=settings.after, hold=hold, device=device)
+
+
 def score_series(cfg: Config, series: dict[str, np.ndarray], settings: EvalSettings,
                  observer: bool) -> dict[str, np.ndarray]:
     """Per-copy scores (B,) of a rollout's series (see
@@ -149,9 +158,7 @@ def score_policy(cfg: Config, policy: Any, settings: EvalSettings,
     """
     start = time.perf_counter()
     if streamed:
-        scorer = Scorer(np, cfg.n_vehicles, cfg.max_cycles + 1, cfg.dt, settings.band,
-                        cfg.collision_radius, after=settings.after)
-        scores = streamed_rollout(cfg, policy, scorer, settings.episodes,
+        scores = streamed_rollout(cfg, policy, scorer_for(cfg, settings), settings.episodes,
                                   seed=episode_seeds(settings), observer=observer,
                                   progress=progress)
         series: dict[str, np.ndarray] = {}
@@ -250,15 +257,12 @@ def evaluate_streamed(cfg: Config, variants: Sequence[str], settings: EvalSettin
     e = settings.episodes
     start = time.perf_counter()
     loop = ClosedLoop(run_cfg, list(variants), e * len(variants), backend, dtype)
-    scorer = Scorer(loop.xp, run_cfg.n_vehicles, run_cfg.max_cycles + 1, run_cfg.dt,
-                    settings.band, run_cfg.collision_radius, after=settings.after,
-                    hold=loop.sim.can_terminate, device=loop.sim.device)
+    scorer = scorer_for(run_cfg, settings, loop.xp, hold=loop.sim.can_terminate,
+                        device=loop.sim.device)
     blocks = loop.score(episode_seeds(settings) * len(variants), scorer, progress)
     wall = time.perf_counter() - start
     scores = {}
     for v, block in zip(variants, blocks, strict=True):
-        block["mean_formation_error"] = block["iae_formation"] / (run_cfg.max_cycles
-                                                                  * run_cfg.dt)
         block["wall_time"] = np.full(e, wall)
         scores[v] = block
     if not traces:

@@ -6,6 +6,7 @@ the environments; the recorded series feed :func:`uuv_marl.metrics.summarize`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,23 @@ def cell_pairs(fleet: Fleet, first: bool) -> tuple[np.ndarray, np.ndarray, np.nd
     return nearest, np.asarray(events, dtype=np.int64), np.asarray(cells.overflow)
 
 
+def closed_loop(fleet: Fleet, policy: Any, seed: SeedLike, steps: int,
+                progress: Any = None) -> Iterator[tuple[int, Any]]:
+    """The samples of a closed loop, the one loop of :func:`rollout` and
+    :func:`streamed_rollout`: reset the fleet and the policy, then for k = 0, ..., ``steps``
+    the policy acts on the fleet's observation, ``(k, action)`` is yielded (the fleet at
+    sample k, the action it applies next), and the fleet steps (k < ``steps``)."""
+    fleet.reset(seed=seed)
+    policy.reset(fleet.batch)
+    for k in range(steps + 1):
+        action = policy.act(fleet.observe(np.float64))
+        yield k, action
+        if k < steps:
+            fleet.step(action)
+        if progress is not None:
+            progress.update(1)
+
+
 def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
             steps: int | None = None, record: bool = True,
             progress: Any = None) -> dict[str, np.ndarray]:
@@ -55,8 +73,6 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     ``record=False`` only the final state is returned (for benchmarks).
     """
     fleet = Fleet(cfg, batch)
-    fleet.reset(seed=seed)
-    policy.reset(batch)
     steps = cfg.max_cycles if steps is None else steps
     keys = ("p", "e_p", "e_v", "tau", "omega", "omega_hat")
     obstacles = fleet.obstacle_distance is not None
@@ -66,9 +82,9 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     series: dict[str, list[np.ndarray]] = {k: [] for k in keys + extra}
     zero = np.zeros((batch, cfg.n_vehicles, cfg.n_dof))
     end = np.full(batch, steps, dtype=np.int64)
-    for k in range(steps + 1):
-        obs = fleet.observe(np.float64)
-        action = policy.act(obs)
+    for k, action in closed_loop(fleet, policy, seed, steps, progress):
+        if k > 0:  # the step into sample k ended the copy
+            end = np.where((end == steps) & fleet.terminated, k, end)
         if record:
             est = getattr(policy, "estimate", None)
             series["p"].append(fleet.p)
@@ -84,11 +100,6 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
                                       cell_pairs(fleet, first=k == 0), strict=True):
                     series[key].append(value)
             series["tau"].append(fleet.scale_action(action))
-        if k < steps:
-            fleet.step(action)
-            end = np.where((end == steps) & fleet.terminated, k + 1, end)
-        if progress is not None:
-            progress.update(1)
     if not record:
         return {"p": fleet.p, "e_p": fleet.e_p, "e_v": fleet.e_v}
     hold = np.minimum(np.arange(steps + 1)[:, None], end[None, :])  # (T, B)
@@ -113,7 +124,7 @@ def streamed_rollout(cfg: Config, policy: Any, scorer: Scorer, batch: int = 1,
     The same copies, samples and termination hold as :func:`rollout` (the policy acts on
     every sample, the final one included; a terminated copy holds its terminal sample), and
     the same (B,) scores as :func:`uuv_marl.baselines.evaluation.score_series`, equal to
-    rounding (summation order): ``scorer.result`` plus ``mean_formation_error``.
+    rounding (summation order): ``scorer.result``.
     ``observer``: score the estimate (``policy.estimate``, zero where it is None); None: if
     the policy reports one after the rollout, as for the recorded series.
     The cell list (``observation.cell_capacity``) is refused: its pairs are scored from the
@@ -127,13 +138,10 @@ def streamed_rollout(cfg: Config, policy: Any, scorer: Scorer, batch: int = 1,
         raise ConfigError("scorer.n_samples", scorer.n_samples,
                           f"cfg.max_cycles + 1 = {cfg.max_cycles + 1}")
     fleet = Fleet(cfg, batch)
-    fleet.reset(seed=seed)
-    policy.reset(batch)
     sim, steps = fleet.sim, cfg.max_cycles
     zero = np.zeros((cfg.n_vehicles, cfg.n_dof, batch))
     acc: Totals | None = None
-    for k in range(steps + 1):
-        action = policy.act(fleet.observe(np.float64))
+    for k, action in closed_loop(fleet, policy, seed, steps, progress):
         est = getattr(policy, "estimate", None)
         der = fleet.der
         sample = Sample(der.e_p, der.e_v, np.moveaxis(fleet.scale_action(action), 0, -1),
@@ -143,13 +151,7 @@ def streamed_rollout(cfg: Config, policy: Any, scorer: Scorer, batch: int = 1,
         # a copy ending at the last step counts as run to the end, as in rollout's ``ended``
         acc = scorer.update(scorer.init(sample) if acc is None else acc, sample,
                             fleet.terminated if k < steps else None)
-        if k < steps:
-            fleet.step(action)
-        if progress is not None:
-            progress.update(1)
     if observer is None:
         observer = getattr(policy, "estimate", None) is not None
     assert acc is not None  # steps + 1 >= 1 samples were taken
-    scores = scorer.result(acc, observer)
-    scores["mean_formation_error"] = scores["iae_formation"] / (steps * cfg.dt)
-    return scores
+    return scorer.result(acc, observer)

@@ -159,8 +159,10 @@ class Scorer:
         """The (B,) scores of ``summarize`` (keys of :data:`uuv_marl.metrics.SUMMARY_KEYS`)
         after exactly ``n_samples`` updates, plus ``tau_peak`` (max |τ| over samples,
         vehicles and channels, m/s^2) and ``terminated`` (1.0 where a terminal sample was
-        taken); ``observer``: include ``estimation_rms``; with obstacles also
-        ``min_obstacle_distance`` and ``obstacle_events``."""
+        taken), and ``mean_formation_error`` (m: ``iae_formation`` over the episode's
+        duration, (n_samples - 1)·dt; nan for a single sample); ``observer``: include
+        ``estimation_rms``; with obstacles also ``min_obstacle_distance`` and
+        ``obstacle_events``."""
         a = {k: to_numpy(v).astype(np.float64) for k, v in acc._asdict().items()
              if k != "held" and v is not None}
         if int(a["k"]) != self.n_samples:
@@ -182,6 +184,8 @@ class Scorer:
             "tau_peak": a["tau_peak"],
             "terminated": a["stopped"],
         }
+        out["mean_formation_error"] = out["iae_formation"] / ((n_t - 1) * h) if n_t > 1 \
+            else np.full(out["iae_formation"].shape, np.nan)
         if observer:
             out["estimation_rms"] = np.sqrt(a["est"] / (self.n_est * n))
         if "obst_min" in a:
