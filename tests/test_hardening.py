@@ -388,6 +388,25 @@ def test_memory_estimate_is_an_upper_bound_of_the_measured_peak(fleet: str) -> N
     assert peak <= est <= 4 * peak, (peak, est)
 
 
+def test_memory_estimate_reads_the_graph_degree_the_sim_builds() -> None:
+    """The sparse channel's links: the largest degree of the graph the Sim builds, for a
+    preset (drawn once, however often a config is checked) and an explicit matrix."""
+    from uuv_marl import memory
+    from uuv_marl.formation import build, largest_degree
+    from uuv_marl.tasks import get_task
+
+    swarm = get_task("Swarm256-v0").base()
+    explicit = load_config("paper_3d")
+    for cfg in (swarm, explicit):
+        assert memory._largest_degree(cfg) == largest_degree(build(cfg).adjacency)
+    memory._preset_degree.cache_clear()
+    for _ in range(3):
+        memory_estimate(swarm, 2)
+    info = memory._preset_degree.cache_info()
+    assert swarm.communication.enabled and swarm.observation.cell_capacity is not None
+    assert (info.misses, info.hits) == (1, 2)
+
+
 # --------------------------------------------------------------------------------------------
 # artifacts: permissions, strict JSON, path checks
 # --------------------------------------------------------------------------------------------

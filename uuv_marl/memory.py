@@ -9,6 +9,7 @@ RAM), :func:`check_memory` the ConfigError (field ``n_vehicles``) when one excee
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from typing import TYPE_CHECKING, Any
@@ -54,11 +55,24 @@ def memory_estimate(cfg: Config, copies: int = 1) -> float:
 
 
 def _largest_degree(cfg: Config) -> int:
-    """The largest degree of ``cfg``'s graph, at least 1 (the graph is built, as the Sim
-    builds it)."""
-    from uuv_marl.formation import build, largest_degree
+    """The largest degree of ``cfg``'s graph, at least 1: of a preset as the Sim builds it
+    (drawn once per preset, N, radius and seed: configs are loaded and checked often), of
+    an explicit matrix from its rows (N when they are not numbers: the Sim's build then
+    names the bad matrix)."""
+    g = cfg.graph
+    if isinstance(g.adjacency, str):
+        return _preset_degree(g.adjacency, cfg.n_vehicles, g.radius, g.seed)
+    try:
+        return max(1, int(max(sum(row) for row in g.adjacency)))
+    except (TypeError, ValueError):
+        return cfg.n_vehicles
 
-    return largest_degree(build(cfg).adjacency)
+
+@functools.lru_cache(maxsize=32)
+def _preset_degree(name: str, n: int, radius: float, seed: int) -> int:
+    from uuv_marl.formation import graph_preset, largest_degree
+
+    return largest_degree(graph_preset(name, n, radius, seed))
 
 
 def memory_limit() -> float:
