@@ -99,6 +99,15 @@ methods:
     authority: 4.0
     set: ["jax.stagger_starts=true", "env.overrides.initial.positions=random",
           "env.overrides.initial.spread=5.0"]
+  # the start is not it: from within 5 m of the slots the run is as far off (74.6 m on its own
+  # validation episodes after 2M decisions), but its curve still falls (239 -> 75 m). So:
+  # ten times the grid's budget, the sample count 15 minutes of the 2 quiet cores give
+  mappo_stagger_20m:
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "algorithm.total_timesteps=20000000",
+          "eval.every=2500000", "logging.checkpoint_every=2500000"]
 tasks:
   ChallengeCurrent-v0: {law: sto_apf}
   PaperFormation3D-v0: {law: smdo_apf}
