@@ -183,11 +183,25 @@ def _sim_rollout(xp, cfg, mode, steps=30):
         return [{k: backend.to_numpy(v) for k, v in r.items()} for r in rows], sim
 
 
+#: the sensors on (own fix, velocity, relative position and velocity: every draw of the step)
+SENSING = {"position": {"noise": 0.05, "bias": 0.02, "interval": 2},
+           "velocity": {"noise": 0.02, "bias": 0.01},
+           "relative": {"position_noise": 0.03, "velocity_noise": 0.02}}
+
+
+@pytest.mark.parametrize("sensing", [False, True], ids=["truth", "sensors"])
 @pytest.mark.parametrize("name", [
     "numpy", "torch", pytest.param("jax", marks=pytest.mark.slow)])  # 2 compiles: minutes
-def test_step_equals_all_pairs_within_the_radius(name):
+def test_step_equals_all_pairs_within_the_radius(name, sensing):
+    """Also through the sensors: the cell list draws the relative sensor's noise at the
+    slots' pairs only (rng.normal_at), the all-pairs path the whole (N, N, S) draw. (With
+    noise the two fill a slot differently only for a vehicle just beyond the radius that
+    is measured within it: the search's slot holds it, the cell list's is empty. So the
+    sensors' case takes a radius that every pair stays well within.)"""
     xp = _namespace(name)
-    cfg = _swarm()
+    cfg = _swarm(sensing=SENSING, observation={
+        "max_neighbors": 6, "sensing_radius": 12.0, "cell_capacity": 24,
+        "relative_velocity": True}) if sensing else _swarm()
     got, sim = _sim_rollout(xp, cfg, None)
     want, _ = _sim_rollout(xp, cfg, "all_pairs")
     assert sim.neighbours == "cells" and "cell_overflow" in sim.info_keys
@@ -261,8 +275,6 @@ def test_cells_config_errors():
         _swarm(observation={"max_neighbors": 6, "cell_capacity": 0})
     with pytest.raises(ConfigError, match="observation.max_neighbors"):
         _swarm(observation={"max_neighbors": 23, "cell_capacity": 4})
-    with pytest.raises(ConfigError, match="sensing"):
-        _swarm(sensing={"relative": {"position_noise": 0.1}})
     with pytest.raises(ConfigError, match="observation.max_neighbors"):
         Sim(_swarm(n_vehicles=40, observation={"max_neighbors": 30, "cell_capacity": 1}))
     with pytest.raises(ValueError, match="cell_capacity"):

@@ -53,6 +53,23 @@ def test_backends_draw_the_numpy_stream(xp) -> None:
 
 
 @pytest.mark.parametrize("xp", _namespaces(), ids=lambda xp: xp.__name__.split(".")[0])
+def test_sparse_draws_are_the_dense_draws_elements(xp) -> None:
+    """uniform_at / normal_at at any indices (broadcast against the keys) are exactly the
+    elements of uniform / normal of the same key and counter, on each backend."""
+    shape, counter = (5, 7, 3), np.array([4, 4, 9, 4, 2**40], dtype=np.int64)
+    index = np.random.default_rng(0).integers(0, 105, size=(6, 2, len(KEYS)))
+    with backend.x64(xp):
+        keys, c = (backend.asarray(xp, a, xp.int64, None) for a in (KEYS, counter))
+        at = backend.asarray(xp, index, xp.int64, None)
+        dense = [backend.to_numpy(xp.reshape(f(xp, keys, c, shape), (-1, len(KEYS))))
+                 for f in (rng.uniform, rng.normal)]
+        sparse = [backend.to_numpy(f(xp, keys, c, at)) for f in (rng.uniform_at, rng.normal_at)]
+    copies = np.broadcast_to(np.arange(len(KEYS)), index.shape)
+    for d, sp in zip(dense, sparse, strict=True):
+        np.testing.assert_array_equal(sp, d[index, copies])
+
+
+@pytest.mark.parametrize("xp", _namespaces(), ids=lambda xp: xp.__name__.split(".")[0])
 def test_normals_have_the_normal_moments(xp) -> None:
     """2^20 draws: mean 0, variance 1, skewness 0, kurtosis 3 within 5 standard errors, and
     the tail mass beyond 3 sigma (0.26998 %)."""

@@ -252,8 +252,8 @@ class ObservationConfig:
     sensing radius, and the ``cell_overflow`` info counts the vehicles a full cell left out
     (0: every number equals the all-pairs path's); communication keeps its per-link state on
     the configured graph's links only (without ``lambda2`` when links are range-limited: an
-    (N, N) eigensolve). It needs ``max_neighbors`` < N - 1 and no ``sensing`` section (the
-    relative sensor draws per ordered pair).
+    (N, N) eigensolve); the relative sensor's noise is drawn at the slots' pairs only. It
+    needs ``max_neighbors`` < N - 1.
     """
 
     max_neighbors: Union[None, int] = None
@@ -596,9 +596,6 @@ def _validate_cells(cfg: Config) -> None:
             "observation.max_neighbors", obs.max_neighbors,
             f"an integer < n_vehicles - 1 = {cfg.n_vehicles - 1} with observation.cell_capacity "
             "(the cell list fills capped slots: linked first, then the others in range)")
-    require(not cfg.sensing.enabled, "sensing", "enabled",
-            "off with observation.cell_capacity (the relative sensor draws per ordered pair, "
-            "(N, N); the cell list does not cover it)")
 
 
 def _validate_tau_max(cfg: Config) -> None:

@@ -78,12 +78,14 @@ class Slots(NamedTuple):
     1, B) the configured graph's link in each slot; with the cell list (``Sim.cells``)
     edges(x (N, L, ·, B)) -> (N, K, F, B) at each slot's entry among i's L links
     (``Sim.cell_linked``; an unlinked slot gets entry 0: mask it with ``link``), None
-    otherwise."""
+    otherwise; index (N, K, B) int64 the slots' vehicles j with capped slots (None when the
+    slots hold every other vehicle in index order)."""
 
     gather: Callable[[Any], Any]
     pairs: Callable[[Any], Any]
     link: Any
     edges: Callable[[Any], Any] | None = None
+    index: Any = None
 
 
 class Feature:

@@ -133,6 +133,17 @@ def normals(xp: Any, key: Any, counters: Any, shape: tuple[int, ...], dtype: Any
     return xp.reshape(xp.astype(z, dtype), (k, *shape, b))
 
 
+def normal_at(xp: Any, key: Any, counter: Any, index: Any, dtype: Any = None) -> Any:
+    """The normals of :func:`normal` at element ``index`` (int64, any shape broadcasting
+    against (B,)): ``normal(key, counter, shape)[e]`` for e = index (the same bits and the
+    same arithmetic), without the other elements (a sparse draw: the cell list's slots)."""
+    dtype = xp.float64 if dtype is None else dtype
+    base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,)
+    u1 = 1.0 - _unit(xp, splitmix64(xp, base + index * 2), xp.float64)  # (0, 1]
+    u2 = _unit(xp, splitmix64(xp, base + index * 2 + 1), xp.float64)
+    return xp.astype(xp.sqrt(-2.0 * xp.log(u1)) * cos_2pi(xp, u2), dtype)
+
+
 def normal(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
     """Standard normals, ``(*shape, B)``, for int64 keys (B,) and counters (B,) or scalar."""
     counter = xp.broadcast_to(xp.asarray(counter, dtype=xp.int64,

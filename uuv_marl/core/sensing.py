@@ -126,13 +126,17 @@ class Sensing(Feature):
         """The sensing draws' key of episode keys ``ekey`` (B,)."""
         return rng.splitmix64(xp, ekey ^ SENSE_STREAM)
 
-    def _add(self, xp: Any, x: Any, key: Any, terms: tuple[tuple[Any, float], ...]) -> Any:
+    def _add(self, xp: Any, x: Any, key: Any, terms: tuple[tuple[Any, float], ...],
+             index: Any = None) -> Any:
         """x (*shape, B) plus std * standard normals of each (counter, std) with std > 0 (no
-        draw, and x itself, where std = 0)."""
+        draw, and x itself, where std = 0); with ``index`` (x's shape) the normals at these
+        elements of the draw (:func:`uuv_marl.core.rng.normal_at`)."""
         shape = tuple(x.shape[:-1])
         for counter, std in terms:
             if std:
-                x = x + std * rng.normal(xp, key, counter, shape, self.dtype)
+                z = rng.normal(xp, key, counter, shape, self.dtype) if index is None else \
+                    rng.normal_at(xp, key, counter, index, self.dtype)
+                x = x + std * z
         return x
 
     def _fix(self, xp: Any, key: Any, steps: Any, p: Any) -> Any:
@@ -170,28 +174,54 @@ class Sensing(Feature):
     def relative_view(self, sim: Sim, state: State, der: Derived, slots: Slots) -> RelativeView:
         """The slots through the relative sensor: noisy d_ij and v_i - v_j per ordered pair
         (the latter clipped to twice the velocity bound), the distance of the measured d_ij.
-        The noise is drawn per ordered pair (N, N, S), so this stays all-pairs with the
-        neighbour search too (the draws' indices are those of the pairs)."""
+        The noise of pair (i, j) and axis a is element (i N + j) S + a of an (N, N, S) draw:
+        drawn whole (all pairs, also with the neighbour search) or, on the cell list, at
+        the slots' pairs only (:func:`uuv_marl.core.rng.normal_at`: the same numbers; a
+        slot the cell list leaves empty stays out of range, where the search would fill it
+        with a vehicle beyond the radius: the two agree wherever every slot holds a vehicle
+        within it)."""
         xp, s = sim.xp, self.s
-        true_v = (state.v[:, None, :s] - state.v[None, :, :s]
-                  if sim.layout.rel_velocity else None)
-        true = der.rel if der.rel is not None else neighbors.pair_differences(xp, state.p, s)
-        rel, rel_v = self.relative(xp, state.ekey, state.steps, true, true_v)
-        rel = slots.pairs(rel)
+        cells = der.slots is not None
+        if cells:  # the cell list: O(N K) draws at the slots' pairs
+            true = der.slots.rel
+            true_v = (state.v[:, None, :s] - slots.gather(state.v[:, :s])
+                      if sim.layout.rel_velocity else None)
+            index = self._slot_elements(xp, slots.index, sim.n)
+            rel, rel_v = self.relative(xp, state.ekey, state.steps, true, true_v, index)
+        else:
+            true_v = (state.v[:, None, :s] - state.v[None, :, :s]
+                      if sim.layout.rel_velocity else None)
+            true = der.rel if der.rel is not None else \
+                neighbors.pair_differences(xp, state.p, s)
+            rel, rel_v = self.relative(xp, state.ekey, state.steps, true, true_v)
+            rel = slots.pairs(rel)
+            rel_v = slots.pairs(rel_v) if rel_v is not None else None
         if rel_v is not None:
-            rel_v = clip(xp, slots.pairs(rel_v), 2 * sim.cfg.observation.velocity_bound)
-        return RelativeView(xp.sqrt(xp.sum(rel * rel, axis=2))[:, :, None], rel, rel_v)
+            rel_v = clip(xp, rel_v, 2 * sim.cfg.observation.velocity_bound)
+        dist = xp.sqrt(xp.sum(rel * rel, axis=2))[:, :, None]
+        if cells:  # an empty slot stays out of range: its noise alone would measure a vehicle
+            dist = xp.where(xp.isfinite(der.slots.dist)[:, :, None], dist, xp.inf)
+        return RelativeView(dist, rel, rel_v)
 
-    def relative(self, xp: Any, ekey: Any, steps: Any, rel: Any,
-                 rel_v: Any = None) -> tuple[Any, Any]:
+    def _slot_elements(self, xp: Any, j: Any, n: int) -> Any:
+        """(N, K, S, B) int64: the element (i N + j) S + a of each slot's pair and axis in an
+        (N, N, S) draw."""
+        dev = array_api_compat.device(j)
+        i = xp.arange(n, dtype=xp.int64, device=dev)[:, None, None]
+        axes = xp.arange(self.s, dtype=xp.int64, device=dev)[None, None, :, None]
+        return (i * n + j)[:, :, None, :] * self.s + axes
+
+    def relative(self, xp: Any, ekey: Any, steps: Any, rel: Any, rel_v: Any = None,
+                 index: Any = None) -> tuple[Any, Any]:
         """Measured relative positions and velocities (N, N, S, B) from the true ones
-        (``rel_v`` None: not measured, None returned)."""
+        (``rel_v`` None: not measured, None returned); with ``index`` (the shape of ``rel``)
+        the true ones are those of these elements of the (N, N, S) draw (sparse draws)."""
         key, r = self.key(xp, ekey), self.cfg.relative
         base = steps * DRAWS_PER_STEP
-        rel = self._add(xp, rel, key, ((base + 2, r.position_noise),))
+        rel = self._add(xp, rel, key, ((base + 2, r.position_noise),), index)
         if rel_v is None:
             return rel, None
-        return rel, self._add(xp, rel_v, key, ((base + 3, r.velocity_noise),))
+        return rel, self._add(xp, rel_v, key, ((base + 3, r.velocity_noise),), index)
 
 
 __all__ = ["DRAWS_PER_STEP", "SENSE_STREAM", "Sensing"]

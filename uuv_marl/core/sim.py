@@ -710,7 +710,7 @@ class Sim:
         def pairs(x: Any) -> Any:  # (N, N, F, B) or (N, N, B) -> (N, K, F, B) at the slots
             return gather_pair(xp.reshape(x, (n * n, -1, b)))
 
-        return Slots(gather, pairs, link, self._edges(j) if self.cells else None)
+        return Slots(gather, pairs, link, self._edges(j) if self.cells else None, j)
 
     def _edges(self, j: Any) -> Callable[[Any], Any]:
         """The cell list's :attr:`Slots.edges` of slots ``j`` (N, K, B): each slot's entry
