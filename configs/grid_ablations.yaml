@@ -104,7 +104,7 @@ methods:
   # ten times the grid's budget, the sample count 15 minutes of the 2 quiet cores give
   mappo_stagger_20m:
     config: mappo_challenge
-    seeds: 1
+    seeds: 2
     authority: 4.0
     set: ["jax.stagger_starts=true", "algorithm.total_timesteps=20000000",
           "eval.every=2500000", "logging.checkpoint_every=2500000"]
