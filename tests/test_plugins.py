@@ -316,3 +316,29 @@ def test_script_plugin_failures_are_one_line_and_exit_2(tmp_path, capsys):
         assert eval_baseline.main(["--plugin", spec, "--no-figures"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error: --plugin: got"), err
+
+
+def test_memoryless_feedback_is_the_law_clipped_to_the_learners_authority():
+    """docs/examples/memoryless_feedback.py: the consensus law (variant none) with the given
+    gains, its action clipped to 4 m/s² of tau_max, runnable as a benchmark.py factory."""
+    from uuv_marl.agents.policy_spec import builder
+    from uuv_marl.baselines.controllers import make_policy
+    from uuv_marl.examples import memoryless_feedback as mf
+    from uuv_marl.tasks import make_task
+
+    cfg = load_config("paper_3d", max_cycles=40)
+    policy = mf.gains_4_4(cfg)
+    law = make_policy(load_config(cfg, controller={"gains": {"c1": 4.0, "c2": 4.0}}), "none")
+    fleet, alpha = Fleet(cfg, 3), mf.AUTHORITY / 60.0
+    fleet.reset(seed=[1, 2, 3])
+    policy.reset(3)
+    law.reset(3)
+    for _ in range(20):
+        obs = fleet.observe(np.float64)
+        a, raw = policy.act(obs), law.act(obs)
+        np.testing.assert_array_equal(a, np.clip(raw, -alpha, alpha))
+        fleet.step(a)
+    assert np.abs(raw).max() > alpha  # the clip binds on the paper's 20-30 m start
+    run_cfg, built = builder("uuv_marl.examples.memoryless_feedback:gains_1_2")(
+        make_task("PaperFormation3D", episodes=2, horizon=1000).scenario())
+    assert built.alpha == pytest.approx(alpha)  # the factory's Clipped, behind the checks
