@@ -33,7 +33,7 @@ def cell_pairs(fleet: Fleet, first: bool) -> tuple[np.ndarray, np.ndarray, np.nd
     return nearest, np.asarray(events, dtype=np.int64), np.asarray(cells.overflow)
 
 
-def closed_loop(fleet: Fleet, policy: Any, seed: SeedLike, steps: int,
+def closed_loop_samples(fleet: Fleet, policy: Any, seed: SeedLike, steps: int,
                 progress: Any = None) -> Iterator[tuple[int, Any]]:
     """The samples of a closed loop, the one loop of :func:`rollout` and
     :func:`streamed_rollout`: reset the fleet and the policy, then for k = 0, ..., ``steps``
@@ -82,7 +82,7 @@ def rollout(cfg: Config, policy: Any, batch: int = 1, seed: SeedLike = 0,
     series: dict[str, list[np.ndarray]] = {k: [] for k in keys + extra}
     zero = np.zeros((batch, cfg.n_vehicles, cfg.n_dof))
     end = np.full(batch, steps, dtype=np.int64)
-    for k, action in closed_loop(fleet, policy, seed, steps, progress):
+    for k, action in closed_loop_samples(fleet, policy, seed, steps, progress):
         if k > 0:  # the step into sample k ended the copy
             end = np.where((end == steps) & fleet.terminated, k, end)
         if record:
@@ -141,7 +141,7 @@ def streamed_rollout(cfg: Config, policy: Any, scorer: Scorer, batch: int = 1,
     sim, steps = fleet.sim, cfg.max_cycles
     zero = np.zeros((cfg.n_vehicles, cfg.n_dof, batch))
     acc: Totals | None = None
-    for k, action in closed_loop(fleet, policy, seed, steps, progress):
+    for k, action in closed_loop_samples(fleet, policy, seed, steps, progress):
         est = getattr(policy, "estimate", None)
         der = fleet.der
         sample = Sample(der.e_p, der.e_v, np.moveaxis(fleet.scale_action(action), 0, -1),
