@@ -51,8 +51,8 @@ from uuv_marl.agents.config import (
 )
 from uuv_marl.agents.runs import read_state
 from uuv_marl.baselines.controllers import FILTER_SUFFIX, VARIANTS
+from uuv_marl.config import Config, config_path, read_yaml
 from uuv_marl.config import _merge as merge_overrides
-from uuv_marl.config import config_path, read_yaml
 from uuv_marl.errors import ArtifactError, require
 from uuv_marl.io import atomic_write_text, from_strict_json, strict_json
 from uuv_marl.schema import from_mapping
@@ -173,8 +173,12 @@ def cells(grid: Grid, tasks: Sequence[str] | None = None, methods: Sequence[str]
 
 def authority_alpha(task: Task, authority: float) -> float:
     """``residual.alpha`` giving ``authority`` m/s² of the task's largest τ_max (at most 1)."""
-    tau_max = float(task.scenario().vehicle_tau_max.max())
-    return min(1.0, authority / tau_max)
+    return config_alpha(task.scenario(), authority)
+
+
+def config_alpha(cfg: Config, authority: float) -> float:
+    """The fraction of ``cfg``'s largest τ_max that is ``authority`` m/s² (at most 1)."""
+    return min(1.0, authority / float(cfg.vehicle_tau_max.max()))
 
 
 def cell_config(grid: Grid, cell: Cell, out: Path) -> TrainConfig:

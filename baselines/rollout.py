@@ -34,7 +34,7 @@ def cell_pairs(fleet: Fleet, first: bool) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def closed_loop_samples(fleet: Fleet, policy: Any, seed: SeedLike, steps: int,
-                progress: Any = None) -> Iterator[tuple[int, Any]]:
+                        progress: Any = None) -> Iterator[tuple[int, Any]]:
     """The samples of a closed loop, the one loop of :func:`rollout` and
     :func:`streamed_rollout`: reset the fleet and the policy, then for k = 0, ..., ``steps``
     the policy acts on the fleet's observation, ``(k, action)`` is yielded (the fleet at

@@ -59,11 +59,15 @@ def _largest_degree(cfg: Config) -> int:
     (drawn once per preset, N, radius and seed: configs are loaded and checked often), of
     an explicit matrix from its rows (N when they are not numbers: the Sim's build then
     names the bad matrix)."""
+    import numpy as np
+
+    from uuv_marl.formation import largest_degree
+
     g = cfg.graph
     if isinstance(g.adjacency, str):
         return _preset_degree(g.adjacency, cfg.n_vehicles, g.radius, g.seed)
     try:
-        return max(1, int(max(sum(row) for row in g.adjacency)))
+        return largest_degree(np.asarray(g.adjacency, dtype=np.float64))
     except (TypeError, ValueError):
         return cfg.n_vehicles
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from uuv_marl.agents.grid import config_alpha
 from uuv_marl.baselines.controllers import make_policy
 from uuv_marl.config import Config, load_config
 
@@ -50,11 +51,9 @@ class Clipped:
 def make(cfg: Config, c1: float, c2: float, authority: float = AUTHORITY) -> Clipped:
     """The variant ``none`` with gains c1 (position) and c2 (velocity), clipped to
     ``authority`` m/s² per channel (at most tau_max)."""
-    tau = np.asarray(cfg.tau_max, dtype=np.float64)
-    alpha = min(1.0, authority / float(tau.max()))
     law = make_policy(load_config(cfg, controller={"gains": {"c1": float(c1),
                                                              "c2": float(c2)}}), "none")
-    return Clipped(law, alpha)
+    return Clipped(law, config_alpha(cfg, authority))
 
 
 def gains_1_2(cfg: Config) -> Clipped:

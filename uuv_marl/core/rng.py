@@ -54,10 +54,16 @@ def splitmix64(xp: Any, x: Any) -> Any:
     return x ^ _srl(x, 31)
 
 
+def _base(xp: Any, key: Any, counter: Any) -> Any:
+    """The stream of (key, counter): the value every element's bits hash from (shape of the
+    counter broadcast against the keys)."""
+    return splitmix64(xp, key ^ splitmix64(xp, counter))
+
+
 def _bits(xp: Any, key: Any, counter: Any, size: int, stride: int = 1) -> Any:
     """Bits of elements 0, stride, ..., stride (size - 1) for every counter: counter (B,),
     scalar or (K, B) -> (size, B) or (K, size, B). Element 2e + s is element e of stream s."""
-    base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,) or (K, B)
+    base = _base(xp, key, counter)  # (B,) or (K, B)
     idx = xp.arange(size, dtype=xp.int64, device=array_api_compat.device(key))[:, None] * stride
     return splitmix64(xp, base[..., None, :] + idx)
 
@@ -80,8 +86,7 @@ def uniform_at(xp: Any, key: Any, counter: Any, index: Any, dtype: Any = None) -
     against (B,)): ``uniform(key, counter, shape)[e]`` for e = index (the same bits), without
     the other elements (a sparse draw: the links of the cell list's channel)."""
     dtype = xp.float64 if dtype is None else dtype
-    base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,)
-    return _unit(xp, splitmix64(xp, base + index * 2), dtype)
+    return _unit(xp, splitmix64(xp, _base(xp, key, counter) + index * 2), dtype)
 
 
 #: Taylor coefficients of cos and sin on |x| <= pi/4 (truncation below 1e-20)
@@ -127,10 +132,16 @@ def normals(xp: Any, key: Any, counters: Any, shape: tuple[int, ...], dtype: Any
     bits = _bits(xp, key, counters, 2 * size)  # (K, 2 size, B): Box-Muller pairs interleaved
     k, b = bits.shape[0], key.shape[0]
     bits = xp.reshape(bits, (k, size, 2, b))
-    u1 = 1.0 - _unit(xp, bits[:, :, 0, :], xp.float64)  # (0, 1]
-    u2 = _unit(xp, bits[:, :, 1, :], xp.float64)
-    z = xp.sqrt(-2.0 * xp.log(u1)) * cos_2pi(xp, u2)
+    z = _box_muller(xp, bits[:, :, 0, :], bits[:, :, 1, :])
     return xp.reshape(xp.astype(z, dtype), (k, *shape, b))
+
+
+def _box_muller(xp: Any, bits1: Any, bits2: Any) -> Any:
+    """float64 standard normals sqrt(-2 log u1) cos(2π u2) from two int64 bit arrays: u1 in
+    (0, 1], u2 in [0, 1) (the one normal of each pair the streams use)."""
+    u1 = 1.0 - _unit(xp, bits1, xp.float64)
+    u2 = _unit(xp, bits2, xp.float64)
+    return xp.sqrt(-2.0 * xp.log(u1)) * cos_2pi(xp, u2)
 
 
 def normal_at(xp: Any, key: Any, counter: Any, index: Any, dtype: Any = None) -> Any:
@@ -138,10 +149,9 @@ def normal_at(xp: Any, key: Any, counter: Any, index: Any, dtype: Any = None) ->
     against (B,)): ``normal(key, counter, shape)[e]`` for e = index (the same bits and the
     same arithmetic), without the other elements (a sparse draw: the cell list's slots)."""
     dtype = xp.float64 if dtype is None else dtype
-    base = splitmix64(xp, key ^ splitmix64(xp, counter))  # (B,)
-    u1 = 1.0 - _unit(xp, splitmix64(xp, base + index * 2), xp.float64)  # (0, 1]
-    u2 = _unit(xp, splitmix64(xp, base + index * 2 + 1), xp.float64)
-    return xp.astype(xp.sqrt(-2.0 * xp.log(u1)) * cos_2pi(xp, u2), dtype)
+    first = _base(xp, key, counter) + index * 2  # the pair's bits: elements 2e and 2e + 1
+    z = _box_muller(xp, splitmix64(xp, first), splitmix64(xp, first + 1))
+    return xp.astype(z, dtype)
 
 
 def normal(xp: Any, key: Any, counter: Any, shape: tuple[int, ...], dtype: Any = None) -> Any:
