@@ -53,6 +53,6 @@ tasks:
   NoisyNavigation-v0: {law: smdo_apf}
   Fleet16RangeLimited-v0: {law: smdo_apf}
   ObstacleField-v0: {law: smdo_apf}
-  HeterogeneousFleet-v0: {law: sto_apf}
+  HeterogeneousFleet-v1: {law: sto_apf}
   NonlinearBlueROV2-v0: {law: smdo_apf}
   HeterogeneousBlueROV2-v0: {law: smdo_apf}

@@ -186,3 +186,22 @@ def test_an_id_refuses_another_tasks_name_and_the_fields_its_task_fixes(make: An
 def test_fixed_fields_list_the_tasks_own_settings() -> None:
     assert fixed_fields(get_task("Saturation-v0")) == ("max_cycles", "tau_max", "initial.noise",
                                                        "disturbance")
+
+
+def test_heterogeneous_fleet_v1_sizes_the_sensing_range_to_the_filters_braking() -> None:
+    """v1 is v0 (same scenario, same held-out episodes) but for the slots' sensing range,
+    which lets a pair of the weak kind enter closing faster than the law's fastest entry on
+    these episodes (2.65 m/s, docs/results/filter_audit) and still stop; v0's r_s does not."""
+    from uuv_marl.baselines.filter_audit import entry_speed
+    from uuv_marl.baselines.safety import safety_params
+
+    v0, v1 = get_task("HeterogeneousFleet-v0"), get_task("HeterogeneousFleet-v1")
+    assert get_task("HeterogeneousFleet") is v1  # the latest version
+    old, new = to_dict(v0.scenario()), to_dict(v1.scenario())
+    assert old["observation"].pop("sensing_radius") is None
+    assert new["observation"].pop("sensing_radius") == 3.0
+    assert old == new and v0.seeds() == v1.seeds() and v0.horizon == v1.horizon
+    cfg = v1.scenario()
+    params = safety_params(cfg.controller.get("safety"))
+    r_s = cfg.safety_radius
+    assert entry_speed(params, cfg, r_s) < 1.0 < 2.7 < entry_speed(params, cfg, 3.0)

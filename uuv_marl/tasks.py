@@ -384,6 +384,19 @@ def _two_kinds(n: int, strong: float, weak: float, weak_vehicles: tuple[int, ...
     return [[weak if i in weak_vehicles else strong] * 5 for i in range(n)]
 
 
+#: HeterogeneousFleet's limits: vehicles 1 and 3 saturate at 1.6 m/s², 0 and 2 at 4 m/s²
+_WEAK_PAIR = _two_kinds(4, 4.0, 1.6, (1, 3))
+_HETEROGENEOUS_DOC = (
+    "The paper's 3-D run with two kinds of vehicle: 0 and 2 saturate at 4 m/s² per channel, 1 "
+    "and 3 at 40 % of that, 1.6 m/s² (one informed vehicle of each kind); PaperFormation3D's "
+    "held-out episodes. Each controller knows its own limits, none its neighbours': the "
+    "consensus law asks the same response of every vehicle, the weak ones saturate on it for "
+    "longer and, coupled through the graph, the fleet settles nearer the weak kind's pace than"
+    " the strong kind's (docs/examples/fleet_twins.py registers both homogeneous twins); the "
+    "APF's push is clipped at 1.6 m/s² on the weak vehicles, so pairs come closer than in a "
+    "fleet of the strong kind. A policy that knows who is weak can plan around it; the paper's"
+    " law cannot.")
+
 #: the BlueROV2 Heavy with a 4.5 kg payload (overrides of its ``VehicleParams``): 18 kg, the
 #: volume scaled with the mass (the same weight-to-buoyancy ratio), inertias x 4/3,
 #: quadratic damping x 1.3, the same thrusters
@@ -531,17 +544,17 @@ BUILTIN: tuple[Task, ...] = (
     # the heterogeneous tasks replay the held-out episodes of their homogeneous twins
     # (PaperFormation3D, NonlinearBlueROV2): the same starts and currents, paired
     Task("HeterogeneousFleet", 0, "paper_3d", settings=EvalSettings(episodes=64, seed=1401),
-         overrides={"tau_max": _two_kinds(4, 4.0, 1.6, (1, 3))}, doc=(
-             "The paper's 3-D run with two kinds of vehicle: 0 and 2 saturate at 4 m/s² per "
-             "channel, 1 and 3 at 40 % of that, 1.6 m/s² (one informed vehicle of each "
-             "kind); PaperFormation3D's held-out episodes. Each controller knows its own "
-             "limits, none its neighbours': the consensus law asks the same response of every "
-             "vehicle, the weak ones saturate on it for longer and, coupled through the "
-             "graph, the fleet settles nearer the weak kind's pace than the strong kind's "
-             "(docs/examples/fleet_twins.py registers both homogeneous twins); the APF's push "
-             "is clipped at 1.6 m/s² on the weak vehicles, so pairs come closer than in a "
-             "fleet of the strong kind. A policy that knows who is weak can plan around it; "
-             "the paper's law cannot.")),
+         overrides={"tau_max": _WEAK_PAIR}, doc=_HETEROGENEOUS_DOC),
+    Task("HeterogeneousFleet", 1, "paper_3d", settings=EvalSettings(episodes=64, seed=1401),
+         overrides={"tau_max": _WEAK_PAIR, "observation": {"sensing_radius": 3.0}}, doc=(
+             _HETEROGENEOUS_DOC + " Version 1 sizes the sensing range to the safety "
+             "filter's braking assumption: the slots see every vehicle within 3.0 m (v0: "
+             "within r_s = 0.8 m). At the weak vehicles' braking (the filter's a_v = 0.8 "
+             "m/s², 1.6 m/s² for a pair) a pair entering 3.0 m can still stop before the "
+             "safe distance if it closes at <= 2.74 m/s, and the fastest entry of the "
+             "filtered law on these episodes is 2.65 m/s (scripts/filter_audit.py); at "
+             "0.8 m the bound is 0.69 m/s, below the law's own entries. The APF still acts "
+             "within r_s.")),
     Task("HeterogeneousBlueROV2", 0, "nonlinear_3d",
          settings=EvalSettings(episodes=32, seed=1409),
          overrides={"plant": {"vehicles": [{}, _PAYLOAD, {}, _PAYLOAD]}}, doc=(
