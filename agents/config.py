@@ -80,8 +80,9 @@ class ResidualSection:
     ``safety_filter``: train (and evaluate) behind the safety filter (``uuv_marl.baselines.safety``,
     its settings in the scenario's ``controller.safety``): the learner's action is filtered
     before it is applied, and the vehicles sense each other within ``sensing_radius`` (m;
-    None: r_s) for the filter. The learner reads the scenario without that extra sensing
-    either way (:meth:`TrainConfig.learner_scenario`: message ages and obstacle slots kept).
+    None: the scenario's own sensing range, else r_s) for the filter. The learner reads the
+    scenario without that extra sensing either way (:meth:`TrainConfig.run_scenario`: message
+    ages and obstacle slots kept).
 
     ``variant: null``: learning from scratch, no law underneath — the base action is zero
     (``uuv_marl.baselines.controllers.ZeroPolicy``; the variant ``none`` is the consensus law, not
@@ -241,26 +242,38 @@ class TrainConfig:
                             after=self.eval.after)
 
     def run_scenario(self) -> Config:
-        """The randomized scenario trained and evaluated on (as eval_baseline --episodes)."""
-        return scenario(self.scenario(), self.settings())
+        """The randomized scenario trained and evaluated on (as eval_baseline --episodes), as
+        the learner observes it: without relative velocities and without a sensing range
+        beyond r_s (:func:`uuv_marl.residual.unfiltered`). Those are the safety filter's
+        sensor, which the scorers strip from the learner's view too
+        (:func:`uuv_marl.agents.policy_spec.model_builder`), so a task's own sensing range
+        (HeterogeneousFleet-v1) reaches its filter, never its learner."""
+        from uuv_marl.residual import unfiltered
+
+        return unfiltered(scenario(self.scenario(), self.settings()))
 
     def env_scenario(self) -> Config:
-        """The scenario the training env simulates: :meth:`run_scenario`, observing relative
-        velocities within ``residual.sensing_radius`` when ``residual.safety_filter``."""
+        """The scenario the training env simulates: :meth:`run_scenario`, and with
+        ``residual.safety_filter`` observing relative velocities within
+        ``residual.sensing_radius`` (None: the scenario's own sensing range, else r_s) for
+        the filter."""
         run_cfg = self.run_scenario()
         if not self.residual.safety_filter:
             return run_cfg
         return load_config(run_cfg, observation={"relative_velocity": True,
-                                                 "sensing_radius": self.residual.sensing_radius})
+                                                 "sensing_radius": self.filter_radius()})
+
+    def filter_radius(self) -> float | None:
+        """The safety filter's sensing range (m): ``residual.sensing_radius``, else the
+        scenario's own ``observation.sensing_radius``; None: r_s."""
+        radius = self.residual.sensing_radius
+        return self.scenario().observation.sensing_radius if radius is None else radius
 
     def learner_scenario(self) -> Config:
-        """The scenario whose observation the learner reads in training: :meth:`env_scenario`
-        without the filter's extra sensing (:func:`uuv_marl.residual.unfiltered`), i.e.
-        :meth:`run_scenario`'s layout, message ages and obstacle slots included."""
-        from uuv_marl.residual import unfiltered
-
-        return unfiltered(self.env_scenario()) if self.residual.safety_filter \
-            else self.run_scenario()
+        """The scenario whose observation the learner reads in training: :meth:`run_scenario`
+        (:meth:`env_scenario` without the filter's sensing), message ages and obstacle slots
+        included."""
+        return self.run_scenario()
 
 
 def reference_variant(cfg: TrainConfig) -> str:

@@ -152,10 +152,10 @@ def compare(cfg: TrainConfig, model: Any, settings: EvalSettings | None = None,
     ``safety`` also of both behind the safety filter (``baseline+cbf``, ``residual+cbf``,
     with the filter's scores: :func:`uuv_marl.baselines.evaluation.score_policy`), whose vehicles
     sense the others within ``sensing_radius`` (m; None: the training config's
-    ``residual.sensing_radius``, else r_s) for the filter."""
+    :meth:`~uuv_marl.agents.config.TrainConfig.filter_radius`) for the filter."""
     settings = settings or cfg.settings()
     if sensing_radius is None:
-        sensing_radius = cfg.residual.sensing_radius
+        sensing_radius = cfg.filter_radius()
     run_cfg = cfg.run_scenario()
     out = {
         "baseline": score(run_cfg, reference_controller(cfg, run_cfg), settings),

@@ -96,6 +96,27 @@ def test_a_cell_trains_on_its_tasks_scenario_with_the_grids_budget(tmp_path: Pat
     assert grid_mod.digest(local) != grid_mod.digest(scratch)
 
 
+def test_a_tasks_own_sensing_range_reaches_its_filter_never_its_learner(tmp_path: Path) -> None:
+    """HeterogeneousFleet-v1 senses within 3 m for the safety filter: the learner trains on
+    the r_s view the scorers give it (policy_spec.model_builder: ``unfiltered``), i.e. on
+    v0's scenario, and a run behind the filter sees the task's 3 m."""
+    from uuv_marl.agents.evaluate import learner_spaces
+    from uuv_marl.residual import unfiltered
+
+    grid = grid_mod.load_grid()
+    v1, v0 = get_task("HeterogeneousFleet-v1"), get_task("HeterogeneousFleet-v0")
+    cfg = grid_mod.cell_config(grid, grid_mod.Cell(v1.short_id, "residual", 0), tmp_path)
+    reward = {"proximity": 2.0, "termination": 1.0}
+    assert to_dict(cfg.env_scenario()) == to_dict(v0.scenario(reward=reward))
+    scored = learner_spaces(cfg, unfiltered(v1.scenario(reward=reward)))[0]
+    assert learner_spaces(cfg, cfg.run_scenario())[0] == scored
+    filtered = with_overrides(cfg, trainer="sb3", residual={"safety_filter": True},
+                              jax={"stagger_starts": False})
+    assert filtered.filter_radius() == 3.0
+    assert filtered.env_scenario().observation.sensing_radius == 3.0
+    assert filtered.learner_scenario().observation.sensing_radius is None
+
+
 def _tiny_grid(tmp_path: Path) -> Path:
     """A grid of one task and method whose training takes seconds."""
     base = load_train_config("residual_ppo_jax")

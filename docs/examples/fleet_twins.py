@@ -5,7 +5,7 @@ episodes with every vehicle at its strong kind's limits or at its weak kind's, s
 command separates what the mix costs from what the lower limits cost::
 
     python scripts/benchmark.py --plugin docs/examples/fleet_twins.py --policy smdo_apf smdo \\
-        none --tasks HeterogeneousFleet StrongFleet WeakFleet
+        none --tasks HeterogeneousFleet-v0 StrongFleet WeakFleet
 
 A worked example of a user's task too: ``register_task`` on a changed copy of a built-in one.
 """
