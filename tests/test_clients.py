@@ -142,14 +142,16 @@ def _script(name: str) -> ModuleType:
 
 def test_train_rllib_script_one_iteration(local_ray: ModuleType, tmp_path: Path,
                                           capsys: pytest.CaptureFixture) -> None:
-    """scripts/train_rllib.py: the residual PPO from the YAML, 1 iteration, checkpoint."""
-    # action repeat 20 (the YAML's): 200 physics steps = 10 decisions = one episode per runner
+    """scripts/train_rllib.py: the residual PPO from the YAML, 1 iteration, checkpoint.
+    Sampled in the driver (``--num-env-runners 0``): remote env runners are
+    test_rllib_ppo_shared_policy's, and starting two more here took 2 of CI's minutes."""
+    # action repeat 20 (the YAML's): 200 physics steps = 10 decisions = one episode
     cfg = _small_train_config(max_cycles=200, n_steps=10)
     path = tmp_path / "small.yaml"
     path.write_text(yaml.safe_dump(as_dict(cfg)))
     run = tmp_path / "run"
     rc = _script("train_rllib").main(["--config", str(path), "--iterations", "1",
-                                      "--num-env-runners", "2", "--run-dir", str(run)])
+                                      "--num-env-runners", "0", "--run-dir", str(run)])
     assert rc == 0
     out = capsys.readouterr().out
     assert re.search(r"iter\s+1 .*episode return -?\d", out), out

@@ -37,8 +37,9 @@ def test_vmap_scan_equals_the_batched_core_through_autoresets(x64):
     assert int(done.sum()) == 2 * 6  # every copy ended (truncated) at steps 20 and 40
     sim = Sim(env.cfg, jnp, jnp.float64)
     ref = sim.init(jnp.concatenate([env.copy_key(k) for k in keys]))
+    step = jax.jit(sim.env_step)  # one compile instead of 45 eager steps
     for k in range(45):
-        out = sim.env_step(ref, jnp.transpose(acts[k], (1, 2, 0)))
+        out = step(ref, jnp.transpose(acts[k], (1, 2, 0)))
         ref = out.state
         np.testing.assert_allclose(np.transpose(obs[k], (1, 2, 0)), out.obs, rtol=0,
                                    atol=1e-12)

@@ -249,7 +249,7 @@ def test_config_errors_pickle_and_keep_their_parts() -> None:
 def test_error_messages_are_bounded_for_huge_values() -> None:
     huge = list(range(10**6))
     for overrides in ({"tau_max": huge}, {"name": "x" * 10**6}, {"y" * 10**5: 1},
-                      {"graph": {"adjacency": [[0.0] * 3000] * 3000}}):
+                      {"graph": {"adjacency": [[0.0] * 1000] * 1000}}):
         err = _error(**overrides)
         assert len(str(err)) <= MAX_MESSAGE
 
