@@ -108,6 +108,12 @@ methods:
     authority: 4.0
     set: ["jax.stagger_starts=true", "algorithm.total_timesteps=20000000",
           "eval.every=2500000", "logging.checkpoint_every=2500000"]
+  mappo_stagger_40m:      # the 20M run continued to 40M (total_timesteps may change on
+    config: mappo_challenge  # --resume; the learning rate is constant, so a resumed run is
+    seeds: 1                 # the fresh 40M run's first 20M, bit for bit)
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "algorithm.total_timesteps=40000000",
+          "eval.every=2500000", "logging.checkpoint_every=2500000"]
 tasks:
   ChallengeCurrent-v0: {law: sto_apf}
   PaperFormation3D-v0: {law: smdo_apf}
