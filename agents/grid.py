@@ -286,7 +286,9 @@ def run_cell(grid: Grid, cell: Cell, out: Path) -> dict[str, Any]:
     folder = cell.folder(out)
     start = time.perf_counter()
     steps = trained_steps(folder)
-    if steps is not None and steps >= grid.budget and (folder / "model.npz").is_file():
+    # the cell's own budget: a method's set: may raise the grid's (a run continued longer)
+    budget = cfg.algorithm.total_timesteps
+    if steps is not None and steps >= budget and (folder / "model.npz").is_file():
         timesteps, resume = steps, True  # trained, not scored: score it
     else:
         resume = (folder / "checkpoints" / "latest.json").is_file()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ import yaml
 from uuv_marl.agents import grid as grid_mod
 from uuv_marl.agents import grid_stats
 from uuv_marl.agents.config import as_dict, load_train_config, with_overrides
+from uuv_marl.agents.jax_train import train_jax
 from uuv_marl.baselines.benchmark import ranked
 from uuv_marl.baselines.controllers import variant_names
 from uuv_marl.config import to_dict
@@ -165,6 +167,19 @@ def test_the_grid_runs_scores_and_resumes_without_redoing_a_cell(
     changed = _write(tmp_path, **{**yaml.safe_load(path.read_text()), "budget": 128})
     with pytest.raises(ArtifactError, match="another --out"):
         grid_mod.run_grid(changed, todo, out, workers=0)
+    # a method whose own budget is past the grid's (configs/grid_ablations.yaml's
+    # mappo_stagger_40m): a copy of a finished cell without its score trains on, not scored
+    data = {**yaml.safe_load(path.read_text()), "budget": 64}
+    data["methods"]["longer"] = {**data["methods"]["residual"], "seeds": 1,
+                                 "set": ["algorithm.total_timesteps=128"]}
+    longer = tmp_path / "longer.yaml"
+    longer.write_text(yaml.safe_dump(data))
+    cell = grid_mod.Cell(todo[0].task, "longer", 0)
+    shutil.copytree(todo[0].folder(out), cell.folder(out))
+    (cell.folder(out) / "score.json").unlink()
+    monkeypatch.setattr("uuv_marl.agents.jax_train.train_jax", train_jax)
+    score = grid_mod.run_grid(longer, [cell], out, workers=0)[cell]
+    assert score["resumed"] and score["timesteps"] >= 128 > first["timesteps"]
 
 
 def test_the_ray_path_runs_every_pending_cell_in_workers(tmp_path: Path) -> None:
