@@ -94,7 +94,10 @@ def run(argv: list[str] | None = None) -> int:
     if not args.summarize:
         check_output_dir(args.out, "--out")
         start = time.perf_counter()
-        print(f"{len(todo)} cells, budget {grid.budget:,} timesteps each, "
+        budgets = sorted({cell_config(grid, c, args.out).algorithm.total_timesteps
+                          for c in todo})
+        print(f"{len(todo)} cells, budget {' / '.join(f'{b:,}' for b in budgets)} timesteps "
+              "each, "
               f"{'cluster ' + args.address if args.address else f'{args.workers} workers'}",
               flush=True)
         run_grid(args.grid, todo, args.out, args.workers, args.address,
