@@ -269,12 +269,6 @@ class TrainConfig:
         radius = self.residual.sensing_radius
         return self.scenario().observation.sensing_radius if radius is None else radius
 
-    def learner_scenario(self) -> Config:
-        """The scenario whose observation the learner reads in training: :meth:`run_scenario`
-        (:meth:`env_scenario` without the filter's sensing), message ages and obstacle slots
-        included."""
-        return self.run_scenario()
-
 
 def reference_variant(cfg: TrainConfig) -> str:
     """The law a run is measured against: ``residual.variant``, or the paper's law

@@ -83,7 +83,7 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
     """The trained residual on top of a fresh baseline controller, deterministic actions;
     ``safety``: the safety filter after the residual (``run_cfg`` then observes relative
     velocities, perhaps over a larger sensing radius); the learner reads ``run_cfg`` as the
-    observation it was trained on (:meth:`TrainConfig.learner_scenario`; a model that reads
+    observation it was trained on (:meth:`TrainConfig.run_scenario`; a model that reads
     any number of slots, a deepsets policy: the layout of ``run_cfg`` without the filter's
     sensing, whose head, slot and tail the model's spaces were checked against)."""
     d = run_cfg.n_dof
@@ -99,7 +99,7 @@ def residual_policy(cfg: TrainConfig, model: Any, run_cfg: Config,
         from uuv_marl.baselines.safety import SafetyFilter
         filt = SafetyFilter(run_cfg)
     trained = unfiltered(run_cfg) if getattr(model, "any_slots", False) \
-        else cfg.learner_scenario()
+        else cfg.run_scenario()
     view, low, high = learner_view(run_cfg, trained=trained)
     return ResidualPolicy(base_controller(cfg, run_cfg), residual_fn, r.alpha,
                           r.augment, r.action_repeat, low, high, d,

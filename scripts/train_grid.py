@@ -94,8 +94,10 @@ def run(argv: list[str] | None = None) -> int:
     if not args.summarize:
         check_output_dir(args.out, "--out")
         start = time.perf_counter()
+        # one cell per method: a cell's budget is the grid's or its method's set:
+        first = {c.method: c for c in reversed(todo)}.values()
         budgets = sorted({cell_config(grid, c, args.out).algorithm.total_timesteps
-                          for c in todo})
+                          for c in first})
         print(f"{len(todo)} cells, budget {' / '.join(f'{b:,}' for b in budgets)} timesteps "
               "each, "
               f"{'cluster ' + args.address if args.address else f'{args.workers} workers'}",

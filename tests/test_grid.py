@@ -116,7 +116,7 @@ def test_a_tasks_own_sensing_range_reaches_its_filter_never_its_learner(tmp_path
                               jax={"stagger_starts": False})
     assert filtered.filter_radius() == 3.0
     assert filtered.env_scenario().observation.sensing_radius == 3.0
-    assert filtered.learner_scenario().observation.sensing_radius is None
+    assert filtered.run_scenario().observation.sensing_radius is None
 
 
 def _tiny_grid(tmp_path: Path) -> Path:
