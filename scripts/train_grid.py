@@ -72,7 +72,7 @@ def line(cell: Any, score: dict[str, Any]) -> str:
 def run(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from uuv_marl.agents import grid_stats
-    from uuv_marl.agents.grid import cells, collect, load_grid, run_grid
+    from uuv_marl.agents.grid import cell_config, cells, collect, load_grid, run_grid
 
     grid = load_grid(args.grid)
     todo = cells(grid, args.tasks, args.methods, args.seeds)
@@ -80,7 +80,6 @@ def run(argv: list[str] | None = None) -> int:
         import yaml
 
         from uuv_marl.agents.config import as_dict
-        from uuv_marl.agents.grid import cell_config
 
         for cell in todo:
             print(f"# {cell.task} {cell.method} seed {cell.seed}")

@@ -297,6 +297,27 @@ def test_the_script_shows_a_cells_training_config(capsys: pytest.CaptureFixture[
     assert shown["algorithm"]["total_timesteps"] == grid_mod.load_grid().budget
 
 
+def test_the_script_reads_back_a_finished_cell_without_training_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The training path of the script: its budget line, the run, the statistics."""
+    from uuv_marl.scripts import train_grid
+
+    def no_training(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a finished cell was trained again")
+
+    monkeypatch.setattr("uuv_marl.agents.jax_train.train_jax", no_training)
+    cell = Path("ChallengeCurrent-v0") / "residual" / "seed0"
+    shutil.copytree(ROOT / "docs" / "learned" / "cells" / cell, tmp_path / cell)
+    assert train_grid.main(["--tasks", "ChallengeCurrent", "--methods", "residual",
+                            "--seeds", "0", "--workers", "0", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    budget = grid_mod.load_grid().budget
+    assert out.startswith(f"1 cells, budget {budget:,} timesteps each, 0 workers\n")
+    assert "grid done" in out and "ChallengeCurrent-v0" in out
+    assert "aggregate residual: IQM improvement" in out
+
+
 @pytest.mark.parametrize(("grid_file", "cells", "report"), [
     (None, "docs/learned/cells", "docs/LEARNED.md"),
     ("configs/grid_residual_screen.yaml", "docs/results/residual_screen",
