@@ -7,7 +7,7 @@ independent of every other: :func:`cell_config` builds its training config from 
 method's config and the task, :func:`run_cell` trains it with the JAX trainer
 (:mod:`uuv_marl.agents.jax_train`) and scores the final policy on the task's own held-out
 episodes (:func:`uuv_marl.baselines.benchmark.run_task`, the leaderboard's engine), behind
-the safety filter too for a residual. :func:`run_grid` runs the cells as Ray tasks, locally
+the safety filter too. :func:`run_grid` runs the cells as Ray tasks, locally
 on this machine's cores by default or on a cluster (``address``).
 
 The grid is resumable: a cell is done when its folder holds ``score.json`` written for the
@@ -21,7 +21,8 @@ validation seeds, model.npz, checkpoints) plus ``score.json``::
     {"cell": {"task", "method", "seed"}, "digest": sha256 of config.yaml's content,
      "timesteps", "train_wall_s", "score_wall_s", "resumed", "commit": the code's git commit,
      "machine": the CPU and jaxlib it trained on (:func:`machine`),
-     "rows": {"<method>": leaderboard row, "<method>+cbf": row behind the filter}}
+     "rows": {"<method>": leaderboard row, "<method>+cbf": row behind the filter},
+     "rows_added": {"<row>": commit} for rows scored after the cell (optional)}
 
 The budget is counted in samples (vehicle decisions), not in wall-clock time, so that a cell
 gives the same numbers on a loaded or a quiet machine (the trainer is deterministic for a
@@ -250,16 +251,44 @@ def done(grid: Grid, cell: Cell, out: Path, cfg: TrainConfig | None = None
     return score
 
 
-def score_rows(cfg: TrainConfig, method: str, task: Task) -> dict[str, dict[str, Any]]:
-    """The trained policy of ``cfg``'s run folder on the task's held-out episodes: the
-    method's row, and for a residual also its row behind the safety filter."""
+def row_names(method: str) -> list[str]:
+    """The rows a cell of ``method`` is scored as: the policy alone and behind the safety
+    filter (``<method>+cbf``), a residual's and a learner's from scratch alike."""
+    return [method, method + FILTER_SUFFIX]
+
+
+def missing_rows(score: Mapping[str, Any], method: str) -> list[str]:
+    """The rows of :func:`row_names` a finished cell's score does not hold yet (a cell scored
+    before a row was added to the scorer)."""
+    return [name for name in row_names(method) if name not in score["rows"]]
+
+
+def score_rows(cfg: TrainConfig, method: str, task: Task,
+               names: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
+    """The trained policy of ``cfg``'s run folder on the task's held-out episodes: the rows
+    ``names`` (default :func:`row_names`), alone and behind the safety filter."""
     from uuv_marl.agents.policy_spec import model_builder
     from uuv_marl.baselines.benchmark import run_task
 
     model = Path(cfg.logging.run_dir) / "model.npz"
-    kinds = [""] if cfg.residual.variant is None else ["", FILTER_SUFFIX]
-    return {method + k: run_task(task, model_builder(model, None, safety=bool(k)))
-            for k in kinds}
+    return {name: run_task(task, model_builder(model, None,
+                                               safety=name.endswith(FILTER_SUFFIX)))
+            for name in (row_names(method) if names is None else names)}
+
+
+def add_rows(cfg: TrainConfig, cell: Cell, score: dict[str, Any], names: Sequence[str]
+             ) -> dict[str, Any]:
+    """A finished cell's score with the rows ``names`` scored and added, not retrained: its
+    training fields stay, ``score_wall_s`` grows by the new rows' time and ``rows_added``
+    names the commit each new row was scored at; score.json is rewritten (atomically)."""
+    start = time.perf_counter()
+    rows = score_rows(cfg, cell.method, get_task(cell.task), names)
+    commit = _commit()
+    score = {**score, "rows": {**score["rows"], **rows},
+             "score_wall_s": score["score_wall_s"] + time.perf_counter() - start,
+             "rows_added": {**score.get("rows_added", {}), **dict.fromkeys(rows, commit)}}
+    atomic_write_text(Path(cfg.logging.run_dir) / "score.json", strict_json(score))
+    return score
 
 
 def trained_steps(folder: Path) -> int | None:
@@ -275,14 +304,16 @@ def trained_steps(folder: Path) -> int | None:
 
 def run_cell(grid: Grid, cell: Cell, out: Path) -> dict[str, Any]:
     """Train and score one cell (see the module docstring); its score. A finished cell is
-    read back, not redone; a trained one without its score.json is scored again, not
+    read back, not redone (a row the scorer gained since is scored and added:
+    :func:`add_rows`); a trained one without its score.json is scored again, not
     retrained."""
     from uuv_marl.agents.jax_train import train_jax
 
     cfg = cell_config(grid, cell, out)
     score = done(grid, cell, out, cfg)
     if score is not None:
-        return score
+        missing = missing_rows(score, cell.method)
+        return add_rows(cfg, cell, score, missing) if missing else score
     folder = cell.folder(out)
     start = time.perf_counter()
     steps = trained_steps(folder)
@@ -374,7 +405,7 @@ def run_grid(grid_path: str | Path, todo: Iterable[Cell], out: Path, workers: in
     pending = []
     for cell in todo:
         score = done(grid, cell, out)
-        if score is None:
+        if score is None or missing_rows(score, cell.method):
             pending.append(cell)
         else:
             scores[cell] = score

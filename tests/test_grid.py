@@ -297,25 +297,40 @@ def test_the_script_shows_a_cells_training_config(capsys: pytest.CaptureFixture[
     assert shown["algorithm"]["total_timesteps"] == grid_mod.load_grid().budget
 
 
-def test_the_script_reads_back_a_finished_cell_without_training_it(
+def test_the_script_scores_a_finished_cells_missing_row_without_training_it(
         tmp_path: Path, capsys: pytest.CaptureFixture[str],
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The training path of the script: its budget line, the run, the statistics."""
+    """The training path of the script on a committed MAPPO cell scored before learners from
+    scratch were also scored behind the filter: its ``mappo+cbf`` row is added, the rest of
+    its score stays, nothing is trained."""
     from uuv_marl.scripts import train_grid
 
     def no_training(*args: object, **kwargs: object) -> None:
         raise AssertionError("a finished cell was trained again")
 
     monkeypatch.setattr("uuv_marl.agents.jax_train.train_jax", no_training)
-    cell = Path("ChallengeCurrent-v0") / "residual" / "seed0"
+    cell = Path("ChallengeCurrent-v0") / "mappo" / "seed0"
     shutil.copytree(ROOT / "docs" / "learned" / "cells" / cell, tmp_path / cell)
-    assert train_grid.main(["--tasks", "ChallengeCurrent", "--methods", "residual",
+    before = grid_mod.read_score(tmp_path / cell)
+    assert before is not None and set(before["rows"]) == {"mappo"}
+    assert train_grid.main(["--tasks", "ChallengeCurrent", "--methods", "mappo",
                             "--seeds", "0", "--workers", "0", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     budget = grid_mod.load_grid().budget
     assert out.startswith(f"1 cells, budget {budget:,} timesteps each, 0 workers\n")
-    assert "grid done" in out and "ChallengeCurrent-v0" in out
-    assert "aggregate residual: IQM improvement" in out
+    assert "seed 0: mappo " in out and "mappo+cbf" in out and "grid done" in out
+    after = grid_mod.read_score(tmp_path / cell)
+    assert after is not None and set(after["rows"]) == {"mappo", "mappo+cbf"}
+    assert after["rows"]["mappo"] == before["rows"]["mappo"]
+    assert set(after["rows_added"]) == {"mappo+cbf"}
+    kept = {k: v for k, v in before.items() if k not in ("rows", "score_wall_s")}
+    assert {k: after[k] for k in kept} == kept
+    assert after["score_wall_s"] > before["score_wall_s"]
+    filtered = after["rows"]["mappo+cbf"]
+    assert filtered["episodes"] == before["rows"]["mappo"]["episodes"]
+    assert "filter_rate" in filtered and "filter_rate" not in before["rows"]["mappo"]
+    # read back now: nothing left to score
+    assert grid_mod.missing_rows(after, "mappo") == []
 
 
 @pytest.mark.parametrize(("grid_file", "cells", "report"), [
