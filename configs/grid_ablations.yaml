@@ -116,15 +116,21 @@ methods:
           "eval.every=2500000", "logging.checkpoint_every=2500000"]
   # collisions: MAPPO at the grid's budget collides in 62 % of ChallengeCurrent's held-out
   # episodes (safety 0.375; the law 1.000). The reward's safety terms, ten times each
-  # (configs/mappo_challenge.yaml: proximity 2, collision 10), one at a time:
+  # (configs/mappo_challenge.yaml: proximity 2, collision 10), one at a time, and the
+  # proximity hinge fifty times:
   #   python scripts/train_grid.py --grid configs/grid_ablations.yaml --tasks ChallengeCurrent \
-  #       --methods mappo_stagger mappo_stagger_proximity20 mappo_stagger_collision100 \
-  #       --out docs/results/mappo_ablations/cells
+  #       --methods mappo_stagger mappo_stagger_proximity20 mappo_stagger_proximity100 \
+  #       mappo_stagger_collision100 --out docs/results/mappo_ablations/cells
   mappo_stagger_proximity20:  # the hinge inside the safety radius: w_p 2 -> 20
     config: mappo_challenge
     seeds: 1
     authority: 4.0
     set: ["jax.stagger_starts=true", "env.overrides.reward.proximity=20.0"]
+  mappo_stagger_proximity100:  # the hinge, fifty times: w_p 100
+    config: mappo_challenge
+    seeds: 1
+    authority: 4.0
+    set: ["jax.stagger_starts=true", "env.overrides.reward.proximity=100.0"]
   mappo_stagger_collision100:  # each pair in contact: w_c 10 -> 100
     config: mappo_challenge
     seeds: 1
