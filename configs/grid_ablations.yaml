@@ -115,11 +115,11 @@ methods:
     set: ["jax.stagger_starts=true", "algorithm.total_timesteps=40000000",
           "eval.every=2500000", "logging.checkpoint_every=2500000"]
   # collisions: MAPPO at the grid's budget collides in 62 % of ChallengeCurrent's held-out
-  # episodes (safety 0.375; the law 1.000). The reward's safety terms, ten times each
-  # (configs/mappo_challenge.yaml: proximity 2, collision 10), one at a time, and the
-  # proximity hinge fifty times:
+  # episodes (the grid's mappo cell, safety 0.375; the law 1.000). The reward's safety terms,
+  # ten times each (configs/mappo_challenge.yaml: proximity 2, collision 10), one at a time,
+  # and the proximity hinge fifty times (the unchanged config is mappo_stagger above):
   #   python scripts/train_grid.py --grid configs/grid_ablations.yaml --tasks ChallengeCurrent \
-  #       --methods mappo_stagger mappo_stagger_proximity20 mappo_stagger_proximity100 \
+  #       --methods mappo_stagger_proximity20 mappo_stagger_proximity100 \
   #       mappo_stagger_collision100 --out docs/results/mappo_ablations/cells
   mappo_stagger_proximity20:  # the hinge inside the safety radius: w_p 2 -> 20
     config: mappo_challenge
