@@ -254,6 +254,26 @@ def test_error_messages_are_bounded_for_huge_values() -> None:
         assert len(str(err)) <= MAX_MESSAGE
 
 
+def test_a_matrix_of_the_wrong_shape_is_named_before_its_entries_are_read() -> None:
+    """The rows of an explicit matrix are counted before any entry is checked: a 3000 x 3000
+    adjacency for 4 vehicles (9M entries, a NaN among them) is refused for its row count."""
+    big = [[0.0] * 3000 for _ in range(3000)]
+    big[7][5] = math.nan
+    err = _error(graph={"adjacency": big})
+    assert err.field == "graph.adjacency" and "got 3000 rows" in err.allowed
+    # the right shape: the NaN is named, entry by entry
+    small = [[0.0, 1.0, 0.0, 1.0], [1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0],
+             [1.0, 0.0, 1.0, math.nan]]
+    err = _error(graph={"adjacency": small})
+    assert err.field == "graph.adjacency" and "entry [3][3] is nan" in err.allowed
+    # plain rows: YAML integers become floats; a bool or an int beyond float range is named
+    cfg = load_config("formation_3d", graph={"adjacency": [[0, 1, 0, 1], [1, 0, 1, 0],
+                                                           [0, 1, 0, 1], [1, 0, 1, 0]]})
+    assert all(type(x) is float for row in cfg.graph.adjacency for x in row)
+    assert _error(tau_max=[1.0, True, 1.0]).field == "tau_max"
+    assert _error(tau_max=[1.0, 10**400, 1.0]).field == "tau_max"
+
+
 # --------------------------------------------------------------------------------------------
 # YAML
 # --------------------------------------------------------------------------------------------

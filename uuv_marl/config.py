@@ -450,15 +450,35 @@ def _rows(rows: Any, field_name: str, n_rows: int, widths: tuple[int, ...]) -> N
             allowed + f"; rows have {lengths[0] if lengths else 0} numbers")
 
 
+def _check_shapes(cfg: Config) -> None:
+    """The explicit matrices (initial positions and velocities, adjacency, offsets): one row
+    per vehicle, of the widths each allows (:func:`_rows`). Skipped while ``dim`` or
+    ``n_vehicles`` is itself invalid: :func:`validate` names those next."""
+    if cfg.dim not in (2, 3) or not 1 <= cfg.n_vehicles <= MAX_VEHICLES:
+        return
+    ini, g, f = cfg.initial, cfg.graph, cfg.formation
+    for name in ("positions", "velocities"):
+        if isinstance(getattr(ini, name), tuple):
+            _rows(getattr(ini, name), f"initial.{name}", cfg.n_vehicles, (cfg.n_dof,))
+    if isinstance(g.adjacency, tuple):
+        _rows(g.adjacency, "graph.adjacency", cfg.n_vehicles, (cfg.n_vehicles,))
+    if isinstance(f.offsets, tuple):
+        _rows(f.offsets, "formation.offsets", cfg.n_vehicles,
+              tuple(sorted({2, cfg.n_spatial, cfg.n_dof})))
+
+
 def validate(cfg: Config) -> None:
     """Check every constraint; raise ConfigError naming the first violated field.
 
-    Order matters: non-finite numbers first, then sizes and the memory estimate, then shapes
-    (so numpy never sees a ragged list), then the formation (which allocates N x N arrays).
+    Order matters: the explicit matrices' row counts and widths first (lengths only: a
+    matrix far too large is refused before anything walks its entries), then non-finite
+    numbers, then sizes and the memory estimate, then the formation (which allocates N x N
+    arrays).
     """
     # imported here: formation imports config for the dataclasses
     from uuv_marl import formation
 
+    _check_shapes(cfg)
     _check_finite(cfg)
     # the name becomes a folder (results/<name>): no path tricks, no megabyte names
     require(0 < len(cfg.name) <= 128 and not set(cfg.name) & set("/\\\0")
@@ -502,16 +522,11 @@ def validate(cfg: Config) -> None:
     for name in ("positions", "velocities"):
         rows = getattr(ini, name)
         if isinstance(rows, tuple):  # explicit: one row of D finite numbers per vehicle
-            _rows(rows, f"initial.{name}", cfg.n_vehicles, (cfg.n_dof,))
             in_range(rows, f"initial.{name}")
     g, f = cfg.graph, cfg.formation
-    if isinstance(g.adjacency, tuple):
-        _rows(g.adjacency, "graph.adjacency", cfg.n_vehicles, (cfg.n_vehicles,))
     in_range(g.radius, "graph.radius")
     check_seed(g.seed, "graph.seed")
     if isinstance(f.offsets, tuple):
-        _rows(f.offsets, "formation.offsets", cfg.n_vehicles,
-              tuple(sorted({2, cfg.n_spatial, cfg.n_dof})))
         in_range(f.offsets, "formation.offsets")
     require(f.scale > 0, "formation.scale", f.scale, "> 0")
     in_range(f.scale, "formation.scale")

@@ -131,6 +131,11 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
         args = typing.get_args(tp)
         require(isinstance(value, (list, tuple)), path, value, f"a list ({_type_name(tp)})")
         if len(args) == 2 and args[1] is Ellipsis:
+            if args[0] is float and all(type(v) in (float, int) for v in value):
+                try:  # plain numbers (a matrix row): no per-entry path text, same values
+                    return tuple(map(float, value))
+                except OverflowError:
+                    pass  # an int beyond float range: the entry-wise path names it
             return tuple(_coerce(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
         require(len(value) == len(args), path, value, f"a list of {len(args)} items")
         pairs = enumerate(zip(value, args, strict=True))
