@@ -300,9 +300,11 @@ def test_the_script_shows_a_cells_training_config(capsys: pytest.CaptureFixture[
 def test_the_script_scores_a_finished_cells_missing_row_without_training_it(
         tmp_path: Path, capsys: pytest.CaptureFixture[str],
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The training path of the script on a committed MAPPO cell scored before learners from
-    scratch were also scored behind the filter: its ``mappo+cbf`` row is added, the rest of
-    its score stays, nothing is trained."""
+    """The training path of the script on a committed MAPPO cell as it was scored before
+    learners from scratch were also scored behind the filter (its ``mappo+cbf`` row taken
+    out): the row is added again, the same numbers as the committed one, the rest of its
+    score stays, nothing is trained."""
+    from uuv_marl.io import strict_json
     from uuv_marl.scripts import train_grid
 
     def no_training(*args: object, **kwargs: object) -> None:
@@ -311,8 +313,11 @@ def test_the_script_scores_a_finished_cells_missing_row_without_training_it(
     monkeypatch.setattr("uuv_marl.agents.jax_train.train_jax", no_training)
     cell = Path("ChallengeCurrent-v0") / "mappo" / "seed0"
     shutil.copytree(ROOT / "docs" / "learned" / "cells" / cell, tmp_path / cell)
-    before = grid_mod.read_score(tmp_path / cell)
-    assert before is not None and set(before["rows"]) == {"mappo"}
+    committed = grid_mod.read_score(tmp_path / cell)
+    assert committed is not None and set(committed["rows"]) == {"mappo", "mappo+cbf"}
+    before = {k: v for k, v in committed.items() if k != "rows_added"}
+    before["rows"] = {"mappo": committed["rows"]["mappo"]}
+    (tmp_path / cell / "score.json").write_text(strict_json(before))
     assert train_grid.main(["--tasks", "ChallengeCurrent", "--methods", "mappo",
                             "--seeds", "0", "--workers", "0", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -327,8 +332,11 @@ def test_the_script_scores_a_finished_cells_missing_row_without_training_it(
     assert {k: after[k] for k in kept} == kept
     assert after["score_wall_s"] > before["score_wall_s"]
     filtered = after["rows"]["mappo+cbf"]
-    assert filtered["episodes"] == before["rows"]["mappo"]["episodes"]
     assert "filter_rate" in filtered and "filter_rate" not in before["rows"]["mappo"]
+    # the same numbers (to the float32 policy's summation order: threads may differ)
+    expected = {k: v for k, v in committed["rows"]["mappo+cbf"].items() if k != "wall_time"}
+    assert {k: v for k, v in filtered.items() if k != "wall_time"} == pytest.approx(
+        expected, rel=1e-6, abs=1e-9)
     # read back now: nothing left to score
     assert grid_mod.missing_rows(after, "mappo") == []
 
