@@ -93,10 +93,10 @@ def run(argv: list[str] | None = None) -> int:
     if not args.summarize:
         check_output_dir(args.out, "--out")
         start = time.perf_counter()
-        # one cell per method: a cell's budget is the grid's or its method's set:
-        first = {c.method: c for c in reversed(todo)}.values()
+        # a cell's budget depends on its method only (the grid's, or the method's set:)
+        one_per_method = {c.method: c for c in todo}.values()
         budgets = sorted({cell_config(grid, c, args.out).algorithm.total_timesteps
-                          for c in first})
+                          for c in one_per_method})
         print(f"{len(todo)} cells, budget {' / '.join(f'{b:,}' for b in budgets)} timesteps "
               "each, "
               f"{'cluster ' + args.address if args.address else f'{args.workers} workers'}",

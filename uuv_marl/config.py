@@ -458,8 +458,9 @@ def _check_shapes(cfg: Config) -> None:
         return
     ini, g, f = cfg.initial, cfg.graph, cfg.formation
     for name in ("positions", "velocities"):
-        if isinstance(getattr(ini, name), tuple):
-            _rows(getattr(ini, name), f"initial.{name}", cfg.n_vehicles, (cfg.n_dof,))
+        rows = getattr(ini, name)
+        if isinstance(rows, tuple):
+            _rows(rows, f"initial.{name}", cfg.n_vehicles, (cfg.n_dof,))
     if isinstance(g.adjacency, tuple):
         _rows(g.adjacency, "graph.adjacency", cfg.n_vehicles, (cfg.n_vehicles,))
     if isinstance(f.offsets, tuple):
